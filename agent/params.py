@@ -13,7 +13,10 @@ import re
 from dataclasses import dataclass, field
 from enum import IntEnum
 
+from .errors import ModelError
+
 RADIUS_MAX = 20  # the paper's largest finite transmission radius
+PSI_MIN, PSI_MAX = 1e-5, 1.0  # the pheromone range (ModelParams' psi_min, psi_max)
 
 
 class Strategy(IntEnum):
@@ -24,10 +27,6 @@ class Strategy(IntEnum):
     STOCHASTIC = 3
     ELITIST = 4
     INERTIAL = 5
-
-
-class ModelError(ValueError):
-    """A model input (strategy code, rate, radius) that cannot be used."""
 
 
 MAX_ROBOTS = 1024  # robot ids of one run, mass or swarm
@@ -67,8 +66,8 @@ class ModelParams:
     """The paper's parameters; ``beta`` defaults per environment (see world.maps)."""
 
     beta: float = 0.005  # evaporation rate per step
-    psi_min: float = 1e-5
-    psi_max: float = 1.0
+    psi_min: float = PSI_MIN
+    psi_max: float = PSI_MAX
     alpha: float = 0.5  # deposit amount
     delta: float = 0.1  # deposit rate
     eta: float = 2.0  # evaporation compensation

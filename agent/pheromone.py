@@ -19,6 +19,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .vibit import accepts as _accepts_rule
+
+# the aggregation rule (agent.vibit.accepts) compiled for the lockstep kernel
+accepts = njit(cache=True, nogil=True, inline="always")(_accepts_rule)
+
 _RENORM_BELOW = 1e-150
 
 

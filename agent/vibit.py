@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from .params import RADIUS_MAX, ModelError
 
@@ -45,9 +44,9 @@ def effective_radius(radius: int | None, shape: tuple[int, int]) -> int:
     return max(shape) if radius is None else int(radius)
 
 
-@njit(cache=True, nogil=True, inline="always")
 def accepts(radius, y, x, my, mx, counter, last):
-    """The aggregation rule on plain numbers (shared by both engines)."""
+    """The aggregation rule on plain numbers (shared by both engines; agent.pheromone compiles it
+    for the kernels, so this module loads no numba)."""
     return radius > 0 and counter > last and max(abs(my - y), abs(mx - x)) <= radius
 
 

@@ -19,7 +19,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import Parser, UsageError
+from pherocom.agent.errors import Parser, UsageError
 from .swarm import Launcher
 from .swarm_cmd import add_swarm_arguments, options_from_args
 

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 
-from .errors import Parser, UsageError
+from pherocom.agent.errors import Parser, UsageError
 
 
 def _input_errors() -> tuple[type[BaseException], ...]:

@@ -23,7 +23,7 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import UsageError
+from pherocom.agent.errors import UsageError
 
 
 def _query(session, key: str, payload: dict, timeout: float) -> list[dict]:

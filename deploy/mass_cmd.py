@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 from pherocom.tools import files
 
-from .errors import UsageError, make_out_dir
+from pherocom.agent.errors import UsageError
+from pherocom.tools.paths import make_out_dir
 
 
 def _seeds(n: int, start: int) -> tuple[int, ...]:

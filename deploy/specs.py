@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import UsageError
+from pherocom.agent.errors import UsageError
 
 
 def _seconds(text: str, what: str) -> float:

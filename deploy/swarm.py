@@ -7,7 +7,7 @@
 The launcher opens a Zenoh session in *router* mode listening on ``tcp/127.0.0.1:<free port>``
 (multicast scouting off; ``--listen``/``--connect``/``--cfg`` for other networks), writes
 ``RUN_DIR/config.json``, starts the world server (world/server.py) and one robot process per
-robot (agent/process.py), each connecting to that endpoint as a Zenoh *client* (``--child-mode
+robot (deploy/robot.py), each connecting to that endpoint as a Zenoh *client* (``--child-mode
 peer`` makes them peers), waits until every process reports ready, tells the world to start,
 runs ``--duration`` wall-clock seconds (0: until Ctrl-C or ``pherocom ctl stop``), stops every
 process, and writes the run directory. Ctrl-C or SIGTERM: every child ends and the results so
@@ -45,7 +45,7 @@ Key space of a run (everything under ``pherocom/<run>/``; payloads msgpack unles
                                           covers (+1 cell of margin), so Zenoh routes a message only
                                           to robots that may be in range
 ``world/poses``                           every robot's pose, ``pose_hz`` per wall second
-                                          (deploy.proto.pack_poses: sim time, ids, x/y metres,
+                                          (transport.protocol.pack_poses: sim time, ids, x/y metres,
                                           heading rad, true cell, target cell, task-points, steps)
 ``world/status``                          world state, sim time, task-points, robot-steps, lag (2 Hz)
 ``robot/<id>/target``                     robot -> world: ``[step, x, y]`` motion target (a cell)
@@ -54,8 +54,8 @@ Key space of a run (everything under ``pherocom/<run>/``; payloads msgpack unles
                                           targets}`` (int16 (N, 2) arrays, (x, y))
 ``robot/<id>/status``                     counters and state, 2 Hz and once more at the end
                                           (``final``): id, pid, steps, cell, counters
-                                          (transport.link.Counters), heard, bytes_heard, clock...
-``robot/<id>/map``                        whole pheromone map, 1 Hz (deploy.proto.pack_map: uint16
+                                          (transport.protocol.Counters), heard, bytes_heard, clock...
+``robot/<id>/map``                        whole pheromone map, 1 Hz (transport.protocol.pack_map: uint16
                                           log-quantised, zlib)
 ``robot/<id>/agg``                        per cycle with aggregations: ``{r: receiver, k: its step,
                                           from: [[sender, counter], ...]}`` (viewers draw lines)
@@ -130,11 +130,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.errors import UsageError
 from pherocom.tools import files
+from pherocom.tools.paths import make_out_dir
+from pherocom.transport import node
+from pherocom.transport import protocol as proto
 
-from . import proto
 from .children import Child, Forker, RemoteProc, _tail
-from .errors import UsageError, make_out_dir
 from .specs import check_loss, check_partition
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -360,7 +362,7 @@ class Launcher:
         self.world = self._spawn("world", "pherocom.world.server", [], None)
 
     def spawn_robot(self, rid: int, incarnation: int = 0) -> Child:
-        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), "pherocom.agent.process",
+        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), "pherocom.deploy.robot",
                         ["--id", str(rid), "--incarnation", str(incarnation)], rid, incarnation)
         self.children[rid] = c
         self.status.pop(rid, None)
@@ -639,12 +641,12 @@ class Launcher:
         if c.remote:
             st = self.status.get(c.rid, {}) if c.alive() else {}
             return st.get("cpu_s"), st.get("rss"), None
-        return proto.cpu_seconds(c.pid), proto.rss_bytes(c.pid), proto.uss_bytes(c.pid)
+        return node.cpu_seconds(c.pid), node.rss_bytes(c.pid), node.uss_bytes(c.pid)
 
     def _cpu_mark(self) -> None:
         for c in self.history:
             c.cpu_ready = self._cpu(c)[0]
-        self._launcher_cpu_ready = proto.cpu_seconds()
+        self._launcher_cpu_ready = node.cpu_seconds()
 
     def loop(self) -> None:
         o = self.o
@@ -704,7 +706,7 @@ class Launcher:
                "world": None}
         if self.world and self.world.alive():
             res["world"] = usage(*self._cpu(self.world), self.world.cpu_ready)
-        res["launcher"] = usage(proto.cpu_seconds(), proto.rss_bytes(), proto.uss_bytes(),
+        res["launcher"] = usage(node.cpu_seconds(), node.rss_bytes(), node.uss_bytes(),
                                 getattr(self, "_launcher_cpu_ready", None))
         self.resources = res
 
@@ -781,7 +783,7 @@ class Launcher:
         return st
 
     def write_results(self, world_alive: bool) -> dict:
-        from pherocom.transport.link import Counters
+        from pherocom.transport.protocol import Counters
 
         out = self.out
         duration = (self.t_end - self.t_start) if self.t_start is not None else 0.0

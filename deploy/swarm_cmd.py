@@ -9,7 +9,7 @@ import json
 import math
 import sys
 
-from .errors import UsageError
+from pherocom.agent.errors import UsageError
 from .specs import check_loss, check_partition, parse_add, parse_at, parse_partition_at, parse_pause, parse_robot_at
 from .swarm import SIGNAL_EXIT, Launcher
 
@@ -238,7 +238,7 @@ def swarm_main(args: argparse.Namespace) -> int:
 
 
 def _robot_main(a: argparse.Namespace) -> int:
-    from pherocom.agent import process
+    from . import robot as process
 
     if a.id < 0:
         raise UsageError(f"--id must be >= 0, got {a.id}")
@@ -247,7 +247,7 @@ def _robot_main(a: argparse.Namespace) -> int:
     if a.out:
         from pathlib import Path
 
-        from .errors import make_out_dir
+        from pherocom.tools.paths import make_out_dir
 
         make_out_dir(Path(a.out))  # a bad --out is found now, not after the run
     argv = ["--run", a.run, "--id", str(a.id), "--mode", a.mode, "--give-up", str(a.give_up)]
@@ -298,7 +298,7 @@ def add_swarm_commands(subparsers) -> None:
     r.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode (default client)")
     r.add_argument("--cfg", default=None, help="zenoh JSON5 config file")
     r.set_defaults(func=_robot_main)
-    for name, module in (("_world", "pherocom.world.server"), ("_robot", "pherocom.agent.process")):
+    for name, module in (("_world", "pherocom.world.server"), ("_robot", "pherocom.deploy.robot")):
         c = subparsers.add_parser(name, add_help=False)
         c.add_argument("child_args", nargs=argparse.REMAINDER)
         c.set_defaults(func=_child(module))

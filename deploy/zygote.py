@@ -32,7 +32,7 @@ def _warm_on(writable: bool) -> None:
     from pherocom.agent.params import ModelParams, Strategy
     from pherocom.agent.pheromone import renormalise
     from pherocom.agent.robot import RobotModel
-    from pherocom.agent.vibit import accepts
+    from pherocom.agent.pheromone import accepts
     from pherocom.transport.link import Receiver
     from pherocom.transport.wire import encode
 

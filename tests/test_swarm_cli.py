@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pherocom.deploy import proto
+from pherocom.deploy import robot_clock
+from pherocom.transport import protocol as proto
 from pherocom.deploy.cli import main
 from pherocom.world.maps import load_env
 from pherocom.world.physics import World, wall_runs
@@ -124,13 +125,13 @@ def test_poses_and_maps_round_trip():
 def test_robot_clock_rate_and_drift(monkeypatch):
     """now() = offset + speedup * rate * (e + drift * speedup * e^2 / 2), e in wall seconds (a fake clock)."""
     wall = [50.0]
-    monkeypatch.setattr(proto.time, "monotonic", lambda: wall[0])
-    c = proto.RobotClock(speedup=20, rate=1.05, drift=0.0, offset=100.0)
+    monkeypatch.setattr(robot_clock.time, "monotonic", lambda: wall[0])
+    c = robot_clock.RobotClock(speedup=20, rate=1.05, drift=0.0, offset=100.0)
     assert c.now() == 100.0
     wall[0] += 2.0
     assert c.now() == pytest.approx(100.0 + 20 * 1.05 * 2.0)
     assert c.wall(21.0) == pytest.approx(1.0)  # 21 robot-seconds at 21 per wall second
-    d = proto.RobotClock(speedup=20, rate=1.0, drift=1e-3)
+    d = robot_clock.RobotClock(speedup=20, rate=1.0, drift=1e-3)
     wall[0] += 10.0
     assert d.current_rate() == pytest.approx(1.0 + 1e-3 * 20 * 10.0)
     assert d.now() == pytest.approx(20 * (10.0 + 0.5 * 1e-3 * 20 * 100.0))
@@ -186,7 +187,7 @@ def test_truth_task_points_like_the_mass_engine():
 
 def test_a_full_receive_ring_is_reported():
     """zenoh's ring channel overwrites old samples silently; a drain that finds it full says so."""
-    from pherocom.agent.process import RobotProcess
+    from pherocom.deploy.robot import RobotProcess
 
     class Sub:
         def __init__(self, n):
@@ -206,7 +207,7 @@ def test_a_full_receive_ring_is_reported():
 
 def test_a_users_map_travels_in_the_configuration(tmp_path):
     """A robot on another host has no copy of the launcher's map file: the config carries it."""
-    from pherocom.deploy.child import gridmap_from_config
+    from pherocom.world.scenario import gridmap_from_config
     from pherocom.world.maps import load_map_file
 
     f = tmp_path / "two_rooms.txt"

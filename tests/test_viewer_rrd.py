@@ -119,7 +119,7 @@ def test_bridge_drops_and_counts_garbage_on_every_key(tmp_path):
 
     import zenoh
 
-    from pherocom.deploy import proto
+    from pherocom.transport import protocol as proto
     from pherocom.tools.viewer import Bridge
     from pherocom.transport.keys import Keys
     from pherocom.transport.zconf import free_tcp_port, loopback_endpoint, zenoh_config

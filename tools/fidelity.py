@@ -83,7 +83,7 @@ def add_fidelity_commands(sub) -> None:
 
 def cmd_fidelity(args) -> int:
     """Exit status 1 when any row differs beyond the agreement rule."""
-    from pherocom.deploy.errors import UsageError
+    from pherocom.agent.errors import UsageError
 
     if args.seeds < 2:
         raise UsageError(f"--seeds must be >= 2 to estimate a spread, got {args.seeds}")

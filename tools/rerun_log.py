@@ -46,7 +46,7 @@ from urllib.parse import quote, urlsplit
 
 import numpy as np
 
-from pherocom.deploy.errors import UsageError
+from pherocom.agent.errors import UsageError
 
 from .plots import colors_of
 
@@ -112,7 +112,7 @@ def check_usable(spec: str) -> None:
         raise ViewerSpecError("--viewer spawn opens the native rerun viewer, which needs a display (DISPLAY is "
                               "not set): use --viewer web and open the printed address, or rrd:PATH")
     if kind == "rrd":
-        from pherocom.deploy.errors import check_writable_file
+        from .paths import check_writable_file
 
         check_writable_file(arg, f"--viewer rrd:{arg}")
     if kind == "grpc":

@@ -14,7 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-from pherocom.deploy.errors import UsageError, check_writable_file, make_out_dir
+from pherocom.agent.errors import UsageError
+
+from .paths import check_writable_file, make_out_dir
 
 from . import sweep as sw
 from .progress import format_duration

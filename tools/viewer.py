@@ -52,12 +52,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.transport.protocol import DROP_CAUSES
+
 from . import rerun_log as rl
 
 STATS_RATES = "stats/rates"
 STATS_DROPS = "stats/drops"
-# transport.link.Counters' dropped_* fields (not imported: it would load numba into the viewer)
-DROP_CAUSES = ("loss", "range", "stale", "superseded", "malformed", "foreign", "partition")
 
 
 class ViewerError(RuntimeError):
@@ -242,7 +242,7 @@ class Bridge:
 
     def tick(self, final: bool = False) -> None:
         """One round: take what arrived, log it (decimated)."""
-        from pherocom.deploy import proto
+        from pherocom.transport import protocol as proto
 
         now = time.monotonic()
         world = self._world.take().get(0)
@@ -321,7 +321,7 @@ class Bridge:
             rl.log_scalar(self.rec, rl.TASK_POINTS, p["tp"])
 
     def _count_arrivals(self) -> None:
-        from pherocom.deploy import proto
+        from pherocom.transport import protocol as proto
 
         h, w = self.free.shape
         while self._arrivals:
@@ -350,7 +350,7 @@ class Bridge:
         rl.log_trails(self.rec, strips, ids=ids)
 
     def _log_events(self, now: float) -> None:
-        from pherocom.deploy import proto
+        from pherocom.transport import protocol as proto
 
         fresh = 0
         while self._events:
@@ -448,13 +448,13 @@ def zenoh_session(connect=(), mode: str = "client", listen=(), cfg_file=None):
 
 def fetch_run_config(session, run: str, timeout: float = 10.0) -> dict:
     """The run's configuration from the launcher's ``pherocom/<run>/config`` queryable."""
-    from pherocom.deploy.child import fetch_config
+    from pherocom.transport.node import fetch_config
 
     return fetch_config(session, run, timeout)
 
 
 def bridge_from_config(session, cfg: dict, rec, **kw) -> Bridge:
-    from pherocom.deploy.child import gridmap_from_config
+    from pherocom.world.scenario import gridmap_from_config
 
     m = gridmap_from_config(cfg)
     kw.setdefault("map_hz", float(cfg.get("viewer_map_hz", cfg.get("map_hz", 1.0)) or 1.0))
@@ -620,10 +620,10 @@ def main(argv=None) -> int:
     out = None
     if args.parent_pid:
         out = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731 - the swarm's stdout may be JSON
-        from pherocom.deploy import proto
+        from pherocom.transport import node
 
-        proto.set_parent_death_signal()
-        proto.watch_parent(args.parent_pid, stop.set)
+        node.set_parent_death_signal()
+        node.watch_parent(args.parent_pid, stop.set)
         if args.linger is None:
             args.linger = False  # started by the swarm: end with it
     try:
@@ -670,9 +670,9 @@ def cmd_from_args(args, stop: threading.Event | None = None, out=None) -> int:
     """Run the bridge for parsed ``add_view_args`` arguments."""
     config = None
     if getattr(args, "config", None):
-        from pherocom.deploy import proto
+        from pherocom.transport import node
 
-        config = proto.load_config(args.config)
+        config = node.load_config(args.config)
     run = args.run or (config or {}).get("run")
     if not run:
         raise ValueError("need --run RUN (pherocom swarm prints it) or --config RUN_DIR/config.json")

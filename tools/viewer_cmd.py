@@ -30,7 +30,7 @@ def add_viewer_commands(subparsers) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from pherocom.deploy.errors import UsageError
+    from pherocom.agent.errors import UsageError
 
     from .rerun_log import check_usable
     from .viewer import ViewerError, cmd_from_args

@@ -57,7 +57,7 @@ import itertools
 import math
 import threading
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,34 +65,8 @@ from pherocom.agent.params import is_count
 from pherocom.agent.vibit import AggregationFilter, Message
 
 from .loss import Latency, LossModel, NoLoss
+from .protocol import Counters
 from .wire import MAX_MESSAGE_BYTES, WireError, decode, decode_header
-
-
-@dataclass
-class Counters:
-    """Communication counters of one robot (bytes are real encoded bytes)."""
-
-    disseminations: int = 0
-    bytes_sent: int = 0
-    received: int = 0
-    aggregations: int = 0
-    bytes_aggregated: int = 0
-    cells_received: int = 0
-    dropped_loss: int = 0
-    dropped_range: int = 0
-    dropped_stale: int = 0
-    dropped_superseded: int = 0
-    dropped_malformed: int = 0
-    dropped_foreign: int = 0
-    dropped_partition: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return asdict(self)
-
-    def sent(self, nbytes: int) -> None:
-        """One dissemination of ``nbytes`` bytes."""
-        self.disseminations += 1
-        self.bytes_sent += int(nbytes)
 
 
 METRICS = ("cells", "metres")

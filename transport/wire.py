@@ -87,6 +87,7 @@ import msgpack
 import numpy as np
 from numba import njit
 
+from pherocom.agent.params import PSI_MAX, PSI_MIN
 from pherocom.agent.vibit import Message
 
 WIRE_MAGIC = "PV"
@@ -95,7 +96,6 @@ CODEC_F32 = 0
 CODEC_LOG = 1
 QBITS_MIN, QBITS_MAX = 8, 24
 DEFAULT_QBITS = 14  # max relative error 7.0e-4 (see qbits_for)
-PSI_MIN, PSI_MAX = 1e-5, 1.0  # the model's fixed range (agent.params.ModelParams)
 MAX_MESSAGE_BYTES = 1 << 20  # a whole 80x120 map in float32 is ~38 KB
 MAX_CELLS = 1 << 20  # window and map cell limits (no huge allocations from a header)
 MAX_RUN_CHARS = 64

@@ -15,9 +15,8 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.decision import decide
-from pherocom.agent.pheromone import deposit, evaporate, merge_window, window
+from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
-from pherocom.agent.vibit import accepts
 
 
 @njit(cache=True, nogil=True)

@@ -16,7 +16,7 @@ within 4 mm of the target cell's centre (ARRIVED) or when it made no progress (1
 ``robot/<id>/arrival`` (msgpack ``{k, s, c, t, ids, cells, targets}``: the step, status, its
 true cell, sim time, and every robot's true cell and target), and records the step's end in
 the ground truth (world/truth.py). Poses of all robots go out ``pose_hz`` times per wall
-second on ``world/poses`` (deploy.proto.pack_poses); the world's status (sim time,
+second on ``world/poses`` (transport.protocol.pack_poses); the world's status (sim time,
 task-points, robot-steps, lag) twice a second on ``world/status``.
 
 Commands (``cmd/world``, msgpack maps with ``op``): ``start``, ``stop``, ``add`` (``ids``:
@@ -38,14 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.deploy import proto
-from pherocom.deploy.child import (
-    child_parser, close_and_exit, fetch_config, gridmap_from_config, report_crash, run_maybe_profiled, session_for,
-)
-from pherocom.deploy.proto import ARRIVED, BLOCKED, INVALID
+from pherocom.transport import node
+from pherocom.transport import protocol as proto
+from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for
+from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
 from pherocom.tools import files
 
 from .maps import spread_starts
+from .scenario import gridmap_from_config
 from .physics import World
 from .truth import Truth
 
@@ -281,7 +281,7 @@ class WorldServer:
                 "steps": self.truth.steps, "robots": list(self.ids), "physics_steps": self.physics_steps,
                 "lag_dropped_s": self.lag_dropped, "wall_s": wall,
                 "effective_speedup": (self.sim_time / wall) if wall > 0 else None,
-                "cpu_s": proto.cpu_seconds(), "rss": proto.rss_bytes()}
+                "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes()}
 
     def publish_status(self, state: str) -> None:
         self._status_pub.put(proto.pack(self.status(state)))
@@ -337,7 +337,7 @@ class WorldServer:
                         "speed": self.world.speed, "block_s": self.block_s},
             "targets_received": self.targets_received, "arrivals_sent": self.arrivals_sent,
             "bad_targets": self.bad_targets, "bad_cmds": self.bad_cmds, "pid": os.getpid(),
-            "cpu_s": proto.cpu_seconds(), "rss": proto.rss_bytes(),
+            "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(),
             "final_cells": {str(r): list(self.world.cell_of(r)) for r in self.ids},
         }
         rows = ["sim_time,robot_steps,task_points", "0.0,0,0"] + [f"{t:.4f},{k},{p}" for t, k, p in tr.timeline]
@@ -352,8 +352,8 @@ class WorldServer:
 
 def main(argv: list[str] | None = None) -> int:
     args = child_parser("pherocom _world", "the swarm's world server (started by pherocom swarm)").parse_args(argv)
-    proto.set_parent_death_signal()
-    cfg = proto.load_config(args.config) if args.config else None
+    node.set_parent_death_signal()
+    cfg = node.load_config(args.config) if args.config else None
     if cfg is None and not args.run:
         print("pherocom _world: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
@@ -370,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
-        proto.watch_parent(args.parent_pid, stop)
+        node.watch_parent(args.parent_pid, stop)
         server.attach()
         server.publish_status("ready")
         server.publish_poses()

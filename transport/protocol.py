@@ -18,25 +18,51 @@ this module adds the other topics of a run (see ``deploy/swarm.py`` for the whol
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import signal
-import sys
-import threading
-import time
 import zlib
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
 
 import msgpack
 import numpy as np
 
-PSI_MIN, PSI_MAX = 1e-5, 1.0
+from pherocom.agent.params import PSI_MAX, PSI_MIN
 
 # Arrival statuses the world sends a robot for its current target.
 ARRIVED, BLOCKED, INVALID = 0, 1, 2
 STATUS_NAMES = {ARRIVED: "arrived", BLOCKED: "blocked", INVALID: "invalid"}
+
+
+# -- a robot's communication counters (in its status) ---------------------------------
+@dataclass
+class Counters:
+    """Communication counters of one robot (bytes are real encoded bytes)."""
+
+    disseminations: int = 0
+    bytes_sent: int = 0
+    received: int = 0
+    aggregations: int = 0
+    bytes_aggregated: int = 0
+    cells_received: int = 0
+    dropped_loss: int = 0
+    dropped_range: int = 0
+    dropped_stale: int = 0
+    dropped_superseded: int = 0
+    dropped_malformed: int = 0
+    dropped_foreign: int = 0
+    dropped_partition: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    def sent(self, nbytes: int) -> None:
+        """One dissemination of ``nbytes`` bytes."""
+        self.disseminations += 1
+        self.bytes_sent += int(nbytes)
+
+
+# the causes a receiver drops a message for (Counters.dropped_<cause>)
+DROP_CAUSES = tuple(f.name.removeprefix("dropped_") for f in fields(Counters) if f.name.startswith("dropped_"))
 
 
 def pack(obj) -> bytes:
@@ -116,108 +142,3 @@ def unpack_map(buf: bytes) -> dict:
     except (ValueError, KeyError, TypeError, IndexError, zlib.error):
         raise ValueError("bad map payload") from None
     return {**ident, "psi": PSI_MIN * np.exp(q.astype(np.float64).reshape(h, w) * (_LOG_SPAN / 65535.0))}
-
-
-# -- robot clocks -----------------------------------------------------------------------
-class RobotClock:
-    """A robot's own clock, in simulated seconds: start offset, rate factor, linear drift.
-
-    ``now() = offset + speedup * rate * (e + drift * speedup * e**2 / 2)`` with ``e`` the wall
-    seconds since the clock started: the rate itself changes by ``drift`` per simulated second.
-    """
-
-    def __init__(self, speedup: float, rate: float = 1.0, drift: float = 0.0, offset: float = 0.0) -> None:
-        self.speedup, self.rate, self.drift, self.offset = float(speedup), float(rate), float(drift), float(offset)
-        self._m0 = time.monotonic()
-
-    def _e(self) -> float:
-        return time.monotonic() - self._m0
-
-    def now(self) -> float:
-        e = self._e()
-        return self.offset + self.speedup * self.rate * (e + 0.5 * self.drift * self.speedup * e * e)
-
-    def current_rate(self) -> float:
-        return self.rate * (1.0 + self.drift * self.speedup * self._e())
-
-    def wall(self, robot_seconds: float) -> float:
-        """Wall seconds that ``robot_seconds`` of this clock take from now."""
-        r = self.speedup * max(self.current_rate(), 1e-6)
-        return max(0.0, float(robot_seconds)) / r
-
-
-# -- child-process plumbing ------------------------------------------------------------
-def set_parent_death_signal(sig: int = signal.SIGTERM) -> None:
-    """Linux: have the kernel send ``sig`` to this process when its parent dies."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
-    except Exception:  # noqa: BLE001 - best effort; the watchdog thread covers the rest
-        pass
-
-
-def watch_parent(parent_pid: int | None, on_gone: Callable[[], None], period: float = 0.5) -> None:
-    """Call ``on_gone`` (once) when the launcher that started us (``parent_pid``, maybe a grandparent) is gone."""
-    if not parent_pid:
-        return
-
-    def gone() -> bool:
-        if os.getppid() == 1:
-            return True
-        try:
-            os.kill(parent_pid, 0)
-        except ProcessLookupError:
-            return True
-        except PermissionError:
-            pass
-        return False
-
-    def run() -> None:
-        while not gone():
-            time.sleep(period)
-        on_gone()
-
-    threading.Thread(target=run, name="parent-watch", daemon=True).start()
-
-
-def load_config(path: str | Path) -> dict:
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"cannot read run config {path}: {e}") from None
-
-
-def rss_bytes(pid: int | None = None) -> int | None:
-    """Resident set size of a process (Linux /proc), None if unknown."""
-    try:
-        with open(f"/proc/{pid or 'self'}/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def uss_bytes(pid: int | None = None) -> int | None:
-    """Unique set size (private pages: what the process alone costs), None if unknown."""
-    try:
-        total = 0
-        with open(f"/proc/{pid or 'self'}/smaps_rollup") as f:
-            for line in f:
-                if line.startswith(("Private_Clean:", "Private_Dirty:")):
-                    total += int(line.split()[1]) * 1024
-        return total
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def cpu_seconds(pid: int | None = None) -> float | None:
-    """User + system CPU seconds of a process (Linux /proc), None if unknown."""
-    try:
-        with open(f"/proc/{pid or 'self'}/stat") as f:
-            parts = f.read().rsplit(")", 1)[1].split()
-        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError, IndexError):
-        return None

@@ -1,36 +1,71 @@
-"""Plumbing shared by the swarm's child processes (world server, robots): command line,
-zenoh session, configuration. Light on purpose: no pymunk, no numba at import."""
+"""Plumbing of a process on a run's network (the world server, robots, viewers): command
+line, zenoh session, the run's configuration, the watch on the launcher. Light on purpose: no
+pymunk, no numba at import."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import NoReturn
 
+from pherocom.agent.errors import Parser
 from pherocom.transport.keys import Keys
 
 
-def gridmap_from_config(cfg: dict):
-    """The run's map. A user's map travels in the configuration itself (``map_text``, ``map_rooms``),
-    so a robot on another host, where the launcher's file does not exist, has the same cells and rooms."""
-    import numpy as np
+def set_parent_death_signal(sig: int = signal.SIGTERM) -> None:
+    """Linux: have the kernel send ``sig`` to this process when its parent dies."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
 
-    from pherocom.world.maps import load_env, load_map_file, make_map, parse_map_text
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort; the watchdog thread covers the rest
+        pass
 
-    if cfg.get("map_text"):
-        free = parse_map_text(cfg["map_text"], cfg.get("map_path") or "the run's map")
-        rooms = np.asarray(cfg["map_rooms"], dtype=np.int32) if cfg.get("map_rooms") is not None else None
-        return make_map(cfg.get("map_name") or "map", free, rooms)
-    return load_map_file(cfg["map_path"]) if cfg.get("map_path") else load_env(cfg.get("env") or "E1")
+
+def watch_parent(parent_pid: int | None, on_gone: Callable[[], None], period: float = 0.5) -> None:
+    """Call ``on_gone`` (once) when the launcher that started us (``parent_pid``, maybe a grandparent) is gone."""
+    if not parent_pid:
+        return
+
+    def gone() -> bool:
+        if os.getppid() == 1:
+            return True
+        try:
+            os.kill(parent_pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            pass
+        return False
+
+    def run() -> None:
+        while not gone():
+            time.sleep(period)
+        on_gone()
+
+    threading.Thread(target=run, name="parent-watch", daemon=True).start()
+
+
+
+def load_config(path: str | Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"cannot read run config {path}: {e}") from None
+
 
 
 def child_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    from .errors import Parser
-
     p = Parser(prog=prog, description=description)
     p.add_argument("--config", help="run configuration written by the launcher (RUN_DIR/config.json)")
     p.add_argument("--run", help="run id (to fetch the configuration from the launcher instead)")
@@ -110,3 +145,36 @@ def report_crash(label: str, e: BaseException) -> int:
     traceback.print_exc()
     print(f"{label}: error: {e}", file=sys.stderr, flush=True)
     return 1
+
+
+# -- what a process costs (Linux /proc) ---------------------------------------------
+def rss_bytes(pid: int | None = None) -> int | None:
+    """Resident set size of a process (Linux /proc), None if unknown."""
+    try:
+        with open(f"/proc/{pid or 'self'}/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def uss_bytes(pid: int | None = None) -> int | None:
+    """Unique set size (private pages: what the process alone costs), None if unknown."""
+    try:
+        total = 0
+        with open(f"/proc/{pid or 'self'}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                    total += int(line.split()[1]) * 1024
+        return total
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def cpu_seconds(pid: int | None = None) -> float | None:
+    """User + system CPU seconds of a process (Linux /proc), None if unknown."""
+    try:
+        with open(f"/proc/{pid or 'self'}/stat") as f:
+            parts = f.read().rsplit(")", 1)[1].split()
+        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None

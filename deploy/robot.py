@@ -1,13 +1,13 @@
 """The robot process: one OS process per robot, running the shared model core (agent.robot).
 
-Started by the launcher as ``python -m pherocom.agent.process --config RUN_DIR/config.json
+Started by the launcher as ``python -m pherocom.deploy.robot --config RUN_DIR/config.json
 --id K``, or by hand on another host with ``--connect ENDPOINT --run NAME --id K``.
 
 What the robot knows and when:
 
 * Its position only from the world server: the ``world/poses`` broadcast (its start cell,
   everybody's true cell) and, after each step, its own ``robot/<id>/arrival`` message.
-* Its own clock (deploy.proto.RobotClock): a random reading offset, a rate factor
+* Its own clock (deploy.robot_clock.RobotClock): a random reading offset, a rate factor
   ``1 +/- clock_jitter`` and an optional drift, all drawn from the run seed and the robot id.
   Its think time, time-outs and the transport's latency queue run on this clock; simulated
   seconds pass ``speedup`` times faster than wall seconds.
@@ -46,8 +46,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.deploy import proto
-from pherocom.deploy.proto import ARRIVED, BLOCKED, INVALID, RobotClock
+from pherocom.transport import node
+from pherocom.transport import protocol as proto
+from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
+
+from .robot_clock import RobotClock
 from pherocom.tools import files
 
 COUNTER_EPOCH_BITS = 24
@@ -58,7 +61,7 @@ class RobotProcess:
     def __init__(self, cfg: dict, rid: int, session, incarnation: int = 0, log=print) -> None:
         from pherocom.agent.params import ModelParams, parse_strategy_code
         from pherocom.agent.vibit import effective_radius
-        from pherocom.deploy.child import gridmap_from_config
+        from pherocom.world.scenario import gridmap_from_config
         from pherocom.transport.keys import DEFAULT_TILE, Keys
         from pherocom.transport.link import Receiver
         from pherocom.transport.loss import parse_latency, parse_loss
@@ -305,7 +308,7 @@ class RobotProcess:
             "blocked": self.blocked, "invalid": self.invalid, "step_timeouts": self.step_timeouts,
             "world_waits": self.world_waits, "clock": self.clock.now(), "clock_rate": self.clock.current_rate(),
             "subscriptions": len(self.vibit_subs), "qbits": self.qbits, "ring_full": self.ring_full,
-            "cpu_s": proto.cpu_seconds(), "rss": proto.rss_bytes(), "time": time.time(), "host": _HOST,
+            "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(), "time": time.time(), "host": _HOST,
             "nonce": self.nonce,
         }
 
@@ -485,7 +488,7 @@ class RobotProcess:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pherocom.deploy.child import (
+    from pherocom.transport.node import (
         child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for,
     )
 
@@ -497,8 +500,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --run: wall seconds without the world before ending (0 = never)")
     args = p.parse_args(argv)
     if args.config or args.parent_pid:  # a robot started by hand (nohup, ssh) must outlive its shell
-        proto.set_parent_death_signal()
-    cfg = proto.load_config(args.config) if args.config else None
+        node.set_parent_death_signal()
+    cfg = node.load_config(args.config) if args.config else None
     if cfg is None and not args.run:
         print("pherocom _robot: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
@@ -546,7 +549,7 @@ def main(argv: list[str] | None = None) -> int:
                              log=lambda msg: print(msg, file=sys.stderr, flush=True))
         signal.signal(signal.SIGTERM, lambda *_: robot.request_stop())
         signal.signal(signal.SIGINT, lambda *_: robot.request_stop())
-        proto.watch_parent(args.parent_pid, robot.request_stop)
+        node.watch_parent(args.parent_pid, robot.request_stop)
         robot.attach()
         run_maybe_profiled(robot.live, f"robot_{args.id}")
         robot.finish(out)
