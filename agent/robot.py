@@ -17,10 +17,11 @@ True
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from .cell import Cell
 from .decision import decide
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
@@ -32,7 +33,7 @@ class RobotModel:
     """State of one robot: its pheromone grid, heading, cell, counters."""
 
     def __init__(self, robot_id: int, free: np.ndarray, rooms: np.ndarray, params: ModelParams,
-                 strategy: Strategy, radius: int | None, cell: tuple[int, int], seed: int) -> None:
+                 strategy: Strategy, radius: int | None, cell: Sequence[int], seed: int) -> None:
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.rooms = np.ascontiguousarray(rooms, dtype=np.int32)
@@ -41,7 +42,7 @@ class RobotModel:
         self.radius = effective_radius(radius, self.free.shape)
         self.S, self.scale = new_grid(*self.free.shape, params.psi_min)
         self.gains = params.gains()
-        self.cell = (int(cell[0]), int(cell[1]))  # (x, y)
+        self.cell = Cell.of(cell)
         self.heading = (-1, -1)  # (dy, dx): up-left
         self.counter = 0
         self.steps = 0
@@ -73,14 +74,14 @@ class RobotModel:
             self.cells_received += m.n_cells
         return out
 
-    def decide(self, occupied: np.ndarray | None = None) -> tuple[int, int]:
+    def decide(self, occupied: np.ndarray | None = None) -> Cell:
         """States 1-2: the next cell (x, y); ``occupied`` marks cells other robots hold."""
         claimed = occupied if occupied is not None else np.zeros_like(self.free)
         x, y = self.cell
         p = self.params
         ny, nx = decide(self.S, self.scale, p.psi_min, self.free, claimed, y, x,
                         self.heading[0], self.heading[1], int(self.strategy), self.rng, p.mu, p.nu, p.inertial_force)
-        return int(nx), int(ny)
+        return Cell(int(nx), int(ny))
 
     def deposit(self) -> None:
         x, y = self.cell
@@ -101,15 +102,15 @@ class RobotModel:
         snapshot(self.S, self.scale, y0, x0, hh, ww, self.params.psi_min, vals)
         return Message(self.id, self.counter, self.cell, x0, y0, vals)
 
-    def move(self, target: tuple[int, int]) -> None:
+    def move(self, target: Sequence[int]) -> None:
         """State 5 done: the robot is now on ``target`` (x, y)."""
         dx, dy = target[0] - self.cell[0], target[1] - self.cell[1]
         if (dx, dy) != (0, 0):
             self.heading = (int(np.sign(dy)), int(np.sign(dx)))
-        self.cell = (int(target[0]), int(target[1]))
+        self.cell = Cell.of(target)
 
     # -- the whole cycle -------------------------------------------------
-    def cycle(self, messages: Iterable[Message], occupied: np.ndarray | None = None) -> tuple[tuple[int, int], Message | None]:
+    def cycle(self, messages: Iterable[Message], occupied: np.ndarray | None = None) -> tuple[Cell, Message | None]:
         """Aggregate, detect+decide, deposit, evaporate, disseminate; returns (target, message).
 
         The caller moves the robot and then calls :meth:`move` with the cell reached.

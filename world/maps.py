@@ -9,7 +9,7 @@ automatically (world.rooms).
 >>> m.shape, m.n_rooms, m.defaults.steps, m.defaults.beta
 ((20, 30), 7, 10000, 0.005)
 >>> m.start_cells(3)
-((2, 2), (27, 2), (27, 17))
+(Cell(x=2, y=2), Cell(x=27, y=2), Cell(x=27, y=17))
 """
 
 from __future__ import annotations
@@ -21,10 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.cell import Cell
+
 ENVIRONMENTS = ("E1", "E2", "E3", "E1x2", "E2x2", "E3x2", "E4")
 
 # The paper gives E1's start cells (x, y); elsewhere robots are spread over rooms.
-_PAPER_STARTS = {"E1": ((2, 2), (27, 2), (27, 17))}
+_PAPER_STARTS = {"E1": (Cell(2, 2), Cell(27, 2), Cell(27, 17))}
 
 
 class MapError(ValueError):
@@ -70,7 +72,7 @@ class GridMap:
     def defaults(self) -> EnvDefaults:
         return defaults_for(self.shape)
 
-    def start_cells(self, robots: int) -> tuple[tuple[int, int], ...]:
+    def start_cells(self, robots: int) -> tuple[Cell, ...]:
         """Deterministic start cells (x, y), one per robot, over distinct rooms."""
         paper = _PAPER_STARTS.get(self.name)
         if paper and robots <= len(paper):
@@ -81,7 +83,7 @@ class GridMap:
         return "\n".join("".join("." if f else "#" for f in row) for row in self.free) + "\n"
 
 
-def spread_starts(free: np.ndarray, rooms: np.ndarray, robots: int) -> tuple[tuple[int, int], ...]:
+def spread_starts(free: np.ndarray, rooms: np.ndarray, robots: int) -> tuple[Cell, ...]:
     """Farthest-point spread over room centres; rooms are reused only when robots > rooms."""
     n = int(rooms.max())
     centres = []
@@ -93,7 +95,7 @@ def spread_starts(free: np.ndarray, rooms: np.ndarray, robots: int) -> tuple[tup
     if n == 0:  # no rooms at all: any free cells
         ys, xs = np.nonzero(free)
         centres = [(int(x), int(y)) for y, x in zip(ys, xs)]
-    chosen: list[tuple[int, int]] = []
+    chosen: list[Cell] = []
 
     def pick(cands: np.ndarray, k: int) -> None:
         """Farthest-point choice of ``k`` of ``cands`` (in order; ties go to the first): each next one
@@ -106,7 +108,7 @@ def spread_starts(free: np.ndarray, rooms: np.ndarray, robots: int) -> tuple[tup
             d = np.abs(cands[:, None, :] - c[None, :, :]).max(axis=2).min(axis=1)
         for _ in range(k):
             i = 0 if d is None else int(np.argmax(np.where(avail, d, -1)))
-            chosen.append((int(cands[i, 0]), int(cands[i, 1])))
+            chosen.append(Cell.of(cands[i]))
             avail[i] = False
             nd = np.abs(cands - cands[i]).max(axis=1)
             d = nd if d is None else np.minimum(d, nd)

@@ -24,7 +24,7 @@ contact impulses every step and let discs pass through each other.
 >>> w.add_robot(0, (1, 1)); w.set_target(0, (2, 1))
 >>> for _ in range(100): w.step(1 / 30)
 >>> w.cell_of(0), w.at_target(0)
-((2, 1), True)
+(Cell(x=2, y=1), True)
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ import math
 import numpy as np
 import pymunk
 import pymunk.batch
+
+from pherocom.agent.cell import Cell
 
 EPUCK_RADIUS = 0.037  # m (e-puck: 74 mm diameter)
 EPUCK_SPEED = 0.12  # m/s (e-puck top speed ~0.13 m/s)
@@ -116,10 +118,10 @@ class World:
         self.cell = np.zeros((0, 2), np.int64)
 
     # -- robots --------------------------------------------------------------------
-    def centre(self, cell: tuple[int, int]) -> tuple[float, float]:
+    def centre(self, cell: Cell) -> tuple[float, float]:
         return ((cell[0] + 0.5) * self.c, (cell[1] + 0.5) * self.c)
 
-    def add_robot(self, rid: int, cell: tuple[int, int]) -> None:
+    def add_robot(self, rid: int, cell: Cell) -> None:
         if rid in self.bodies:
             raise ValueError(f"robot {rid} is already in the world")
         body = pymunk.Body(0.2, math.inf)
@@ -154,7 +156,7 @@ class World:
         self._vbuf.set_float_buf(self._vel.reshape(-1))
         self._read()
 
-    def set_target(self, rid: int, cell: tuple[int, int] | None) -> None:
+    def set_target(self, rid: int, cell: Cell | None) -> None:
         k = self.row[rid]
         if cell is None:
             self.tgt[k] = math.nan
@@ -164,9 +166,8 @@ class World:
             self.tgt_cell[k] = cell
 
     @property
-    def targets(self) -> dict[int, tuple[int, int] | None]:
-        return {r: (None if self.tgt_cell[k, 0] < 0 else (int(self.tgt_cell[k, 0]), int(self.tgt_cell[k, 1])))
-                for r, k in self.row.items()}
+    def targets(self) -> dict[int, Cell | None]:
+        return {r: (None if self.tgt_cell[k, 0] < 0 else Cell.of(self.tgt_cell[k])) for r, k in self.row.items()}
 
     def position(self, rid: int) -> tuple[float, float]:
         x, y = self.pos[self.row[rid]]
@@ -181,10 +182,9 @@ class World:
         """(N, 2) int: the cell (x, y) holding each disc's centre, by row (do not modify)."""
         return self.cell
 
-    def cell_of(self, rid: int) -> tuple[int, int]:
+    def cell_of(self, rid: int) -> Cell:
         """The cell containing the disc's centre (clamped to the map)."""
-        x, y = self.cell[self.row[rid]].tolist()
-        return (x, y)
+        return Cell.of(self.cell[self.row[rid]].tolist())
 
     def distances(self) -> np.ndarray:
         """(N,) metres from each disc's centre to its target's centre (NaN: no target)."""

@@ -43,6 +43,7 @@ from pherocom.transport import protocol as proto
 from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for
 from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
 from pherocom.tools import files
+from pherocom.agent.cell import Cell
 
 from .maps import spread_starts
 from .scenario import gridmap_from_config
@@ -72,7 +73,7 @@ class WorldServer:
         self.m_since = np.zeros(0)
         self.m_status = np.zeros(0, np.int64)
         for rid, cell in enumerate(cfg["starts"]):
-            self._add(rid, tuple(cell))
+            self._add(rid, Cell.of(cell))
         self.sim_time = 0.0
         self.physics_steps = 0
         self.physics_seconds = 0.0  # wall time spent in World.step
@@ -95,7 +96,7 @@ class WorldServer:
         self.bad_cmds = 0
 
     # -- robots ----------------------------------------------------------------------
-    def _add(self, rid: int, cell: tuple[int, int]) -> None:
+    def _add(self, rid: int, cell: Cell) -> None:
         self.world.add_robot(rid, cell)
         self.ids.append(rid)
         self.ids.sort()
@@ -105,10 +106,10 @@ class WorldServer:
         self.m_since = np.append(self.m_since, 0.0)
         self.m_status = np.append(self.m_status, -1)  # how the current step ended, -1: not yet
 
-    def _place(self, rid: int) -> tuple[int, int]:
+    def _place(self, rid: int) -> Cell:
         """A start cell for a robot added at run time: the spread start of its index, or the
         nearest free cell that no robot stands on or heads to."""
-        taken = {tuple(map(int, c)) for c in self.world.cells()}
+        taken = {Cell.of(c) for c in self.world.cells()}
         taken |= {t for t in self.world.targets.values() if t is not None}
         n = len(self.ids) + 1
         try:
@@ -120,13 +121,14 @@ class WorldServer:
                 return c
         ys, xs = np.nonzero(self.map.free)
         best, bd = None, math.inf
-        ref = pref[-1] if pref else (0, 0)
+        ref = pref[-1] if pref else Cell(0, 0)
         for y, x in zip(ys.tolist(), xs.tolist()):
-            if (x, y) in taken:
+            c = Cell(x, y)
+            if c in taken:
                 continue
-            d = max(abs(x - ref[0]), abs(y - ref[1]))
+            d = c.chebyshev(ref)
             if d < bd:
-                best, bd = (x, y), d
+                best, bd = c, d
         if best is None:
             raise ValueError(f"no free cell left for robot {rid}")
         return best
@@ -209,7 +211,7 @@ class WorldServer:
         self.m_status[row] = -1
         here = self.world.cell_of(rid)
         valid = 0 <= x < self.map.shape[1] and 0 <= y < self.map.shape[0] and bool(self.map.free[y, x]) \
-            and max(abs(x - here[0]), abs(y - here[1])) <= 1
+            and here.chebyshev((x, y)) <= 1
         self.m_step[row] = k
         if not valid:
             self.bad_targets += 1
@@ -217,7 +219,7 @@ class WorldServer:
             self.m_status[row] = INVALID
             self._send_arrival(rid, INVALID)
             return
-        self.world.set_target(rid, (x, y))
+        self.world.set_target(rid, Cell(x, y))
         self._arrival_arrays = None
         self.m_active[row] = True
         self.m_best[row] = math.inf
