@@ -21,7 +21,6 @@ import json
 import math
 import os
 import sys
-from pathlib import Path
 
 from pherocom.agent.errors import UsageError
 
@@ -54,13 +53,12 @@ def ctl_main(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise UsageError(f"--timeout must be a number of seconds > 0, got {args.timeout}")
     if args.out:
-        cfgf = Path(args.out) / "config.json"
-        try:
-            cfg = json.loads(cfgf.read_text())
-            if not isinstance(cfg, dict):
-                raise ValueError("not a JSON object")
-        except (OSError, ValueError):
-            raise UsageError(f"{cfgf} is not a swarm run's config (is --out a swarm run directory?)") from None
+        from pherocom.world import rundir
+
+        cfg = rundir.read_config(args.out)
+        if cfg is None:
+            raise UsageError(f"{rundir.config_path(args.out)} is not a swarm run's config "
+                             "(is --out a swarm run directory?)")
         connect = connect or cfg.get("connect") or []
         run = run or cfg.get("run")
     if not connect and os.environ.get("PHEROCOM_CONNECT"):

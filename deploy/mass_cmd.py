@@ -1,19 +1,12 @@
 """``pherocom mass`` and ``pherocom bench``: the lockstep engine from the shell.
 
-Run directory written by ``--out DIR``:
-  summary.json        the JSON summary (same object as ``--json``)
-  runs.csv            one row per seed: task_points, aggregations, cells_received, ...
-  seed_NNNN.npz       per seed: cellsteps (H,W), heatmaps (N,H,W), tp_steps,
-                      aggregations/cells_received/disseminations per robot,
-                      trails (T,N,2) (y, x) with --trails, and the map's free/rooms
-  (--format csv)      seed_NNNN/ with cellsteps.csv, heatmap_rNN.csv, tp_steps.csv
-  *.png               pictures (tools.plots) unless --no-plots
+``--out DIR`` writes a mass run directory (summary.json, runs.csv, seed_NNNN.npz or with
+``--format csv`` seed_NNNN/, and PNGs unless ``--no-plots``): world/rundir.py has its layout.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import resource
@@ -24,11 +17,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-from pherocom.tools import files
-
 from pherocom.agent.errors import UsageError
 from pherocom.tools.paths import make_out_dir
+from pherocom.world import rundir
 
 
 def _seeds(n: int, start: int) -> tuple[int, ...]:
@@ -226,34 +217,12 @@ def _human(s: dict, out: Path | None) -> str:
 
 def write_seed(out: Path, cfg, r, fmt: str = "npz") -> None:
     """One seed's arrays, written the moment the run finishes (an interrupt keeps them)."""
-    m = cfg.gridmap
-    arrays = {"cellsteps": r.cellsteps, "heatmaps": r.heatmaps, "tp_steps": r.tp_steps,
-              "aggregations": r.aggregations, "cells_received": r.cells_received,
-              "disseminations": r.disseminations, "free": m.free, "rooms": m.rooms}
-    if r.trails is not None:
-        arrays["trails"] = r.trails
-    if fmt == "npz":
-        files.write_npz(out / f"seed_{r.seed:04d}.npz", **arrays)
-        return
-    d = out / f"seed_{r.seed:04d}"
-    d.mkdir(exist_ok=True)
-    np.savetxt(d / "cellsteps.csv", r.cellsteps, fmt="%d", delimiter=",")
-    np.savetxt(d / "tp_steps.csv", r.tp_steps, fmt="%d", delimiter=",")
-    for k, h in enumerate(r.heatmaps):
-        np.savetxt(d / f"heatmap_r{k:02d}.csv", h, fmt="%.6g", delimiter=",")
-    if r.trails is not None:
-        np.savetxt(d / "trails.csv", r.trails.reshape(r.trails.shape[0], -1), fmt="%d", delimiter=",")
+    rundir.write_mass_seed(out, r, cfg.gridmap.free, cfg.gridmap.rooms, fmt)
 
 
 def write_summary(out: Path, results, summary: dict, plots: bool = True) -> None:
     """runs.csv and summary.json (atomically), then the pictures."""
-    with open(out / "runs.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["seed", "task_points", "aggregations", "cells_received", "disseminations", "wall_seconds"])
-        for r in results:
-            d = r.as_dict()
-            w.writerow([d["seed"], d["task_points"], d["aggregations"], d["cells_received"], d["disseminations"], d["wall_seconds"]])
-    files.write_json(out / "summary.json", summary)
+    rundir.write_mass_summary(out, [r.as_dict() for r in results], summary)
     if plots:
         try:
             from pherocom.tools.plots import write_run_pictures

@@ -49,9 +49,9 @@ import numpy as np
 from pherocom.transport import node
 from pherocom.transport import protocol as proto
 from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
+from pherocom.world import rundir
 
 from .robot_clock import RobotClock
-from pherocom.tools import files
 
 COUNTER_EPOCH_BITS = 24
 _HOST = socket.gethostname()
@@ -480,11 +480,7 @@ class RobotProcess:
         except Exception:  # noqa: BLE001 - the session may be gone already
             pass
         if out is not None:
-            d = out / "robots"
-            d.mkdir(parents=True, exist_ok=True)
-            files.write_json(d / f"robot_{self.id}.json", st, indent=None)
-            if self.model is not None:
-                files.write_npy(d / f"heatmap_{self.id}.npy", self.model.psi().astype(np.float32))
+            rundir.write_robot_final(out, self.id, st, self.model.psi() if self.model is not None else None)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -105,6 +105,7 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   ``trails.npz`` (``trails`` (T, N, 2) metres (x, y), ``sim_time``, ``ids``, ``cell_size``);
   ``world.npz`` (everything tools/plots.py draws); ``world_truth.json``; ``config.json``;
   ``pids.json``; ``logs/`` (each child's output); ``robots/`` (each robot's final status and map).
+  world/rundir.py writes and reads every one of them (and checks a run directory).
 
 This module is the launcher; deploy/swarm_cmd.py has the command line and the printed summary,
 deploy/children.py the process handles (local, forked, remote), deploy/specs.py the parsing of the
@@ -113,8 +114,6 @@ failure-injection flags.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
@@ -131,10 +130,10 @@ from pathlib import Path
 import numpy as np
 
 from pherocom.agent.errors import UsageError
-from pherocom.tools import files
 from pherocom.tools.paths import make_out_dir
 from pherocom.transport import node
 from pherocom.transport import protocol as proto
+from pherocom.world import rundir
 
 from .children import Child, Forker, RemoteProc, _tail
 from .specs import check_loss, check_partition
@@ -214,17 +213,7 @@ class Launcher:
         # a bad --cfg/--connect/--listen is refused before any file is touched (the real port is taken later)
         self._zenoh_config(list(o.get("listen") or []) or ["tcp/127.0.0.1:0"])
         make_out_dir(self.out)
-        # an earlier run's results in the same folder are replaced; nothing else there is touched
-        for name in ("summary.json", "robots.csv", "task_points.csv", "cellsteps.npy", "cellsteps.csv", "heatmaps.npz",
-                     "trails.npz", "world.npz", "world_truth.json", "pids.json"):
-            (self.out / name).unlink(missing_ok=True)
-        for sub, patterns in (("robots", ("robot_*.json", "heatmap_*.npy")), ("logs", ("*.log",))):
-            d = self.out / sub
-            d.mkdir(exist_ok=True)
-            for pattern in patterns:
-                for f in d.glob(pattern):
-                    if f.is_file():
-                        f.unlink()
+        rundir.prepare_swarm_dir(self.out)  # an earlier run's results in the same folder are replaced
         self.next_id = n
         k = int(o.get("remote") or 0)
         self.remote_ids = list(range(n - k, n))
@@ -244,7 +233,7 @@ class Launcher:
         }
 
     def write_config(self) -> None:
-        files.write_json(self.out / "config.json", self.cfg)
+        rundir.write_config(self.out, self.cfg)
 
     def _zenoh_config(self, listen: list[str]):
         from pherocom.transport.zconf import zenoh_config
@@ -334,8 +323,8 @@ class Launcher:
 
     # -- children ----------------------------------------------------------------
     def _spawn(self, name: str, module: str, extra: list[str], rid: int | None, incarnation: int = 0) -> Child:
-        log = self.out / "logs" / f"{name}.log"
-        argv = ["--config", str(self.out / "config.json"), "--parent-pid", str(os.getpid())] + extra
+        log = rundir.log_path(self.out, name)
+        argv = ["--config", str(rundir.config_path(self.out)), "--parent-pid", str(os.getpid())] + extra
         if self.o.get("spawn", "fork") == "fork":
             p = self._forker.spawn(module, argv, log)
         else:
@@ -354,7 +343,7 @@ class Launcher:
                 "remote": [{"name": c.name, "pid": c.pid, "host": c.proc.host} for c in self.history if c.remote],
                 "helpers": self._forker.helper_pids() if self._forker else []}
         try:
-            files.write_json(self.out / "pids.json", pids, indent=None)
+            rundir.write_pids(self.out, pids)
         except OSError:
             pass
 
@@ -372,7 +361,7 @@ class Launcher:
         """A robot id that a process on another host will take (``pherocom robot``)."""
         stop = lambda: self.session.put(self.keys.cmd(f"robot/{rid}"), proto.pack({"op": "stop"}))  # noqa: E731
         c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, float(self.o.get("remote_timeout", 5.0))),
-                  self.out / "logs" / f"robot_{rid}.log")
+                  rundir.log_path(self.out, f"robot_{rid}"))
         self.history.append(c)
         self.children[rid] = c
         self.status.pop(rid, None)
@@ -773,21 +762,15 @@ class Launcher:
                 c.proc.wait()
 
     def _final_status(self, rid: int, c: Child) -> dict | None:
-        f = self.out / "robots" / f"robot_{rid}.json"
-        st = None
-        d = files.read_json(f)
-        if isinstance(d, dict) and d.get("pid") == c.pid:
-            st = d
-        if st is None:
-            st = self.status.get(rid)
-        return st
+        st = rundir.read_robot_status(self.out, rid)
+        return st if st is not None and st.get("pid") == c.pid else self.status.get(rid)
 
     def write_results(self, world_alive: bool) -> dict:
         from pherocom.transport.protocol import Counters
 
         out = self.out
         duration = (self.t_end - self.t_start) if self.t_start is not None else 0.0
-        truth = files.read_json(out / "world_truth.json") or {}
+        truth = rundir.read_world_truth(out)
         ws = self.world_status
         fields = list(Counters().as_dict())
         per_robot = []
@@ -881,23 +864,10 @@ class Launcher:
             "interrupted": signal.Signals(self.signal_received).name if self.signal_received else None,
             "error": self.error, "complete": self.error is None and not self.signal_received,
         }
-        files.write_json(out / "summary.json", summary)
-        self._write_robots_csv(per_robot)
+        rundir.write_swarm_summary(out, summary)
+        rundir.write_robots_csv(out, per_robot)
         self._write_arrays(truth)
         return summary
-
-    def _write_robots_csv(self, per_robot: list[dict]) -> None:
-        buf = io.StringIO()
-        cols = ["id", "pid", "alive", "restarts", "steps", "steps_per_s", "disseminations", "bytes_sent",
-                "aggregations", "bytes_received", "cells_received", "messages_heard", "bytes_heard", "blocked",
-                "ring_full"]
-        drops = sorted(per_robot[0]["dropped"]) if per_robot else []
-        w = csv.writer(buf)
-        w.writerow(cols + [f"dropped_{d}" for d in drops] + ["rss", "cpu_run_s"])
-        for p in per_robot:
-            w.writerow([p[c] if not isinstance(p[c], float) else round(p[c], 4) for c in cols]
-                       + [p["dropped"][d] for d in drops] + [p["rss"], p["cpu_run_s"]])
-        files.atomic_write(self.out / "robots.csv", buf.getvalue())
 
     def _write_arrays(self, truth: dict) -> None:
         out = self.out
@@ -906,15 +876,10 @@ class Launcher:
         heat = np.full((len(ids), *gm.shape), np.nan, np.float32)
         source = []
         for k, rid in enumerate(ids):
-            f = out / "robots" / f"heatmap_{rid}.npy"
-            got = None
-            if f.exists() and self.children[rid].killed in (None, "restart"):
-                try:
-                    got = np.load(f)
-                    source.append("final")
-                except (OSError, ValueError):
-                    got = None
-            if got is None and rid in self.maps:
+            got = rundir.read_robot_heatmap(out, rid) if self.children[rid].killed in (None, "restart") else None
+            if got is not None:
+                source.append("final")
+            elif rid in self.maps:
                 try:
                     got = proto.unpack_map(self.maps[rid])["psi"]
                     source.append("last-published")
@@ -924,18 +889,9 @@ class Launcher:
                 source.append("none")
             else:
                 heat[k] = got
-        files.write_npz(out / "heatmaps.npz", heatmaps=heat, ids=np.asarray(ids, np.int64), source=np.asarray(source))
-        arrays = {"free": gm.free, "rooms": gm.rooms, "heatmaps": heat, "ids": np.asarray(ids, np.int64),
-                  "cell_size": np.float64(self.o["cell_size"]), "trail_order": "xy",
-                  "tp_times": np.asarray(truth.get("tp_times") or [], np.float64),
-                  "sim_time": np.float64(truth.get("sim_seconds", self.world_status.get("sim_time", 0.0)))}
-        if (out / "cellsteps.npy").exists():
-            arrays["cellsteps"] = np.load(out / "cellsteps.npy")
-        if (out / "trails.npz").exists():
-            with np.load(out / "trails.npz") as z:
-                arrays["trails"] = z["trails"]
-                arrays["trail_times"] = z["sim_time"]
-        files.write_npz(out / "world.npz", **arrays)
+        rundir.write_swarm_arrays(out, gm.free, gm.rooms, heat, ids, source, self.o["cell_size"],
+                                  truth.get("tp_times") or [],
+                                  truth.get("sim_seconds", self.world_status.get("sim_time", 0.0)))
 
 
 # -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --
@@ -946,7 +902,7 @@ def _viewer_hook_start(launcher):
         return None
     from pherocom.tools.viewer import start_viewer_process
 
-    return start_viewer_process(spec, launcher.run_id, [launcher.endpoint], config=launcher.out / "config.json")
+    return start_viewer_process(spec, launcher.run_id, [launcher.endpoint], config=rundir.config_path(launcher.out))
 
 
 def _viewer_hook_stop(launcher) -> None:
@@ -960,7 +916,7 @@ def _viewer_hook_stop(launcher) -> None:
 
 def _pictures_hook(launcher) -> None:
     """PNGs of the run directory (tools/plots.py), unless --no-plots."""
-    if not launcher.o.get("plots", True) or not (launcher.out / "world.npz").exists():
+    if not launcher.o.get("plots", True) or not (launcher.out / rundir.WORLD_NPZ).exists():
         return
     try:
         from pherocom.tools.plots import write_run_pictures

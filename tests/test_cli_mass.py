@@ -8,6 +8,8 @@ import sys
 import numpy as np
 import pytest
 
+from pherocom.world.rundir import check_run_dir
+
 EXE = [sys.executable, "-m", "pherocom"]
 
 
@@ -46,6 +48,8 @@ def test_out_dir_holds_arrays_and_summary(tmp_path, fmt):
     p = run("mass", "--seeds", "2", "--steps", "500", "--trails", "--format", fmt, "--out", str(out),
             *([] if plots else ["--no-plots"]))
     assert p.returncode == 0, p.stderr
+    d = check_run_dir(out, "mass")
+    assert [s.seed for s in d.seeds] == [1, 2] and all(s.trails.shape == (500, 3, 2) for s in d.seeds)
     pngs = {q.name for q in out.glob("*.png")}
     if plots:
         assert {"task_points.png", "cellsteps.png", "heatmaps.png", "trails.png"} <= pngs, pngs

@@ -66,7 +66,7 @@ def test_trails_are_king_moves_on_free_cells():
     assert t.shape == (500, 3, 2)
     step = np.abs(np.diff(t, axis=0)).max(axis=2)
     assert step.max() <= 1
-    assert c.gridmap.free[t[..., 0], t[..., 1]].all()
+    assert c.gridmap.free[t[..., 1], t[..., 0]].all()
     # no two robots end a step on the same cell
     flat = t[..., 0] * 100 + t[..., 1]
     assert all(len(set(row)) == 3 for row in flat)

@@ -39,7 +39,7 @@ def python_lockstep(cfg: MassConfig, seed: int):
             rob.move(target)
         claimed[:] = False
         for i, rob in enumerate(robots):
-            trails[t, i] = rob.cell[1], rob.cell[0]
+            trails[t, i] = rob.cell
     return trails, sum(r.aggregations for r in robots), sum(r.cells_received for r in robots)
 
 

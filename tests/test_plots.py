@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from pherocom.tools.plots import (
-    load_run_dir, plot_cellsteps, plot_heatmaps, plot_task_points, plot_trails, png_size, write_run_pictures,
+    plot_cellsteps, plot_heatmaps, plot_task_points, plot_trails, png_size, write_run_pictures,
 )
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
+from pherocom.world.rundir import read_mass_run
 
 
 def read_png(path: Path) -> np.ndarray:
@@ -130,8 +131,8 @@ def test_write_run_pictures_without_map_in_npz(tmp_path):
     for k, hm in enumerate(r.heatmaps):
         np.savetxt(sd / f"heatmap_r{k:02d}.csv", hm, fmt="%.6g", delimiter=",")
     (d / "summary.json").write_text(json.dumps({"env": "E1", "steps": 300}))
-    data = load_run_dir(d)
-    assert data["free"].shape == (20, 30) and data["runs"][0]["heatmaps"].shape == (3, 20, 30)
+    data = read_mass_run(d)
+    assert data.free.shape == (20, 30) and data.seeds[0].heatmaps.shape == (3, 20, 30)
     names = {p.name for p in write_run_pictures(d)}
     assert {"task_points.png", "cellsteps.png", "heatmaps.png"} <= names
 

@@ -24,6 +24,7 @@ from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids,
 from pherocom.agent.vibit import Message
 from pherocom.transport.wire import MAX_MESSAGE_BYTES, encode, qbits_for
 from pherocom.world.maps import load_env
+from pherocom.world.rundir import check_run_dir
 
 E1 = load_env("E1")
 
@@ -188,6 +189,8 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
     for name in ("summary.json", "robots.csv", "task_points.csv", "cellsteps.npy", "heatmaps.npz", "trails.npz",
                  "world.npz", "config.json"):
         assert (out / name).exists(), name
+    run = check_run_dir(out, "swarm")
+    assert run.ids == (0, 1, 2) and run.trail_ids == (0, 1, 2) and run.trails.shape[1:] == (3, 2)
     cs = np.load(out / "cellsteps.npy")
     assert cs.shape == (20, 30) and cs.sum() == s["world_robot_steps"] and not cs[~E1.free].any()
     with np.load(out / "heatmaps.npz") as z:

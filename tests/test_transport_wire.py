@@ -25,7 +25,7 @@ def e4():
                              record_trails=True), 1)
     msgs = []
     for g in range(res.heatmaps.shape[0]):
-        y, x = (int(v) for v in res.trails[-1, g])
+        x, y = (int(v) for v in res.trails[-1, g])
         y0, x0 = max(0, y - R), max(0, x - R)
         vals = res.heatmaps[g].astype(np.float64)[y0:y + R + 1, x0:x + R + 1]
         msgs.append(Message(g, 3000 + g, (x, y), x0, y0, vals))

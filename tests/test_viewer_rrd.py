@@ -61,7 +61,7 @@ def test_mass_recording_entities(mass_rrd):
     per_row = [p for p in positions if p is not None and len(p) == 3]
     assert len(per_row) == 600
     first = np.array(per_row[0])
-    assert np.allclose(first, r.trails[0][:, ::-1] + 0.5)  # cell centres, (x, y)
+    assert np.allclose(first, r.trails[0] + 0.5)  # cell centres, (x, y)
     assert ents["world/robots/heading"]["rows"] == 600
     assert ents["world/trails"]["rows"] >= 1
     # one pheromone image per robot

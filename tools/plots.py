@@ -28,14 +28,15 @@ import math
 import struct
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from . import files
+from pherocom.world import rundir
 
 __all__ = [
     "robot_colors", "colors_of", "png_size", "plot_task_points", "plot_cellsteps", "plot_heatmaps",
-    "plot_trails", "write_run_pictures", "load_run_dir",
+    "plot_trails", "write_run_pictures",
 ]
 
 # matplotlib's tab10 then the light half of tab20: one colour per robot, shared with rerun_log.
@@ -287,13 +288,13 @@ def plot_heatmaps(heatmaps, free, path: str | Path, *, scale: str = "linear", ps
     return _finish(fig, path)
 
 
-def plot_trails(trails, free, path: str | Path, *, order: str = "yx", cell_size: float = 1.0,
+def plot_trails(trails, free, path: str | Path, *, cell_size: float = 1.0,
                 title: str | None = None, max_points: int = 200_000, rooms=None, ids=None) -> Path:
     """Every robot's path, one colour per robot.
 
-    ``trails`` is (T, N, 2): integer cells (the mass engine's (y, x)) or floats
-    (positions in map units; ``cell_size`` map units per cell, ``order='xy'``
-    when the last axis is (x, y)). NaN rows are gaps (robot absent). Cell
+    ``trails`` is (T, N, 2) in (x, y) order, as every file stores them: integer
+    cells (the mass engine) or floats (positions in map units, ``cell_size`` map
+    units per cell: the swarm's metres). NaN rows are gaps (robot absent). Cell
     positions are drawn at cell centres. Of a long run only the last
     ``max_points / N`` positions per robot are drawn (thinning would draw
     jumps through walls); the title says so. ``ids`` names the robots of the N columns
@@ -308,8 +309,7 @@ def plot_trails(trails, free, path: str | Path, *, order: str = "yx", cell_size:
     free = _as_free(free)
     h, w = free.shape
     t, n, _ = tr.shape
-    xy = tr[..., ::-1] if order == "yx" else tr
-    xy = xy.astype(float) / float(cell_size)
+    xy = tr.astype(float) / float(cell_size)
     on_cells = np.issubdtype(tr.dtype, np.integer)
     if on_cells:
         xy = xy + 0.5  # cell centres
@@ -363,89 +363,31 @@ def plot_trails(trails, free, path: str | Path, *, order: str = "yx", cell_size:
 
 # -- run directories --------------------------------------------------------------
 
-def _map_from_summary(summary: dict):
-    from pherocom.world.maps import load_env, load_map_file
+class _Run(NamedTuple):
+    """What the pictures draw of one seed (mass) or of the run (swarm)."""
 
-    if summary.get("map"):
-        try:
-            return load_map_file(summary["map"])
-        except Exception:  # noqa: BLE001 - the map may have moved; fall back to env
-            pass
-    env = summary.get("env")
-    try:
-        return load_env(env) if env else None
-    except Exception:  # noqa: BLE001
-        return None
+    name: str
+    cellsteps: np.ndarray | None
+    heatmaps: np.ndarray | None
+    tp_times: np.ndarray
+    trails: np.ndarray | None  # (T, N, 2) (x, y): cells (mass) or metres (swarm)
+    cell_size: float = 1.0
+    heat_ids: Sequence[int] | None = None  # the robots of heatmaps and trails (None: 0..N-1)
+    trail_ids: Sequence[int] | None = None
 
 
-def load_run_dir(run_dir: str | Path) -> dict:
-    """The arrays of a run directory, as a dict.
+def _runs_of(run: rundir.MassRun | rundir.SwarmRun) -> tuple[list[_Run], float | None, str]:
+    """(runs, the x-axis end of task-points, its label) of a run directory."""
+    if isinstance(run, rundir.MassRun):
+        runs = [_Run(s.name, s.cellsteps, s.heatmaps, s.tp_steps, s.trails) for s in run.seeds]
+        return runs, run.steps, "step"
+    one = _Run("swarm", run.cellsteps, run.heatmaps, run.tp_times, run.trails, run.cell_size,
+               run.ids or None, run.trail_ids or None)
+    return [one], run.sim_time or None, "sim time (s)"
 
-    Returns ``{"kind": "mass"|"swarm", "summary": dict, "free", "rooms",
-    "runs": [{"name", "cellsteps", "heatmaps", "tp_times", "trails", "trail_order",
-    "cell_size"}...], "total", "time_label"}``. Mass directories hold
-    ``seed_NNNN.npz`` (or ``seed_NNNN/`` CSV folders); swarm directories hold
-    ``world.npz`` (see ``deploy/swarm.py``).
-    """
-    d = Path(run_dir)
-    if not d.is_dir():
-        raise FileNotFoundError(f"run directory {d} does not exist")
-    summary = {}
-    for name in ("summary.json", "world.json", "run.json"):
-        if (d / name).exists():
-            summary = files.read_json(d / name) or {}
-            break
-    out = {"summary": summary, "free": None, "rooms": None, "runs": [], "total": None, "time_label": "step"}
-    seeds = sorted(d.glob("seed_*.npz"))
-    if seeds:
-        out["kind"] = "mass"
-        for f in seeds:
-            with np.load(f) as z:
-                run = {"name": f.stem, "cellsteps": z.get("cellsteps"), "heatmaps": z.get("heatmaps"),
-                       "tp_times": z.get("tp_steps"), "trails": z.get("trails"), "trail_order": "yx", "cell_size": 1.0}
-                if out["free"] is None and "free" in z:
-                    out["free"], out["rooms"] = z["free"], z.get("rooms")
-            out["runs"].append(run)
-        out["total"] = summary.get("steps")
-    elif sorted(p for p in d.glob("seed_*") if p.is_dir()):
-        out["kind"] = "mass"
-        for sd in sorted(p for p in d.glob("seed_*") if p.is_dir()):
-            def _csv(p, **kw):
-                return np.loadtxt(p, delimiter=",", ndmin=kw.pop("ndmin", 2), **kw) if p.exists() else None
-            hm = [np.loadtxt(p, delimiter=",", ndmin=2) for p in sorted(sd.glob("heatmap_r*.csv"))]
-            tp = _csv(sd / "tp_steps.csv", ndmin=1)
-            run = {"name": sd.name, "cellsteps": _csv(sd / "cellsteps.csv"), "heatmaps": np.stack(hm) if hm else None,
-                   "tp_times": tp if tp is not None else np.zeros(0), "trails": None, "trail_order": "yx", "cell_size": 1.0}
-            tr = _csv(sd / "trails.csv")
-            if tr is not None and tr.size:
-                run["trails"] = tr.reshape(tr.shape[0], -1, 2).astype(np.int64)
-            out["runs"].append(run)
-        out["total"] = summary.get("steps")
-    elif (d / "world.npz").exists():
-        out["kind"] = "swarm"
-        with np.load(d / "world.npz", allow_pickle=False) as z:
-            keys = set(z.files)
-            out["free"] = z["free"] if "free" in keys else None
-            out["rooms"] = z["rooms"] if "rooms" in keys else None
-            tp = next((z[k] for k in ("tp_times", "tp_sim_times", "task_point_times", "tp_steps") if k in keys), np.zeros(0))
-            trails = next((z[k] for k in ("trails", "trails_xy") if k in keys), None)
-            run = {"name": "swarm", "ids": z["ids"].tolist() if "ids" in keys else None,
-                   "cellsteps": z["cellsteps"] if "cellsteps" in keys else None,
-                   "heatmaps": z["heatmaps"] if "heatmaps" in keys else None, "tp_times": tp, "trails": trails,
-                   "trail_order": str(z["trail_order"]) if "trail_order" in keys else "xy",
-                   "cell_size": float(z["cell_size"]) if "cell_size" in keys else 1.0}
-            if "sim_time" in keys:
-                out["total"] = float(np.asarray(z["sim_time"]).max())
-        out["runs"].append(run)
-        out["time_label"] = "sim time (s)"
-        out["total"] = out["total"] or summary.get("sim_time") or summary.get("duration")
-    else:
-        raise FileNotFoundError(f"{d}: no seed_*.npz, seed_*/ or world.npz to draw")
-    if out["free"] is None:
-        gm = _map_from_summary(summary)
-        if gm is not None:
-            out["free"], out["rooms"] = gm.free, gm.rooms
-    return out
+
+def _ids_for(ids: Sequence[int] | None, n: int) -> list[int] | None:
+    return list(ids) if ids is not None and len(ids) == n else None
 
 
 def write_run_pictures(run_dir: str | Path, *, max_seeds: int = 3) -> list[Path]:
@@ -458,36 +400,34 @@ def write_run_pictures(run_dir: str | Path, *, max_seeds: int = 3) -> list[Path]
     ``seed_NNNN_heatmaps.png`` / ``seed_NNNN_trails.png``.
     """
     d = Path(run_dir)
-    data = load_run_dir(d)
-    runs = data["runs"]
-    free = data["free"]
-    rooms = data["rooms"]
+    run = rundir.read_run(d)
+    runs, total, time_label = _runs_of(run)
+    free, rooms = run.free, run.rooms
     if free is None:
-        shape = next((r["cellsteps"].shape for r in runs if r["cellsteps"] is not None), None)
+        shape = next((r.cellsteps.shape for r in runs if r.cellsteps is not None), None)
         free = np.ones(shape, bool) if shape else None
     written: list[Path] = []
-    tps = [np.asarray(r["tp_times"] if r["tp_times"] is not None else np.zeros(0), dtype=float) for r in runs]
-    labels = [r["name"] for r in runs] if 1 < len(runs) <= 10 else None
-    written.append(plot_task_points(tps, d / "task_points.png", total=data["total"], xlabel=data["time_label"], labels=labels))
+    tps = [np.asarray(r.tp_times, dtype=float) for r in runs]
+    labels = [r.name for r in runs] if 1 < len(runs) <= 10 else None
+    written.append(plot_task_points(tps, d / "task_points.png", total=total, xlabel=time_label, labels=labels))
     if free is None:
         return written
-    cs = [r["cellsteps"] for r in runs if r["cellsteps"] is not None]
+    cs = [r.cellsteps for r in runs if r.cellsteps is not None]
     if cs:
         title = None if len(cs) == 1 else f"cellsteps summed over {len(cs)} runs"
         written.append(plot_cellsteps(np.sum(cs, axis=0), free, d / "cellsteps.png", title=title))
     for i, r in enumerate(runs[: max(1, max_seeds)]):
         # the first run's pictures have plain names; the next runs' carry their name
-        prefix = "" if i == 0 else f"{r['name']}_"
-        tag = f" ({r['name']})" if len(runs) > 1 else ""
-        if len(runs) > 1 and r["cellsteps"] is not None:
-            written.append(plot_cellsteps(r["cellsteps"], free, d / f"{r['name']}_cellsteps.png", title=f"cellsteps{tag}"))
-        if r["heatmaps"] is not None and np.asarray(r["heatmaps"]).size:
-            hm_ids = r.get("ids") if len(r.get("ids") or ()) == len(np.asarray(r["heatmaps"]).reshape(-1, *free.shape)) else None
-            written.append(plot_heatmaps(r["heatmaps"], free, d / f"{prefix}heatmaps.png", ids=hm_ids,
+        prefix = "" if i == 0 else f"{r.name}_"
+        tag = f" ({r.name})" if len(runs) > 1 else ""
+        if len(runs) > 1 and r.cellsteps is not None:
+            written.append(plot_cellsteps(r.cellsteps, free, d / f"{r.name}_cellsteps.png", title=f"cellsteps{tag}"))
+        if r.heatmaps is not None and r.heatmaps.size:
+            hm_ids = _ids_for(r.heat_ids, len(r.heatmaps.reshape(-1, *free.shape)))
+            written.append(plot_heatmaps(r.heatmaps, free, d / f"{prefix}heatmaps.png", ids=hm_ids,
                                          title=f"final pheromone map of each robot{tag}"))
-        if r["trails"] is not None and np.asarray(r["trails"]).size:
-            written.append(plot_trails(r["trails"], free, d / f"{prefix}trails.png", order=r["trail_order"],
-                                       cell_size=r["cell_size"], rooms=rooms,
-                                       ids=r.get("ids") if len(r.get("ids") or ()) == np.shape(r["trails"])[1] else None,
+        if r.trails is not None and r.trails.size:
+            written.append(plot_trails(r.trails, free, d / f"{prefix}trails.png", cell_size=r.cell_size, rooms=rooms,
+                                       ids=_ids_for(r.trail_ids, r.trails.shape[1]),
                                        title=f"trails{tag}" if tag else None))
     return written

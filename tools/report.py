@@ -37,11 +37,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-from pherocom.world import reference
+from pherocom.world import reference, rundir
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
-from . import files
 from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
 from .progress import format_duration
 from .report_figures import fig_boxes, fig_cellsteps, fig_communication, fig_heatmaps, fig_task_points, fig_trails
@@ -322,42 +321,23 @@ def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None =
     swarm = trails != "mass" and _swarm_available()
     total = 40.0
     for code in plan.trail_codes:
-        reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / "summary.json").exists()
+        reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
         total += plan.swarm_duration + 12.0 if swarm and not reuse else 2.0
     return total
 
 
-def _load_swarm_dir(d: Path) -> dict | None:
-    """Trails (and per-robot bytes) of a ``pherocom swarm --out DIR`` run; None if unreadable."""
-    out: dict = {}
-    out["summary"] = summary = files.read_json(d / "summary.json") or {}
-    for name in ("trails.npz", "world.npz"):
-        f = d / name
-        if not f.exists():
-            continue
-        with np.load(f, allow_pickle=False) as z:
-            keys = set(z.files)
-            tr = next((z[k] for k in ("trails", "trails_xy", "trails_cells", "positions") if k in keys), None)
-            if tr is None:
-                per = sorted(k for k in keys if k.startswith(("robot", "r")) and z[k].ndim == 2 and z[k].shape[1] >= 2)
-                if per:
-                    t = max(z[k].shape[0] for k in per)
-                    tr = np.full((t, len(per), 2), np.nan)
-                    for i, k in enumerate(per):
-                        a = z[k][:, -2:] if z[k].shape[1] > 2 else z[k]
-                        tr[: len(a), i] = a
-            if tr is None or tr.ndim != 3 or tr.shape[-1] < 2:
-                continue
-            out["trails"] = tr[..., :2]
-            out["order"] = str(z["trail_order"]) if "trail_order" in keys else "xy"
-            out["cell_size"] = float(z["cell_size"]) if "cell_size" in keys else float(summary.get("cell_size", 1.0))
-            return out
-    return None
+def _load_swarm_dir(d: Path) -> rundir.SwarmRun | None:
+    """A ``pherocom swarm --out DIR`` run with trails; None if it has none or is unreadable."""
+    try:
+        run = rundir.read_swarm_run(d)
+    except (OSError, ValueError):
+        return None
+    return run if run.trails is not None and run.trails.ndim == 3 and run.trails.shape[-1] == 2 else None
 
 
-def _reuse_swarm_dir(d: Path, code: str, duration: float) -> dict | None:
+def _reuse_swarm_dir(d: Path, code: str, duration: float) -> rundir.SwarmRun | None:
     """A finished swarm run of the same setup from an earlier reproduce (so redrawing costs nothing)."""
-    summary = files.read_json(d / "summary.json")
+    summary = rundir.read_json(d / rundir.SUMMARY)
     if not isinstance(summary, dict):
         return None
     same = (summary.get("env") == "E3x2" and summary.get("robots") == 3 and str(summary.get("strategies")) == code
@@ -365,7 +345,8 @@ def _reuse_swarm_dir(d: Path, code: str, duration: float) -> dict | None:
     return _load_swarm_dir(d) if same else None
 
 
-def swarm_trails(code: str, work: Path, duration: float, log: Callable[[str], None]) -> tuple[dict | None, str]:
+def swarm_trails(code: str, work: Path, duration: float,
+                 log: Callable[[str], None]) -> tuple[rundir.SwarmRun | None, str]:
     """Run ``pherocom swarm`` on E3x2 with 3 robots; (data, note)."""
     if not _swarm_available():
         return None, "the swarm command (deploy/swarm.py) is not available in this installation"
@@ -388,10 +369,6 @@ def swarm_trails(code: str, work: Path, duration: float, log: Callable[[str], No
     data = _load_swarm_dir(d)
     if data is None:
         return None, f"`pherocom swarm` wrote no readable trails in {d}"
-    try:
-        data["json"] = json.loads(p.stdout) if p.stdout.strip() else {}
-    except ValueError:
-        data["json"] = {}
     return data, "pymunk swarm (`pherocom swarm`)"
 
 
@@ -763,10 +740,10 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
             swarm_trails(code, out / "swarm", plan.swarm_duration, log)
         src = note
         if data is not None:
-            p = figure(fig_trails, data["trails"], m3.free, figs / f"fig{11 + i}_trails_E3x2_{code}.png",
+            p = figure(fig_trails, data.trails, m3.free, figs / f"fig{11 + i}_trails_E3x2_{code}.png",
                        f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6 (pymunk swarm, {plan.swarm_duration:g} s)",
-                       order=data.get("order", "xy"), cell_size=data.get("cell_size", 1.0), rooms=m3.rooms)
-            b = _per_robot_bytes(data.get("summary") or data.get("json") or {})
+                       cell_size=data.cell_size, rooms=m3.rooms)
+            b = _per_robot_bytes(data.summary)
             if b:
                 swarm_runs += 1
                 for k in swarm_bytes:
@@ -778,7 +755,7 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
             res = run_one(cfg, 1)
             p = figure(fig_trails, res.trails, m3.free, figs / f"fig{11 + i}_trails_E3x2_{code}.png",
                        f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6: first {plan.trail_steps} steps (mass engine)",
-                       order="yx", rooms=m3.rooms)
+                       rooms=m3.rooms)
             src = f"mass engine, seed 1, first {plan.trail_steps} steps — because {note}"
         notes.append((code, src))
         if p:

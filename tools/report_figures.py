@@ -199,7 +199,7 @@ def fig_cellsteps(ph: np.ndarray, ia: np.ndarray, free: np.ndarray, path: Path, 
     return _save(fig, path), info
 
 
-def fig_trails(trails: np.ndarray, free: np.ndarray, path: Path, title: str, order: str = "yx",
-               cell_size: float = 1.0, rooms=None) -> Path:
-    """Figures 11-14: the paths of the robots, one colour each, drawn by tools/plots.py."""
-    return Path(plot_trails(trails, free, path, order=order, cell_size=cell_size, title=title, rooms=rooms))
+def fig_trails(trails: np.ndarray, free: np.ndarray, path: Path, title: str, cell_size: float = 1.0,
+               rooms=None) -> Path:
+    """Figures 11-14: the paths (x, y) of the robots, one colour each, drawn by tools/plots.py."""
+    return Path(plot_trails(trails, free, path, cell_size=cell_size, title=title, rooms=rooms))

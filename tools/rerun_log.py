@@ -443,7 +443,7 @@ def log_mass_into(rec, result, gridmap, *, trail_len: int = 40, max_trail_points
     else:
         tr = np.asarray(result.trails)
         t_len = tr.shape[0]
-        xy = tr[..., ::-1].astype(np.float32) + 0.5  # (T, N, 2) cell centres (x, y)
+        xy = tr.astype(np.float32) + 0.5  # (T, N, 2) cell centres (x, y)
         step_idx = np.arange(1, t_len + 1)
         rec.send_columns(ROBOTS, indexes=[rr.TimeColumn("step", sequence=step_idx)],
                          columns=rr.Points2D.columns(positions=xy.reshape(-1, 2)).partition([n] * t_len))
@@ -467,7 +467,7 @@ def log_mass_into(rec, result, gridmap, *, trail_len: int = 40, max_trail_points
                          columns=rr.LineStrips2D.columns(strips=strips).partition([n] * len(frames)))
         # cumulative cellsteps
         h, w = result.cellsteps.shape
-        flat = (tr[..., 0].astype(np.int64) * w + tr[..., 1]).reshape(t_len, n)
+        flat = (tr[..., 1].astype(np.int64) * w + tr[..., 0]).reshape(t_len, n)
         marks = np.unique(np.linspace(0, t_len, min(cellsteps_frames, t_len) + 1).astype(np.int64)[1:])
         acc = np.zeros(h * w, np.int64)
         prev = 0

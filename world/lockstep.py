@@ -25,8 +25,8 @@ def run_lockstep(
     psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails,
 ):
     """One run. ``radius`` < 0 never happens here: unlimited range is passed as
-    a radius covering the whole map. ``trails`` is int16[steps, N, 2] or
-    int16[0, N, 2] when not recorded.
+    a radius covering the whole map. ``trails`` is int16[steps, N, 2], each robot's cell
+    (x, y) after each step, or int16[0, N, 2] when not recorded.
 
     Returns (task_points, tp_steps, cellsteps, grids, scales, aggregations,
     cells_received, disseminations) with per-robot counters.
@@ -103,8 +103,8 @@ def run_lockstep(
             claimed[pos[i, 0], pos[i, 1]] = False
             cellsteps[pos[i, 0], pos[i, 1]] += 1
             if record:
-                trails[t, i, 0] = pos[i, 0]
-                trails[t, i, 1] = pos[i, 1]
+                trails[t, i, 0] = pos[i, 1]  # files and Python code use (x, y)
+                trails[t, i, 1] = pos[i, 0]
             r = rooms[pos[i, 0], pos[i, 1]]
             if r > 0 and not visited[r]:
                 visited[r] = True

@@ -32,7 +32,7 @@ from .maps import GridMap, load_env, load_map_file
 MAX_STEPS = 100_000_000  # about 15 min per robot-run at 10^5 steps/s: beyond that a typo, not a plan
 MAX_SEED = 2**31 - 1  # seed values (the results store and CSV exports keep them as plain integers)
 MAX_SEED_COUNT = 1_000_000  # seeds of one command: beyond that a typo, not a plan
-TRAILS_MAX_BYTES = 4 << 30  # int16 (y, x) per robot-step
+TRAILS_MAX_BYTES = 4 << 30  # int16 (x, y) per robot-step
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class MassConfig:
         return load_map_file(self.map_path) if self.map_path else load_env(self.env or "E1")
 
     def check_trails_memory(self) -> None:
-        """ModelError if recorded trails (int16 (y, x) per robot-step) would not fit TRAILS_MAX_BYTES."""
+        """ModelError if recorded trails (int16 (x, y) per robot-step) would not fit TRAILS_MAX_BYTES."""
         need = self.n_steps * self.n_robots * 4 if self.record_trails else 0
         if need > TRAILS_MAX_BYTES:
             raise ModelError(f"trails of {self.n_robots} robots over {self.n_steps:,} steps need {need / 2**30:.1f} GiB "
@@ -111,7 +111,7 @@ class RunResult:
     cells_received: np.ndarray  # (N,)
     disseminations: np.ndarray  # (N,)
     wall_seconds: float
-    trails: np.ndarray | None = field(default=None)  # (T, N, 2) (y, x) per step
+    trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
 
     def as_dict(self) -> dict:
         return {

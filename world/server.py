@@ -22,7 +22,7 @@ task-points, robot-steps, lag) twice a second on ``world/status``.
 Commands (``cmd/world``, msgpack maps with ``op``): ``start``, ``stop``, ``add`` (``ids``:
 new discs placed on free cells over distinct rooms). On stop, SIGTERM or SIGINT it writes
 its part of the run directory: ``world_truth.json``, ``task_points.csv``, ``cellsteps.npy``,
-``cellsteps.csv``, ``trails.npz`` (see deploy/swarm.py), then exits 0.
+``cellsteps.csv``, ``trails.npz`` (world/rundir.py), then exits 0.
 """
 
 from __future__ import annotations
@@ -38,13 +38,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.cell import Cell
 from pherocom.transport import node
 from pherocom.transport import protocol as proto
 from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for
 from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
-from pherocom.tools import files
-from pherocom.agent.cell import Cell
 
+from . import rundir
 from .maps import spread_starts
 from .scenario import gridmap_from_config
 from .physics import World
@@ -325,7 +325,6 @@ class WorldServer:
 
     # -- results ---------------------------------------------------------------------
     def write_results(self, out: Path) -> None:
-        out.mkdir(parents=True, exist_ok=True)
         tr = self.truth
         wall = ((self._wall_end or time.time()) - self._wall_start) if self._wall_start else 0.0
         info = {
@@ -342,14 +341,8 @@ class WorldServer:
             "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(),
             "final_cells": {str(r): list(self.world.cell_of(r)) for r in self.ids},
         }
-        rows = ["sim_time,robot_steps,task_points", "0.0,0,0"] + [f"{t:.4f},{k},{p}" for t, k, p in tr.timeline]
-        files.atomic_write(out / "task_points.csv", "\n".join(rows) + "\n")
-        files.write_npy(out / "cellsteps.npy", tr.cellsteps)
-        np.savetxt(out / "cellsteps.csv", tr.cellsteps, fmt="%d", delimiter=",")
         t, pos = tr.trails(self.ids)
-        files.write_npz(out / "trails.npz", trails=pos, sim_time=t, ids=np.asarray(self.ids, np.int64),
-                        trail_order="xy", cell_size=np.float64(self.world.c))
-        files.write_json(out / "world_truth.json", info)
+        rundir.write_world_results(out, info, tr.timeline, tr.cellsteps, t, pos, self.ids, self.world.c)
 
 
 def main(argv: list[str] | None = None) -> int:
