@@ -32,9 +32,10 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from pherocom.world import reference, rundir
@@ -491,39 +492,80 @@ def _rel(path: Path, base: Path) -> str:
     return os.path.relpath(path, base)
 
 
-def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails: str = "auto",
-                 workers: int | None = None, log: Callable[[str], None] | None = None) -> Path:
-    """Draw every figure from the store and write OUT/REPORT.md; returns its path."""
-    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
-    out = Path(out_dir)
-    figs = out / "figures"
-    figs.mkdir(parents=True, exist_ok=True)
-    t_start = time.monotonic()
-    gds = collect(plan, store)
-    problems: list[str] = []
-    md: list[str] = []
-    info: dict = {}
+@dataclass
+class _Draft:
+    """What the sections of REPORT.md share: the inputs, the markdown so far, the figures that failed."""
 
-    def figure(fn, *a, **k):
+    plan: Plan
+    store: ResultStore
+    out: Path
+    log: Callable[[str], None]
+    gds: list[GroupData]
+    md: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    info: dict = field(default_factory=dict)  # numbers for summary.json and the differences
+
+    @property
+    def figs(self) -> Path:
+        return self.out / "figures"
+
+    @property
+    def configs(self) -> dict[tuple[str, int], list[GroupData]]:
+        """The groups of each (env, robots), in plan order: one figure 6 and 7 each."""
+        out: dict[tuple[str, int], list[GroupData]] = {}
+        for gd in self.gds:
+            out.setdefault(gd.group.config, []).append(gd)
+        return out
+
+    def figure(self, fn, *a, **k):
+        """``fn(*a, **k)``, or None when it fails: reported in the report, the rest still drawn."""
         try:
             return fn(*a, **k)
-        except Exception as e:  # noqa: BLE001 - reported in the report, the rest still drawn
-            problems.append(f"{fn.__name__}: {type(e).__name__}: {e}")
-            log(f"pherocom reproduce: figure {fn.__name__} failed: {e}")
+        except Exception as e:  # noqa: BLE001
+            self.problems.append(f"{fn.__name__}: {type(e).__name__}: {e}")
+            self.log(f"pherocom reproduce: figure {fn.__name__} failed: {e}")
             return None
 
-    configs: dict[tuple[str, int], list[GroupData]] = {}
-    for gd in gds:
-        configs.setdefault(gd.group.config, []).append(gd)
-    missing = [s.key for s in plan.setups if len(store.done_seeds(s.key)) < len(plan.seeds_for(s))]
+    def image(self, alt: str, path: Path | None) -> bool:
+        """Link a drawn figure (nothing when it failed); True when linked."""
+        if path:
+            self.md += [f"![{alt}]({_rel(path, self.out)})", ""]
+        return bool(path)
 
-    # -- header ---------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _E4Maps:
+    """The stored arrays figures 8-10 draw: E4/12/552 near r_t = 13 (first seed) and its IACA-DI."""
+
+    ph_setup: Setup | None
+    ia_setup: Setup | None
+    free: np.ndarray
+    seeds: tuple[int, ...] = ()  # seeds of ph_setup with stored heatmaps
+    heat: np.ndarray | None = None
+    cs1: np.ndarray | None = None
+
+
+def _e4_maps(plan: Plan, store: ResultStore) -> _E4Maps:
+    ph_setup, ia_setup = plan.map_setups()
+    m = _E4Maps(ph_setup, ia_setup, load_env("E4").free)
+    if ph_setup is None:
+        return m
+    seeds = tuple(store.array_seeds(ph_setup.key, "heatmaps"))
+    if not seeds:
+        return replace(m, seeds=seeds)
+    return replace(m, seeds=seeds, heat=store.get_array(ph_setup.key, seeds[0], "heatmaps"),
+                   cs1=store.get_array(ph_setup.key, seeds[0], "cellsteps"))
+
+
+def _header(d: _Draft, workers: int | None) -> None:
+    plan, store = d.plan, d.store
+    missing = [s.key for s in plan.setups if len(store.done_seeds(s.key)) < len(plan.seeds_for(s))]
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     n_runs = store.count([s.key for s in plan.setups])
     cpu = sum(r["wall_seconds"] for s in plan.setups for r in store.runs(s.key))
     sessions = [s for s in store.sessions() if s["command"] and s["command"].startswith("reproduce")]
     wall = sum((s["ended"] or s["started"]) - s["started"] for s in sessions)
-    md += [
+    d.md += [
         "# PheroCom: reproduction of the paper's mass experiments",
         "",
         f"Generated {now} by `pherocom reproduce --{plan.mode}` ({n_runs} runs in `results.sqlite`; "
@@ -538,255 +580,303 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
         "",
     ]
     if plan.steps is not None:
-        md += [f"> **Note**: every run was shortened to {plan.steps} steps (`--steps`/test mode), so the paper's numbers "
-               "do not apply and are not shown; this report only demonstrates the pipeline.", ""]
+        d.md += [f"> **Note**: every run was shortened to {plan.steps} steps (`--steps`/test mode), so the paper's "
+                 "numbers do not apply and are not shown; this report only demonstrates the pipeline.", ""]
     if missing:
-        md += [f"> **Incomplete**: {len(missing)} setup(s) have fewer runs than planned (e.g. `{missing[0]}`); "
-               "rerun the command to finish them.", ""]
+        d.md += [f"> **Incomplete**: {len(missing)} setup(s) have fewer runs than planned (e.g. `{missing[0]}`); "
+                 "rerun the command to finish them.", ""]
 
-    # -- summary ----------------------------------------------------------------
-    md += ["## Summary", "",
-           "One row per configuration. *mean Δ over r_t* and *mean |Δ/SE|* compare our task-points with the paper's "
-           "at every finite r_t both have; *reach* is the smallest r_t whose mean task-points is ≥ the IACA-DI mean "
-           "minus one SE of that mean (ours: against our IACA-DI; paper data: the same rule on the paper's CSV, with "
-           "its 100-run SE and with the SE it would have at our number of seeds).", ""]
-    md += summary_table(gds)
-    md += [""]
 
-    # -- figure 6 ---------------------------------------------------------------
-    md += ["## Task-points against the transmission radius (paper's figure 6)", ""]
-    for (env, robots), lst in configs.items():
-        p = figure(fig_task_points, lst, figs / f"fig06_task_points_{env}_{robots}.png",
-                   f"{env}, {robots} robots: task-points vs r_t (ours blue, paper red)")
-        if p:
-            md += [f"![figure 6, {env} {robots} robots]({_rel(p, out)})", ""]
+def _summary_section(d: _Draft) -> None:
+    d.md += ["## Summary", "",
+             "One row per configuration. *mean Δ over r_t* and *mean |Δ/SE|* compare our task-points with the "
+             "paper's at every finite r_t both have; *reach* is the smallest r_t whose mean task-points is ≥ the "
+             "IACA-DI mean minus one SE of that mean (ours: against our IACA-DI; paper data: the same rule on the "
+             "paper's CSV, with its 100-run SE and with the SE it would have at our number of seeds).", ""]
+    d.md += summary_table(d.gds)
+    d.md += [""]
+
+
+def _fig6_section(d: _Draft) -> None:
+    d.md += ["## Task-points against the transmission radius (paper's figure 6)", ""]
+    for (env, robots), lst in d.configs.items():
+        p = d.figure(fig_task_points, lst, d.figs / f"fig06_task_points_{env}_{robots}.png",
+                     f"{env}, {robots} robots: task-points vs r_t (ours blue, paper red)")
+        d.image(f"figure 6, {env} {robots} robots", p)
         for gd in lst:
-            md += [f"<details><summary>{gd.group.name}: per-radius numbers</summary>", ""]
-            md += radius_table(gd)
-            md += ["", "</details>", ""]
+            d.md += [f"<details><summary>{gd.group.name}: per-radius numbers</summary>", ""]
+            d.md += radius_table(gd)
+            d.md += ["", "</details>", ""]
 
-    # -- reaching radius ---------------------------------------------------------------
-    md += ["## Radius at which PheroCom reaches IACA-DI", "",
-           "Rule: the smallest finite r_t whose mean task-points ≥ IACA-DI mean − SE(IACA-DI mean). "
-           "The paper reads one radius per environment off its charts.", "",
-           "| configuration | strategy | ours | paper data, 100-run SE | paper data, SE at our n | paper's reading |",
-           "|---|---|---:|---:|---:|---:|"]
-    for gd in gds:
-        md.append(f"| {gd.group.env}, {gd.group.robots} robots | {gd.group.code} | {_r(gd.our_reach())} "
-                  f"| {_r(gd.ref_reach()) if gd.ref else '–'} | {_r(gd.ref_reach(gd.n_seeds)) if gd.ref else '–'} "
-                  f"| {_r(PAPER_READING.get(gd.group.config))} |")
-    md += ["", "Our quick runs have fewer seeds than the paper's 100, so our SE is wider and the rule accepts "
-           "smaller radii; compare *ours* with the *SE at our n* column. Only the radii that were run can be found "
-           "(quick mode skips some radii on E4).", ""]
 
-    # -- figure 7 ---------------------------------------------------------------
-    md += ["## Communication cost per r_t against IACA-DI (paper's figure 7)", "",
-           "Transmissions = accepted aggregations, data = cells received (the paper's convention), as a percentage of "
-           "what IACA-DI's equivalent (unlimited-range whole-map gossip) needs. Our IACA-DI equivalent is measured "
-           "from our r_t = ∞ runs where they exist; on E4 unlimited range costs about two minutes per run, so it is "
-           "computed as 0.75·N(N−1)·T aggregations of H·W cells (exact in expectation for the lockstep engine; the "
-           "table below checks the formula against the measured r_t = ∞ runs).", ""]
-    for (env, robots), lst in configs.items():
-        p = figure(fig_communication, lst, figs / f"fig07_communication_{env}_{robots}.png",
-                   f"{env}, {robots} robots: communication relative to IACA-DI (ours blue, paper red)")
-        if p:
-            md += [f"![figure 7, {env} {robots} robots]({_rel(p, out)})", ""]
-    md += ["| configuration | IACA-DI equivalent transmissions ours | source | paper's IACA-DI transmissions "
-           "| formula 0.75·N(N−1)·T |", "|---|---:|---|---:|---:|"]
-    for gd in gds:
+def _reach_section(d: _Draft) -> None:
+    d.md += ["## Radius at which PheroCom reaches IACA-DI", "",
+             "Rule: the smallest finite r_t whose mean task-points ≥ IACA-DI mean − SE(IACA-DI mean). "
+             "The paper reads one radius per environment off its charts.", "",
+             "| configuration | strategy | ours | paper data, 100-run SE | paper data, SE at our n | paper's reading |",
+             "|---|---|---:|---:|---:|---:|"]
+    for gd in d.gds:
+        d.md.append(f"| {gd.group.env}, {gd.group.robots} robots | {gd.group.code} | {_r(gd.our_reach())} "
+                    f"| {_r(gd.ref_reach()) if gd.ref else '–'} | {_r(gd.ref_reach(gd.n_seeds)) if gd.ref else '–'} "
+                    f"| {_r(PAPER_READING.get(gd.group.config))} |")
+    d.md += ["", "Our quick runs have fewer seeds than the paper's 100, so our SE is wider and the rule accepts "
+             "smaller radii; compare *ours* with the *SE at our n* column. Only the radii that were run can be found "
+             "(quick mode skips some radii on E4).", ""]
+
+
+def _fig7_section(d: _Draft) -> None:
+    d.md += ["## Communication cost per r_t against IACA-DI (paper's figure 7)", "",
+             "Transmissions = accepted aggregations, data = cells received (the paper's convention), as a percentage "
+             "of what IACA-DI's equivalent (unlimited-range whole-map gossip) needs. Our IACA-DI equivalent is "
+             "measured from our r_t = ∞ runs where they exist; on E4 unlimited range costs about two minutes per run, "
+             "so it is computed as 0.75·N(N−1)·T aggregations of H·W cells (exact in expectation for the lockstep "
+             "engine; the table below checks the formula against the measured r_t = ∞ runs).", ""]
+    for (env, robots), lst in d.configs.items():
+        p = d.figure(fig_communication, lst, d.figs / f"fig07_communication_{env}_{robots}.png",
+                     f"{env}, {robots} robots: communication relative to IACA-DI (ours blue, paper red)")
+        d.image(f"figure 7, {env} {robots} robots", p)
+    d.md += ["| configuration | IACA-DI equivalent transmissions ours | source | paper's IACA-DI transmissions "
+             "| formula 0.75·N(N−1)·T |", "|---|---:|---|---:|---:|"]
+    for gd in d.gds:
         a, c, src = gd.iaca_comm()
         s0 = gd.group.setup(gd.group.radii[0])
         fa, _ = iaca_equivalent_comm(s0.robots, s0.steps, load_env(s0.env).shape)
         pa = gd.ref.get("iaca")
-        md.append(f"| {gd.group.name} | {a:,.0f} | {src} | {f'{pa.aggregations_mean:,.0f}' if pa else '–'} | {fa:,.0f} |")
-    md += [""]
-    e4 = next((gd for gd in gds if (gd.group.env, gd.group.robots, gd.group.code) == ("E4", 12, "552")), None)
-    if e4 is not None and "13" in e4.ours:
-        a, c, _ = e4.iaca_comm()
-        v = e4.ours["13"]
-        tx, dc = 100 * v["aggregations_mean"] / a, 100 * v["cells_received_mean"] / c
-        line = (f"E4, 12 robots, 552, r_t = 13: ours **{tx:.2f}%** of IACA-DI's transmissions and **{dc:.3f}%** of its "
-                f"data; the paper's text says {PAPER_HEADLINE['E4_12_tx_pct_r13']}% and {PAPER_HEADLINE['E4_12_data_pct_r13']}%")
-        if "13" in e4.ref and "iaca" in e4.ref:
-            p13, pia = e4.ref["13"], e4.ref["iaca"]
-            line += (f", while the paper's own CSV gives {100 * p13.aggregations_mean / pia.aggregations_mean:.2f}% and "
-                     f"{100 * p13.cells_received_mean / pia.cells_received_mean:.3f}% (so the text's percentages use a "
-                     "different base than the CSV's IACA-DI column)")
-        md += [line + ".", ""]
-        info["e4_tx_pct"], info["e4_data_pct"] = tx, dc
+        d.md.append(f"| {gd.group.name} | {a:,.0f} | {src} | {f'{pa.aggregations_mean:,.0f}' if pa else '–'} "
+                    f"| {fa:,.0f} |")
+    d.md += [""]
+    e4 = next((gd for gd in d.gds if (gd.group.env, gd.group.robots, gd.group.code) == ("E4", 12, "552")), None)
+    if e4 is None or "13" not in e4.ours:
+        return
+    a, c, _ = e4.iaca_comm()
+    v = e4.ours["13"]
+    tx, dc = 100 * v["aggregations_mean"] / a, 100 * v["cells_received_mean"] / c
+    line = (f"E4, 12 robots, 552, r_t = 13: ours **{tx:.2f}%** of IACA-DI's transmissions and **{dc:.3f}%** of its "
+            f"data; the paper's text says {PAPER_HEADLINE['E4_12_tx_pct_r13']}% and {PAPER_HEADLINE['E4_12_data_pct_r13']}%")
+    if "13" in e4.ref and "iaca" in e4.ref:
+        p13, pia = e4.ref["13"], e4.ref["iaca"]
+        line += (f", while the paper's own CSV gives {100 * p13.aggregations_mean / pia.aggregations_mean:.2f}% and "
+                 f"{100 * p13.cells_received_mean / pia.cells_received_mean:.3f}% (so the text's percentages use a "
+                 "different base than the CSV's IACA-DI column)")
+    d.md += [line + ".", ""]
+    d.info["e4_tx_pct"], d.info["e4_data_pct"] = tx, dc
 
-    # -- figure 8 ---------------------------------------------------------------
-    md += ["## Bytes per dissemination and per aggregation, per robot (paper's figure 8)", ""]
-    ph_setup, ia_setup = plan.map_setups()
-    free_e4 = load_env("E4").free
-    heat = cs1 = None
-    if ph_setup is not None:
-        seeds = store.array_seeds(ph_setup.key, "heatmaps")
-        if seeds:
-            heat = store.get_array(ph_setup.key, seeds[0], "heatmaps")
-            cs1 = store.get_array(ph_setup.key, seeds[0], "cellsteps")
-    box_data: dict[str, list[float]] = {}
-    box_refs: dict[str, float] = {}
-    box_unit = "bytes"
-    box_note = ""
-    if heat is not None and cs1 is not None:
-        r = int(ph_setup.radius)
-        wb = sampled_wire_bytes(heat, cs1, free_e4, r)
-        if wb is not None:
-            box_data = {f"per dissemination\n(E4/12/552, r_t={r})": wb["dissemination"],
-                        f"per aggregation\n(E4/12/552, r_t={r})": [x for x in wb["aggregation"] if x == x]}
-            # per robot cycle: the message size times the robot's accepted messages per step (its counted
-            # aggregations in that seed); the paper's 306 fits this reading (deploy/swarm.py explains)
-            run0 = next((x for x in store.runs(ph_setup.key) if x["seed"] == seeds[0]), None)
-            aggs0 = (run0 or {}).get("per_robot", {}).get("aggregations") or []
-            if len(aggs0) == len(wb["aggregation"]) and ph_setup.steps:
-                box_data[f"per robot cycle\n(E4/12/552, r_t={r})"] = [
-                    b * a / ph_setup.steps for b, a in zip(wb["aggregation"], aggs0) if b == b]
-            keys = list(box_data)
-            box_refs = {keys[0]: PAPER_HEADLINE["bytes_per_dissemination"], keys[1]: PAPER_HEADLINE["bytes_per_aggregation"]}
-            if len(keys) > 2:
-                box_refs[keys[2]] = PAPER_HEADLINE["bytes_per_aggregation"]
-            box_note = ("**Sampled estimate**: the mass engine does not encode messages, so each robot's bytes are the "
-                        "mean size `transport.wire.encode` gives to windows of its final heatmap (seed "
-                        f"{seeds[0]}) at cells drawn from the run's cellsteps; aggregations are windows of other robots "
-                        "within r_t; per robot cycle multiplies that by the robot's accepted "
-                        "messages per step. The stars are the paper's 644 and 306 bytes: an accepted message is a "
-                        "full-sized dissemination, so 306 per *accepted message* cannot hold beside 644 per "
-                        "dissemination; per robot cycle it fits (0.446 accepted messages per robot-step in the "
-                        "paper's own table at r_t = 13). That reading is ours; the paper does not define it.")
-    if not box_data:
-        # fall back to what the mass engine counts: cells per message
-        if ph_setup is not None:
-            runs = list(store.runs(ph_setup.key))
-            per_agg, per_diss = [], []
-            r = int(ph_setup.radius)
-            area = _mean_window_area(cs1 if cs1 is not None else free_e4.astype(float), r)
-            for run in runs:
-                pr = run["per_robot"]
-                for a, c in zip(pr.get("aggregations", []), pr.get("cells_received", [])):
-                    if a:
-                        per_agg.append(c / a)
-            per_diss = [area] * max(1, len(per_agg))
-            if per_agg:
-                box_data = {f"cells per dissemination\n(E4/12/552, r_t={r}, mean window)": per_diss,
-                            f"cells per aggregation\n(E4/12/552, r_t={r}, counted)": per_agg}
-                box_unit = "cells per message"
-                box_note = ("**Gap**: `transport/wire.py` (the message encoder) is not available, so bytes cannot be "
-                            "measured yet; the box plots show *cells* per message instead (per aggregation: counted by "
-                            "the engine, per robot and seed; per dissemination: the mean clipped window at the cells "
-                            "the robots visited). The paper reports about 644 bytes per dissemination and 306 bytes "
-                            "per aggregation at r_t = 13 on E4 with 12 robots.")
-    if box_data:
-        p = figure(fig_boxes, box_data, figs / "fig08_bytes_per_message.png",
-                   "per-robot message size (ours; stars: paper)" if box_refs else "per-robot message size (ours)",
-                   box_unit, box_refs)
-        if p:
-            md += [f"![figure 8]({_rel(p, out)})", ""]
-        for k, v in box_data.items():
-            a = np.asarray(v, float)
-            info.setdefault("boxes", {})[k.split(chr(10))[0]] = float(a.mean()) if a.size else math.nan
-        md += [box_note, ""]
-        md += ["| series | robots×seeds | mean | median | paper |", "|---|---:|---:|---:|---:|"]
-        for k, v in box_data.items():
-            a = np.asarray(v, float)
-            md.append(f"| {k.replace(chr(10), ' ')} | {a.size} | {a.mean():.1f} | {np.median(a):.1f} "
-                      f"| {_f(box_refs.get(k), 0) if k in box_refs else '–'} |")
-        md += [""]
+
+class _Boxes(NamedTuple):
+    """Figure 8's box plots: series -> values per robot (and seed), the paper's stars, unit, note."""
+
+    data: dict[str, list[float]]
+    refs: dict[str, float]
+    unit: str
+    note: str
+
+
+def _sampled_boxes(store: ResultStore, m: _E4Maps) -> _Boxes | None:
+    """Bytes per message, sampled from the stored maps through transport.wire (None: no maps or no encoder)."""
+    if m.heat is None or m.cs1 is None:
+        return None
+    ph_setup, seeds = m.ph_setup, m.seeds
+    r = int(ph_setup.radius)
+    wb = sampled_wire_bytes(m.heat, m.cs1, m.free, r)
+    if wb is None:
+        return None
+    data = {f"per dissemination\n(E4/12/552, r_t={r})": wb["dissemination"],
+            f"per aggregation\n(E4/12/552, r_t={r})": [x for x in wb["aggregation"] if x == x]}
+    # per robot cycle: the message size times the robot's accepted messages per step (its counted
+    # aggregations in that seed); the paper's 306 fits this reading (deploy/swarm.py explains)
+    run0 = next((x for x in store.runs(ph_setup.key) if x["seed"] == seeds[0]), None)
+    aggs0 = (run0 or {}).get("per_robot", {}).get("aggregations") or []
+    if len(aggs0) == len(wb["aggregation"]) and ph_setup.steps:
+        data[f"per robot cycle\n(E4/12/552, r_t={r})"] = [
+            b * a / ph_setup.steps for b, a in zip(wb["aggregation"], aggs0) if b == b]
+    keys = list(data)
+    refs = {keys[0]: PAPER_HEADLINE["bytes_per_dissemination"], keys[1]: PAPER_HEADLINE["bytes_per_aggregation"]}
+    if len(keys) > 2:
+        refs[keys[2]] = PAPER_HEADLINE["bytes_per_aggregation"]
+    note = ("**Sampled estimate**: the mass engine does not encode messages, so each robot's bytes are the "
+            "mean size `transport.wire.encode` gives to windows of its final heatmap (seed "
+            f"{seeds[0]}) at cells drawn from the run's cellsteps; aggregations are windows of other robots "
+            "within r_t; per robot cycle multiplies that by the robot's accepted "
+            "messages per step. The stars are the paper's 644 and 306 bytes: an accepted message is a "
+            "full-sized dissemination, so 306 per *accepted message* cannot hold beside 644 per "
+            "dissemination; per robot cycle it fits (0.446 accepted messages per robot-step in the "
+            "paper's own table at r_t = 13). That reading is ours; the paper does not define it.")
+    return _Boxes(data, refs, "bytes", note)
+
+
+def _counted_boxes(store: ResultStore, m: _E4Maps) -> _Boxes | None:
+    """The fall-back: what the mass engine counts, cells per message (None: no runs)."""
+    if m.ph_setup is None:
+        return None
+    per_agg = []
+    r = int(m.ph_setup.radius)
+    area = _mean_window_area(m.cs1 if m.cs1 is not None else m.free.astype(float), r)
+    for run in store.runs(m.ph_setup.key):
+        pr = run["per_robot"]
+        for a, c in zip(pr.get("aggregations", []), pr.get("cells_received", [])):
+            if a:
+                per_agg.append(c / a)
+    if not per_agg:
+        return None
+    data = {f"cells per dissemination\n(E4/12/552, r_t={r}, mean window)": [area] * max(1, len(per_agg)),
+            f"cells per aggregation\n(E4/12/552, r_t={r}, counted)": per_agg}
+    note = ("**Gap**: `transport/wire.py` (the message encoder) is not available, so bytes cannot be "
+            "measured yet; the box plots show *cells* per message instead (per aggregation: counted by "
+            "the engine, per robot and seed; per dissemination: the mean clipped window at the cells "
+            "the robots visited). The paper reports about 644 bytes per dissemination and 306 bytes "
+            "per aggregation at r_t = 13 on E4 with 12 robots.")
+    return _Boxes(data, {}, "cells per message", note)
+
+
+def _fig8_section(d: _Draft, m: _E4Maps) -> None:
+    d.md += ["## Bytes per dissemination and per aggregation, per robot (paper's figure 8)", ""]
+    boxes = _sampled_boxes(d.store, m) or _counted_boxes(d.store, m)
+    if boxes is None:
+        d.md += ["No E4/12/552 runs with stored maps: figure 8 not drawn.", ""]
+        return
+    p = d.figure(fig_boxes, boxes.data, d.figs / "fig08_bytes_per_message.png",
+                 "per-robot message size (ours; stars: paper)" if boxes.refs else "per-robot message size (ours)",
+                 boxes.unit, boxes.refs)
+    d.image("figure 8", p)
+    for k, v in boxes.data.items():
+        a = np.asarray(v, float)
+        d.info.setdefault("boxes", {})[k.split(chr(10))[0]] = float(a.mean()) if a.size else math.nan
+    d.md += [boxes.note, ""]
+    d.md += ["| series | robots×seeds | mean | median | paper |", "|---|---:|---:|---:|---:|"]
+    for k, v in boxes.data.items():
+        a = np.asarray(v, float)
+        d.md.append(f"| {k.replace(chr(10), ' ')} | {a.size} | {a.mean():.1f} | {np.median(a):.1f} "
+                    f"| {_f(boxes.refs.get(k), 0) if k in boxes.refs else '–'} |")
+    d.md += [""]
+
+
+def _fig9_section(d: _Draft, m: _E4Maps) -> None:
+    d.md += ["## Final pheromone maps of the 12 robots on E4 (paper's figure 9)", ""]
+    if m.heat is None:
+        d.md += ["No stored heatmaps: figure 9 not drawn.", ""]
+        return
+    p = d.figure(fig_heatmaps, m.heat, m.free, d.figs / "fig09_heatmaps_E4_12.png",
+                 f"E4, 12 robots, 552, r_t = {m.ph_setup.radius}: final pheromone map of each robot (log psi)")
+    if d.image("figure 9", p):
+        d.md += ["Each robot knows its own neighbourhood best (bright = recently visited) and holds older, "
+                 "gossiped copies of the rest.", ""]
+
+
+def _fig10_section(d: _Draft, m: _E4Maps) -> None:
+    d.md += ["## Cellsteps of PheroCom and IACA-DI (paper's figure 10)", ""]
+    if m.ph_setup is None or m.ia_setup is None:
+        d.md += ["No E4/12/552 PheroCom and IACA-DI cellsteps stored: figure 10 not drawn.", ""]
+        return
+    store = d.store
+    a_seeds = store.array_seeds(m.ph_setup.key, "cellsteps")
+    b_seeds = store.array_seeds(m.ia_setup.key, "cellsteps")
+    if not (a_seeds and b_seeds):
+        return
+    A = np.mean([store.get_array(m.ph_setup.key, s, "cellsteps") for s in a_seeds], axis=0)
+    B = np.mean([store.get_array(m.ia_setup.key, s, "cellsteps") for s in b_seeds], axis=0)
+    res = d.figure(fig_cellsteps, A, B, m.free, d.figs / "fig10_cellsteps_E4_12.png",
+                   f"E4, 12 robots, 552: cellsteps (mean over {len(a_seeds)} / {len(b_seeds)} seeds)",
+                   (f"PheroCom r_t = {m.ph_setup.radius}", "IACA-DI"))
+    if not res:
+        return
+    p, ci = res
+    d.info["cellsteps"] = ci
+    d.image("figure 10", p)
+    d.md += [f"Per free cell, mean |difference| {ci['mean_abs_diff']:.1f} robot-steps "
+             f"({100 * ci['rel_mean_abs_diff']:.1f}% of the mean cellsteps {ci['mean_cellsteps']:.1f}), "
+             f"median {ci['median_abs_diff']:.1f}, max {ci['max_abs_diff']:.1f}; correlation of the two maps "
+             f"{ci['corr']:.3f}. Both coverings are spread evenly, as the paper's figure 10 shows.", ""]
+
+
+def _trail_figure(d: _Draft, i: int, code: str, trails: str, m3) -> tuple[str, dict[str, list[float]] | None]:
+    """Figure 11 + i: the swarm's trails of ``code`` if it ran, else the mass engine's; (source, swarm bytes)."""
+    plan = d.plan
+    path = d.figs / f"fig{11 + i}_trails_E3x2_{code}.png"
+    run, note = (None, "mass engine requested (`--trails mass`)") if trails == "mass" else \
+        swarm_trails(code, d.out / "swarm", plan.swarm_duration, d.log)
+    src, b = note, None
+    if run is not None:
+        p = d.figure(fig_trails, run.trails, m3.free, path,
+                     f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6 (pymunk swarm, {plan.swarm_duration:g} s)",
+                     cell_size=run.cell_size, rooms=m3.rooms)
+        b = _per_robot_bytes(run.summary)
     else:
-        md += ["No E4/12/552 runs with stored maps: figure 8 not drawn.", ""]
+        if trails == "swarm":
+            d.problems.append(f"trails {code}: {note}")
+        cfg = MassConfig(env="E3x2", robots=3, strategies=code, radius=6, steps=plan.trail_steps, record_trails=True)
+        res = run_one(cfg, 1)
+        p = d.figure(fig_trails, res.trails, m3.free, path,
+                     f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6: first {plan.trail_steps} steps "
+                     "(mass engine)", rooms=m3.rooms)
+        src = f"mass engine, seed 1, first {plan.trail_steps} steps — because {note}"
+    d.image(f"figure {11 + i}: trails {code}", p)
+    return src, b
 
-    # -- figure 9 ---------------------------------------------------------------
-    md += ["## Final pheromone maps of the 12 robots on E4 (paper's figure 9)", ""]
-    if heat is not None:
-        p = figure(fig_heatmaps, heat, free_e4, figs / "fig09_heatmaps_E4_12.png",
-                   f"E4, 12 robots, 552, r_t = {ph_setup.radius}: final pheromone map of each robot (log psi)")
-        if p:
-            md += [f"![figure 9]({_rel(p, out)})", "",
-                   "Each robot knows its own neighbourhood best (bright = recently visited) and holds older, "
-                   "gossiped copies of the rest.", ""]
-    else:
-        md += ["No stored heatmaps: figure 9 not drawn.", ""]
 
-    # -- figure 10 ---------------------------------------------------------------
-    md += ["## Cellsteps of PheroCom and IACA-DI (paper's figure 10)", ""]
-    if ph_setup is not None and ia_setup is not None:
-        a_seeds = store.array_seeds(ph_setup.key, "cellsteps")
-        b_seeds = store.array_seeds(ia_setup.key, "cellsteps")
-        if a_seeds and b_seeds:
-            A = np.mean([store.get_array(ph_setup.key, s, "cellsteps") for s in a_seeds], axis=0)
-            B = np.mean([store.get_array(ia_setup.key, s, "cellsteps") for s in b_seeds], axis=0)
-            res = figure(fig_cellsteps, A, B, free_e4, figs / "fig10_cellsteps_E4_12.png",
-                         f"E4, 12 robots, 552: cellsteps (mean over {len(a_seeds)} / {len(b_seeds)} seeds)",
-                         (f"PheroCom r_t = {ph_setup.radius}", "IACA-DI"))
-            if res:
-                p, ci = res
-                info["cellsteps"] = ci
-                md += [f"![figure 10]({_rel(p, out)})", "",
-                       f"Per free cell, mean |difference| {ci['mean_abs_diff']:.1f} robot-steps "
-                       f"({100 * ci['rel_mean_abs_diff']:.1f}% of the mean cellsteps {ci['mean_cellsteps']:.1f}), "
-                       f"median {ci['median_abs_diff']:.1f}, max {ci['max_abs_diff']:.1f}; correlation of the two maps "
-                       f"{ci['corr']:.3f}. Both coverings are spread evenly, as the paper's figure 10 shows.", ""]
-    else:
-        md += ["No E4/12/552 PheroCom and IACA-DI cellsteps stored: figure 10 not drawn.", ""]
-
-    # -- figures 11-14 ---------------------------------------------------------------
-    md += ["## Trails of 3 robots on E3x2 (paper's figures 11-14)", ""]
+def _trails_section(d: _Draft, trails: str) -> None:
+    """Figures 11-14, and figure 8b from the real bytes of the swarm runs among them."""
+    d.md += ["## Trails of 3 robots on E3x2 (paper's figures 11-14)", ""]
     m3 = load_env("E3x2")
     notes = []
     swarm_bytes: dict[str, list[float]] = {"dissemination": [], "aggregation": []}
     swarm_runs = 0
-    for i, code in enumerate(plan.trail_codes):
-        data, note = (None, "mass engine requested (`--trails mass`)") if trails == "mass" else \
-            swarm_trails(code, out / "swarm", plan.swarm_duration, log)
-        src = note
-        if data is not None:
-            p = figure(fig_trails, data.trails, m3.free, figs / f"fig{11 + i}_trails_E3x2_{code}.png",
-                       f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6 (pymunk swarm, {plan.swarm_duration:g} s)",
-                       cell_size=data.cell_size, rooms=m3.rooms)
-            b = _per_robot_bytes(data.summary)
-            if b:
-                swarm_runs += 1
-                for k in swarm_bytes:
-                    swarm_bytes[k] += b[k]
-        else:
-            if trails == "swarm":
-                problems.append(f"trails {code}: {note}")
-            cfg = MassConfig(env="E3x2", robots=3, strategies=code, radius=6, steps=plan.trail_steps, record_trails=True)
-            res = run_one(cfg, 1)
-            p = figure(fig_trails, res.trails, m3.free, figs / f"fig{11 + i}_trails_E3x2_{code}.png",
-                       f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6: first {plan.trail_steps} steps (mass engine)",
-                       rooms=m3.rooms)
-            src = f"mass engine, seed 1, first {plan.trail_steps} steps — because {note}"
+    for i, code in enumerate(d.plan.trail_codes):
+        src, b = _trail_figure(d, i, code, trails, m3)
+        if b:
+            swarm_runs += 1
+            for k in swarm_bytes:
+                swarm_bytes[k] += b[k]
         notes.append((code, src))
-        if p:
-            md += [f"![figure {11 + i}: trails {code}]({_rel(p, out)})", ""]
-    md += ["| figure | strategy code | source |", "|---|---|---|"]
-    md += [f"| {11 + i} | {c} | {s} |" for i, (c, s) in enumerate(notes)]
-    md += ["", "The paper does not name the strategy of each trail figure in the data we ship; we draw the four "
-           "non-random strategies (deterministic, stochastic, elitist, inertial).", ""]
+    d.md += ["| figure | strategy code | source |", "|---|---|---|"]
+    d.md += [f"| {11 + i} | {c} | {s} |" for i, (c, s) in enumerate(notes)]
+    d.md += ["", "The paper does not name the strategy of each trail figure in the data we ship; we draw the four "
+             "non-random strategies (deterministic, stochastic, elitist, inertial).", ""]
     if swarm_bytes["dissemination"]:
-        label = f"{swarm_runs} swarm run(s) x 3 robots"
-        p = figure(fig_boxes, {f"per dissemination\n({label})": swarm_bytes["dissemination"],
-                               f"per aggregation\n({label})": swarm_bytes["aggregation"] or [math.nan]},
-                   figs / "fig08b_swarm_bytes.png", "real bytes per message per robot, pymunk swarm (E3x2, r_t = 6)",
-                   "bytes")
-        if p:
-            d, a = np.asarray(swarm_bytes["dissemination"]), np.asarray(swarm_bytes["aggregation"] or [math.nan])
-            info["swarm_bytes"] = {"dissemination": float(d.mean()), "aggregation": float(np.nanmean(a))}
-            md += ["Real bytes per message measured by the swarm's transport (bytes sent / disseminations and bytes "
-                   "aggregated / aggregations of each robot, E3x2, 3 robots, r_t = 6, so 13x13 windows rather than "
-                   f"E4's 27x27): per dissemination mean {d.mean():.0f}, per aggregation mean {np.nanmean(a):.0f}.", "",
-                   f"![figure 8b]({_rel(p, out)})", ""]
+        _swarm_bytes_figure(d, swarm_bytes, swarm_runs)
 
-    # -- differences ---------------------------------------------------------------
-    md += ["## Where our numbers differ from the paper", ""]
-    md += differences(gds, info)
-    if problems:
-        md += ["", "### Problems while drawing", ""] + [f"- {p}" for p in problems]
-    md += ["", f"_Report drawn in {format_duration(time.monotonic() - t_start)}._", ""]
+
+def _swarm_bytes_figure(d: _Draft, swarm_bytes: dict[str, list[float]], swarm_runs: int) -> None:
+    label = f"{swarm_runs} swarm run(s) x 3 robots"
+    p = d.figure(fig_boxes, {f"per dissemination\n({label})": swarm_bytes["dissemination"],
+                             f"per aggregation\n({label})": swarm_bytes["aggregation"] or [math.nan]},
+                 d.figs / "fig08b_swarm_bytes.png", "real bytes per message per robot, pymunk swarm (E3x2, r_t = 6)",
+                 "bytes")
+    if not p:
+        return
+    a = np.asarray(swarm_bytes["aggregation"] or [math.nan])
+    diss = np.asarray(swarm_bytes["dissemination"])
+    d.info["swarm_bytes"] = {"dissemination": float(diss.mean()), "aggregation": float(np.nanmean(a))}
+    d.md += ["Real bytes per message measured by the swarm's transport (bytes sent / disseminations and bytes "
+             "aggregated / aggregations of each robot, E3x2, 3 robots, r_t = 6, so 13x13 windows rather than "
+             f"E4's 27x27): per dissemination mean {diss.mean():.0f}, per aggregation mean {np.nanmean(a):.0f}.", ""]
+    d.image("figure 8b", p)
+
+
+def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails: str = "auto",
+                 workers: int | None = None, log: Callable[[str], None] | None = None) -> Path:
+    """Draw every figure from the store and write OUT/REPORT.md; returns its path."""
+    out = Path(out_dir)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    t_start = time.monotonic()
+    d = _Draft(plan, store, out, log or (lambda m: print(m, file=sys.stderr, flush=True)), collect(plan, store))
+    _header(d, workers)
+    _summary_section(d)
+    _fig6_section(d)
+    _reach_section(d)
+    _fig7_section(d)
+    maps = _e4_maps(plan, store)
+    _fig8_section(d, maps)
+    _fig9_section(d, maps)
+    _fig10_section(d, maps)
+    _trails_section(d, trails)
+    d.md += ["## Where our numbers differ from the paper", ""]
+    d.md += differences(d.gds, d.info)
+    if d.problems:
+        d.md += ["", "### Problems while drawing", ""] + [f"- {p}" for p in d.problems]
+    d.md += ["", f"_Report drawn in {format_duration(time.monotonic() - t_start)}._", ""]
     path = out / "REPORT.md"
-    path.write_text("\n".join(md))
-    (out / "summary.json").write_text(json.dumps(_summary_json(plan, gds, info), indent=1, default=str))
+    path.write_text("\n".join(d.md))
+    (out / "summary.json").write_text(json.dumps(_summary_json(plan, d.gds, d.info), indent=1, default=str))
     return path
 
 
