@@ -35,7 +35,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 from pherocom.world import reference, rundir
@@ -248,29 +247,20 @@ def collect(plan: Plan, store: ResultStore) -> list[GroupData]:
 
 
 # ---------------------------------------------------------------------------
-# bytes on the wire (figure 8) and trails (figures 11-14): optional sources
+# bytes on the wire (figure 8) and trails (figures 11-14)
 # ---------------------------------------------------------------------------
-def _wire_encode():
-    try:
-        from pherocom.transport.wire import encode  # type: ignore[import-not-found]
-    except Exception:  # noqa: BLE001 - not written yet, or broken
-        return None
-    return encode
-
-
 def sampled_wire_bytes(heat: np.ndarray, cellsteps: np.ndarray, free: np.ndarray, radius: int,
-                       samples: int = 60, seed: int = 0) -> dict[str, list[float]] | None:
+                       samples: int = 60, seed: int = 0) -> dict[str, list[float]]:
     """Mean encoded bytes per dissemination and per aggregation of each robot, sampled.
 
     Sender and receiver cells are drawn from the run's cellsteps distribution;
     a dissemination is the sender's final heatmap window around its cell; an
     aggregation is a message of another robot whose cell is within r_t of the
-    receiver's. Returns None when transport/wire.py is not available.
+    receiver's.
     """
-    encode = _wire_encode()
-    if encode is None:
-        return None
+    from pherocom.agent.cell import Cell
     from pherocom.agent.vibit import Message
+    from pherocom.transport.wire import encode
 
     h, w = free.shape
     p = cellsteps.astype(float).ravel()
@@ -280,46 +270,36 @@ def sampled_wire_bytes(heat: np.ndarray, cellsteps: np.ndarray, free: np.ndarray
     rng = np.random.default_rng(seed)
     n = heat.shape[0]
 
-    def msg_bytes(k, y, x, counter):
-        y0, x0 = max(0, y - radius), max(0, x - radius)
-        y1, x1 = min(h, y + radius + 1), min(w, x + radius + 1)
-        m = Message(sender=k, counter=counter, cell=(x, y), x0=x0, y0=y0,
+    def cell(i) -> Cell:  # of a flat index into the (H, W) grid
+        return Cell(int(i % w), int(i // w))
+
+    def msg_bytes(k: int, c: Cell, counter: int) -> int:
+        y0, x0 = max(0, c.y - radius), max(0, c.x - radius)
+        y1, x1 = min(h, c.y + radius + 1), min(w, c.x + radius + 1)
+        m = Message(sender=k, counter=counter, cell=c, x0=x0, y0=y0,
                     values=np.ascontiguousarray(heat[k, y0:y1, x0:x1], dtype=np.float64))
-        try:
-            return len(encode(m, free=free))
-        except TypeError:
-            return len(encode(m))
+        return len(encode(m, free=free))
 
     diss, aggs = [], []
     for k in range(n):
         cells = rng.choice(h * w, size=samples, p=p)
-        diss.append(float(np.mean([msg_bytes(k, int(c // w), int(c % w), 1000 + i) for i, c in enumerate(cells)])))
+        diss.append(float(np.mean([msg_bytes(k, cell(c), 1000 + i) for i, c in enumerate(cells)])))
         got = []
         for i in range(samples * 4):
             j = int(rng.integers(0, n - 1))
             j += j >= k
             a, b = rng.choice(h * w, size=2, p=p)
-            ya, xa, yb, xb = int(a // w), int(a % w), int(b // w), int(b % w)
-            if max(abs(ya - yb), abs(xa - xb)) <= radius:
-                got.append(msg_bytes(j, yb, xb, 1000 + i))
+            if cell(a).chebyshev(cell(b)) <= radius:
+                got.append(msg_bytes(j, cell(b), 1000 + i))
             if len(got) >= samples:
                 break
         aggs.append(float(np.mean(got)) if got else math.nan)
     return {"dissemination": diss, "aggregation": aggs}
 
 
-def _swarm_available() -> bool:
-    import importlib.util
-
-    try:
-        return importlib.util.find_spec("pherocom.deploy.swarm") is not None
-    except (ImportError, ValueError):
-        return False
-
-
 def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None) -> float:
     """Rough wall seconds of the report after the sweep: swarm trails (if run) and figures."""
-    swarm = trails != "mass" and _swarm_available()
+    swarm = trails != "mass"
     total = 40.0
     for code in plan.trail_codes:
         reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
@@ -338,19 +318,16 @@ def _load_swarm_dir(d: Path) -> rundir.SwarmRun | None:
 
 def _reuse_swarm_dir(d: Path, code: str, duration: float) -> rundir.SwarmRun | None:
     """A finished swarm run of the same setup from an earlier reproduce (so redrawing costs nothing)."""
-    summary = rundir.read_json(d / rundir.SUMMARY)
-    if not isinstance(summary, dict):
-        return None
-    same = (summary.get("env") == "E3x2" and summary.get("robots") == 3 and str(summary.get("strategies")) == code
-            and summary.get("radius") == 6 and abs(float(summary.get("duration_s") or 0) - duration) <= 0.2 * duration)
-    return _load_swarm_dir(d) if same else None
+    run = _load_swarm_dir(d)
+    s = run.summary if run is not None else {}
+    same = (s.get("env") == "E3x2" and s.get("robots") == 3 and str(s.get("strategies")) == code
+            and s.get("radius") == 6 and abs(float(s.get("duration_s") or 0) - duration) <= 0.2 * duration)
+    return run if same else None
 
 
 def swarm_trails(code: str, work: Path, duration: float,
                  log: Callable[[str], None]) -> tuple[rundir.SwarmRun | None, str]:
     """Run ``pherocom swarm`` on E3x2 with 3 robots; (data, note)."""
-    if not _swarm_available():
-        return None, "the swarm command (deploy/swarm.py) is not available in this installation"
     d = work / f"swarm_E3x2_{code}"
     cached = _reuse_swarm_dir(d, code, duration)
     if cached is not None:
@@ -374,25 +351,11 @@ def swarm_trails(code: str, work: Path, duration: float,
 
 
 def _per_robot_bytes(summary: dict) -> dict[str, list[float]] | None:
-    """bytes per dissemination / aggregation of each robot from a swarm summary, if it has them."""
-    per = summary.get("per_robot") if isinstance(summary, dict) else None
-    if isinstance(per, dict):
-        per = list(per.values())
-    if not isinstance(per, list) or not per:
-        return None
-    diss, aggs = [], []
-    for r in per:
-        if not isinstance(r, dict):
-            return None
-        sent, nd = r.get("bytes_sent"), r.get("disseminations")
-        recv, na = r.get("bytes_received", r.get("bytes_aggregated")), r.get("aggregations")
-        if sent is not None and nd:
-            diss.append(float(sent) / float(nd))
-        if recv is not None and na:
-            aggs.append(float(recv) / float(na))
-    if not diss:
-        return None
-    return {"dissemination": diss, "aggregation": aggs}
+    """Bytes per dissemination / aggregation of each robot of a swarm summary (None: nobody disseminated)."""
+    per = summary.get("per_robot") or []
+    diss = [p["bytes_sent"] / p["disseminations"] for p in per if p.get("disseminations")]
+    aggs = [p["bytes_received"] / p["aggregations"] for p in per if p.get("aggregations")]
+    return {"dissemination": diss, "aggregation": aggs} if diss else None
 
 
 # ---------------------------------------------------------------------------
@@ -662,24 +625,14 @@ def _fig7_section(d: _Draft) -> None:
     d.info["e4_tx_pct"], d.info["e4_data_pct"] = tx, dc
 
 
-class _Boxes(NamedTuple):
-    """Figure 8's box plots: series -> values per robot (and seed), the paper's stars, unit, note."""
-
-    data: dict[str, list[float]]
-    refs: dict[str, float]
-    unit: str
-    note: str
-
-
-def _sampled_boxes(store: ResultStore, m: _E4Maps) -> _Boxes | None:
-    """Bytes per message, sampled from the stored maps through transport.wire (None: no maps or no encoder)."""
+def _byte_boxes(store: ResultStore, m: _E4Maps) -> tuple[dict[str, list[float]], dict[str, float]] | None:
+    """Figure 8's series (bytes per message of each robot, sampled from the stored maps through
+    transport.wire) and the paper's stars; None without stored maps."""
     if m.heat is None or m.cs1 is None:
         return None
     ph_setup, seeds = m.ph_setup, m.seeds
     r = int(ph_setup.radius)
     wb = sampled_wire_bytes(m.heat, m.cs1, m.free, r)
-    if wb is None:
-        return None
     data = {f"per dissemination\n(E4/12/552, r_t={r})": wb["dissemination"],
             f"per aggregation\n(E4/12/552, r_t={r})": [x for x in wb["aggregation"] if x == x]}
     # per robot cycle: the message size times the robot's accepted messages per step (its counted
@@ -693,60 +646,35 @@ def _sampled_boxes(store: ResultStore, m: _E4Maps) -> _Boxes | None:
     refs = {keys[0]: PAPER_HEADLINE["bytes_per_dissemination"], keys[1]: PAPER_HEADLINE["bytes_per_aggregation"]}
     if len(keys) > 2:
         refs[keys[2]] = PAPER_HEADLINE["bytes_per_aggregation"]
-    note = ("**Sampled estimate**: the mass engine does not encode messages, so each robot's bytes are the "
-            "mean size `transport.wire.encode` gives to windows of its final heatmap (seed "
-            f"{seeds[0]}) at cells drawn from the run's cellsteps; aggregations are windows of other robots "
-            "within r_t; per robot cycle multiplies that by the robot's accepted "
-            "messages per step. The stars are the paper's 644 and 306 bytes: an accepted message is a "
-            "full-sized dissemination, so 306 per *accepted message* cannot hold beside 644 per "
-            "dissemination; per robot cycle it fits (0.446 accepted messages per robot-step in the "
-            "paper's own table at r_t = 13). That reading is ours; the paper does not define it.")
-    return _Boxes(data, refs, "bytes", note)
-
-
-def _counted_boxes(store: ResultStore, m: _E4Maps) -> _Boxes | None:
-    """The fall-back: what the mass engine counts, cells per message (None: no runs)."""
-    if m.ph_setup is None:
-        return None
-    per_agg = []
-    r = int(m.ph_setup.radius)
-    area = _mean_window_area(m.cs1 if m.cs1 is not None else m.free.astype(float), r)
-    for run in store.runs(m.ph_setup.key):
-        pr = run["per_robot"]
-        for a, c in zip(pr.get("aggregations", []), pr.get("cells_received", [])):
-            if a:
-                per_agg.append(c / a)
-    if not per_agg:
-        return None
-    data = {f"cells per dissemination\n(E4/12/552, r_t={r}, mean window)": [area] * max(1, len(per_agg)),
-            f"cells per aggregation\n(E4/12/552, r_t={r}, counted)": per_agg}
-    note = ("**Gap**: `transport/wire.py` (the message encoder) is not available, so bytes cannot be "
-            "measured yet; the box plots show *cells* per message instead (per aggregation: counted by "
-            "the engine, per robot and seed; per dissemination: the mean clipped window at the cells "
-            "the robots visited). The paper reports about 644 bytes per dissemination and 306 bytes "
-            "per aggregation at r_t = 13 on E4 with 12 robots.")
-    return _Boxes(data, {}, "cells per message", note)
+    return data, refs
 
 
 def _fig8_section(d: _Draft, m: _E4Maps) -> None:
     d.md += ["## Bytes per dissemination and per aggregation, per robot (paper's figure 8)", ""]
-    boxes = _sampled_boxes(d.store, m) or _counted_boxes(d.store, m)
+    boxes = _byte_boxes(d.store, m)
     if boxes is None:
         d.md += ["No E4/12/552 runs with stored maps: figure 8 not drawn.", ""]
         return
-    p = d.figure(fig_boxes, boxes.data, d.figs / "fig08_bytes_per_message.png",
-                 "per-robot message size (ours; stars: paper)" if boxes.refs else "per-robot message size (ours)",
-                 boxes.unit, boxes.refs)
+    data, refs = boxes
+    p = d.figure(fig_boxes, data, d.figs / "fig08_bytes_per_message.png", "per-robot message size (ours; stars: paper)",
+                 "bytes", refs)
     d.image("figure 8", p)
-    for k, v in boxes.data.items():
+    for k, v in data.items():
         a = np.asarray(v, float)
         d.info.setdefault("boxes", {})[k.split(chr(10))[0]] = float(a.mean()) if a.size else math.nan
-    d.md += [boxes.note, ""]
+    d.md += ["**Sampled estimate**: the mass engine does not encode messages, so each robot's bytes are the "
+             "mean size `transport.wire.encode` gives to windows of its final heatmap (seed "
+             f"{m.seeds[0]}) at cells drawn from the run's cellsteps; aggregations are windows of other robots "
+             "within r_t; per robot cycle multiplies that by the robot's accepted "
+             "messages per step. The stars are the paper's 644 and 306 bytes: an accepted message is a "
+             "full-sized dissemination, so 306 per *accepted message* cannot hold beside 644 per "
+             "dissemination; per robot cycle it fits (0.446 accepted messages per robot-step in the "
+             "paper's own table at r_t = 13). That reading is ours; the paper does not define it.", ""]
     d.md += ["| series | robots×seeds | mean | median | paper |", "|---|---:|---:|---:|---:|"]
-    for k, v in boxes.data.items():
+    for k, v in data.items():
         a = np.asarray(v, float)
         d.md.append(f"| {k.replace(chr(10), ' ')} | {a.size} | {a.mean():.1f} | {np.median(a):.1f} "
-                    f"| {_f(boxes.refs.get(k), 0) if k in boxes.refs else '–'} |")
+                    f"| {_f(refs.get(k), 0) if k in refs else '–'} |")
     d.md += [""]
 
 
@@ -878,16 +806,6 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     path.write_text("\n".join(d.md))
     (out / "summary.json").write_text(json.dumps(_summary_json(plan, d.gds, d.info), indent=1, default=str))
     return path
-
-
-def _mean_window_area(weights: np.ndarray, r: int) -> float:
-    h, w = weights.shape
-    ys, xs = np.nonzero(weights > 0)
-    if ys.size == 0:
-        return float((2 * r + 1) ** 2)
-    wt = weights[ys, xs].astype(float)
-    area = (np.minimum(h, ys + r + 1) - np.maximum(0, ys - r)) * (np.minimum(w, xs + r + 1) - np.maximum(0, xs - r))
-    return float((area * wt).sum() / wt.sum())
 
 
 def differences(gds: Sequence[GroupData], info: dict) -> list[str]:
