@@ -50,7 +50,7 @@ def config_from_args(args: argparse.Namespace):
     cfg = MassConfig(env=None if args.map else args.env, map_path=args.map, robots=args.robots,
                      strategies=args.strategies, radius=radius, iaca=args.iaca, steps=args.steps,
                      beta=beta, seeds=_seeds(args.seeds, args.seed_start),
-                     record_trails=getattr(args, "trails", False))
+                     record_trails=getattr(args, "trails", False), replay=args.replay)
     if args.map and args.rooms:
         from pherocom.world.maps import load_map_file
 
@@ -76,6 +76,8 @@ def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int |
     g.add_argument("--seeds", type=int, default=seeds, help="number of seeds (default %(default)s)")
     g.add_argument("--seed-start", type=int, default=1, help="first seed (default 1)")
     g.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    g.add_argument("--replay", choices=("authors",), help="authors: replay the authors' published runs seed for "
+                   "seed (their generator and arithmetic; E1 with 3 robots only; seed j = their run j)")
 
 
 def add_mass_commands(sub) -> None:
@@ -210,6 +212,9 @@ def _human(s: dict, out: Path | None) -> str:
         f"aggregations  {s['aggregations']['mean']:.1f}    cells received {s['cells_received']['mean']:.1f}",
         f"speed         {s['robot_steps_per_second'] or 0:,.0f} robot-steps/s, {s['wall_seconds']:.2f} s wall",
     ]
+    pub = s.get("published")
+    if pub:
+        lines.append(f"replay        {pub['matches']} of {pub['compared']} seeds equal the authors' published task-points")
     if out is not None:
         lines.append(f"written to    {out}")
     return "\n".join(lines)
@@ -253,7 +258,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     single = cfg.n_steps * cfg.n_robots / one
     report = {
         "config": f"{s['env']} robots={s['robots']} strategies={s['strategies']} radius={s['radius']}"
-                  f"{' iaca' if cfg.iaca else ''} steps={s['steps']} seeds={len(results)}",
+                  f"{' iaca' if cfg.iaca else ''}{f' replay={cfg.replay}' if cfg.replay else ''}"
+                  f" steps={s['steps']} seeds={len(results)}",
         "workers": workers,
         "cpus": os.cpu_count(),
         "robot_steps": s["robot_steps"],

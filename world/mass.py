@@ -25,6 +25,7 @@ from pherocom.agent.pheromone import concentrations
 from pherocom.agent.rng import make_state
 from pherocom.agent.vibit import effective_radius
 
+from . import replay
 from .lockstep import run_lockstep
 from .maps import GridMap, load_env, load_map_file
 
@@ -50,6 +51,7 @@ class MassConfig:
     seeds: tuple[int, ...] = (1,)
     record_trails: bool = False
     starts: tuple[tuple[int, int], ...] | None = None  # (x, y) per robot
+    replay: str | None = None  # 'authors': world.replay's seed-exact path instead of the lockstep engine
 
     def __post_init__(self) -> None:
         if self.robots is not None and not 1 <= self.robots <= MAX_ROBOTS:
@@ -60,6 +62,8 @@ class MassConfig:
             raise ModelError(f"seeds must be in 1..{MAX_SEED:,}, got {list(self.seeds)[:5]}")
         if self.beta is not None and (math.isnan(self.beta) or not 0 <= self.beta <= 1):
             raise ModelError(f"evaporation rate beta must be in [0, 1], got {self.beta}")
+        if self.replay is not None:
+            replay.check(self)
 
     @cached_property
     def gridmap(self) -> GridMap:
@@ -134,10 +138,13 @@ def run_one(cfg: MassConfig, seed: int) -> RunResult:
     radius = 0 if cfg.iaca else effective_radius(cfg.radius, m.shape)
     trails = np.zeros((cfg.n_steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
-    tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = run_lockstep(
-        m.free, m.rooms, m.n_rooms, starts, strat, radius, cfg.iaca, cfg.n_steps, p.beta,
-        p.psi_min, p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, make_state(seed), trails,
-    )
+    if cfg.replay:
+        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
+    else:
+        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = run_lockstep(
+            m.free, m.rooms, m.n_rooms, starts, strat, radius, cfg.iaca, cfg.n_steps, p.beta,
+            p.psi_min, p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, make_state(seed), trails,
+        )
     wall = time.perf_counter() - t0
     heat = np.stack([concentrations(S[g], scales[g], p.psi_min) for g in range(S.shape[0])]).astype(np.float32)
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
@@ -192,7 +199,7 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
     n = cfg.n_robots
     robot_steps = len(results) * cfg.n_steps * n
     tp = _stats([r.task_points for r in results])
-    return {
+    summary = {
         "env": cfg.gridmap.name,
         "map": cfg.map_path,
         "robots": n,
@@ -214,3 +221,6 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
         "wall_seconds": wall_seconds,
         "complete": len(results) == len(cfg.seeds),
     }
+    if cfg.replay:
+        summary.update(replay.summary_fields(cfg, results))
+    return summary
