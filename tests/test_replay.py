@@ -7,6 +7,7 @@ runs at every other r_t, the command line and the refusals.
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -85,6 +86,15 @@ def test_shorter_runs_are_a_prefix_and_compare_with_nothing(capsys):
     assert json.loads(capsys.readouterr().out)["published"] is None
 
 
+def test_sweep_replay_stores_the_published_runs(tmp_path, capsys):
+    wide = tmp_path / "w.csv"
+    assert main(["sweep", "--env", "E1", "--strategies", "222", "--radii", "3", "--replay", "authors", "--seeds",
+                 "4", "--store", str(tmp_path / "s.sqlite"), "--csv", str(wide), "--no-progress"]) == 0
+    rows = list(csv.reader(wide.open()))
+    assert rows[0] == ["seed", "E1_3_222_r3_authors"]
+    assert [int(v) for _, v in rows[1:]] == list(published("222", 3)[:4])
+
+
 REFUSED = [
     (["mass", "--env", "E2"], "E1 only"),
     (["mass", "--env", "E4"], "E1 only"),
@@ -92,6 +102,9 @@ REFUSED = [
     (["mass", "--robots", "4"], "3 robots only"),
     (["mass", "--iaca"], "no IACA-DI"),
     (["bench"], "E1 only"),  # bench's default is E4
+    (["sweep", "--env", "E1", "--radii", "6", "--iaca"], "no IACA-DI"),
+    (["sweep", "--env", "E1,E3"], "E1 only"),
+    (["sweep", "--env", "E1", "--robots", "3,12"], "3 robots only"),
 ]
 
 
@@ -99,9 +112,12 @@ REFUSED = [
 def test_refused_with_one_line_and_status_2(argv, why, tmp_path, capsys):
     (tmp_path / "m.txt").write_text("#####\n#...#\n#####\n")
     argv = [str(tmp_path / "m.txt") if a == "MAP" else a for a in argv]
+    if argv[0] == "sweep":
+        argv += ["--store", str(tmp_path / "s.sqlite")]
     assert main([*argv, "--replay", "authors", "--seeds", "2"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1 and why in err and "--replay authors" in err, err
+    assert not (tmp_path / "s.sqlite").exists()  # refused before anything ran or was stored
 
 
 def test_refusal_from_the_shell_has_no_traceback():

@@ -12,7 +12,7 @@ Setup keys name a setup everywhere (store, CSV headers):
 ``E1_3_552_r6`` = env E1, 3 robots, strategy code 552, r_t = 6, with the
 environment's default steps and beta; ``rinf`` is unlimited range, ``iaca`` the
 centralised IACA-DI baseline; ``_T500`` / ``_b0.01`` are appended only when
-steps or beta differ from the environment's defaults.
+steps or beta differ from the environment's defaults; ``_authors`` marks ``--replay authors`` runs (world.replay).
 
 >>> parse_radii("0-2,inf", iaca=True)
 ['0', '1', '2', 'inf', 'iaca']
@@ -150,6 +150,7 @@ class Setup:
     radius: str
     steps: int
     beta: float
+    replay: str | None = None  # 'authors': world.replay's seed-exact path
 
     @property
     def radius_tag(self) -> str:
@@ -163,6 +164,8 @@ class Setup:
             k += f"_T{self.steps}"
         if self.beta != d.beta:
             k += f"_b{self.beta:g}"
+        if self.replay:
+            k += f"_{self.replay}"
         return k
 
     @property
@@ -178,7 +181,8 @@ class Setup:
         iaca = self.radius == "iaca"
         radius = None if self.radius == "inf" else (0 if iaca else int(self.radius))
         return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies, radius=radius,
-                          iaca=iaca, steps=self.steps, beta=self.beta, record_trails=record_trails)
+                          iaca=iaca, steps=self.steps, beta=self.beta, record_trails=record_trails,
+                          replay=self.replay)
 
 
 @lru_cache(maxsize=None)
@@ -187,14 +191,15 @@ def load_env_cached(env: str):
 
 
 def make_setup(env: str, robots: int | None, strategies: str, radius: str,
-               steps: int | None = None, beta: float | None = None) -> Setup:
+               steps: int | None = None, beta: float | None = None, replay: str | None = None) -> Setup:
     d = load_env_cached(env).defaults
     parse_strategy_code(strategies, robots or d.robots)
     if radius not in RADIUS_ORDER:
         raise ModelError(f"radius {radius!r} must be 0..{RADIUS_MAX}, 'inf' or 'iaca'")
     s = Setup(env, int(robots or d.robots), str(strategies), radius, int(steps or d.steps),
-              float(d.beta if beta is None else beta))
-    MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta)  # validates
+              float(d.beta if beta is None else beta), replay)
+    MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta,
+               iaca=radius == "iaca", replay=replay)  # validates
     n_free = int(load_env_cached(env).free.sum())
     if s.robots > n_free:  # found at planning (and --dry-run), not when runs start
         raise MapError(f"{env} has {n_free} free cells, fewer than {s.robots} robots")
@@ -202,14 +207,14 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
 
 
 def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str], radii: Sequence[str],
-         steps: int | None = None, beta: float | None = None) -> list[Setup]:
+         steps: int | None = None, beta: float | None = None, replay: str | None = None) -> list[Setup]:
     """The cross product, in a stable order (env, robots, code, radius)."""
     out = []
     for e in envs:
         for n in robots or [None]:
             for c in codes:
                 for r in radii:
-                    out.append(make_setup(e, n, c, r, steps, beta))
+                    out.append(make_setup(e, n, c, r, steps, beta, replay))
     return list(dict.fromkeys(out))
 
 

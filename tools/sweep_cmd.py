@@ -36,6 +36,8 @@ def add_sweep_commands(subparsers) -> None:
     p.add_argument("--seeds", default="10", help="N (seeds 1..N) or a list like 1-10,15 (default 10)")
     p.add_argument("--steps", type=int, help="steps per run (default: the environment's)")
     p.add_argument("--beta", type=float, help="evaporation rate (default: the environment's)")
+    p.add_argument("--replay", choices=("authors",),
+                   help="authors: the authors' runs seed for seed (world.replay; E1 with 3 robots, no IACA-DI)")
     p.add_argument("--store", default="sweep.sqlite", help="results store (SQLite; default sweep.sqlite)")
     p.add_argument("--workers", type=int, help="worker threads (default: all cores)")
     p.add_argument("--csv", help="export task-points in the paper's layout (one column per setup, one row per seed)")
@@ -96,7 +98,7 @@ def _sweep_setups(args) -> tuple[list[sw.Setup], tuple[int, ...]]:
     if args.steps is not None and args.steps < 1:
         raise UsageError(f"--steps must be >= 1, got {args.steps}")
     seeds = sw.parse_seeds(args.seeds)
-    return sw.grid(envs, robots, codes, radii, args.steps, args.beta), seeds
+    return sw.grid(envs, robots, codes, radii, args.steps, args.beta, args.replay), seeds
 
 
 def _export(store: ResultStore, args, keys) -> None:
