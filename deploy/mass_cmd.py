@@ -207,7 +207,8 @@ def _human(s: dict, out: Path | None) -> str:
     tp = s["task_points"]
     lines = [
         f"{s['env']}  robots={s['robots']}  strategies={s['strategies']}  radius={s['radius']}"
-        f"{'  IACA-DI' if s['iaca'] else ''}  steps={s['steps']}  seeds={len(s['seeds'])}",
+        f"{'  IACA-DI' if s['iaca'] else ''}{'  replay=' + s['replay'] if s.get('replay') else ''}"
+        f"  steps={s['steps']}  seeds={len(s['seeds'])}",
         f"task-points   {tp['mean']:.2f} ± {tp['sd']:.2f} (sd), se {tp['se']:.2f}",
         f"aggregations  {s['aggregations']['mean']:.1f}    cells received {s['cells_received']['mean']:.1f}",
         f"speed         {s['robot_steps_per_second'] or 0:,.0f} robot-steps/s, {s['wall_seconds']:.2f} s wall",
