@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.crt_rand import RAND_MAX, crt_rand, crt_shuffle, crt_state
-from pherocom.agent.params import ModelError
+from pherocom.agent.params import PSI_MIN, ModelError
 from pherocom.agent.pheromone import window
 
 from .maps import load_env
@@ -40,9 +40,9 @@ MODES = ("authors",)
 ROBOTS = 3
 ENV = "E1"
 
-PSI_MIN = 0.00001
-# Their deposit: d = 0.5 * pow(0.1 * 2.718281828459045, 2 * (rho / 3.1415926535)), PI truncated as
-# they wrote it; math.pow is the C library's pow, as theirs was.
+# PSI_MIN is their 0.00001 (the same double as 1e-5). Their deposit is
+# d = 0.5 * pow(0.1 * 2.718281828459045, 2 * (rho / 3.1415926535)), with PI truncated as they wrote it;
+# math.pow is the C library's pow, as theirs was.
 GAIN_0 = 0.5 * math.pow(0.1 * 2.718281828459045, 2 * (0.0 / 3.1415926535))
 GAIN_1 = 0.5 * math.pow(0.1 * 2.718281828459045, 2 * (1.0 / 3.1415926535))
 MU = 0.3  # elitist and stochastic fractions (their e = ceil(0.3 c), s = floor(0.3 c))
