@@ -47,6 +47,7 @@ def _robot(text: str) -> int:
 def ctl_main(args: argparse.Namespace) -> int:
     import zenoh
 
+    from pherocom.transport.keys import check_run, ctl_key
     from pherocom.transport.zconf import zenoh_config
 
     connect, run = list(args.connect), args.run
@@ -65,6 +66,11 @@ def ctl_main(args: argparse.Namespace) -> int:
         connect = [os.environ["PHEROCOM_CONNECT"]]
     if not connect:
         raise UsageError("need --connect ENDPOINT or --out RUN_DIR (the launcher prints both)")
+    if run is not None:
+        try:
+            check_run(run, "--run")
+        except ValueError as e:
+            raise UsageError(str(e)) from None
     cmd = args.ctl_command
     payload: dict = {}
     if cmd in ("kill", "resume", "restart", "pause"):
@@ -96,7 +102,7 @@ def ctl_main(args: argparse.Namespace) -> int:
         return 1
     try:
         if run is None:
-            found = _query(session, "pherocom/*/ctl/status", {}, args.timeout)
+            found = _query(session, ctl_key("status"), {}, args.timeout)
             runs = sorted({r.get("run") for r in found if r.get("run")})
             if not runs:
                 print(f"pherocom ctl: error: no swarm answered on {', '.join(connect)}", file=sys.stderr)
@@ -108,7 +114,7 @@ def ctl_main(args: argparse.Namespace) -> int:
             else:
                 run = runs[0]
         if run is not None:
-            replies = _query(session, f"pherocom/{run}/ctl/{cmd}", payload, args.timeout)
+            replies = _query(session, ctl_key(cmd, run), payload, args.timeout)
         if not replies:
             print(f"pherocom ctl: error: run {run!r} did not answer on {', '.join(connect)}", file=sys.stderr)
             return 1

@@ -25,7 +25,7 @@ time with the world alive but no word on the step, it decides again from its las
 A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` so the
 others do not take its new messages for stale ones.
 
-Published (see deploy/swarm.py for the key table): ViBIT messages, ``robot/<id>/target``,
+Published (the key table and payload codecs are in transport/protocol.py): ViBIT messages, ``robot/<id>/target``,
 ``robot/<id>/status`` (twice a wall second and at the end, with ``final``), ``robot/<id>/map``
 (the whole map once a wall second, log-quantised), ``robot/<id>/agg`` (the senders and counters
 it aggregated in a cycle). At the end it also writes ``robots/robot_<id>.json`` and
@@ -47,8 +47,11 @@ from pathlib import Path
 import numpy as np
 
 from pherocom.transport import node
-from pherocom.transport import protocol as proto
-from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
+from pherocom.transport.keys import parse_vibit_key
+from pherocom.transport.protocol import (
+    BLOCKED, INVALID, AggEvent, Arrival, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, Poses,
+    ProtocolError, RobotStatus, Target,
+)
 from pherocom.world import rundir
 
 from .robot_clock import RobotClock
@@ -120,7 +123,7 @@ class RobotProcess:
         self.world_running = False
         self.world_seen = time.monotonic()  # of the last message from the world (or of our start)
         self.pending_step = -1
-        self.arrival: dict | None = None
+        self.arrival: Arrival | None = None
         self.arrived = threading.Event()
         self.pose_event = threading.Event()
         self.stop = threading.Event()
@@ -156,31 +159,28 @@ class RobotProcess:
         self._subs = [
             s.declare_subscriber(self.keys.world_status, self._on_world_status),
             s.declare_subscriber(self.keys.arrival(rid), self._on_arrival),
-            s.declare_subscriber(self.keys.cmd("robots"), self._on_cmd),
-            s.declare_subscriber(self.keys.cmd(f"robot/{rid}"), self._on_cmd),
+            s.declare_subscriber(self.keys.cmd_robots, self._on_cmd),
+            s.declare_subscriber(self.keys.cmd_robot(rid), self._on_cmd),
         ]
         self._target_pub = s.declare_publisher(self.keys.target(rid), congestion_control=block, express=True)
         self._status_pub = s.declare_publisher(self.keys.status(rid), congestion_control=block)
         self._map_pub = s.declare_publisher(self.keys.map(rid))
         self._agg_pub = s.declare_publisher(self.keys.agg(rid))
 
-    def _take_world(self, ids, cells: np.ndarray, targets: np.ndarray) -> None:
-        """Every robot's true cell and motion target, from an arrival message's (N, 2) arrays."""
-        self.truth = {int(i): (int(cells[k, 0]), int(cells[k, 1])) for k, i in enumerate(ids)}
-        self.targets = {int(i): (int(targets[k, 0]), int(targets[k, 1]))
-                        for k, i in enumerate(ids) if targets[k, 0] >= 0}
+    def _take_world(self, w: Arrival | Poses) -> None:
+        """Every robot's true cell and motion target (robots without one left out)."""
+        self.truth, self.targets = w.cells_by_id(), w.targets_by_id()
         self.world_seen = time.monotonic()
 
     def _on_poses(self, sample) -> None:
         try:
-            p = proto.unpack_poses(sample.payload.to_bytes())
-        except ValueError:  # unpack_poses turns every malformed payload into one
+            p = Poses.decode(sample.payload.to_bytes())
+        except ProtocolError:
             return
-        self.truth, self.targets = p["cells"], p["targets"]  # already {id: (x, y)}, no-target rows dropped
-        self.world_seen = time.monotonic()
-        self.world_running = p["running"]
-        if self.cell is None and self.id in p["cells"]:
-            self.cell = p["cells"][self.id]
+        self._take_world(p)
+        self.world_running = p.running
+        if self.cell is None and self.id in self.truth:
+            self.cell = self.truth[self.id]
         self.pose_event.set()
 
     def _on_world_status(self, sample) -> None:
@@ -190,56 +190,47 @@ class RobotProcess:
 
     def _on_arrival(self, sample) -> None:
         try:
-            d = proto.unpack(sample.payload.to_bytes())
-            ids = d["ids"]
-            n = len(ids)
-            cells = np.frombuffer(d["cells"], "<i2").reshape(n, 2)
-            tg = np.frombuffer(d["targets"], "<i2").reshape(n, 2)
-            step = int(d.get("k", -2))
-            self._take_world(ids, cells, tg)
-        except (ValueError, KeyError, TypeError, AttributeError):
+            a = Arrival.decode(sample.payload.to_bytes())
+        except ProtocolError:
             return
-        if step == self.pending_step:
-            self.arrival = d
+        self._take_world(a)
+        if a.step == self.pending_step:
+            self.arrival = a
             self.arrived.set()
 
     def _on_cmd(self, sample) -> None:
         try:
-            d = proto.unpack(sample.payload.to_bytes())
-            op = d.get("op")
-        except (ValueError, AttributeError):
+            cmd = Cmd.decode(sample.payload.to_bytes())
+        except ProtocolError:
             return
-        if op == "stop":
-            if d.get("nonce") not in (None, self.nonce):
-                return  # meant for another process with our id
-            if d.get("why"):  # refused (its id is taken): not a normal end of the run
-                self.log(f"pherocom robot: error: robot {self.id} stopped by the launcher: {d['why']}")
-                self.refused = True
-            self.request_stop()
-        elif op == "loss":
-            from pherocom.transport.loss import parse_loss
+        match cmd:
+            case CmdStop(nonce=nonce, why=why):
+                if nonce not in (None, self.nonce):
+                    return  # meant for another process with our id
+                if why:  # refused (its id is taken): not a normal end of the run
+                    self.log(f"pherocom robot: error: robot {self.id} stopped by the launcher: {why}")
+                    self.refused = True
+                self.request_stop()
+            case CmdLoss(spec=spec):
+                from pherocom.transport.loss import parse_loss
 
-            try:
-                self.rx.loss = parse_loss(d.get("spec"), seed=random.randrange(1 << 30))
-                self.log(f"robot {self.id}: loss now {d.get('spec')!r}")
-            except ValueError as e:
-                self.log(f"robot {self.id}: ignored loss spec: {e}")
-        elif op == "partition":
-            from pherocom.transport.link import parse_partition
+                try:
+                    self.rx.loss = parse_loss(spec, seed=random.randrange(1 << 30))
+                    self.log(f"robot {self.id}: loss now {spec!r}")
+                except ValueError as e:
+                    self.log(f"robot {self.id}: ignored loss spec: {e}")
+            case CmdPartition(spec=spec):
+                from pherocom.transport.link import parse_partition
 
-            try:
-                self.rx.partition = parse_partition(d.get("spec"))
-                self.log(f"robot {self.id}: partition now {str(self.rx.partition or 'none')!r}")
-            except ValueError as e:
-                self.log(f"robot {self.id}: ignored partition spec: {e}")
-        elif op == "forget":
-            try:
-                sid = int(d.get("sender", -1))
-            except (ValueError, TypeError):
-                return
-            self.rx.forget(sid)
-            if self.model is not None:
-                self.model.filter.last.pop(sid, None)
+                try:
+                    self.rx.partition = parse_partition(spec)
+                    self.log(f"robot {self.id}: partition now {str(self.rx.partition or 'none')!r}")
+                except ValueError as e:
+                    self.log(f"robot {self.id}: ignored partition spec: {e}")
+            case CmdForget(sender=sid):
+                self.rx.forget(sid)
+                if self.model is not None:
+                    self.model.filter.last.pop(sid, None)
 
     def _on_vibit(self, sample) -> None:
         buf = sample.payload.to_bytes()
@@ -248,7 +239,7 @@ class RobotProcess:
         where = None
         if self.range_truth:
             try:
-                where = self.truth.get(int(str(sample.key_expr).rsplit("/", 1)[1]))
+                where = self.truth.get(parse_vibit_key(str(sample.key_expr))[2])
             except ValueError:
                 where = None
         self.rx.offer(buf, self.clock.now(), self.cell, where)
@@ -298,27 +289,30 @@ class RobotProcess:
         return p
 
     # -- reporting -------------------------------------------------------------------
-    def status(self, final: bool = False) -> dict:
+    def status(self, final: bool = False) -> RobotStatus:
         m = self.model
-        return {
-            "id": self.id, "pid": os.getpid(), "incarnation": self.incarnation, "state": self.state,
-            "final": final, "steps": m.steps if m else 0, "cell": list(m.cell) if m else None,
-            "strategy": int(self.strategy), "counters": self.rx.counters.as_dict(),
-            "heard": self.heard, "bytes_heard": self.bytes_heard, "pending": self.rx.pending,
-            "blocked": self.blocked, "invalid": self.invalid, "step_timeouts": self.step_timeouts,
-            "world_waits": self.world_waits, "clock": self.clock.now(), "clock_rate": self.clock.current_rate(),
-            "subscriptions": len(self.vibit_subs), "qbits": self.qbits, "ring_full": self.ring_full,
-            "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(), "time": time.time(), "host": _HOST,
-            "nonce": self.nonce,
-        }
+        return RobotStatus(
+            id=self.id, pid=os.getpid(), incarnation=self.incarnation, state=self.state,
+            final=final, steps=m.steps if m else 0, cell=list(m.cell) if m else None,
+            strategy=int(self.strategy), counters=self.rx.counters.as_dict(),
+            heard=self.heard, bytes_heard=self.bytes_heard, pending=self.rx.pending,
+            blocked=self.blocked, invalid=self.invalid, step_timeouts=self.step_timeouts,
+            world_waits=self.world_waits, clock=self.clock.now(), clock_rate=self.clock.current_rate(),
+            subscriptions=len(self.vibit_subs), qbits=self.qbits, ring_full=self.ring_full,
+            cpu_s=node.cpu_seconds(), rss=node.rss_bytes(), time=time.time(), host=_HOST,
+            nonce=self.nonce,
+        )
+
+    def _map(self, final: bool = False) -> bytes:
+        return PheromoneMap(self.id, self.model.steps, self.model.psi(), final).encode()
 
     def _report(self, force: bool = False) -> None:
         now = time.monotonic()
         if force or now >= self._next_status:
-            self._status_pub.put(proto.pack(self.status()))
+            self._status_pub.put(self.status().encode())
             self._next_status = now + self.status_period
         if self.map_period and self.model is not None and now >= self._next_map:
-            self._map_pub.put(proto.pack_map(self.id, self.model.steps, self.model.psi()))
+            self._map_pub.put(self._map())
             self._next_map = now + self.map_period
 
     def request_stop(self) -> None:
@@ -356,7 +350,7 @@ class RobotProcess:
             self.pose_event.wait(0.5)
             self.pose_event.clear()
             if self.cell is None:
-                self._status_pub.put(proto.pack(self.status()))
+                self._status_pub.put(self.status().encode())
         if self.stop.is_set():
             return False
         self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy,
@@ -388,7 +382,7 @@ class RobotProcess:
             self._vibit_publisher(msg.cell).put(buf)
             self.rx.counters.sent(len(buf))
         if accepted:
-            self._agg_pub.put(proto.pack({"r": self.id, "k": m.steps, "from": accepted}))
+            self._agg_pub.put(AggEvent(self.id, m.steps, accepted).encode())
         if self.think_s > 0:
             self.stop.wait(self.clock.wall(self.think_s))
         self._move(target)
@@ -398,7 +392,7 @@ class RobotProcess:
         self.pending_step = m.steps
         self.arrival = None
         self.arrived.clear()
-        order = proto.pack([m.steps, int(target[0]), int(target[1])])
+        order = Target(m.steps, target[0], target[1]).encode()
         self._target_pub.put(order)
         sent_at, sent_wall = self.clock.now(), time.monotonic()
         waiting_world = False
@@ -438,12 +432,11 @@ class RobotProcess:
         self.state = "running"
         a = self.arrival
         if a is not None:
-            status = int(a.get("s", ARRIVED))
-            if status == BLOCKED:
+            if a.status == BLOCKED:
                 self.blocked += 1
-            elif status == INVALID:
+            elif a.status == INVALID:
                 self.invalid += 1
-            cell = (int(a["c"][0]), int(a["c"][1]))
+            cell = a.cell
         else:
             cell = self.truth.get(self.id, m.cell)
         old = m.cell
@@ -474,13 +467,13 @@ class RobotProcess:
         self.state = "stopped"
         st = self.status(final=True)
         try:
-            self._status_pub.put(proto.pack(st))
+            self._status_pub.put(st.encode())
             if self.model is not None:
-                self._map_pub.put(proto.pack_map(self.id, self.model.steps, self.model.psi(), final=True))
+                self._map_pub.put(self._map(final=True))
         except Exception:  # noqa: BLE001 - the session may be gone already
             pass
         if out is not None:
-            rundir.write_robot_final(out, self.id, st, self.model.psi() if self.model is not None else None)
+            rundir.write_robot_final(out, self.id, st.as_dict(), self.model.psi() if self.model is not None else None)
 
 
 def main(argv: list[str] | None = None) -> int:

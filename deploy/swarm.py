@@ -38,35 +38,9 @@ line). Such a robot is a RemoteProc here: known by its status messages only, sto
 stop command, *lost* after ``--remote-timeout`` seconds of silence (and back, *rejoined*, when the
 same process is heard again), never signalled.
 
-Key space of a run (everything under ``pherocom/<run>/``; payloads msgpack unless noted)
-========================================  ===========================================================
-``vibit/<tx>_<ty>/<id>``                  ViBIT message (transport.wire), on the region (tile) of the
-                                          sender's cell; robots subscribe to the tiles their radius
-                                          covers (+1 cell of margin), so Zenoh routes a message only
-                                          to robots that may be in range
-``world/poses``                           every robot's pose, ``pose_hz`` per wall second
-                                          (transport.protocol.pack_poses: sim time, ids, x/y metres,
-                                          heading rad, true cell, target cell, task-points, steps)
-``world/status``                          world state, sim time, task-points, robot-steps, lag (2 Hz)
-``robot/<id>/target``                     robot -> world: ``[step, x, y]`` motion target (a cell)
-``robot/<id>/arrival``                    world -> robot: ``{k: step, s: 0 arrived | 1 blocked |
-                                          2 invalid, c: [x, y] true cell, t: sim time, ids, cells,
-                                          targets}`` (int16 (N, 2) arrays, (x, y))
-``robot/<id>/status``                     counters and state, 2 Hz and once more at the end
-                                          (``final``): id, pid, steps, cell, counters
-                                          (transport.protocol.Counters), heard, bytes_heard, clock...
-``robot/<id>/map``                        whole pheromone map, 1 Hz (transport.protocol.pack_map: uint16
-                                          log-quantised, zlib)
-``robot/<id>/agg``                        per cycle with aggregations: ``{r: receiver, k: its step,
-                                          from: [[sender, counter], ...]}`` (viewers draw lines)
-``cmd/world``, ``cmd/robots``,            launcher -> children: ``{op: start | stop | add (ids) |
-``cmd/robot/<id>``                        loss (spec) | partition (spec) | forget (sender)}``;
-                                          a stop may name a ``nonce``: only that process obeys
-``ctl/<command>``                         queryable of the launcher, for ``pherocom ctl``; query
-                                          payload and reply are JSON
-``config``                                queryable of the launcher: the run configuration (JSON),
-                                          for children started by hand on other hosts
-========================================  ===========================================================
+Key space of a run: everything lives under ``pherocom/<run>/``; the one table of its keys (who
+sends what to whom, and each payload's codec) is in transport/protocol.py, the key builders and
+parsers in transport/keys.py.
 
 How it stays cheap with 36 robot processes on 2 cores (measured, see ``pherocom bench-swarm``):
 
@@ -132,7 +106,10 @@ import numpy as np
 from pherocom.agent.errors import UsageError
 from pherocom.tools.paths import make_out_dir
 from pherocom.transport import node
-from pherocom.transport import protocol as proto
+from pherocom.transport.keys import parse_ctl_key, parse_robot_key
+from pherocom.transport.protocol import (
+    CmdAdd, CmdLoss, CmdPartition, CmdStart, CmdStop, PheromoneMap, ProtocolError, RobotStatus, WorldStatus,
+)
 from pherocom.world import rundir
 
 from .children import Child, Forker, RemoteProc, _tail
@@ -275,15 +252,15 @@ class Launcher:
             s.declare_queryable(self.keys.ctl, lambda q: self.ctlq.put(q)),
         ]
         block = zenoh.CongestionControl.BLOCK
-        self._cmd_world = s.declare_publisher(self.keys.cmd("world"), congestion_control=block)
-        self._cmd_robots = s.declare_publisher(self.keys.cmd("robots"), congestion_control=block)
+        self._cmd_world = s.declare_publisher(self.keys.cmd_world, congestion_control=block)
+        self._cmd_robots = s.declare_publisher(self.keys.cmd_robots, congestion_control=block)
 
     def _on_status(self, sample) -> None:
         try:
-            d = proto.unpack(sample.payload.to_bytes())
-            rid = int(d["id"])
-        except (ValueError, KeyError, TypeError):
+            d = RobotStatus.decode(sample.payload.to_bytes()).as_dict()
+        except ProtocolError:
             return
+        rid = d["id"]
         cur = self.children.get(rid)
         if cur is None:
             return
@@ -303,13 +280,13 @@ class Launcher:
 
     def _on_world_status(self, sample) -> None:
         try:
-            self.world_status = proto.unpack(sample.payload.to_bytes())
-        except ValueError:
+            self.world_status = WorldStatus.decode(sample.payload.to_bytes()).as_dict()
+        except ProtocolError:
             pass
 
     def _on_map(self, sample) -> None:
         try:
-            rid = int(str(sample.key_expr).split("/")[-2])
+            rid = parse_robot_key(str(sample.key_expr)).robot_id
         except ValueError:
             return
         self.maps[rid] = sample.payload.to_bytes()
@@ -359,7 +336,7 @@ class Launcher:
 
     def add_remote(self, rid: int) -> Child:
         """A robot id that a process on another host will take (``pherocom robot``)."""
-        stop = lambda: self.session.put(self.keys.cmd(f"robot/{rid}"), proto.pack({"op": "stop"}))  # noqa: E731
+        stop = lambda: self.session.put(self.keys.cmd_robot(rid), CmdStop().encode())  # noqa: E731
         c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, float(self.o.get("remote_timeout", 5.0))),
                   rundir.log_path(self.out, f"robot_{rid}"))
         self.history.append(c)
@@ -398,16 +375,16 @@ class Launcher:
         self._handle_ctl()
         while not self._resync.empty():
             rid = self._resync.get_nowait()
-            key = self.keys.cmd(f"robot/{rid}")
-            self.session.put(key, proto.pack({"op": "loss", "spec": self.cfg.get("loss") or ""}))
-            self.session.put(key, proto.pack({"op": "partition", "spec": self.cfg.get("partition") or ""}))
+            key = self.keys.cmd_robot(rid)
+            self.session.put(key, CmdLoss(self.cfg.get("loss") or "").encode())
+            self.session.put(key, CmdPartition(self.cfg.get("partition") or "").encode())
         while not self._imposters.empty():
             rid, nonce, pid, host = self._imposters.get_nowait()
             c = self.children.get(rid)
             self.say(f"pherocom swarm: robot {rid} claimed again by pid {pid} on {host or '?'}; told to stop "
                      f"(the id belongs to pid {c.pid if c else '?'})")
-            self.session.put(self.keys.cmd(f"robot/{rid}"), proto.pack(
-                {"op": "stop", "nonce": nonce, "why": f"robot id {rid} is taken by another process"}))
+            self.session.put(self.keys.cmd_robot(rid), CmdStop(
+                nonce, f"robot id {rid} is taken by another process").encode())
 
     # -- actions (command line events and ctl) -----------------------------------
     def act(self, op: str, arg) -> str:
@@ -465,7 +442,7 @@ class Launcher:
                 raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {k}")
             ids = list(range(self.next_id, self.next_id + k))
             self.next_id += k
-            self._cmd_world.put(proto.pack({"op": "add", "ids": ids}))
+            self._cmd_world.put(CmdAdd(ids).encode())
             time.sleep(0.05)  # the world places the discs before the robots look for them
             pids = [self.spawn_robot(r).pid for r in ids]
             return f"robots {ids} added (pids {pids})"
@@ -473,14 +450,14 @@ class Launcher:
             spec = check_loss(arg, "loss")
             self.cfg["loss"] = spec
             self.write_config()
-            self._cmd_robots.put(proto.pack({"op": "loss", "spec": spec}))
+            self._cmd_robots.put(CmdLoss(spec).encode())
             self._live_changes = True
             return f"loss now {spec or 'none'!r}"
         if op == "partition":
             spec = check_partition(str(arg or ""), "partition")
             self.cfg["partition"] = spec
             self.write_config()  # robots (re)started later begin inside it
-            self._cmd_robots.put(proto.pack({"op": "partition", "spec": spec}))
+            self._cmd_robots.put(CmdPartition(spec).encode())
             self._live_changes = True
             return f"partition {spec}" if spec else "partition healed"
         if op == "stop":
@@ -510,7 +487,7 @@ class Launcher:
             except queue.Empty:
                 return
             with q:
-                cmd = str(q.key_expr).rsplit("/", 1)[-1]
+                cmd = parse_ctl_key(str(q.key_expr))[1]  # the queryable is on ctl/**: always one
                 try:
                     args = json.loads(q.payload.to_bytes() or b"{}") if q.payload is not None else {}
                     if cmd == "status":
@@ -535,7 +512,7 @@ class Launcher:
                 except Exception as e:  # noqa: BLE001 - a control command must never end the run
                     self.log(f"pherocom swarm: ctl {cmd} failed: {type(e).__name__}: {e}")
                     reply = {"ok": False, "error": f"{cmd} failed: {type(e).__name__}: {e}"}
-                q.reply(f"{self.keys.root}/ctl/{cmd}", json.dumps(reply))  # echo the asked key
+                q.reply(self.keys.ctl_reply(cmd), json.dumps(reply))
 
     def live_status(self) -> dict:
         robots = []
@@ -606,7 +583,7 @@ class Launcher:
                 self.say(f"pherocom swarm: ready: run {self.run_id}, world pid {self.world.pid}, "
                          f"{len(self.children)} robots (pids {' '.join(str(c.pid) for c in self.children.values())}) "
                          f"in {time.monotonic() - t0:.1f} s; connect {self.endpoint}; out {self.out}")
-                self._cmd_world.put(proto.pack({"op": "start"}))
+                self._cmd_world.put(CmdStart().encode())
                 self.t_start = time.monotonic()
                 self.loop()
         except SwarmError as e:
@@ -721,8 +698,8 @@ class Launcher:
                 c.paused = False
         if self.session is not None and procs and not hurry:
             try:
-                self._cmd_robots.put(proto.pack({"op": "stop"}))
-                self._cmd_world.put(proto.pack({"op": "stop"}))
+                self._cmd_robots.put(CmdStop().encode())
+                self._cmd_world.put(CmdStop().encode())
             except Exception:  # noqa: BLE001
                 pass
         self._reap(procs, 0.5 if hurry else 8.0)
@@ -881,7 +858,7 @@ class Launcher:
                 source.append("final")
             elif rid in self.maps:
                 try:
-                    got = proto.unpack_map(self.maps[rid])["psi"]
+                    got = PheromoneMap.decode(self.maps[rid]).psi
                     source.append("last-published")
                 except ValueError:
                     got = None

@@ -110,16 +110,16 @@ def test_robot_usage_errors(capsys, args, words):
 
 def test_poses_and_maps_round_trip():
     xy = np.array([[0.25, 0.35], [1.05, 0.15]])
-    p = proto.unpack_poses(proto.pack_poses(3.5, 9, True, [4, 7], xy, [0.5, -1.0], np.array([[2, 3], [10, 1]]),
-                                            np.array([[3, 3], [-1, -1]]), 2, 40))
-    assert p["ids"] == [4, 7] and p["running"] and p["tp"] == 2 and p["steps"] == 40
-    assert np.allclose(p["xy"], xy) and p["targets"] == {4: (3, 3)}
+    p = proto.Poses.decode(proto.Poses(3.5, 9, True, [4, 7], xy, [0.5, -1.0], np.array([[2, 3], [10, 1]]),
+                                       np.array([[3, 3], [-1, -1]]), 2, 40).encode())
+    assert p.ids == [4, 7] and p.running and p.task_points == 2 and p.steps == 40
+    assert np.allclose(p.xy, xy) and p.targets_by_id() == {4: (3, 3)}
     psi = 10 ** np.random.default_rng(1).uniform(-5, 0, size=(80, 120))
-    m = proto.unpack_map(proto.pack_map(5, 100, psi, final=True))
-    assert m["final"] and np.allclose(m["psi"], psi, rtol=2e-4)
-    assert len(proto.pack_map(5, 100, np.full((80, 120), 1e-5))) < 200  # a fresh map compresses to nothing
+    m = proto.PheromoneMap.decode(proto.PheromoneMap(5, 100, psi, final=True).encode())
+    assert m.final and np.allclose(m.psi, psi, rtol=2e-4)
+    assert len(proto.PheromoneMap(5, 100, np.full((80, 120), 1e-5)).encode()) < 200  # a fresh map compresses to nothing
     with pytest.raises(ValueError):
-        proto.unpack(b"\xc1")
+        proto.PheromoneMap.decode(b"\xc1")
 
 
 def test_robot_clock_rate_and_drift(monkeypatch):

@@ -6,8 +6,8 @@ import random
 import pytest
 import zenoh
 
-from pherocom.transport.keys import (DEFAULT_TILE, Keys, check_run, parse_vibit_key, region_of,
-                                     subscription_regions)
+from pherocom.transport.keys import (DEFAULT_TILE, ROBOT_TOPICS, Keys, RobotKey, check_run, ctl_key, parse_ctl_key,
+                                     parse_robot_key, parse_vibit_key, region_of, subscription_regions)
 
 SHAPE = (80, 120)  # E4
 
@@ -72,3 +72,29 @@ def test_names_and_validation():
         parse_vibit_key("pherocom/r/world/poses")
     with pytest.raises(ValueError, match="tile"):
         region_of((1, 1), 0)
+
+
+def test_control_plane_keys_build_and_parse():
+    k = Keys("run-7.a")
+    for topic in ROBOT_TOPICS:
+        key = k._robot(12, topic)
+        assert parse_robot_key(key) == RobotKey("run-7.a", 12, topic) and _heard([k.robots_all(topic)], key)
+    assert (k.arrival(1), k.map(1), k.agg(1)) == tuple(f"pherocom/run-7.a/robot/1/{t}" for t in ("arrival", "map", "agg"))
+    assert (k.cmd_world, k.cmd_robots, k.cmd_robot(4)) == (
+        "pherocom/run-7.a/cmd/world", "pherocom/run-7.a/cmd/robots", "pherocom/run-7.a/cmd/robot/4")
+    assert not _heard([k.cmd_robots], k.cmd_robot(4))  # one robot's commands are not everybody's
+    assert parse_ctl_key(k.ctl_key("pause")) == ("run-7.a", "pause")
+    assert parse_ctl_key(ctl_key("status")) == ("*", "status") and _heard([ctl_key("status")], k.ctl_key("status"))
+    assert parse_ctl_key("pherocom/r/ctl/a/b") == ("r", "a/b")  # the launcher refuses it as a command
+    assert k.ctl_reply("a/b") == "pherocom/run-7.a/ctl/a/b"
+    for bad in ("pherocom/r/robot/x/map", "pherocom/r/robot/1/maps", "pherocom/r/robot/1", "other/r/robot/1/map",
+                "pherocom/r/robot/1/map/x", k.poses, k.vibit((1, 1), 1)):
+        with pytest.raises(ValueError, match="not a robot key"):
+            parse_robot_key(bad)
+    for bad in ("pherocom/r/ctl", "pherocom/r/ctl/", "pherocom/r/cmd/stop", k.poses):
+        with pytest.raises(ValueError, match="not a control key"):
+            parse_ctl_key(bad)
+    with pytest.raises(ValueError, match="robot topic"):
+        k.robots_all("maps")
+    with pytest.raises(ValueError, match="control command"):
+        k.ctl_key("a/b")

@@ -117,6 +117,7 @@ def test_bridge_drops_and_counts_garbage_on_every_key(tmp_path):
     dropped and counted; the bridge goes on and logs the valid map and poses that follow."""
     import time
 
+    import msgpack
     import zenoh
 
     from pherocom.transport import protocol as proto
@@ -128,10 +129,10 @@ def test_bridge_drops_and_counts_garbage_on_every_key(tmp_path):
     keys = Keys("vgarbage")
     free = np.ones((4, 6), bool)
     psi = np.full((4, 6), 0.25)
-    poses = proto.pack_poses(1.0, 1, True, [0], np.array([[0.15, 0.15]]), [0.0], np.array([[1, 1]]),
-                             np.array([[-1, -1]]), 0)
+    poses = proto.Poses(1.0, 1, True, [0], np.array([[0.15, 0.15]]), [0.0], np.array([[1, 1]]),
+                        np.array([[-1, -1]]), 0).encode()
     garbage = [(keys.world_status, b"\xc1"), (keys.poses, b"\x93\x01"), (keys.status(0), b"\xff\x00"),
-               (keys.map(0), proto.pack({"id": 0, "h": 4})), (keys.agg(0), proto.pack(7)), (keys.arrival(0), b"")]
+               (keys.map(0), msgpack.packb({"id": 0, "h": 4})), (keys.agg(0), msgpack.packb(7)), (keys.arrival(0), b"")]
     rec, _ = rl.open_recording(tmp_path / "g.rrd", n_robots=1)
     counted = []
     with zenoh.open(zenoh_config(listen=[ep])) as pub_s, zenoh.open(zenoh_config(connect=[ep])) as sub_s:
@@ -153,7 +154,7 @@ def test_bridge_drops_and_counts_garbage_on_every_key(tmp_path):
             before = bridge.bad_payloads
             pub_s.put(k, buf)
             counted.append(until(lambda: bridge.bad_payloads == before + 1, 5.0))
-        pub_s.put(keys.map(0), proto.pack_map(0, 5, psi))
+        pub_s.put(keys.map(0), proto.PheromoneMap(0, 5, psi).encode())
         map_logged = until(lambda: bridge.maps_logged[0] == 1)
         bridge.stop()
     assert linked

@@ -1,7 +1,7 @@
 """The Zenoh -> rerun bridge: watch a running swarm live, or record it.
 
-It subscribes to a run's key space (deploy/swarm.py has the table) and logs to a
-rerun recording (tools.rerun_log's entity layout):
+It subscribes to a run's key space (transport/protocol.py has the table of keys and
+payloads) and logs to a rerun recording (tools.rerun_log's entity layout):
 
 =================================  =====================================================
 key under ``pherocom/<run>/``      logged as
@@ -52,7 +52,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.transport.protocol import DROP_CAUSES
+from pherocom.transport.keys import parse_robot_key
+from pherocom.transport.protocol import (
+    DROP_CAUSES, INVALID, AggEvent, Arrival, PheromoneMap, Poses, ProtocolError, RobotStatus, WorldStatus,
+)
 
 from . import rerun_log as rl
 
@@ -128,7 +131,7 @@ class Bridge:
         self.pos: dict[int, np.ndarray] = {}  # robot id -> (x, y) in cells
         self.trails: dict[int, collections.deque] = {}
         self.lines: collections.deque = collections.deque()  # (wall time, sender, receiver, p0, p1)
-        self.status: dict[int, dict] = {}
+        self.status: dict[int, RobotStatus] = {}
         self.map_logged: dict[int, float] = {}
         self.maps_logged = collections.Counter()
         self.poses_logged = 0
@@ -137,7 +140,7 @@ class Bridge:
         self._next_trail = self._next_stats = 0.0
         self._known_ids: set[int] = set()
         self._styled: set[int] = set()
-        self._pending_maps: dict[int, dict] = {}  # decoded, waiting for their robot's map slot
+        self._pending_maps: dict[int, PheromoneMap] = {}  # decoded, waiting for their robot's map slot
         self._lines_shown = 0
         self.errors = 0
         self.bad_payloads = 0  # undecodable messages on the run's key space: dropped
@@ -152,8 +155,8 @@ class Bridge:
     @staticmethod
     def _rid(sample) -> int | None:
         try:
-            return int(str(sample.key_expr).split("/")[-2])
-        except (ValueError, IndexError):
+            return parse_robot_key(str(sample.key_expr)).robot_id
+        except ValueError:
             return None
 
     def _on_status(self, sample) -> None:
@@ -242,21 +245,18 @@ class Bridge:
 
     def tick(self, final: bool = False) -> None:
         """One round: take what arrived, log it (decimated)."""
-        from pherocom.transport import protocol as proto
-
         now = time.monotonic()
         world = self._world.take().get(0)
-        if world is not None:
-            w = self._decode(proto.unpack, world)
-            if isinstance(w, dict):
-                self.world_state = w.get("state")
-                self.sim_time = max(self.sim_time, float(w.get("sim_time") or 0.0))
-                self._at()
-                if w.get("effective_speedup") is not None:
-                    rl.log_scalar(self.rec, "stats/world/effective_speedup", w["effective_speedup"])
-                rl.log_scalar(self.rec, "stats/world/lag_dropped_s", w.get("lag_dropped_s") or 0.0)
+        w = None if world is None else self._decode(WorldStatus, world)
+        if w is not None:
+            self.world_state = w.state
+            self.sim_time = max(self.sim_time, w.sim_time)
+            self._at()
+            if w.effective_speedup is not None:
+                rl.log_scalar(self.rec, "stats/world/effective_speedup", w.effective_speedup)
+            rl.log_scalar(self.rec, "stats/world/lag_dropped_s", w.lag_dropped_s)
         poses = self._poses.take().get(0)
-        p = None if poses is None else self._decode(proto.unpack_poses, poses)
+        p = None if poses is None else self._decode(Poses, poses)
         if p is not None:
             self._log_poses(p, now)
         self._log_events(now)
@@ -264,10 +264,10 @@ class Bridge:
             self._next_trail = now + self.trail_period
             self._log_trails()
         for rid, buf in sorted(self._status.take().items()):
-            d = self._decode(proto.unpack, buf)
-            if isinstance(d, dict):
-                self.status[rid] = d
-                self._log_clock(rid, d)
+            st = self._decode(RobotStatus, buf)
+            if st is not None:
+                self.status[rid] = st
+                self._log_clock(rid, st)
         self._count_arrivals()
         if now >= self._next_stats or final:
             self._next_stats = now + self.stats_period
@@ -277,32 +277,32 @@ class Bridge:
             if self.task_points >= 0:  # keep the series going between task-points
                 rl.log_scalar(self.rec, rl.TASK_POINTS, self.task_points)
         for rid, buf in self._maps.take().items():  # newer replaces older: decimation
-            m = self._decode(proto.unpack_map, buf)  # decoded once, as it arrives
+            m = self._decode(PheromoneMap, buf)  # decoded once, as it arrives
             if m is not None:
                 self._pending_maps[rid] = m
         for rid in sorted(self._pending_maps):
             m = self._pending_maps[rid]
             due = final or now - self.map_logged.get(rid, -math.inf) >= self.map_period * 0.95
-            if not due and not m["final"]:
+            if not due and not m.final:
                 continue
             del self._pending_maps[rid]
             self.map_logged[rid] = now
             self.maps_logged[rid] += 1
-            self._at(m["step"])
-            rl.log_pheromone(self.rec, rid, m["psi"])
+            self._at(m.step)
+            rl.log_pheromone(self.rec, rid, m.psi)
 
-    def _decode(self, unpack, buf: bytes):
-        """``unpack(buf)``, or None (counted in ``bad_payloads``) for a payload it cannot read."""
+    def _decode(self, codec, buf: bytes):
+        """``codec.decode(buf)``, or None (counted in ``bad_payloads``) for a payload it cannot read."""
         try:
-            return unpack(buf)
-        except ValueError:
+            return codec.decode(buf)
+        except ProtocolError:
             self.bad_payloads += 1
             return None
 
-    def _log_poses(self, p: dict, now: float) -> None:
-        self.sim_time = max(self.sim_time, p["t"])
-        ids = p["ids"]
-        xy = np.asarray(p["xy"], np.float64) / self.c  # metres -> cells (image coordinates)
+    def _log_poses(self, p: Poses, now: float) -> None:
+        self.sim_time = max(self.sim_time, p.sim_time)
+        ids = p.ids
+        xy = np.asarray(p.xy, np.float64) / self.c  # metres -> cells (image coordinates)
         if not set(ids) <= self._known_ids:  # robots added at run time: give them views
             grown = bool(self._known_ids)
             self._known_ids |= set(ids)
@@ -312,27 +312,21 @@ class Bridge:
         for k, rid in enumerate(ids):
             tr = self.trails.setdefault(rid, collections.deque())
             if not tr or np.abs(tr[-1][1] - xy[k]).max() > 1e-3:
-                tr.append((p["t"], xy[k].copy()))
+                tr.append((p.sim_time, xy[k].copy()))
         self._at()
-        rl.log_robots(self.rec, xy, ids=ids, headings=np.asarray(p["headings"], np.float64))
+        rl.log_robots(self.rec, xy, ids=ids, headings=np.asarray(p.headings, np.float64))
         self.poses_logged += 1
-        if p["tp"] != self.task_points:
-            self.task_points = p["tp"]
-            rl.log_scalar(self.rec, rl.TASK_POINTS, p["tp"])
+        if p.task_points != self.task_points:
+            self.task_points = p.task_points
+            rl.log_scalar(self.rec, rl.TASK_POINTS, p.task_points)
 
     def _count_arrivals(self) -> None:
-        from pherocom.transport import protocol as proto
-
         h, w = self.free.shape
         while self._arrivals:
-            try:
-                d = proto.unpack(self._arrivals.popleft())
-                if int(d.get("s", 0)) == proto.INVALID:
-                    continue
-                x, y = int(d["c"][0]), int(d["c"][1])
-            except (ValueError, KeyError, TypeError, IndexError, AttributeError):
-                self.bad_payloads += 1
+            a = self._decode(Arrival, self._arrivals.popleft())
+            if a is None or a.status == INVALID:
                 continue
+            x, y = a.cell
             if 0 <= x < w and 0 <= y < h:
                 self.cellsteps[y, x] += 1
 
@@ -350,19 +344,14 @@ class Bridge:
         rl.log_trails(self.rec, strips, ids=ids)
 
     def _log_events(self, now: float) -> None:
-        from pherocom.transport import protocol as proto
-
         fresh = 0
         while self._events:
-            try:
-                d = proto.unpack(self._events.popleft())
-                r = int(d["r"])
-                senders = [int(s) for s, _ in d.get("from", [])]
-            except (ValueError, KeyError, TypeError, IndexError, AttributeError):
-                self.bad_payloads += 1
+            e = self._decode(AggEvent, self._events.popleft())
+            if e is None:
                 continue
+            r = e.receiver
             p1 = self.pos.get(r)
-            for s in senders:
+            for s in e.senders:
                 p0 = self.pos.get(s)
                 if p0 is not None and p1 is not None:
                     self.lines.append((now, s, r, p0.copy(), p1.copy()))
@@ -377,13 +366,11 @@ class Bridge:
         rl.log_transmissions(self.rec, seg, sender_ids=[s for _, s, *_ in self.lines], alphas=alphas)
         self._lines_shown = len(self.lines)
 
-    def _log_clock(self, rid: int, d: dict) -> None:
-        steps = int(d.get("steps") or 0)
-        self._at(steps)
+    def _log_clock(self, rid: int, st: RobotStatus) -> None:
+        self._at(st.steps)
         name = rl.robot_entity(rid)
-        rl.log_scalar(self.rec, f"clocks/steps/{name}", steps)
-        if d.get("clock_rate") is not None:
-            rl.log_scalar(self.rec, f"clocks/rate/{name}", float(d["clock_rate"]))
+        rl.log_scalar(self.rec, f"clocks/steps/{name}", st.steps)
+        rl.log_scalar(self.rec, f"clocks/rate/{name}", st.clock_rate)
         if rid not in self._styled:
             self._styled.add(rid)
             col = tuple(int(v) for v in rl.colors_of([rid])[0])
@@ -404,10 +391,9 @@ class Bridge:
     def totals(self) -> dict[str, float]:
         """Counters summed over the latest status of every robot."""
         out: dict[str, float] = collections.defaultdict(float)
-        for d in self.status.values():
-            for k, v in (d.get("counters") or {}).items():
-                if isinstance(v, (int, float)):
-                    out[k] += v
+        for st in self.status.values():
+            for k, v in st.counters.items():
+                out[k] += v
         return dict(out)
 
     def _log_rates(self) -> None:

@@ -1,32 +1,28 @@
-"""Zenoh key-expression layout of a run: everything lives under ``pherocom/<run>/``.
+"""Zenoh key expressions of a run: builders (:class:`Keys`) and parsers (``parse_*_key``), the
+only place keys are put together or split. Everything lives under ``pherocom/<run>/``; the table
+of the key space (every key, who sends it to whom, its payload codec) is in
+``transport/protocol.py``.
 
-::
-
-    pherocom/<run>/vibit/<region>/<robot_id>   ViBIT messages (wire.encode)
-    pherocom/<run>/world/poses                 the world server's poses
-    pherocom/<run>/robot/<id>/target           a robot's motion target
-    pherocom/<run>/robot/<id>/status           a robot's status / counters
-    pherocom/<run>/ctl/<command>               deploy's control messages
-
-Regions are square tiles of ``tile`` cells, named ``<tx>_<ty>`` (tile column,
-tile row). A robot publishes on the region of its cell and subscribes to every
-region that overlaps the Chebyshev square of its radius, so Zenoh routes a
-message only to robots that may be in range; the receiver still checks the exact
-range (transport.link). Tile trade-off, for radius r: a robot subscribes to at
-most (ceil((2r + 1) / tile) + 1)**2 regions, and it is sent messages from up
-to that many tiles' area, of which only (2r + 1)**2 cells are in range.
-DEFAULT_TILE = 10 at r = 13: <= 16 subscriptions, <= 40x40 cells heard for
-27x27 in range (~2.2x). Tile 20 would mean <= 9 subscriptions but ~4.9x the
-irrelevant traffic; tile 5 would mean <= 49. Subscribing only changes when the
-robot crosses a tile boundary of the square.
+ViBIT messages go on ``vibit/<region>/<robot_id>``. Regions are square tiles of ``tile`` cells,
+named ``<tx>_<ty>`` (tile column, tile row). A robot publishes on the region of its cell and
+subscribes to every region that overlaps the Chebyshev square of its radius, so Zenoh routes a
+message only to robots that may be in range; the receiver still checks the exact range
+(transport.link). Tile trade-off, for radius r: a robot subscribes to at most (ceil((2r + 1) /
+tile) + 1)**2 regions, and it is sent messages from up to that many tiles' area, of which only
+(2r + 1)**2 cells are in range. DEFAULT_TILE = 10 at r = 13: <= 16 subscriptions, <= 40x40
+cells heard for 27x27 in range (~2.2x). Tile 20 would mean <= 9 subscriptions but ~4.9x the
+irrelevant traffic; tile 5 would mean <= 49. Subscribing only changes when the robot crosses a
+tile boundary of the square.
 
 Senders are placed by the cell they state (or, for a moving robot, the cell
 they were on when they published): add a cell or two of margin to ``radius``
 if the range check uses true poses that can be ahead of the stated cell.
 
 >>> k = Keys("r1")
->>> k.vibit((23, 7), 4), k.poses, k.target(4), k.ctl
-('pherocom/r1/vibit/2_0/4', 'pherocom/r1/world/poses', 'pherocom/r1/robot/4/target', 'pherocom/r1/ctl/**')
+>>> k.vibit((23, 7), 4), k.poses, k.target(4), k.cmd_robot(4), k.ctl
+('pherocom/r1/vibit/2_0/4', 'pherocom/r1/world/poses', 'pherocom/r1/robot/4/target', 'pherocom/r1/cmd/robot/4', 'pherocom/r1/ctl/**')
+>>> parse_robot_key(k.arrival(4)), parse_ctl_key(k.ctl_key("stop")), ctl_key("status")
+(RobotKey(run='r1', robot_id=4, topic='arrival'), ('r1', 'stop'), 'pherocom/*/ctl/status')
 >>> k.subscriptions((23, 7), 5, 10, (80, 120))
 ['pherocom/r1/vibit/1_0/*', 'pherocom/r1/vibit/2_0/*', 'pherocom/r1/vibit/1_1/*', 'pherocom/r1/vibit/2_1/*']
 >>> subscription_regions((23, 7), None, 10, (80, 120))
@@ -39,9 +35,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import NamedTuple
 
 PREFIX = "pherocom"
 DEFAULT_TILE = 10
+ROBOT_TOPICS = ("target", "arrival", "status", "map", "agg")  # robot/<id>/<topic>
 _CHUNK = re.compile(r"[A-Za-z0-9_.\-]+")  # no '/', '*', '$', '?', '#', spaces: one literal key chunk
 
 
@@ -101,6 +99,35 @@ def parse_vibit_key(key: str) -> tuple[str, str, int]:
     return parts[1], parts[3], int(parts[4])
 
 
+class RobotKey(NamedTuple):
+    run: str
+    robot_id: int
+    topic: str  # one of ROBOT_TOPICS
+
+
+def parse_robot_key(key: str) -> RobotKey:
+    """The parts of ``pherocom/<run>/robot/<id>/<topic>``; ValueError if it is not one."""
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[0] != PREFIX or parts[2] != "robot" or not parts[3].isdigit() \
+            or parts[4] not in ROBOT_TOPICS:
+        raise ValueError(f"not a robot key: {key!r}")
+    return RobotKey(parts[1], int(parts[3]), parts[4])
+
+
+def parse_ctl_key(key: str) -> tuple[str, str]:
+    """(run, command) of a ``ctl`` query's key (the run may be a wildcard, the command is the rest
+    of the key, for the launcher to refuse if it is not one); ValueError if not under ``ctl/``."""
+    parts = str(key).split("/", 3)
+    if len(parts) != 4 or parts[0] != PREFIX or parts[2] != "ctl" or not parts[3]:
+        raise ValueError(f"not a control key: {key!r}")
+    return parts[1], parts[3]
+
+
+def ctl_key(command: str, run: str = "*") -> str:
+    """Where ``pherocom ctl`` queries ``command``; run '*' asks every run on the network."""
+    return f"{PREFIX}/{run if run == '*' else check_run(run)}/ctl/{check_run(command, 'control command')}"
+
+
 @dataclass(frozen=True)
 class Keys:
     """All key expressions of one run."""
@@ -132,18 +159,18 @@ class Keys:
         return f"{self.root}/world/poses"
 
     def target(self, robot_id: int) -> str:
-        return f"{self.root}/robot/{int(robot_id)}/target"
+        return self._robot(robot_id, "target")
 
     def status(self, robot_id: int) -> str:
-        return f"{self.root}/robot/{int(robot_id)}/status"
+        return self._robot(robot_id, "status")
 
     @property
     def targets_all(self) -> str:
-        return f"{self.root}/robot/*/target"
+        return self.robots_all("target")
 
     @property
     def status_all(self) -> str:
-        return f"{self.root}/robot/*/status"
+        return self.robots_all("status")
 
     @property
     def ctl(self) -> str:
@@ -151,32 +178,52 @@ class Keys:
         return f"{self.root}/ctl/**"
 
     def ctl_key(self, command: str) -> str:
-        return f"{self.root}/ctl/{check_run(command, 'control command')}"
+        return ctl_key(command, self.run)
 
-    # the swarm's control plane (payloads documented in deploy/swarm.py)
+    def ctl_reply(self, command: str) -> str:
+        """The key the launcher answers a ``ctl/<command>`` query on: this run's, with the asked
+        command echoed unchecked (parse_ctl_key's), so that even a bad command gets its error."""
+        return f"{self.root}/ctl/{command}"
+
+    # the swarm's control plane (payloads: transport/protocol.py)
     def arrival(self, robot_id: int) -> str:
         """World -> robot: the robot's motion for its current step ended (arrived/blocked)."""
-        return f"{self.root}/robot/{int(robot_id)}/arrival"
+        return self._robot(robot_id, "arrival")
 
     def map(self, robot_id: int) -> str:
         """Robot -> viewers/launcher: the robot's whole pheromone map (rate-limited)."""
-        return f"{self.root}/robot/{int(robot_id)}/map"
+        return self._robot(robot_id, "map")
 
     def agg(self, robot_id: int) -> str:
         """Robot -> viewers: the ViBIT messages it aggregated in one cycle."""
-        return f"{self.root}/robot/{int(robot_id)}/agg"
+        return self._robot(robot_id, "agg")
 
     def robots_all(self, topic: str) -> str:
-        """Every robot's ``topic`` (map, agg, arrival, status, target)."""
-        return f"{self.root}/robot/*/{topic}"
+        """Every robot's ``topic`` (one of ROBOT_TOPICS)."""
+        return self._robot("*", topic)
+
+    def _robot(self, robot_id: int | str, topic: str) -> str:
+        if topic not in ROBOT_TOPICS:
+            raise ValueError(f"robot topic {topic!r} is not one of {', '.join(ROBOT_TOPICS)}")
+        return f"{self.root}/robot/{robot_id if robot_id == '*' else int(robot_id)}/{topic}"
 
     @property
     def world_status(self) -> str:
         return f"{self.root}/world/status"
 
-    def cmd(self, target: str) -> str:
-        """Launcher -> children: ``world``, ``robots`` (all robots) or ``robot/<id>``."""
-        return f"{self.root}/cmd/{target}"
+    @property
+    def cmd_world(self) -> str:
+        """Launcher -> the world server."""
+        return f"{self.root}/cmd/world"
+
+    @property
+    def cmd_robots(self) -> str:
+        """Launcher -> every robot."""
+        return f"{self.root}/cmd/robots"
+
+    def cmd_robot(self, robot_id: int) -> str:
+        """Launcher -> robot ``robot_id`` (whichever process holds the id)."""
+        return f"{self.root}/cmd/robot/{int(robot_id)}"
 
     @property
     def config(self) -> str:

@@ -9,18 +9,18 @@ that simulated time runs ``speedup`` times faster than the wall clock once the l
 ``start``. If the machine cannot keep up, the world runs slower than ``speedup`` rather than
 jumping (the lag is reported); it never takes more than ``max_catchup`` steps in a burst.
 
-Per robot, the world keeps the target cell the robot last sent (``robot/<id>/target``:
-msgpack ``[step, x, y]``) and drives its disc there. The step ends when the disc's centre is
-within 4 mm of the target cell's centre (ARRIVED) or when it made no progress (1 mm) for
-``block_s`` simulated seconds (BLOCKED: it then stands still); the world tells the robot on
-``robot/<id>/arrival`` (msgpack ``{k, s, c, t, ids, cells, targets}``: the step, status, its
-true cell, sim time, and every robot's true cell and target), and records the step's end in
-the ground truth (world/truth.py). Poses of all robots go out ``pose_hz`` times per wall
-second on ``world/poses`` (transport.protocol.pack_poses); the world's status (sim time,
-task-points, robot-steps, lag) twice a second on ``world/status``.
+Keys and payloads are in transport/protocol.py's table. Per robot, the world keeps the target
+cell the robot last sent (``robot/<id>/target``, a Target) and drives its disc there. The step
+ends when the disc's centre is within 4 mm of the target cell's centre (ARRIVED) or when it made
+no progress (1 mm) for ``block_s`` simulated seconds (BLOCKED: it then stands still); the world
+tells the robot on ``robot/<id>/arrival`` (an Arrival: the step, status, its true cell, sim time,
+and every robot's true cell and target), and records the step's end in the ground truth
+(world/truth.py). Poses of all robots go out ``pose_hz`` times per wall second on
+``world/poses`` (Poses); the world's status (WorldStatus: sim time, task-points, robot-steps,
+lag) twice a second on ``world/status``.
 
-Commands (``cmd/world``, msgpack maps with ``op``): ``start``, ``stop``, ``add`` (``ids``:
-new discs placed on free cells over distinct rooms). On stop, SIGTERM or SIGINT it writes
+Commands (``cmd/world``): CmdStart, CmdStop, CmdAdd (``ids``: new discs placed on free cells
+over distinct rooms). On stop, SIGTERM or SIGINT it writes
 its part of the run directory: ``world_truth.json``, ``task_points.csv``, ``cellsteps.npy``,
 ``cellsteps.csv``, ``trails.npz`` (world/rundir.py), then exits 0.
 """
@@ -40,9 +40,11 @@ import numpy as np
 
 from pherocom.agent.cell import Cell
 from pherocom.transport import node
-from pherocom.transport import protocol as proto
+from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for
-from pherocom.transport.protocol import ARRIVED, BLOCKED, INVALID
+from pherocom.transport.protocol import (
+    ARRIVED, BLOCKED, INVALID, Arrival, Cmd, CmdAdd, CmdStart, CmdStop, Poses, ProtocolError, Target, WorldStatus,
+)
 
 from . import rundir
 from .maps import spread_starts
@@ -141,31 +143,27 @@ class WorldServer:
         s = self.session
         self._subs = [
             s.declare_subscriber(k.targets_all, self._on_target),
-            s.declare_subscriber(k.cmd("world"), self._on_cmd),
+            s.declare_subscriber(k.cmd_world, self._on_cmd),
         ]
         self._pose_pub = s.declare_publisher(k.poses)
         self._status_pub = s.declare_publisher(k.world_status)
 
     def _on_target(self, sample) -> None:
         try:
-            parts = str(sample.key_expr).split("/")
-            rid = int(parts[-2])
-            k, x, y = proto.unpack(sample.payload.to_bytes())
-            self.inbox.append(("target", rid, (int(k), int(x), int(y))))
-        except Exception:  # noqa: BLE001 - a malformed target is counted, never fatal
+            rid = parse_robot_key(str(sample.key_expr)).robot_id
+            t = Target.decode(sample.payload.to_bytes())
+        except ValueError:  # a malformed target (or key) is counted, never fatal
             self.bad_targets += 1
+            return
+        self.inbox.append((rid, t))
 
     def _on_cmd(self, sample) -> None:
         try:
-            d = proto.unpack(sample.payload.to_bytes())
-            if not isinstance(d, dict) or "op" not in d:
-                raise ValueError("not a command")
-            if d["op"] == "add":
-                d["ids"] = [int(r) for r in d.get("ids", [])]
-        except (ValueError, TypeError):  # a malformed command is counted, never fatal
+            cmd = Cmd.decode(sample.payload.to_bytes())
+        except ProtocolError:  # a malformed command is counted, never fatal
             self.bad_cmds += 1
             return
-        self.inbox.append(("cmd", d.get("op"), d))
+        self.inbox.append((None, cmd))
         self.wake.set()
 
     def _publisher(self, rid: int):
@@ -176,24 +174,26 @@ class WorldServer:
 
     # -- the loop --------------------------------------------------------------------
     def _handle_inbox(self) -> None:
+        """Targets (robot id, Target) and commands (None, Cmd), in arrival order."""
         while self.inbox:
-            kind, a, b = self.inbox.popleft()
-            if kind == "target":
-                self._set_target(a, *b)
-            elif a == "start" and not self.running:
-                self.running = True
-                self._t0 = time.monotonic() - self.sim_time / self.speedup
-                self._wall_start = time.time()
-                self.log(f"world: running at speedup {self.speedup:g}")
-            elif a == "stop":
-                self.stopping.set()
-            elif a == "add":
-                for rid in b.get("ids", []):
-                    if rid in self.world.row:
-                        continue
-                    cell = self._place(rid)
-                    self._add(rid, cell)
-                    self.log(f"world: robot {rid} added at {cell}")
+            rid, msg = self.inbox.popleft()
+            match msg:
+                case Target(step=k, x=x, y=y):
+                    self._set_target(rid, k, x, y)
+                case CmdStart() if not self.running:
+                    self.running = True
+                    self._t0 = time.monotonic() - self.sim_time / self.speedup
+                    self._wall_start = time.time()
+                    self.log(f"world: running at speedup {self.speedup:g}")
+                case CmdStop():
+                    self.stopping.set()
+                case CmdAdd(ids=ids):
+                    for rid in ids:
+                        if rid in self.world.row:
+                            continue
+                        cell = self._place(rid)
+                        self._add(rid, cell)
+                        self.log(f"world: robot {rid} added at {cell}")
 
     def _set_target(self, rid: int, k: int, x: int, y: int) -> None:
         self.targets_received += 1
@@ -233,12 +233,11 @@ class WorldServer:
     def _send_arrival(self, rid: int, status: int) -> None:
         w = self.world
         if self._arrival_arrays is None:  # every robot's cell and target, by row (= id order)
-            self._arrival_arrays = (w.rids, w.cell.astype("<i2").tobytes(), w.tgt_cell.astype("<i2").tobytes())
+            self._arrival_arrays = (w.rids, w.cell.astype("<i2"), w.tgt_cell.astype("<i2"))
         ids, cells, tg = self._arrival_arrays
         row = w.row[rid]
-        payload = proto.pack({"k": int(self.m_step[row]), "s": status, "c": w.cell[row].tolist(), "t": self.sim_time,
-                              "ids": ids, "cells": cells, "targets": tg})
-        self._publisher(rid).put(payload)
+        a = Arrival(int(self.m_step[row]), status, tuple(w.cell[row].tolist()), self.sim_time, ids, cells, tg)
+        self._publisher(rid).put(a.encode())
         self.arrivals_sent += 1
 
     def _physics_step(self) -> None:
@@ -273,20 +272,20 @@ class WorldServer:
 
     def publish_poses(self) -> None:
         xy, th, cells, tg = self._snap()
-        self._pose_pub.put(proto.pack_poses(self.sim_time, self.pose_seq, self.running, self.ids, xy, th, cells, tg,
-                                            self.truth.task_points, self.truth.steps))
+        self._pose_pub.put(Poses(self.sim_time, self.pose_seq, self.running, self.ids, xy, th, cells, tg,
+                                 self.truth.task_points, self.truth.steps).encode())
         self.pose_seq += 1
 
-    def status(self, state: str) -> dict:
+    def status(self, state: str) -> WorldStatus:
         wall = (time.time() - self._wall_start) if self._wall_start else 0.0
-        return {"state": state, "pid": os.getpid(), "sim_time": self.sim_time, "task_points": self.truth.task_points,
-                "steps": self.truth.steps, "robots": list(self.ids), "physics_steps": self.physics_steps,
-                "lag_dropped_s": self.lag_dropped, "wall_s": wall,
-                "effective_speedup": (self.sim_time / wall) if wall > 0 else None,
-                "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes()}
+        return WorldStatus(state=state, pid=os.getpid(), sim_time=self.sim_time, task_points=self.truth.task_points,
+                           steps=self.truth.steps, robots=list(self.ids), physics_steps=self.physics_steps,
+                           lag_dropped_s=self.lag_dropped, wall_s=wall,
+                           effective_speedup=(self.sim_time / wall) if wall > 0 else None,
+                           cpu_s=node.cpu_seconds(), rss=node.rss_bytes())
 
     def publish_status(self, state: str) -> None:
-        self._status_pub.put(proto.pack(self.status(state)))
+        self._status_pub.put(self.status(state).encode())
 
     def loop(self) -> None:
         next_pose = time.monotonic()
