@@ -306,7 +306,7 @@ class Arrival(_EveryRobot):
 
     def _out(self) -> dict:
         return {"k": int(self.step), "s": int(self.status), "c": [int(self.cell[0]), int(self.cell[1])],
-                "t": float(self.sim_time), "ids": [int(i) for i in self.ids],
+                "t": float(self.sim_time), "ids": list(self.ids),
                 "cells": _i2(self.cells), "targets": _i2(self.targets)}
 
     @classmethod
@@ -347,7 +347,7 @@ class Poses(_EveryRobot):
 
     def _out(self) -> dict:
         return {"t": float(self.sim_time), "n": int(self.seq), "run": bool(self.running),
-                "ids": [int(i) for i in self.ids], "xy": np.asarray(self.xy, "<f4").tobytes(),
+                "ids": list(self.ids), "xy": np.asarray(self.xy, "<f4").tobytes(),
                 "th": np.asarray(self.headings, "<f4").tobytes(), "c": _i2(self.cells), "g": _i2(self.targets),
                 "tp": int(self.task_points), "k": int(self.steps)}
 
