@@ -25,10 +25,10 @@ time with the world alive but no word on the step, it decides again from its las
 A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` so the
 others do not take its new messages for stale ones.
 
-Published (the key table and payload codecs are in transport/protocol.py): ViBIT messages, ``robot/<id>/target``,
-``robot/<id>/status`` (twice a wall second and at the end, with ``final``), ``robot/<id>/map``
-(the whole map once a wall second, log-quantised), ``robot/<id>/agg`` (the senders and counters
-it aggregated in a cycle). At the end it also writes ``robots/robot_<id>.json`` and
+Published (the key table and payload codecs are in transport/protocol.py): ViBIT messages,
+``robot/<id>/target``, ``robot/<id>/status`` (twice a wall second and at the end, with
+``final``), ``robot/<id>/map`` (the whole map once a wall second, log-quantised),
+``robot/<id>/agg`` (the senders and counters it aggregated in a cycle). At the end it also writes ``robots/robot_<id>.json`` and
 ``robots/heatmap_<id>.npy`` into the run directory when it has one.
 """
 
