@@ -21,27 +21,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .params import RADIUS_MAX, ModelError
-
-INF = "inf"
-
+from .radius import Radius
 
 def parse_radius(value: object) -> int | None:
-    """0..20 or 'inf' (None = unlimited range, whole-map messages)."""
-    if value is None or str(value).strip().lower() in ("inf", "infinity", "unlimited"):
-        return None
-    try:
-        r = int(str(value).strip())
-    except ValueError:
-        raise ModelError(f"radius {value!r} must be an integer 0..{RADIUS_MAX} or 'inf'") from None
-    if not 0 <= r <= RADIUS_MAX:
-        raise ModelError(f"radius {r} out of range: use 0..{RADIUS_MAX} or 'inf'")
-    return r
+    """0..20 or 'inf' (None = unlimited range, whole-map messages); see agent.radius.Radius."""
+    return Radius.parse(value, iaca=False).cells
 
 
 def effective_radius(radius: int | None, shape: tuple[int, int]) -> int:
     """Kernel radius: unlimited range is a square that covers the whole map."""
-    return max(shape) if radius is None else int(radius)
+    return Radius(radius).kernel(shape)
 
 
 def accepts(radius, y, x, my, mx, counter, last):

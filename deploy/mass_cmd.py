@@ -22,45 +22,6 @@ from pherocom.tools.paths import make_out_dir
 from pherocom.world import rundir
 
 
-def _seeds(n: int, start: int) -> tuple[int, ...]:
-    from pherocom.world.mass import MAX_SEED, MAX_SEED_COUNT
-
-    if not 1 <= n <= MAX_SEED_COUNT:
-        raise UsageError(f"--seeds must be in 1..{MAX_SEED_COUNT:,}, got {n}")
-    if not 1 <= start <= MAX_SEED - n + 1:
-        raise UsageError(f"--seed-start must be in 1..{MAX_SEED - n + 1:,}, got {start}")
-    return tuple(range(start, start + n))
-
-
-def config_from_args(args: argparse.Namespace):
-    from pherocom.agent.params import parse_strategy_code
-    from pherocom.agent.vibit import parse_radius
-    from pherocom.world.mass import MassConfig
-
-    radius = parse_radius(args.radius)
-    if not args.map and not str(args.env or "").strip():
-        raise UsageError("--env is empty: give an environment (E1 E2 E3 E1x2 E2x2 E3x2 E4) or --map FILE")
-    if getattr(args, "rooms", None) and not args.map:
-        raise UsageError("--rooms labels the cells of a --map FILE; the paper's environments bring their own")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    beta = args.beta
-    if beta is not None and not (0.0 <= beta <= 1.0):  # also catches NaN
-        raise UsageError(f"--beta (evaporation rate) must be in [0, 1], got {beta}")
-    cfg = MassConfig(env=None if args.map else args.env, map_path=args.map, robots=args.robots,
-                     strategies=args.strategies, radius=radius, iaca=args.iaca, steps=args.steps,
-                     beta=beta, seeds=_seeds(args.seeds, args.seed_start),
-                     record_trails=getattr(args, "trails", False), replay=args.replay)
-    if args.map and args.rooms:
-        from pherocom.world.maps import load_map_file
-
-        cfg.__dict__["gridmap"] = load_map_file(args.map, args.rooms)  # cached_property slot
-    _ = cfg.gridmap  # load (and validate) the map now, before any work
-    parse_strategy_code(cfg.strategies, cfg.n_robots)
-    _ = cfg.start_cells
-    return cfg
-
-
 def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int | None = None,
                    strategies: str = "552", radius: str = "6", seeds: int = 30) -> None:
     g = p.add_argument_group("model")
@@ -158,9 +119,9 @@ def execute(cfg, workers=None, label="mass", on_result=None):
 
 
 def cmd_mass(args: argparse.Namespace) -> int:
-    from pherocom.world.mass import summarize
+    from pherocom.world.mass import MassConfig, summarize
 
-    cfg = config_from_args(args)
+    cfg = MassConfig.from_args(args)
     if args.viewer:
         from pherocom.tools.rerun_log import check_usable
 
@@ -243,9 +204,9 @@ def _peak_rss_mib() -> float:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Throughput on all cores, then on one core, plus peak memory."""
-    from pherocom.world.mass import default_workers, run_one, summarize
+    from pherocom.world.mass import MassConfig, default_workers, run_one, summarize
 
-    cfg = config_from_args(args)
+    cfg = MassConfig.from_args(args)
     workers = args.workers or default_workers()
     _sigterm_as_interrupt()
     results, wall, interrupted = execute(cfg, workers, label="bench")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pherocom.agent.radius import Radius
 from pherocom.world.mass import MassConfig, run_many
 from pherocom.world.reference import lookup
 
@@ -45,8 +46,7 @@ HEADER = (f"{'setup':22s} {'ours (sd)':>15s}   {'paper (sd)':>15s}   {'z':>5s}  
 
 
 def label(env: str, robots: int, code: str, radius: int | None, iaca: bool) -> str:
-    r = "iaca" if iaca else ("inf" if radius is None else str(radius))
-    return f"{env}/{robots}/{code}/r={r}"
+    return f"{env}/{robots}/{code}/r={Radius.IACA if iaca else Radius(radius)}"
 
 
 def compare(env: str, robots: int, code: str, radius: int | None, iaca: bool, seeds: tuple[int, ...]) -> FidelityRow:

@@ -43,14 +43,14 @@ from pathlib import Path
 import numpy as np
 
 from pherocom.agent.params import RADIUS_MAX, ModelError, is_count, parse_strategy_code
-from pherocom.agent.vibit import parse_radius
+from pherocom.agent.radius import Radius
 from pherocom.world.maps import ENVIRONMENTS, MapError, load_env
 from pherocom.world.mass import MAX_SEED_COUNT, MassConfig, RunResult, default_workers, run_one, warm_up
 
 from .progress import Progress, format_duration
 from .store import ResultStore
 
-RADIUS_ORDER = [str(r) for r in range(RADIUS_MAX + 1)] + ["inf", "iaca"]
+RADIUS_ORDER = [str(r) for r in Radius.every()]
 
 
 # ---------------------------------------------------------------------------
@@ -68,20 +68,16 @@ def parse_radii(spec: str | None, iaca: bool = False) -> list[str]:
     out: list[str] = []
     if spec:
         for t in _tokens(spec, "radius"):
-            low = t.lower()
-            if low == "iaca":
-                out.append("iaca")
-            elif "-" in t.lstrip("-") and not low.startswith("-"):
+            if "-" in t.lstrip("-") and not t.startswith("-"):
                 a, b = t.split("-", 1)
-                lo, hi = parse_radius(a), parse_radius(b)
+                lo, hi = Radius.parse(a, iaca=False).cells, Radius.parse(b, iaca=False).cells
                 if lo is None or hi is None:
                     raise ModelError(f"radius range {t!r}: both ends must be integers 0..{RADIUS_MAX}")
                 if lo > hi:
                     raise ModelError(f"radius range {t!r} is empty (start > end)")
                 out.extend(str(r) for r in range(lo, hi + 1))
             else:
-                r = parse_radius(t)
-                out.append("inf" if r is None else str(r))
+                out.append(str(Radius.parse(t)))
     if iaca:
         out.append("iaca")
     if not out:
@@ -178,11 +174,10 @@ class Setup:
                 "radius": self.radius, "steps": self.steps, "beta": self.beta}
 
     def config(self, record_trails: bool = False) -> MassConfig:
-        iaca = self.radius == "iaca"
-        radius = None if self.radius == "inf" else (0 if iaca else int(self.radius))
-        return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies, radius=radius,
-                          iaca=iaca, steps=self.steps, beta=self.beta, record_trails=record_trails,
-                          replay=self.replay)
+        r = Radius.parse(self.radius)
+        return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies,
+                          radius=0 if r.iaca else r.cells, iaca=r.iaca, steps=self.steps, beta=self.beta,
+                          record_trails=record_trails, replay=self.replay)
 
 
 @lru_cache(maxsize=None)

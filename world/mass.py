@@ -6,6 +6,8 @@
 True
 >>> run_one(cfg, 1).task_points == r.task_points   # same seed, same result
 True
+>>> MassConfig.from_json(cfg.to_json()) == cfg
+True
 """
 
 from __future__ import annotations
@@ -15,15 +17,16 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
 
+from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelError, ModelParams, parse_strategy_code
 from pherocom.agent.pheromone import concentrations
 from pherocom.agent.rng import make_state
-from pherocom.agent.vibit import effective_radius
+from pherocom.agent.radius import Radius
 
 from . import replay
 from .lockstep import run_lockstep
@@ -38,7 +41,11 @@ TRAILS_MAX_BYTES = 4 << 30  # int16 (x, y) per robot-step
 
 @dataclass(frozen=True)
 class MassConfig:
-    """One mass-experiment setup; ``None`` fields take the environment's defaults."""
+    """One mass-experiment setup (the mass spec); ``None`` fields take the environment's defaults.
+
+    Cheap checks run on construction; :meth:`validate` also loads the map and checks what needs
+    it (strategy code, start cells). ``to_json``/``from_json`` round-trip every field.
+    """
 
     env: str | None = "E1"
     map_path: str | None = None
@@ -52,8 +59,10 @@ class MassConfig:
     record_trails: bool = False
     starts: tuple[tuple[int, int], ...] | None = None  # (x, y) per robot
     replay: str | None = None  # 'authors': world.replay's seed-exact path instead of the lockstep engine
+    rooms_path: str | None = None  # room labels of map_path (default: its .rooms.csv, else segmented)
 
     def __post_init__(self) -> None:
+        Radius(self.radius)  # 0..20 or None
         if self.robots is not None and not 1 <= self.robots <= MAX_ROBOTS:
             raise ModelError(f"robots must be in 1..{MAX_ROBOTS}, got {self.robots}")
         if self.steps is not None and not 1 <= self.steps <= MAX_STEPS:
@@ -65,9 +74,47 @@ class MassConfig:
         if self.replay is not None:
             replay.check(self)
 
+    @classmethod
+    def from_args(cls, args) -> MassConfig:
+        """The setup of ``pherocom mass``/``bench`` (deploy/mass_cmd.add_model_args), validated."""
+        radius = Radius.parse(args.radius, iaca=False).cells
+        if not args.map and not str(args.env or "").strip():
+            raise UsageError("--env is empty: give an environment (E1 E2 E3 E1x2 E2x2 E3x2 E4) or --map FILE")
+        if getattr(args, "rooms", None) and not args.map:
+            raise UsageError("--rooms labels the cells of a --map FILE; the paper's environments bring their own")
+        if args.workers is not None and args.workers < 1:
+            raise UsageError(f"--workers must be >= 1, got {args.workers}")
+        if args.beta is not None and not (0.0 <= args.beta <= 1.0):  # also catches NaN
+            raise UsageError(f"--beta (evaporation rate) must be in [0, 1], got {args.beta}")
+        return cls(env=None if args.map else args.env, map_path=args.map, rooms_path=getattr(args, "rooms", None),
+                   robots=args.robots, strategies=args.strategies, radius=radius,
+                   iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
+                   record_trails=getattr(args, "trails", False), replay=args.replay).validate()
+
+    def validate(self) -> MassConfig:
+        """Load (and check) the map now, before any work; then the strategy code and start cells."""
+        _ = self.gridmap
+        parse_strategy_code(self.strategies, self.n_robots)
+        _ = self.start_cells
+        return self
+
+    def to_json(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["seeds"] = list(self.seeds)
+        d["starts"] = None if self.starts is None else [list(c) for c in self.starts]
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> MassConfig:
+        d = dict(d)
+        d["seeds"] = tuple(d.get("seeds") or (1,))
+        if d.get("starts") is not None:
+            d["starts"] = tuple(tuple(c) for c in d["starts"])
+        return cls(**d)
+
     @cached_property
     def gridmap(self) -> GridMap:
-        return load_map_file(self.map_path) if self.map_path else load_env(self.env or "E1")
+        return load_map_file(self.map_path, self.rooms_path) if self.map_path else load_env(self.env or "E1")
 
     def check_trails_memory(self) -> None:
         """ModelError if recorded trails (int16 (x, y) per robot-step) would not fit TRAILS_MAX_BYTES."""
@@ -89,8 +136,13 @@ class MassConfig:
         return ModelParams(beta=self.gridmap.defaults.beta if self.beta is None else self.beta)
 
     @property
+    def rt(self) -> Radius:
+        """The radius as one value (IACA-DI included)."""
+        return Radius.IACA if self.iaca else Radius(self.radius)
+
+    @property
     def radius_label(self) -> int | str:
-        return "inf" if self.radius is None else int(self.radius)
+        return Radius(self.radius).label
 
     @property
     def start_cells(self) -> tuple[tuple[int, int], ...]:
@@ -100,6 +152,15 @@ class MassConfig:
             if not (0 <= y < m.shape[0] and 0 <= x < m.shape[1]) or not m.free[y, x]:
                 raise ModelError(f"start cell of robot {k} (x={x}, y={y}) is not a free cell of {m.name}")
         return tuple(cells)
+
+
+def seed_range(n: int, start: int) -> tuple[int, ...]:
+    """Seeds start..start+n-1 (``--seeds N --seed-start S``)."""
+    if not 1 <= n <= MAX_SEED_COUNT:
+        raise UsageError(f"--seeds must be in 1..{MAX_SEED_COUNT:,}, got {n}")
+    if not 1 <= start <= MAX_SEED - n + 1:
+        raise UsageError(f"--seed-start must be in 1..{MAX_SEED - n + 1:,}, got {start}")
+    return tuple(range(start, start + n))
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,7 +196,7 @@ def run_one(cfg: MassConfig, seed: int) -> RunResult:
     n = cfg.n_robots
     strat = np.array([int(s) for s in parse_strategy_code(cfg.strategies, n)], np.int64)
     starts = np.array([(y, x) for x, y in cfg.start_cells], np.int64)
-    radius = 0 if cfg.iaca else effective_radius(cfg.radius, m.shape)
+    radius = cfg.rt.kernel(m.shape)
     trails = np.zeros((cfg.n_steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
     if cfg.replay:

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 
+from pherocom.agent.radius import Radius
+
 
 @dataclass(frozen=True)
 class ReferenceRow:
@@ -51,9 +53,8 @@ def rows() -> tuple[ReferenceRow, ...]:
 
 def radius_key(radius: int | str | None, iaca: bool = False) -> str:
     """The reference's radius column for our setup: unlimited range and IACA-DI map to 'iaca'."""
-    if iaca or radius is None or str(radius) == "inf":
-        return "iaca"
-    return str(int(radius))
+    r = Radius.parse(radius)
+    return "iaca" if iaca or r.cells is None else str(r.cells)
 
 
 def lookup(env: str, robots: int, code: str, radius: int | str | None, iaca: bool = False) -> ReferenceRow | None:
