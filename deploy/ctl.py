@@ -23,6 +23,7 @@ import os
 import sys
 
 from pherocom.agent.errors import UsageError
+from pherocom.transport.control import OPS, Command
 
 
 def _query(session, key: str, payload: dict, timeout: float) -> list[dict]:
@@ -34,14 +35,6 @@ def _query(session, key: str, payload: dict, timeout: float) -> list[dict]:
             except ValueError:
                 continue
     return out
-
-
-def _robot(text: str) -> int:
-    from pherocom.agent.params import is_count
-
-    if not is_count(text):
-        raise argparse.ArgumentTypeError(f"robot {text!r} is not a robot id (0, 1, ...)")
-    return int(text)
 
 
 def ctl_main(args: argparse.Namespace) -> int:
@@ -71,26 +64,9 @@ def ctl_main(args: argparse.Namespace) -> int:
             check_run(run, "--run")
         except ValueError as e:
             raise UsageError(str(e)) from None
-    cmd = args.ctl_command
-    payload: dict = {}
-    if cmd in ("kill", "resume", "restart", "pause"):
-        payload["robot"] = args.robot
-    if cmd == "pause":
-        payload["seconds"] = args.seconds
-    if cmd == "add":
-        if args.n < 1:
-            raise UsageError("add: N must be >= 1")
-        payload["n"] = args.n
-    if cmd == "loss":
-        from .specs import check_loss
-
-        payload["spec"] = check_loss(args.spec, "loss")
-    if cmd in ("partition", "heal"):
-        from .specs import check_partition
-
-        spec = args.spec if cmd == "partition" else ""
-        check_partition(spec, "partition")
-        cmd, payload["spec"] = "partition", spec
+    op = OPS[args.ctl_command]
+    command = Command.from_ctl([op.name] + [v for a in op.args if (v := getattr(args, a.rstrip("?"))) is not None])
+    cmd, payload = command.op, command.payload()  # heal is a partition with no groups
     try:
         session = zenoh.open(zenoh_config(args.mode or "client", connect, args.listen, args.cfg, False))
     except ValueError as e:
@@ -152,21 +128,8 @@ def add_ctl_command(subparsers) -> None:
     add_zenoh_args(p)
     sub = p.add_subparsers(dest="ctl_command", metavar="COMMAND")
     sub.required = True
-    sub.add_parser("status", help="every robot's state, steps and aggregations")
-    for name, what in (("kill", "SIGKILL a robot"), ("resume", "SIGCONT a paused robot"),
-                       ("restart", "stop a robot's process and start a new one")):
-        s = sub.add_parser(name, help=what)
-        s.add_argument("robot", type=_robot)
-    s = sub.add_parser("pause", help="SIGSTOP a robot (for SECONDS, or until resume)")
-    s.add_argument("robot", type=_robot)
-    s.add_argument("seconds", type=float, nargs="?", default=0.0)
-    s = sub.add_parser("add", help="add N robots")
-    s.add_argument("n", type=int, nargs="?", default=1)
-    s = sub.add_parser("loss", help="set every robot's loss model (P, ge:P_GB,P_BG[,LG,LB] or none)")
-    s.add_argument("spec")
-    s = sub.add_parser("partition", help="split the radio network: robots in different groups (0,1/2; the unlisted "
-                                         "robots form one more group) stop hearing each other")
-    s.add_argument("spec")
-    sub.add_parser("heal", help="end the partition")
-    sub.add_parser("stop", help="end the run (results are written)")
+    for op in OPS.values():  # the vocabulary of transport.control; its Command parses the values
+        s = sub.add_parser(op.name, help=op.help)
+        for a in op.args:
+            s.add_argument(a.rstrip("?"), nargs="?" if a.endswith("?") else None)
     p.set_defaults(func=ctl_main)

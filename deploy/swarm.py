@@ -82,8 +82,8 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   world/rundir.py writes and reads every one of them (and checks a run directory).
 
 This module is the launcher; deploy/swarm_cmd.py has the command line and the printed summary,
-deploy/children.py the process handles (local, forked, remote), deploy/specs.py the parsing of the
-failure-injection flags.
+deploy/children.py the process handles (local, forked, remote); transport/control.py the command
+vocabulary (ctl, the failure-injection flags, what ``act`` dispatches on).
 """
 
 from __future__ import annotations
@@ -110,10 +110,10 @@ from pherocom.transport.keys import parse_ctl_key, parse_robot_key
 from pherocom.transport.protocol import (
     CmdAdd, CmdLoss, CmdPartition, CmdStart, CmdStop, PheromoneMap, ProtocolError, RobotStatus, WorldStatus,
 )
+from pherocom.transport.control import Command
 from pherocom.world import rundir
 
 from .children import Child, Forker, RemoteProc, _tail
-from .specs import check_loss, check_partition
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -125,9 +125,8 @@ class SwarmError(RuntimeError):
 @dataclass(order=True)
 class Event:
     t: float
-    seq: int
-    op: str = field(compare=False)
-    arg: object = field(compare=False, default=None)
+    seq: int  # equal times: in the order scheduled
+    command: Command = field(compare=False)
 
 
 # -- the launcher -------------------------------------------------------------------
@@ -386,84 +385,96 @@ class Launcher:
             self.session.put(self.keys.cmd_robot(rid), CmdStop(
                 nonce, f"robot id {rid} is taken by another process").encode())
 
-    # -- actions (command line events and ctl) -----------------------------------
-    def act(self, op: str, arg) -> str:
-        if op in ("kill", "pause", "resume", "restart"):
-            rid, dur = (int(arg[0]), arg[1]) if op == "pause" else (int(arg), 0)
-            c = self._robot(rid)
-            if c.remote:
-                raise UsageError(f"{op}: robot {rid} runs on another host (pid {c.pid} on {c.proc.host or '?'}); "
-                                 "only its own host can signal it")
-        if op == "kill":
-            if not c.alive():
-                return f"robot {rid} is already dead"
-            c.killed = "kill"
-            c.signal(signal.SIGCONT)
-            c.signal(signal.SIGKILL)
-            c.proc.wait()
-            return f"robot {rid} (pid {c.pid}) killed"
-        if op == "pause":
-            if not (math.isfinite(dur) and dur >= 0):
-                raise UsageError(f"pause: seconds must be >= 0 (0 = until resume), got {dur}")
-            if not c.alive():
-                return f"robot {rid} is dead"
-            c.signal(signal.SIGSTOP)
-            c.paused = True
-            if dur:
-                self.schedule(self.now() + dur, "resume", rid)
-            return f"robot {rid} (pid {c.pid}) paused" + (f" for {dur:g} s" if dur else "")
-        if op == "resume":
-            if not c.alive():
-                return f"robot {rid} is dead"
-            c.signal(signal.SIGCONT)
-            c.paused = False
-            return f"robot {arg} (pid {c.pid}) resumed"
-        if op == "restart":
-            if c.alive():
-                c.killed = "restart"
-                c.signal(signal.SIGCONT)
-                c.signal(signal.SIGTERM)
-                try:
-                    c.proc.wait(3.0)
-                except subprocess.TimeoutExpired:
-                    c.signal(signal.SIGKILL)
-                    c.proc.wait()
-            last = self._final_status(rid, c)
-            if last:
-                self.previous.setdefault(rid, []).append(last)
-            n = self.spawn_robot(rid, c.incarnation + 1)
-            return f"robot {rid} restarted (pid {c.pid} -> {n.pid})"
-        if op == "add":
-            from pherocom.agent.params import MAX_ROBOTS
+    # -- actions (scheduled faults and ctl): one handler per transport.control op --------
+    def act(self, cmd: Command) -> str:
+        """Carry out a command; returns the line for the log and the ctl reply."""
+        handler = {"kill": self._kill, "pause": self._pause_or_resume, "resume": self._pause_or_resume,
+                   "restart": self._restart, "add": self._add, "loss": self._loss, "partition": self._partition,
+                   "stop": self._stop}.get(cmd.op)
+        if handler is None:
+            raise UsageError(f"unknown action {cmd.op!r}")
+        return handler(cmd)
 
-            k = int(arg)
-            room = MAX_ROBOTS - self.next_id
-            if not 1 <= k <= room:
-                raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {k}")
-            ids = list(range(self.next_id, self.next_id + k))
-            self.next_id += k
-            self._cmd_world.put(CmdAdd(ids).encode())
-            time.sleep(0.05)  # the world places the discs before the robots look for them
-            pids = [self.spawn_robot(r).pid for r in ids]
-            return f"robots {ids} added (pids {pids})"
-        if op == "loss":
-            spec = check_loss(arg, "loss")
-            self.cfg["loss"] = spec
-            self.write_config()
-            self._cmd_robots.put(CmdLoss(spec).encode())
-            self._live_changes = True
-            return f"loss now {spec or 'none'!r}"
-        if op == "partition":
-            spec = check_partition(str(arg or ""), "partition")
-            self.cfg["partition"] = spec
-            self.write_config()  # robots (re)started later begin inside it
-            self._cmd_robots.put(CmdPartition(spec).encode())
-            self._live_changes = True
-            return f"partition {spec}" if spec else "partition healed"
-        if op == "stop":
-            self.stop_requested = True
-            return "stopping"
-        raise UsageError(f"unknown action {op!r}")
+    def _local(self, cmd: Command) -> Child:
+        """The robot a signal is for; only a robot of this host can be signalled."""
+        c = self._robot(cmd.robot)
+        if c.remote:
+            raise UsageError(f"{cmd.op}: robot {cmd.robot} runs on another host (pid {c.pid} on {c.proc.host or '?'}); "
+                             "only its own host can signal it")
+        return c
+
+    def _kill(self, cmd: Command) -> str:
+        c = self._local(cmd)
+        if not c.alive():
+            return f"robot {cmd.robot} is already dead"
+        c.killed = "kill"
+        c.signal(signal.SIGCONT)
+        c.signal(signal.SIGKILL)
+        c.proc.wait()
+        return f"robot {cmd.robot} (pid {c.pid}) killed"
+
+    def _pause_or_resume(self, cmd: Command) -> str:
+        c = self._local(cmd)
+        if not c.alive():
+            return f"robot {cmd.robot} is dead"
+        c.paused = cmd.op == "pause"
+        c.signal(signal.SIGSTOP if c.paused else signal.SIGCONT)
+        if not c.paused:
+            return f"robot {cmd.robot} (pid {c.pid}) resumed"
+        if cmd.seconds:
+            self.schedule(self.now() + cmd.seconds, Command("resume", robot=cmd.robot))
+        return f"robot {cmd.robot} (pid {c.pid}) paused" + (f" for {cmd.seconds:g} s" if cmd.seconds else "")
+
+    def _restart(self, cmd: Command) -> str:
+        rid = cmd.robot
+        c = self._local(cmd)
+        if c.alive():
+            c.killed = "restart"
+            c.signal(signal.SIGCONT)
+            c.signal(signal.SIGTERM)
+            try:
+                c.proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                c.signal(signal.SIGKILL)
+                c.proc.wait()
+        last = self._final_status(rid, c)
+        if last:
+            self.previous.setdefault(rid, []).append(last)
+        n = self.spawn_robot(rid, c.incarnation + 1)
+        return f"robot {rid} restarted (pid {c.pid} -> {n.pid})"
+
+    def _add(self, cmd: Command) -> str:
+        from pherocom.agent.params import MAX_ROBOTS
+
+        room = MAX_ROBOTS - self.next_id
+        if not 1 <= cmd.n <= room:
+            raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {cmd.n}")
+        ids = list(range(self.next_id, self.next_id + cmd.n))
+        self.next_id += cmd.n
+        self._cmd_world.put(CmdAdd(ids).encode())
+        time.sleep(0.05)  # the world places the discs before the robots look for them
+        pids = [self.spawn_robot(r).pid for r in ids]
+        return f"robots {ids} added (pids {pids})"
+
+    def _loss(self, cmd: Command) -> str:
+        self.cfg["loss"] = cmd.spec
+        self.write_config()
+        self._cmd_robots.put(CmdLoss(cmd.spec).encode())
+        self._live_changes = True
+        return f"loss now {cmd.spec or 'none'!r}"
+
+    def _partition(self, cmd: Command) -> str:
+        self.cfg["partition"] = cmd.spec
+        self.write_config()  # robots (re)started later begin inside it
+        self._cmd_robots.put(CmdPartition(cmd.spec).encode())
+        self._live_changes = True
+        if cmd.seconds is not None:  # a scheduled partition heals itself
+            self.schedule(self.now() + cmd.seconds, Command("partition", spec=""))
+        return f"partition {cmd.spec}" if cmd.spec else "partition healed"
+
+    def _stop(self, cmd: Command) -> str:
+        self.stop_requested = True
+        return "stopping"
 
     def _robot(self, rid: int) -> Child:
         c = self.children.get(int(rid))
@@ -472,9 +483,9 @@ class Launcher:
             raise UsageError(f"robot {rid} out of range: this run has robots {ids[0]}..{ids[-1]}" if ids else "no robots")
         return c
 
-    def schedule(self, t: float, op: str, arg=None) -> None:
+    def schedule(self, t: float, command: Command) -> None:
         self._seq += 1
-        self.events.append(Event(t, self._seq, op, arg))
+        self.events.append(Event(t, self._seq, command))
         self.events.sort()
 
     def now(self) -> float:
@@ -490,21 +501,15 @@ class Launcher:
                 cmd = parse_ctl_key(str(q.key_expr))[1]  # the queryable is on ctl/**: always one
                 try:
                     args = json.loads(q.payload.to_bytes() or b"{}") if q.payload is not None else {}
+                    command = Command.from_payload(cmd, args)
                     if cmd == "status":
                         reply = {"ok": True, **self.live_status()}
                     else:
-                        arg = {"kill": lambda: int(args["robot"]), "resume": lambda: int(args["robot"]),
-                               "restart": lambda: int(args["robot"]), "add": lambda: int(args.get("n", 1)),
-                               "pause": lambda: (int(args["robot"]), float(args.get("seconds") or 0)),
-                               "loss": lambda: str(args.get("spec", "")), "stop": lambda: None,
-                               "partition": lambda: str(args.get("spec", ""))}
-                        if cmd not in arg:
-                            raise UsageError(f"unknown control command {cmd!r}")
-                        value = arg[cmd]()
                         if cmd == "partition":  # command-line ones may name robots --add brings later; ctl's not
-                            check_partition(value, "partition", self.next_id)
-                        msg = self.act(cmd, value)
-                        self.events_done.append({"t": round(self.now(), 3), "op": cmd, "arg": args, "via": "ctl", "result": msg})
+                            command.check_robots(self.next_id)
+                        msg = self.act(command)
+                        self.events_done.append({"t": round(self.now(), 3), "op": cmd, "arg": command.payload(),
+                                                 "via": "ctl", "result": msg})
                         self.log(f"pherocom swarm: ctl {cmd}: {msg}")
                         reply = {"ok": True, "message": msg}
                 except (UsageError, ValueError, KeyError, TypeError, OverflowError) as e:
@@ -535,22 +540,10 @@ class Launcher:
         self.events: list[Event] = []
         self._seq = 0
         self.prepare()
-        for rid, t in o.get("kill", []):
-            self.schedule(t, "kill", rid)
-        for rid, t in o.get("restart", []):
-            self.schedule(t, "restart", rid)
-        for n, t in o.get("add", []):
-            self.schedule(t, "add", n)
-        for rid, t, d in o.get("pause", []):
-            self.schedule(t, "pause", (rid, d))
-        for spec, t in o.get("loss_at", []):
-            self.schedule(t, "loss", spec)
-        for groups, t, d in o.get("partition", []):
-            if t <= 0:
-                self.cfg["partition"] = groups  # robots start inside it: not one message crosses
-            self.schedule(t, "partition", groups)
-            if d is not None:
-                self.schedule(t + d, "partition", "")
+        for f in o.get("faults", ()):
+            if f.command.op == "partition" and f.at <= 0:
+                self.cfg["partition"] = f.command.spec  # robots start inside it: not one message crosses
+            self.schedule(f.at, f.command)
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         summary = None
         try:
@@ -623,13 +616,13 @@ class Launcher:
             if duration and now >= duration:
                 break
             while self.events and self.events[0].t <= now:
-                e = self.events.pop(0)
+                c = self.events.pop(0).command
                 try:
-                    msg = self.act(e.op, e.arg)
+                    msg = self.act(c)
                 except UsageError as err:
                     msg = f"skipped: {err}"
-                self.events_done.append({"t": round(now, 3), "op": e.op, "arg": e.arg, "via": "cli", "result": msg})
-                self.log(f"pherocom swarm: t={now:.1f}s {e.op}: {msg}")
+                self.events_done.append({"t": round(now, 3), "op": c.op, "arg": c.arg, "via": "cli", "result": msg})
+                self.log(f"pherocom swarm: t={now:.1f}s {c.op}: {msg}")
             self._housekeeping()
             if not self.world.alive():
                 raise SwarmError(f"the world server exited with status {self.world.proc.returncode}: {_tail(self.world.log)}")

@@ -10,7 +10,7 @@ import math
 import sys
 
 from pherocom.agent.errors import UsageError
-from .specs import check_loss, check_partition, parse_add, parse_at, parse_partition_at, parse_pause, parse_robot_at
+from pherocom.transport.control import OPS, Command, check_loss
 from .swarm import SIGNAL_EXIT, Launcher
 
 
@@ -137,40 +137,32 @@ def options_from_args(a: argparse.Namespace) -> dict:
         parse_latency(a.latency)
     except ValueError as e:
         raise UsageError(f"--latency: {e}") from None
-    loss_at = []
-    for s in a.loss_at:
-        spec, t = parse_at(s, "--loss-at")
-        loss_at.append((check_loss(spec, f"--loss-at {s!r}"), t))
-    kill = [parse_robot_at(s, "--kill") for s in a.kill]
-    restart = [parse_robot_at(s, "--restart") for s in a.restart]
-    add = [parse_add(s) for s in a.add]
-    pause = [parse_pause(s) for s in a.pause]
-    partition = [parse_partition_at(s) for s in a.partition]
-    n_total = a.robots + sum(n for n, _ in add)
+    # in the order they are scheduled (equal times run in this order)
+    faults = tuple(Command.from_flag(flag, s) for flag, given in (
+        ("--kill", a.kill), ("--restart", a.restart), ("--add", a.add), ("--pause", a.pause),
+        ("--loss-at", a.loss_at), ("--partition", a.partition)) for s in given)
+    n_total = a.robots + sum(f.command.n for f in faults if f.command.op == "add")
     if n_total > MAX_ROBOTS:
         raise UsageError(f"--robots and --add make {n_total} robots; a run has at most {MAX_ROBOTS}")
-    for groups, _, _ in partition:
-        check_partition(groups, f"--partition {groups!r}", n_total)
+    for f in faults:
+        if f.command.op == "partition":
+            f.command.check_robots(n_total, f"--partition {f.command.spec!r}")
     if not 0 <= a.remote <= a.robots:
         raise UsageError(f"--remote must be in 0..--robots ({a.robots}), got {a.remote}")
     first_remote = a.robots - a.remote
-    for what, items in (("--kill", kill), ("--restart", restart), ("--pause", pause)):
-        for item in items:
-            if not 0 <= item[0] < n_total:
-                raise UsageError(f"{what}: robot {item[0]} out of range: this run has robots 0..{n_total - 1}")
-            if first_remote <= item[0] < a.robots:
-                raise UsageError(f"{what}: robot {item[0]} runs on another host (--remote): only its own host "
+    for f in faults:
+        if f.command.op in ("kill", "restart", "pause"):
+            flag = OPS[f.command.op].flag
+            f.command.check_robots(n_total, flag)
+            if first_remote <= f.command.robot < a.robots:
+                raise UsageError(f"{flag}: robot {f.command.robot} runs on another host (--remote): only its own host "
                                  "can signal it")
     if a.seed < 1:
         raise UsageError(f"--seed must be >= 1 (as for pherocom mass), got {a.seed}")
     if a.out is not None and not a.out.strip():
         raise UsageError("--out is empty: give a folder (or leave it out for runs/swarm-ENV-TIME)")
     if a.duration > 0:  # an event after the end would silently never happen
-        times = [(f"--kill {r}@{t:g}", t) for r, t in kill] + [(f"--restart {r}@{t:g}", t) for r, t in restart]
-        times += [(f"--add {n}@{t:g}", t) for n, t in add] + [(f"--pause {r}@{t:g}", t) for r, t, _ in pause]
-        times += [(f"--loss-at {s}@{t:g}", t) for s, t in loss_at]
-        times += [(f"--partition {g}@{t:g}", t) for g, t, _ in partition]
-        late = [name for name, t in times if t >= a.duration]
+        late = [f.flag_text for f in faults if f.at >= a.duration]
         if late:
             raise UsageError(f"{late[0]} is at or after the end of the run (--duration {a.duration:g}): "
                              "it would never happen")
@@ -178,7 +170,7 @@ def options_from_args(a: argparse.Namespace) -> dict:
         "env": a.env, "map_path": a.map_path, "robots": a.robots, "strategies": a.strategies, "radius": a.radius,
         "duration": a.duration, "speedup": a.speedup, "loss": a.loss, "latency": a.latency, "seed": a.seed,
         "beta": a.beta, "out": a.out, "quiet": a.quiet, "viewer": a.viewer, "plots": not a.no_plots,
-        "kill": kill, "restart": restart, "add": add, "pause": pause, "loss_at": loss_at, "partition": partition,
+        "faults": faults,
         "cell_size": a.cell_size, "robot_speed": a.robot_speed, "physics_hz": a.physics_hz, "pose_hz": a.pose_hz,
         "think": a.think, "block": a.block, "tile": a.tile, "metric": a.metric, "range_from": a.range_from,
         "qbits": a.qbits, "clock_jitter": a.clock_jitter, "clock_drift": a.clock_drift, "start_delay": a.start_delay,
