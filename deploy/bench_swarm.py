@@ -19,20 +19,24 @@ import json
 import sys
 from pathlib import Path
 
-from pherocom.agent.errors import Parser, UsageError
-from .swarm import Launcher
-from .swarm_cmd import add_swarm_arguments, options_from_args
+from pherocom.agent.errors import UsageError
+from pherocom.agent.radius import Radius
+from pherocom.world.specs import Emulation, Scenario, SwarmSpec
+
+from .swarm import LaunchOptions, SwarmError, run_swarm
 
 
-def _run(extra: list[str], out: Path, quiet: bool) -> dict:
-    p = Parser(prog="pherocom bench-swarm")
-    add_swarm_arguments(p)
-    args = p.parse_args(extra + ["--out", str(out)] + (["--quiet"] if quiet else []))
-    launcher = Launcher(options_from_args(args))
-    s = launcher.run()
-    if s is None or launcher.error:
-        raise RuntimeError(f"bench run {out.name} failed: {launcher.error}")
-    return s
+def _spec(args: argparse.Namespace, robots: int, radius: str, duration: float, out: Path) -> SwarmSpec:
+    """One bench run: the swarm's defaults but for these (validated before any run starts)."""
+    scenario = Scenario(env=args.env, robots=robots, radius=Radius.parse(radius, iaca=False), seed=args.seed)
+    return SwarmSpec(scenario, Emulation(speedup=args.speedup), duration=duration, out=str(out)).validate()
+
+
+def _run(spec: SwarmSpec, quiet: bool) -> dict:
+    try:
+        return run_swarm(spec, LaunchOptions(quiet=quiet))
+    except SwarmError as e:
+        raise RuntimeError(f"bench run {Path(spec.out).name} failed: {e}") from None
 
 
 def _figures(s: dict) -> dict:
@@ -58,7 +62,6 @@ def _figures(s: dict) -> dict:
 
 def bench_main(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    common = ["--speedup", str(args.speedup), "--seed", str(args.seed)]
     if args.skip_scale and args.skip_bytes:
         raise UsageError("--skip-scale and --skip-bytes leave nothing to measure")
     for flag, v in (("--robots", args.robots), ("--bytes-robots", args.bytes_robots)):
@@ -67,15 +70,15 @@ def bench_main(args: argparse.Namespace) -> int:
     for flag, v in (("--duration", args.duration), ("--bytes-duration", args.bytes_duration)):
         if not (v > 0 and v < float("inf")):  # 0 would be a run until stopped
             raise UsageError(f"{flag} must be > 0 seconds, got {v}")
+    runs = {}
+    if not args.skip_scale:
+        runs["scale"] = _spec(args, args.robots, args.radius, args.duration, out / "scale")
+    if not args.skip_bytes:
+        runs["bytes"] = _spec(args, args.bytes_robots, args.bytes_radius, args.bytes_duration, out / "bytes")
     results = {}
     try:
-        if not args.skip_scale:
-            results["scale"] = _figures(_run(["--env", args.env, "--robots", str(args.robots), "--radius", str(args.radius),
-                                              "--duration", str(args.duration)] + common, out / "scale", args.quiet))
-        if not args.skip_bytes:
-            results["bytes"] = _figures(_run(["--env", args.env, "--robots", str(args.bytes_robots), "--radius",
-                                              str(args.bytes_radius), "--duration", str(args.bytes_duration)] + common,
-                                             out / "bytes", args.quiet))
+        for name, spec in runs.items():
+            results[name] = _figures(_run(spec, args.quiet))
     except RuntimeError as e:
         print(f"pherocom bench-swarm: error: {e}", file=sys.stderr)
         return 1

@@ -54,68 +54,62 @@ from pherocom.transport.protocol import (
 )
 from pherocom.world import rundir
 
+from pherocom.world.specs import SwarmSpec
+
 from .robot_clock import RobotClock
 
 COUNTER_EPOCH_BITS = 24
+VIBIT_RING = 256  # ViBIT samples a subscription's ring channel holds between two drains
+WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
 _HOST = socket.gethostname()
 
 
 class RobotProcess:
-    def __init__(self, cfg: dict, rid: int, session, incarnation: int = 0, log=print) -> None:
-        from pherocom.agent.params import ModelParams, parse_strategy_code
-        from pherocom.agent.vibit import effective_radius
-        from pherocom.world.scenario import gridmap_from_config
-        from pherocom.transport.keys import DEFAULT_TILE, Keys
-        from pherocom.transport.link import Receiver
+    def __init__(self, spec: SwarmSpec, rid: int, session, incarnation: int = 0, log=print,
+                 give_up_s: float = 0.0) -> None:
+        from pherocom.transport.keys import Keys
+        from pherocom.transport.link import Receiver, parse_partition
         from pherocom.transport.loss import parse_latency, parse_loss
+        from pherocom.transport.wire import encode, qbits_for
 
-        self.cfg = cfg
+        scn, em, net = spec.scenario, spec.emulation, spec.network
+        self.spec = spec
         self.id = int(rid)
-        self.run_id = cfg["run"]
+        self.run_id = spec.run
         self.session = session
         self.log = log
         self.incarnation = int(incarnation)
         self.keys = Keys(self.run_id)
-        self.map = gridmap_from_config(cfg)
+        self.map = scn.gridmap
         self.free = np.ascontiguousarray(self.map.free, dtype=np.bool_)
         self.shape = self.free.shape
-        beta = cfg.get("beta")
-        self.params = ModelParams(beta=self.map.defaults.beta if beta is None else float(beta))
-        self.strategy = parse_strategy_code(cfg.get("strategies", "552"), self.id + 1)[self.id]
-        self.radius = cfg.get("radius")  # None = unlimited
-        self.k_radius = effective_radius(self.radius, self.shape)
-        self.tile = int(cfg.get("tile", DEFAULT_TILE))
-        seed = int(cfg.get("seed", 1))
+        self.params = scn.params
+        self.strategy = scn.strategy(self.id)
+        self.radius = scn.radius.cells  # None = unlimited
+        self.k_radius = scn.radius.kernel(self.shape)
+        self.tile = net.tile
+        seed = scn.seed
         rng = random.Random(seed * 1_000_003 + self.id * 7919 + self.incarnation * 104_729)
-        jitter = float(cfg.get("clock_jitter", 0.05))
-        drift = float(cfg.get("clock_drift", 0.0))
-        self.clock = RobotClock(float(cfg.get("speedup", 1.0)), rate=1.0 + rng.uniform(-jitter, jitter),
+        jitter, drift = em.clock_jitter, em.clock_drift
+        self.clock = RobotClock(em.speedup, rate=1.0 + rng.uniform(-jitter, jitter),
                                 drift=rng.uniform(-drift, drift), offset=rng.uniform(0.0, 1000.0))
-        self.start_delay = rng.uniform(0.0, float(cfg.get("start_delay_s", 1.0)))
+        self.start_delay = rng.uniform(0.0, em.start_delay)
         self.model_seed = seed * 1000 + self.id + 7 * self.incarnation
-        self.range_truth = cfg.get("range_from", "truth") == "truth"
-        self.rx = Receiver(self.id, self.free, radius=self.k_radius, metric=cfg.get("metric", "cells"),
-                           cell_size=float(cfg.get("cell_size", 0.1)),
-                           loss=parse_loss(cfg.get("loss"), seed=rng.randrange(1 << 30)),
-                           latency=parse_latency(cfg.get("latency"), seed=rng.randrange(1 << 30)),
-                           run=self.run_id)
-        from pherocom.transport.link import parse_partition
-
-        self.rx.partition = parse_partition(cfg.get("partition"))  # a restarted robot starts inside it
-        from pherocom.transport.wire import DEFAULT_QBITS, encode, qbits_for
-
+        self.range_truth = net.range_from == "truth"
+        self.rx = Receiver(self.id, self.free, radius=self.k_radius, metric=net.metric, cell_size=em.cell_size,
+                           loss=parse_loss(net.loss, seed=rng.randrange(1 << 30)),
+                           latency=parse_latency(net.latency, seed=rng.randrange(1 << 30)), run=self.run_id)
+        self.rx.partition = parse_partition(net.partition)  # a restarted robot starts inside it
         self._encode = encode
-
-        q = cfg.get("qbits")
-        self.qbits = int(q) if q else (qbits_for(self.params.beta) if cfg.get("qbits_auto", True) else DEFAULT_QBITS)
-        self.think_s = float(cfg.get("think_s", 0.05))
-        self.step_timeout_s = float(cfg.get("step_timeout_s", 4.0 * float(cfg.get("block_s", 2.0)) + 5.0))
-        self.world_timeout = float(cfg.get("world_timeout_wall_s", 2.0))
+        self.qbits = net.qbits or qbits_for(self.params.beta)
+        self.think_s = em.think
+        self.step_timeout_s = em.step_timeout
+        self.world_timeout = WORLD_TIMEOUT_S
         # a robot started by hand on another host has no parent to watch: it ends after this many
         # wall seconds without the world (0 = waits for ever)
-        self.give_up_s = float(cfg.get("give_up_wall_s", 0.0))
-        self.status_period = 1.0 / float(cfg.get("status_hz", 2.0))
-        self.map_period = 1.0 / float(cfg.get("map_hz", 1.0)) if cfg.get("map_hz", 1.0) else None
+        self.give_up_s = float(give_up_s)
+        self.status_period = 1.0 / em.status_hz
+        self.map_period = 1.0 / em.map_hz if em.map_hz else None
         self.model = None
         self.cell: tuple[int, int] | None = None
         self.truth: dict[int, tuple[int, int]] = {}
@@ -139,8 +133,8 @@ class RobotProcess:
         # ViBIT samples wait in a zenoh ring channel (never blocks zenoh's receive thread) that the
         # main thread drains at the start of each cycle: no Python callback and GIL hand-off per
         # message. With latency emulation a callback stamps each message when it arrives instead.
-        self.use_channels = self.rx.latency.mean_s == 0 and cfg.get("vibit_channels", True)
-        self.ring = int(cfg.get("vibit_ring", 256))
+        self.use_channels = self.rx.latency.mean_s == 0
+        self.ring = VIBIT_RING
         self.nonce = secrets.token_hex(6)  # who this process is, whatever its host's pid space
         self.ring_full = 0  # drains that found a ring full (older samples may have been overwritten)
         self.vibit_pubs: dict[str, object] = {}
@@ -490,20 +484,20 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.config or args.parent_pid:  # a robot started by hand (nohup, ssh) must outlive its shell
         node.set_parent_death_signal()
-    cfg = node.load_config(args.config) if args.config else None
-    if cfg is None and not args.run:
+    spec = SwarmSpec.from_json(node.load_config(args.config)) if args.config else None
+    if spec is None and not args.run:
         print("pherocom _robot: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
     # Robots yield the CPU to the world server and the router: on a shared machine the world's
     # physics is everybody's critical path (each step waits for it), as reality never waits.
-    nice = int(cfg.get("robot_nice", 5)) if cfg else 0  # a robot started by hand keeps its host's priority
+    nice = spec.emulation.robot_nice if spec else 0  # a robot started by hand keeps its host's priority
     if nice > 0:
         try:
             os.nice(nice)
         except OSError:
             pass
     try:
-        session = session_for(args, cfg)
+        session = session_for(args, spec.connect, spec.network.child_mode) if spec else session_for(args)
     except Exception as e:  # noqa: BLE001 - a bad endpoint or zenoh config: one line
         from pherocom.transport.zconf import zenoh_message
 
@@ -512,30 +506,32 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     robot = None
     try:
-        out = Path(cfg["out"]) if cfg and cfg.get("out") else None
-        if cfg is None:  # started by hand, maybe on another host: the launcher's paths mean nothing here
+        out = Path(spec.out) if spec and spec.out else None
+        give_up = 0.0
+        if spec is None:  # started by hand, maybe on another host: the launcher's paths mean nothing here
             try:
                 cfg = fetch_config(session, args.run)
             except ValueError as e:
                 print(f"pherocom robot: error: {e} (check --connect and --run)", file=sys.stderr)
                 code = 2
                 return code
-            remote = cfg.get("remote")
-            if remote is not None and args.id not in remote:
+            spec = SwarmSpec.from_json(cfg)
+            remote = spec.remote_ids
+            if args.id not in remote:
                 print(f"pherocom robot: error: run {args.run} does not wait for robot {args.id} from another host "
                       f"(its --remote ids: {', '.join(map(str, remote)) or 'none'})", file=sys.stderr)
                 code = 2
                 return code
-            taken = (cfg.get("taken") or {}).get(str(args.id))
+            taken = (cfg.get("taken") or {}).get(str(args.id))  # the config reply's, not the spec's
             if taken:  # checked before anything is sent: a second claimant must not disturb the first
                 print(f"pherocom robot: error: robot id {args.id} of run {args.run} is taken by pid {taken.get('pid')} "
                       f"on {taken.get('host') or '?'}", file=sys.stderr)
                 code = 2
                 return code
             out = Path(args.out) if args.out else None
-            cfg = dict(cfg, give_up_wall_s=max(0.0, args.give_up))
-        robot = RobotProcess(cfg, args.id, session, args.incarnation,
-                             log=lambda msg: print(msg, file=sys.stderr, flush=True))
+            give_up = max(0.0, args.give_up)
+        robot = RobotProcess(spec, args.id, session, args.incarnation,
+                             log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up)
         signal.signal(signal.SIGTERM, lambda *_: robot.request_stop())
         signal.signal(signal.SIGINT, lambda *_: robot.request_stop())
         node.watch_parent(args.parent_pid, robot.request_stop)

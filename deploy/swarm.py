@@ -98,7 +98,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -112,6 +112,7 @@ from pherocom.transport.protocol import (
 )
 from pherocom.transport.control import Command
 from pherocom.world import rundir
+from pherocom.world.specs import SwarmSpec
 
 from .children import Child, Forker, RemoteProc, _tail
 
@@ -129,11 +130,47 @@ class Event:
     command: Command = field(compare=False)
 
 
+@dataclass(frozen=True)
+class LaunchOptions:
+    """How this launcher runs: not part of the run's spec (no child reads them)."""
+
+    quiet: bool = False  # only the ready line and errors
+    viewer: str | None = None  # --viewer SPEC: the rerun bridge (tools/viewer.py)
+    plots: bool = True  # PNG pictures in the run directory
+    # the launcher's own zenoh session (its children dial the endpoint it listens on)
+    mode: str = "router"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    zenoh_cfg: str | None = None
+    multicast_scouting: bool = False
+
+    @classmethod
+    def from_args(cls, a) -> LaunchOptions:
+        if a.viewer is not None:
+            from pherocom.tools.rerun_log import check_usable
+
+            check_usable(a.viewer)
+        return cls(quiet=a.quiet, viewer=a.viewer, plots=not a.no_plots, mode=a.mode or "router",
+                   connect=tuple(a.connect), listen=tuple(a.listen), zenoh_cfg=a.cfg,
+                   multicast_scouting=a.multicast_scouting)
+
+
+def run_swarm(spec: SwarmSpec, launch: LaunchOptions | None = None, log=None) -> dict:
+    """Run one swarm from this process and return its summary (the launcher handles SIGINT and
+    SIGTERM, so call it from the main thread). SwarmError if it could not run to its end."""
+    launcher = Launcher(spec, launch, log)
+    summary = launcher.run()
+    if summary is None or launcher.error:
+        raise SwarmError(launcher.error or "the run did not start")
+    return summary
+
+
 # -- the launcher -------------------------------------------------------------------
 class Launcher:
-    def __init__(self, opts: dict, log=None) -> None:
-        self.o = opts
-        self.quiet = bool(opts.get("quiet"))
+    def __init__(self, spec: SwarmSpec, launch: LaunchOptions | None = None, log=None) -> None:
+        self.spec = spec  # as asked; self.config is the run's (config.json)
+        self.launch = launch = launch or LaunchOptions()
+        self.quiet = launch.quiet
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.children: dict[int, Child] = {}  # robot id -> its current process
         self.history: list[Child] = []  # every process ever started
@@ -169,55 +206,36 @@ class Launcher:
 
     # -- setup -------------------------------------------------------------------
     def prepare(self) -> None:
-        from pherocom.agent.params import ModelParams, parse_strategy_code
-        from pherocom.world.maps import load_env, load_map_file
-
-        o = self.o
-        gm = load_map_file(o["map_path"]) if o.get("map_path") else load_env(o["env"])
-        self.gridmap = gm
-        n = int(o["robots"])
-        if n < 1:
-            raise UsageError(f"--robots must be >= 1, got {n}")
-        parse_strategy_code(o["strategies"], n)
-        starts = gm.start_cells(n)
-        beta = o.get("beta")
-        self.params = ModelParams(beta=gm.defaults.beta if beta is None else beta)
-        out = Path(o.get("out") or f"runs/swarm-{gm.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+        spec = self.spec.validate()
+        gm = self.gridmap = spec.scenario.gridmap
+        n = spec.scenario.robots
+        out = Path(spec.out or f"runs/swarm-{gm.name}-{time.strftime('%Y%m%d-%H%M%S')}")
         self.out = out.resolve()
         base = re.sub(r"[^A-Za-z0-9_.-]+", "-", self.out.name).strip("-.")[:40] or "run"
         self.run_id = f"{base}-{secrets.token_hex(3)}"
         # a bad --cfg/--connect/--listen is refused before any file is touched (the real port is taken later)
-        self._zenoh_config(list(o.get("listen") or []) or ["tcp/127.0.0.1:0"])
+        self._zenoh_config(list(self.launch.listen) or ["tcp/127.0.0.1:0"])
         make_out_dir(self.out)
         rundir.prepare_swarm_dir(self.out)  # an earlier run's results in the same folder are replaced
         self.next_id = n
-        k = int(o.get("remote") or 0)
-        self.remote_ids = list(range(n - k, n))
-        self.cfg = {
-            "run": self.run_id, "env": None if o.get("map_path") else gm.name, "map_path": o.get("map_path"),
-            "robots": n, "strategies": o["strategies"], "radius": o["radius"], "seed": o["seed"],
-            "speedup": o["speedup"], "beta": beta, "loss": o.get("loss") or "", "latency": o.get("latency") or "",
-            "cell_size": o["cell_size"], "robot_radius": 0.037, "speed": o["robot_speed"],
-            "physics_hz": o["physics_hz"], "pose_hz": o["pose_hz"], "think_s": o["think"], "block_s": o["block"],
-            "tile": o["tile"], "metric": o["metric"], "range_from": o["range_from"], "qbits": o.get("qbits"),
-            "clock_jitter": o["clock_jitter"], "clock_drift": o["clock_drift"], "start_delay_s": o["start_delay"],
-            "partition": "", "status_hz": 2.0, "map_hz": o["map_hz"], "starts": [list(c) for c in starts],
-            "map_text": gm.to_text() if o.get("map_path") else None,  # for robots on other hosts
-            "map_rooms": gm.rooms.tolist() if o.get("map_path") else None, "map_name": gm.name,
-            "out": str(self.out), "child_mode": o["child_mode"], "connect": [], "robot_nice": o.get("robot_nice", 5),
-            "remote": self.remote_ids,
-        }
+        self.remote_ids = list(spec.remote_ids)
+        self.config = replace(spec, scenario=spec.scenario.resolved(), run=self.run_id, out=str(self.out),
+                              network=replace(spec.network, partition=spec.start_partition))
+
+    def _set_network(self, **changes) -> None:
+        """A live change (loss, partition): robots (re)started later begin with it."""
+        self.config = replace(self.config, network=replace(self.config.network, **changes))
+        self.write_config()
 
     def write_config(self) -> None:
-        rundir.write_config(self.out, self.cfg)
+        rundir.write_config(self.out, self.config.to_json())
 
     def _zenoh_config(self, listen: list[str]):
         from pherocom.transport.zconf import zenoh_config
 
-        o = self.o
+        z = self.launch
         try:
-            return zenoh_config(o.get("mode") or "router", o.get("connect") or [], listen, o.get("zenoh_cfg"),
-                                o.get("multicast_scouting", False))
+            return zenoh_config(z.mode, list(z.connect), listen, z.zenoh_cfg, z.multicast_scouting)
         except ValueError as e:
             raise UsageError(str(e)) from None
 
@@ -227,7 +245,7 @@ class Launcher:
         from pherocom.transport.keys import Keys
         from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
 
-        listen = list(self.o.get("listen") or []) or [loopback_endpoint(free_tcp_port())]
+        listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
         try:
             self.session = zenoh.open(self._zenoh_config(listen))
         except Exception as e:  # noqa: BLE001 - zenoh.ZError: e.g. the port is taken
@@ -238,7 +256,7 @@ class Launcher:
         self.endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
         # what other hosts dial: the address as listened on (a wildcard means "this host's address")
         self.join_endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/<this host's address>", ep)
-        self.cfg["connect"] = [self.endpoint]
+        self.config = replace(self.config, connect=(self.endpoint,))
         self.keys = Keys(self.run_id)
         s = self.session
         self._zsubs = [
@@ -295,13 +313,13 @@ class Launcher:
         taken = {str(rid): {"pid": c.proc.pid, "host": c.proc.host} for rid, c in list(self.children.items())
                  if c.remote and c.proc.joined}
         with q:
-            q.reply(self.keys.config, json.dumps({**self.cfg, "taken": taken}))
+            q.reply(self.keys.config, json.dumps({**self.config.to_json(), "taken": taken}))
 
     # -- children ----------------------------------------------------------------
     def _spawn(self, name: str, module: str, extra: list[str], rid: int | None, incarnation: int = 0) -> Child:
         log = rundir.log_path(self.out, name)
         argv = ["--config", str(rundir.config_path(self.out)), "--parent-pid", str(os.getpid())] + extra
-        if self.o.get("spawn", "fork") == "fork":
+        if self.spec.emulation.spawn == "fork":
             p = self._forker.spawn(module, argv, log)
         else:
             env = dict(os.environ)
@@ -336,7 +354,7 @@ class Launcher:
     def add_remote(self, rid: int) -> Child:
         """A robot id that a process on another host will take (``pherocom robot``)."""
         stop = lambda: self.session.put(self.keys.cmd_robot(rid), CmdStop().encode())  # noqa: E731
-        c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, float(self.o.get("remote_timeout", 5.0))),
+        c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, self.spec.network.remote_timeout),
                   rundir.log_path(self.out, f"robot_{rid}"))
         self.history.append(c)
         self.children[rid] = c
@@ -375,8 +393,8 @@ class Launcher:
         while not self._resync.empty():
             rid = self._resync.get_nowait()
             key = self.keys.cmd_robot(rid)
-            self.session.put(key, CmdLoss(self.cfg.get("loss") or "").encode())
-            self.session.put(key, CmdPartition(self.cfg.get("partition") or "").encode())
+            self.session.put(key, CmdLoss(self.config.network.loss).encode())
+            self.session.put(key, CmdPartition(self.config.network.partition).encode())
         while not self._imposters.empty():
             rid, nonce, pid, host = self._imposters.get_nowait()
             c = self.children.get(rid)
@@ -389,8 +407,8 @@ class Launcher:
     def act(self, cmd: Command) -> str:
         """Carry out a command; returns the line for the log and the ctl reply."""
         handler = {"kill": self._kill, "pause": self._pause_or_resume, "resume": self._pause_or_resume,
-                   "restart": self._restart, "add": self._add, "loss": self._loss, "partition": self._partition,
-                   "stop": self._stop}.get(cmd.op)
+                   "restart": self._restart,
+                   "add": self._add, "loss": self._loss, "partition": self._partition, "stop": self._stop}.get(cmd.op)
         if handler is None:
             raise UsageError(f"unknown action {cmd.op!r}")
         return handler(cmd)
@@ -457,15 +475,13 @@ class Launcher:
         return f"robots {ids} added (pids {pids})"
 
     def _loss(self, cmd: Command) -> str:
-        self.cfg["loss"] = cmd.spec
-        self.write_config()
+        self._set_network(loss=cmd.spec)
         self._cmd_robots.put(CmdLoss(cmd.spec).encode())
         self._live_changes = True
         return f"loss now {cmd.spec or 'none'!r}"
 
     def _partition(self, cmd: Command) -> str:
-        self.cfg["partition"] = cmd.spec
-        self.write_config()  # robots (re)started later begin inside it
+        self._set_network(partition=cmd.spec)
         self._cmd_robots.put(CmdPartition(cmd.spec).encode())
         self._live_changes = True
         if cmd.seconds is not None:  # a scheduled partition heals itself
@@ -536,20 +552,18 @@ class Launcher:
 
     # -- main loop ---------------------------------------------------------------
     def run(self) -> dict:
-        o = self.o
+        spec = self.spec
         self.events: list[Event] = []
         self._seq = 0
         self.prepare()
-        for f in o.get("faults", ()):
-            if f.command.op == "partition" and f.at <= 0:
-                self.cfg["partition"] = f.command.spec  # robots start inside it: not one message crosses
+        for f in spec.faults:
             self.schedule(f.at, f.command)
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         summary = None
         try:
             t0 = time.monotonic()
             self.log("pherocom swarm: compiling / loading kernels ...")
-            if o.get("spawn", "fork") == "fork":
+            if spec.emulation.spawn == "fork":
                 self._forker = Forker()
             else:
                 from . import zygote  # noqa: F401 - warms the numba disk cache before children start
@@ -568,7 +582,8 @@ class Launcher:
                 ids = ",".join(map(str, self.remote_ids))
                 self.say(f"pherocom swarm: waiting for robots {ids} from other hosts: on each, run `pherocom robot "
                          f"--connect {self.join_endpoint} --run {self.run_id} --id ID`")
-            self.wait_ready(o.get("ready_timeout") or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
+            self.wait_ready(spec.emulation.ready_timeout
+                            or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
                 self._cpu_mark()
                 if self.remote_ids:
@@ -608,8 +623,7 @@ class Launcher:
         self._launcher_cpu_ready = node.cpu_seconds()
 
     def loop(self) -> None:
-        o = self.o
-        duration = float(o["duration"])
+        duration = self.spec.duration
         next_progress = 5.0
         while not self.signal_received and not self.stop_requested:
             now = self.now()
@@ -789,11 +803,11 @@ class Launcher:
         uss = [r["uss"] for r in res.values() if r.get("uss")]
         steps_measured = sum(p["steps"] for p in per_robot if p["id"] in res)
         world_res = self.resources.get("world") or {}
+        scn = self.spec.scenario
         summary = {
-            "env": self.gridmap.name, "robots": int(self.o["robots"]), "robots_total": len(self.children),
-            "strategies": self.o["strategies"], "radius": "inf" if self.o["radius"] is None else self.o["radius"],
-            "speedup": self.o["speedup"], "loss": self.o.get("loss") or "", "loss_final": self.cfg.get("loss") or "",
-            "seed": self.o["seed"],
+            "env": self.gridmap.name, "robots": scn.robots, "robots_total": len(self.children),
+            "strategies": scn.strategies, "radius": scn.radius.label, "speedup": self.spec.emulation.speedup,
+            "loss": self.spec.network.loss, "loss_final": self.config.network.loss, "seed": scn.seed,
             "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.get("sim_time", 0.0)),
             "task_points": truth.get("task_points", ws.get("task_points", 0)), "tp_times": truth.get("tp_times"),
             "robot_steps": steps_total, "world_robot_steps": truth.get("robot_steps", ws.get("steps")),
@@ -830,7 +844,7 @@ class Launcher:
                       "effective_speedup": truth.get("effective_speedup"), "physics": truth.get("physics"),
                       "bad_targets": truth.get("bad_targets")},
             "events": self.events_done, "run": self.run_id, "run_dir": str(out),
-            "connect": getattr(self, "endpoint", None), "cell_size": self.o["cell_size"],
+            "connect": getattr(self, "endpoint", None), "cell_size": self.spec.emulation.cell_size,
             "interrupted": signal.Signals(self.signal_received).name if self.signal_received else None,
             "error": self.error, "complete": self.error is None and not self.signal_received,
         }
@@ -859,7 +873,7 @@ class Launcher:
                 source.append("none")
             else:
                 heat[k] = got
-        rundir.write_swarm_arrays(out, gm.free, gm.rooms, heat, ids, source, self.o["cell_size"],
+        rundir.write_swarm_arrays(out, gm.free, gm.rooms, heat, ids, source, self.spec.emulation.cell_size,
                                   truth.get("tp_times") or [],
                                   truth.get("sim_seconds", self.world_status.get("sim_time", 0.0)))
 
@@ -867,7 +881,7 @@ class Launcher:
 # -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --
 def _viewer_hook_start(launcher):
     """``--viewer SPEC``: start the Zenoh -> rerun bridge as a child process on our endpoint."""
-    spec = launcher.o.get("viewer")
+    spec = launcher.launch.viewer
     if not spec:
         return None
     from pherocom.tools.viewer import start_viewer_process
@@ -886,7 +900,7 @@ def _viewer_hook_stop(launcher) -> None:
 
 def _pictures_hook(launcher) -> None:
     """PNGs of the run directory (tools/plots.py), unless --no-plots."""
-    if not launcher.o.get("plots", True) or not (launcher.out / rundir.WORLD_NPZ).exists():
+    if not launcher.launch.plots or not (launcher.out / rundir.WORLD_NPZ).exists():
         return
     try:
         from pherocom.tools.plots import write_run_pictures

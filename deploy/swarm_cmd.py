@@ -10,8 +10,8 @@ import math
 import sys
 
 from pherocom.agent.errors import UsageError
-from pherocom.transport.control import OPS, Command, check_loss
-from .swarm import SIGNAL_EXIT, Launcher
+from pherocom.transport.control import FLAGS, OPS
+from .swarm import SIGNAL_EXIT, LaunchOptions, Launcher
 
 
 def _radius(text: str):
@@ -25,21 +25,29 @@ def _radius(text: str):
 
 
 def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of a SwarmSpec (world/specs.py: defaults and bounds live there) and the launcher's."""
     from pherocom.transport.zconf import add_zenoh_args
+    from pherocom.world.specs import Emulation, Network, Scenario, SwarmSpec
 
+    s, e, n = Scenario(), Emulation(), Network()
     g = p.add_argument_group("swarm")
     src = g.add_mutually_exclusive_group()
-    src.add_argument("--env", default="E1", help="environment E1 E2 E3 E1x2 E2x2 E3x2 E4 (default E1)")
+    src.add_argument("--env", default=s.env, help="environment E1 E2 E3 E1x2 E2x2 E3x2 E4 (default %(default)s)")
     src.add_argument("--map", dest="map_path", metavar="FILE", help="a map file ('#' wall, '.' free) instead of --env")
-    g.add_argument("--robots", type=int, default=3, help="robot processes (default 3)")
-    g.add_argument("--strategies", default="552", help="strategy code, one digit per robot, cycling (default 552)")
-    g.add_argument("--radius", type=_radius, default=6, help="transmission radius r_t in cells, 0..20 or inf (default 6)")
-    g.add_argument("--duration", type=float, default=60.0, help="wall-clock seconds to run; 0 = until stopped (default 60)")
-    g.add_argument("--speedup", type=float, default=20.0, help="simulated seconds per wall second (default 20)")
-    g.add_argument("--loss", default="", help="packet loss: P (Bernoulli) or ge:P_GB,P_BG[,LOSS_G,LOSS_B] (default none)")
-    g.add_argument("--latency", default="", help="delivery latency MEAN[,JITTER] in sim seconds or with ms (default none)")
-    g.add_argument("--seed", type=int, default=1)
-    g.add_argument("--beta", type=float, default=None, help="evaporation rate (default: the environment's)")
+    g.add_argument("--robots", type=int, default=s.robots, help="robot processes (default %(default)s)")
+    g.add_argument("--strategies", default=s.strategies,
+                   help="strategy code, one digit per robot, cycling (default %(default)s)")
+    g.add_argument("--radius", type=_radius, default=str(s.radius),
+                   help="transmission radius r_t in cells, 0..20 or inf (default %(default)s)")
+    g.add_argument("--duration", type=float, default=SwarmSpec.duration,
+                   help="wall-clock seconds to run; 0 = until stopped (default %(default)g)")
+    g.add_argument("--speedup", type=float, default=e.speedup,
+                   help="simulated seconds per wall second (default %(default)g)")
+    g.add_argument("--loss", default=n.loss, help="packet loss: P (Bernoulli) or ge:P_GB,P_BG[,LOSS_G,LOSS_B] (default none)")
+    g.add_argument("--latency", default=n.latency,
+                   help="delivery latency MEAN[,JITTER] in sim seconds or with ms (default none)")
+    g.add_argument("--seed", type=int, default=s.seed)
+    g.add_argument("--beta", type=float, default=s.beta, help="evaporation rate (default: the environment's)")
     g.add_argument("--out", default=None, help="run directory (default runs/swarm-ENV-TIME)")
     g.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     g.add_argument("--quiet", action="store_true", help="only the ready line and errors on stderr")
@@ -47,138 +55,53 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="watch live in rerun: spawn | web (prints the address) | rrd:PATH | grpc:URL")
     g.add_argument("--no-plots", action="store_true", help="skip the PNG pictures in the run directory")
     f = p.add_argument_group("failure injection (times in wall seconds after the start)")
-    f.add_argument("--kill", action="append", default=[], metavar="ROBOT@SECONDS", help="SIGKILL a robot")
-    f.add_argument("--restart", action="append", default=[], metavar="ROBOT@SECONDS", help="restart a robot's process")
-    f.add_argument("--add", action="append", default=[], metavar="N@SECONDS", help="add N robots")
-    f.add_argument("--pause", action="append", default=[], metavar="ROBOT@SECONDS:DURATION", help="SIGSTOP a robot for a while")
-    f.add_argument("--loss-at", action="append", default=[], metavar="SPEC@SECONDS", help="change the loss model")
-    f.add_argument("--partition", action="append", default=[], metavar="GROUPS@SECONDS[:DURATION]",
-                   help="split the radio network, e.g. 0,1/2@10:30: robots in different groups (the unlisted ones "
-                        "form one more) stop hearing each other, healed after DURATION")
+    for flag, what in (("--kill", "SIGKILL a robot"), ("--restart", "restart a robot's process"),
+                       ("--add", "add N robots"), ("--pause", "SIGSTOP a robot for a while"),
+                       ("--loss-at", "change the loss model"),
+                       ("--partition", "split the radio network, e.g. 0,1/2@10:30: robots in different groups (the "
+                                       "unlisted ones form one more) stop hearing each other, healed after DURATION")):
+        f.add_argument(flag, action="append", default=[], metavar=OPS[FLAGS[flag]].flag_syntax, help=what)
     m = p.add_argument_group("emulation")
-    m.add_argument("--cell-size", type=float, default=0.1, help="metres per cell (default 0.1)")
-    m.add_argument("--robot-speed", type=float, default=0.12, help="robot speed m/s (default 0.12, e-puck)")
-    m.add_argument("--physics-hz", type=float, default=20.0, help="physics steps per simulated second (default 20)")
-    m.add_argument("--pose-hz", type=float, default=20.0, help="pose broadcasts per wall second (default 20)")
-    m.add_argument("--think", type=float, default=0.05, help="robot think time per cycle, sim seconds (default 0.05)")
-    m.add_argument("--block", type=float, default=2.0, help="sim seconds without progress before a robot is blocked (default 2)")
-    m.add_argument("--tile", type=int, default=10, help="ViBIT region size in cells for key filtering (default 10)")
-    m.add_argument("--metric", choices=("cells", "metres"), default="cells", help="radio range metric (default cells)")
-    m.add_argument("--range-from", choices=("truth", "stated"), default="truth",
+    m.add_argument("--cell-size", type=float, default=e.cell_size, help="metres per cell (default %(default)g)")
+    m.add_argument("--robot-speed", type=float, default=e.robot_speed, help="robot speed m/s (default %(default)g, e-puck)")
+    m.add_argument("--physics-hz", type=float, default=e.physics_hz,
+                   help="physics steps per simulated second (default %(default)g)")
+    m.add_argument("--pose-hz", type=float, default=e.pose_hz, help="pose broadcasts per wall second (default %(default)g)")
+    m.add_argument("--think", type=float, default=e.think,
+                   help="robot think time per cycle, sim seconds (default %(default)g)")
+    m.add_argument("--block", type=float, default=e.block,
+                   help="sim seconds without progress before a robot is blocked (default %(default)g)")
+    m.add_argument("--tile", type=int, default=n.tile,
+                   help="ViBIT region size in cells for key filtering (default %(default)s)")
+    m.add_argument("--metric", choices=("cells", "metres"), default=n.metric, help="radio range metric (default %(default)s)")
+    m.add_argument("--range-from", choices=("truth", "stated"), default=n.range_from,
                    help="judge range on the sender's true pose (default) or on the cell it states")
-    m.add_argument("--qbits", type=int, default=None, help="wire precision bits (default: from beta, <= 1 evaporation step)")
-    m.add_argument("--clock-jitter", type=float, default=0.05, help="robot clock rate spread, +/- (default 0.05)")
-    m.add_argument("--clock-drift", type=float, default=0.0, help="max clock-rate drift per simulated second (default 0)")
-    m.add_argument("--start-delay", type=float, default=1.0, help="max random delay of a robot's first cycle, sim s (default 1)")
-    m.add_argument("--map-hz", type=float, default=1.0, help="whole-map publications per robot per wall second (default 1)")
-    m.add_argument("--child-mode", choices=("client", "peer"), default="client", help="zenoh mode of the children (default client)")
-    m.add_argument("--robot-nice", type=int, default=5, help="nice value of robot processes, so the world and the "
-                   "router are never starved (default 5; 0 = same priority)")
-    m.add_argument("--spawn", choices=("fork", "exec"), default="fork",
+    m.add_argument("--qbits", type=int, default=n.qbits,
+                   help="wire precision bits (default: from beta, <= 1 evaporation step)")
+    m.add_argument("--clock-jitter", type=float, default=e.clock_jitter,
+                   help="robot clock rate spread, +/- (default %(default)g)")
+    m.add_argument("--clock-drift", type=float, default=e.clock_drift,
+                   help="max clock-rate drift per simulated second (default %(default)g)")
+    m.add_argument("--start-delay", type=float, default=e.start_delay,
+                   help="max random delay of a robot's first cycle, sim s (default %(default)g)")
+    m.add_argument("--map-hz", type=float, default=e.map_hz,
+                   help="whole-map publications per robot per wall second (default %(default)g)")
+    m.add_argument("--child-mode", choices=("client", "peer"), default=n.child_mode,
+                   help="zenoh mode of the children (default %(default)s)")
+    m.add_argument("--robot-nice", type=int, default=e.robot_nice, help="nice value of robot processes, so the world "
+                   "and the router are never starved (default %(default)s; 0 = same priority)")
+    m.add_argument("--spawn", choices=("fork", "exec"), default=e.spawn,
                    help="children forked from a warm fork server (default) or started as fresh interpreters")
-    m.add_argument("--ready-timeout", type=float, default=None,
+    m.add_argument("--ready-timeout", type=float, default=e.ready_timeout,
                    help="seconds to wait for every process (default 30 + 1.5 N, plus 300 with --remote)")
     h = p.add_argument_group("robots on other hosts")
-    h.add_argument("--remote", type=int, default=0, metavar="K",
+    h.add_argument("--remote", type=int, default=n.remote, metavar="K",
                    help="the last K robot ids are not started here: each joins with `pherocom robot --connect "
                         "ENDPOINT --run RUN --id ID` on its own host (the launcher prints the line; use --listen "
                         "on an address the other hosts reach)")
-    h.add_argument("--remote-timeout", type=float, default=5.0,
-                   help="wall seconds without a status message before a remote robot counts as lost (default 5)")
+    h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
+                   help="wall seconds without a status message before a remote robot counts as lost (default %(default)g)")
     add_zenoh_args(p)
-
-
-def options_from_args(a: argparse.Namespace) -> dict:
-    from pherocom.world.maps import ENVIRONMENTS
-
-    if a.map_path is None and a.env not in ENVIRONMENTS:
-        raise UsageError(f"unknown environment {a.env!r}; choose one of {', '.join(ENVIRONMENTS)}")
-    from pherocom.agent.params import MAX_ROBOTS
-
-    if not 1 <= a.robots <= MAX_ROBOTS:
-        raise UsageError(f"--robots must be in 1..{MAX_ROBOTS}, got {a.robots}")
-    if not (a.speedup > 0 and math.isfinite(a.speedup)):
-        raise UsageError(f"--speedup must be > 0, got {a.speedup}")
-    if not (a.duration >= 0 and math.isfinite(a.duration)):
-        raise UsageError(f"--duration must be >= 0 seconds, got {a.duration}")
-    # every emulation number, checked here: a bad one must not surface later as a child's traceback
-    bounds = {"cell_size": (2 * 0.037, 100.0, "metres"), "robot_speed": (1e-3, 100.0, "m/s"),
-              "physics_hz": (1.0, 10_000.0, "per simulated second"), "pose_hz": (0.1, 1000.0, "per wall second"),
-              "think": (0.0, 3600.0, "simulated seconds"), "block": (0.01, 3600.0, "simulated seconds"),
-              "clock_jitter": (0.0, 0.5, "(rate spread, +/-)"), "clock_drift": (0.0, 0.01, "per simulated second"),
-              "start_delay": (0.0, 3600.0, "simulated seconds"), "map_hz": (0.0, 100.0, "per wall second (0 = never)"),
-              "remote_timeout": (0.1, 3600.0, "wall seconds")}
-    for name, (lo, hi, unit) in bounds.items():
-        v = getattr(a, name)
-        flag = "--" + name.replace("_", "-")
-        if name == "cell_size" and math.isfinite(v) and 0 < v <= lo:
-            raise UsageError(f"--cell-size {v} m is too small for an e-puck (7.4 cm): use > 0.074")
-        if not (math.isfinite(v) and lo <= v <= hi):
-            raise UsageError(f"{flag} must be in {lo:g}..{hi:g} {unit}, got {v}")
-    if not 1 <= a.tile <= 10_000:
-        raise UsageError(f"--tile must be in 1..10000 cells, got {a.tile}")
-    if not -20 <= a.robot_nice <= 19:
-        raise UsageError(f"--robot-nice must be in -20..19, got {a.robot_nice}")
-    if a.ready_timeout is not None and not (math.isfinite(a.ready_timeout) and a.ready_timeout > 0):
-        raise UsageError(f"--ready-timeout must be > 0 seconds, got {a.ready_timeout}")
-    if a.qbits is not None:
-        from pherocom.transport.wire import QBITS_MAX, QBITS_MIN
-
-        if not QBITS_MIN <= a.qbits <= QBITS_MAX:
-            raise UsageError(f"--qbits must be in {QBITS_MIN}..{QBITS_MAX}")
-    check_loss(a.loss)
-    if a.viewer is not None:
-        from pherocom.tools.rerun_log import check_usable
-
-        check_usable(a.viewer)
-    from pherocom.transport.loss import parse_latency
-
-    try:
-        parse_latency(a.latency)
-    except ValueError as e:
-        raise UsageError(f"--latency: {e}") from None
-    # in the order they are scheduled (equal times run in this order)
-    faults = tuple(Command.from_flag(flag, s) for flag, given in (
-        ("--kill", a.kill), ("--restart", a.restart), ("--add", a.add), ("--pause", a.pause),
-        ("--loss-at", a.loss_at), ("--partition", a.partition)) for s in given)
-    n_total = a.robots + sum(f.command.n for f in faults if f.command.op == "add")
-    if n_total > MAX_ROBOTS:
-        raise UsageError(f"--robots and --add make {n_total} robots; a run has at most {MAX_ROBOTS}")
-    for f in faults:
-        if f.command.op == "partition":
-            f.command.check_robots(n_total, f"--partition {f.command.spec!r}")
-    if not 0 <= a.remote <= a.robots:
-        raise UsageError(f"--remote must be in 0..--robots ({a.robots}), got {a.remote}")
-    first_remote = a.robots - a.remote
-    for f in faults:
-        if f.command.op in ("kill", "restart", "pause"):
-            flag = OPS[f.command.op].flag
-            f.command.check_robots(n_total, flag)
-            if first_remote <= f.command.robot < a.robots:
-                raise UsageError(f"{flag}: robot {f.command.robot} runs on another host (--remote): only its own host "
-                                 "can signal it")
-    if a.seed < 1:
-        raise UsageError(f"--seed must be >= 1 (as for pherocom mass), got {a.seed}")
-    if a.out is not None and not a.out.strip():
-        raise UsageError("--out is empty: give a folder (or leave it out for runs/swarm-ENV-TIME)")
-    if a.duration > 0:  # an event after the end would silently never happen
-        late = [f.flag_text for f in faults if f.at >= a.duration]
-        if late:
-            raise UsageError(f"{late[0]} is at or after the end of the run (--duration {a.duration:g}): "
-                             "it would never happen")
-    return {
-        "env": a.env, "map_path": a.map_path, "robots": a.robots, "strategies": a.strategies, "radius": a.radius,
-        "duration": a.duration, "speedup": a.speedup, "loss": a.loss, "latency": a.latency, "seed": a.seed,
-        "beta": a.beta, "out": a.out, "quiet": a.quiet, "viewer": a.viewer, "plots": not a.no_plots,
-        "faults": faults,
-        "cell_size": a.cell_size, "robot_speed": a.robot_speed, "physics_hz": a.physics_hz, "pose_hz": a.pose_hz,
-        "think": a.think, "block": a.block, "tile": a.tile, "metric": a.metric, "range_from": a.range_from,
-        "qbits": a.qbits, "clock_jitter": a.clock_jitter, "clock_drift": a.clock_drift, "start_delay": a.start_delay,
-        "map_hz": a.map_hz, "child_mode": a.child_mode, "spawn": a.spawn, "robot_nice": a.robot_nice, "ready_timeout": a.ready_timeout,
-        "remote": a.remote, "remote_timeout": a.remote_timeout,
-        "mode": a.mode, "connect": a.connect, "listen": a.listen, "zenoh_cfg": a.cfg,
-        "multicast_scouting": a.multicast_scouting,
-    }
 
 
 def print_summary(s: dict, file=sys.stdout) -> None:
@@ -213,8 +136,9 @@ def print_summary(s: dict, file=sys.stdout) -> None:
 
 
 def swarm_main(args: argparse.Namespace) -> int:
-    opts = options_from_args(args)
-    launcher = Launcher(opts)
+    from pherocom.world.specs import SwarmSpec
+
+    launcher = Launcher(SwarmSpec.from_args(args), LaunchOptions.from_args(args))
     summary = launcher.run()
     if summary is None:
         return 1
@@ -227,6 +151,16 @@ def swarm_main(args: argparse.Namespace) -> int:
     if launcher.signal_received:
         return SIGNAL_EXIT.get(launcher.signal_received, 1)
     return 1 if launcher.error else 0
+
+
+def run_swarm_quietly(spec) -> dict:
+    """One swarm run in this process for ``pherocom reproduce`` (tools/report.py): no progress lines;
+    a failure is its SwarmError. In-process is safe: the children are forked from a fresh fork server
+    (or exec'd), not from this process and its threads, and the launcher restores the signal handlers
+    it sets."""
+    from .swarm import run_swarm
+
+    return run_swarm(spec, LaunchOptions(quiet=True), log=lambda _m: None)
 
 
 def _robot_main(a: argparse.Namespace) -> int:

@@ -440,12 +440,13 @@ def fetch_run_config(session, run: str, timeout: float = 10.0) -> dict:
 
 
 def bridge_from_config(session, cfg: dict, rec, **kw) -> Bridge:
-    from pherocom.world.scenario import gridmap_from_config
+    from pherocom.world.specs import SwarmSpec
 
-    m = gridmap_from_config(cfg)
-    kw.setdefault("map_hz", float(cfg.get("viewer_map_hz", cfg.get("map_hz", 1.0)) or 1.0))
-    return Bridge(session, cfg["run"], rec, m.free, m.rooms, cell_size=float(cfg.get("cell_size", 0.1)),
-                  name=f"swarm {cfg['run']} ({m.name}, {len(cfg.get('starts', []))} robots)", **kw)
+    spec = SwarmSpec.from_json(cfg)
+    m = spec.scenario.gridmap
+    kw.setdefault("map_hz", spec.emulation.map_hz or 1.0)  # robots that never publish maps: look once a second
+    return Bridge(session, spec.run, rec, m.free, m.rooms, cell_size=spec.emulation.cell_size,
+                  name=f"swarm {spec.run} ({m.name}, {len(spec.scenario.starts or ())} robots)", **kw)
 
 
 def run_viewer(spec: str, run: str, *, connect=(), mode: str = "client", cfg_file=None, config: dict | None = None,

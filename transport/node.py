@@ -11,7 +11,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -77,14 +77,15 @@ def child_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def session_for(args, cfg: dict | None):
-    """A zenoh session for a child: the launcher's endpoint, client mode unless told otherwise."""
+def session_for(args, connect: Sequence[str] = (), mode: str = "client"):
+    """A zenoh session for a child: the run's endpoints and child mode (its spec's), unless its
+    command line says otherwise."""
     import zenoh
 
     from pherocom.transport.zconf import zenoh_config
 
-    connect = args.connect or (cfg or {}).get("connect") or []
-    mode = args.mode or (cfg or {}).get("child_mode") or "client"
+    connect = args.connect or list(connect)
+    mode = args.mode or mode
     listen = args.listen or (["tcp/127.0.0.1:0"] if mode == "peer" else [])
     return zenoh.open(zenoh_config(mode, connect, listen, args.cfg, False))
 

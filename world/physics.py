@@ -37,9 +37,8 @@ import pymunk.batch
 
 from pherocom.agent.cell import Cell
 
-EPUCK_RADIUS = 0.037  # m (e-puck: 74 mm diameter)
-EPUCK_SPEED = 0.12  # m/s (e-puck top speed ~0.13 m/s)
-CELL_SIZE = 0.1  # m
+from .specs import CELL_SIZE, EPUCK_RADIUS, EPUCK_SPEED  # the e-puck's defaults live in the spec
+
 ARRIVE_TOL = 0.004  # m: centre within 4 mm of the target cell's centre counts as arrived
 MOTOR_FORCE = 1.0  # N: 0.2 kg to 0.12 m/s in 24 ms; a robot holds its place against another's push
 

@@ -7,7 +7,7 @@ RUN_DIR/config.json``, or by hand on another host with ``--connect ENDPOINT --ru
 Time: the physics advances in fixed steps of ``1 / physics_hz`` simulated seconds, paced so
 that simulated time runs ``speedup`` times faster than the wall clock once the launcher says
 ``start``. If the machine cannot keep up, the world runs slower than ``speedup`` rather than
-jumping (the lag is reported); it never takes more than ``max_catchup`` steps in a burst.
+jumping (the lag is reported); it never takes more than ``MAX_CATCHUP`` steps in a burst.
 
 Keys and payloads are in transport/protocol.py's table. Per robot, the world keeps the target
 cell the robot last sent (``robot/<id>/target``, a Target) and drives its disc there. The step
@@ -48,25 +48,28 @@ from pherocom.transport.protocol import (
 
 from . import rundir
 from .maps import spread_starts
-from .scenario import gridmap_from_config
 from .physics import World
+from .specs import SwarmSpec
 from .truth import Truth
 
 
+MAX_CATCHUP = 8  # physics steps in one burst when late (then the lag is given up, not caught up)
+
+
 class WorldServer:
-    def __init__(self, cfg: dict, session, log=print) -> None:
-        self.cfg = cfg
-        self.run_id = cfg["run"]
+    def __init__(self, spec: SwarmSpec, session, log=print) -> None:
+        em = spec.emulation
+        self.spec = spec
+        self.run_id = spec.run
         self.log = log
-        self.map = gridmap_from_config(cfg)
-        self.world = World(self.map.free, cfg.get("cell_size", 0.1), cfg.get("robot_radius", 0.037),
-                           cfg.get("speed", 0.12))
-        self.truth = Truth(self.map.rooms, self.map.n_rooms, trail_dt=cfg.get("trail_dt", 0.25))
-        self.speedup = float(cfg.get("speedup", 1.0))
-        self.dt = 1.0 / float(cfg.get("physics_hz", 30.0))
-        self.block_s = float(cfg.get("block_s", 2.0))
-        self.pose_period = 1.0 / float(cfg.get("pose_hz", 20.0))
-        self.max_catchup = int(cfg.get("max_catchup", 8))
+        self.map = spec.scenario.gridmap
+        self.world = World(self.map.free, em.cell_size, em.robot_radius, em.robot_speed)
+        self.truth = Truth(self.map.rooms, self.map.n_rooms)
+        self.speedup = em.speedup
+        self.dt = 1.0 / em.physics_hz
+        self.block_s = em.block
+        self.pose_period = 1.0 / em.pose_hz
+        self.max_catchup = MAX_CATCHUP
         self.ids: list[int] = []
         # motion state of each robot's current step, by world row (see World.row)
         self.m_step = np.zeros(0, np.int64)
@@ -74,7 +77,7 @@ class WorldServer:
         self.m_best = np.zeros(0)
         self.m_since = np.zeros(0)
         self.m_status = np.zeros(0, np.int64)
-        for rid, cell in enumerate(cfg["starts"]):
+        for rid, cell in enumerate(spec.scenario.start_cells):
             self._add(rid, Cell.of(cell))
         self.sim_time = 0.0
         self.physics_steps = 0
@@ -347,16 +350,16 @@ class WorldServer:
 def main(argv: list[str] | None = None) -> int:
     args = child_parser("pherocom _world", "the swarm's world server (started by pherocom swarm)").parse_args(argv)
     node.set_parent_death_signal()
-    cfg = node.load_config(args.config) if args.config else None
-    if cfg is None and not args.run:
+    spec = SwarmSpec.from_json(node.load_config(args.config)) if args.config else None
+    if spec is None and not args.run:
         print("pherocom _world: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
-    session = session_for(args, cfg)
+    session = session_for(args, spec.connect, spec.network.child_mode) if spec else session_for(args)
     code = 0
     try:
-        if cfg is None:
-            cfg = fetch_config(session, args.run)
-        server = WorldServer(cfg, session, log=lambda m: print(m, file=sys.stderr, flush=True))
+        if spec is None:
+            spec = SwarmSpec.from_json(fetch_config(session, args.run))
+        server = WorldServer(spec, session, log=lambda m: print(m, file=sys.stderr, flush=True))
 
         def stop(*_a) -> None:
             server.stopping.set()
@@ -369,8 +372,8 @@ def main(argv: list[str] | None = None) -> int:
         server.publish_status("ready")
         server.publish_poses()
         run_maybe_profiled(server.loop, "world")
-        if cfg.get("out"):
-            server.write_results(Path(cfg["out"]))
+        if spec.out:
+            server.write_results(Path(spec.out))
         server.publish_status("stopped")
         time.sleep(0.05)
     except Exception as e:  # noqa: BLE001 - report one line, keep the traceback in the log
