@@ -35,6 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     for register in commands.registrations():
         register(sub)
+    # the composition root: tools/ does not import deploy/, so reproduce's swarm runs get the launcher here
+    from .swarm_cmd import run_swarm_quietly
+
+    p.set_defaults(run_swarm=run_swarm_quietly)
     return p
 
 

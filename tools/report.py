@@ -28,13 +28,13 @@ import json
 import math
 import os
 import shutil
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pherocom.world import reference, rundir
@@ -297,9 +297,17 @@ def sampled_wire_bytes(heat: np.ndarray, cellsteps: np.ndarray, free: np.ndarray
     return {"dissemination": diss, "aggregation": aggs}
 
 
-def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None) -> float:
+if TYPE_CHECKING:
+    from pherocom.world.specs import SwarmSpec
+
+#: Runs one swarm and returns its summary, raising on failure (deploy.swarm.run_swarm: the
+#: command line hands it to the report, since tools/ does not import deploy/).
+SwarmRunner = Callable[["SwarmSpec"], dict]
+
+
+def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
     """Rough wall seconds of the report after the sweep: swarm trails (if run) and figures."""
-    swarm = trails != "mass"
+    swarm = trails != "mass" and swarm
     total = 40.0
     for code in plan.trail_codes:
         reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
@@ -325,28 +333,30 @@ def _reuse_swarm_dir(d: Path, code: str, duration: float) -> rundir.SwarmRun | N
     return run if same else None
 
 
-def swarm_trails(code: str, work: Path, duration: float,
-                 log: Callable[[str], None]) -> tuple[rundir.SwarmRun | None, str]:
-    """Run ``pherocom swarm`` on E3x2 with 3 robots; (data, note)."""
+def swarm_trails(code: str, work: Path, duration: float, log: Callable[[str], None],
+                 run_swarm: SwarmRunner | None = None) -> tuple[rundir.SwarmRun | None, str]:
+    """A swarm run on E3x2 with 3 robots (in this process, through ``run_swarm``); (data, note)."""
+    from pherocom.agent.radius import Radius
+    from pherocom.world.specs import Emulation, Scenario, SwarmSpec
+
+    if run_swarm is None:
+        return None, "the swarm launcher (deploy/swarm.py) is not available here"
     d = work / f"swarm_E3x2_{code}"
     cached = _reuse_swarm_dir(d, code, duration)
     if cached is not None:
         return cached, "pymunk swarm (`pherocom swarm`, reused from an earlier reproduce)"
     if d.exists():
         shutil.rmtree(d, ignore_errors=True)
-    cmd = [sys.executable, "-m", "pherocom", "swarm", "--env", "E3x2", "--robots", "3", "--strategies",
-           code, "--radius", "6", "--duration", f"{duration:g}", "--speedup", "20", "--out", str(d), "--json"]
-    log(f"pherocom reproduce: trails {code}: {' '.join(cmd[2:])}")
+    spec = SwarmSpec(Scenario(env="E3x2", robots=3, strategies=code, radius=Radius(6)), Emulation(speedup=20.0),
+                     duration=duration, out=str(d))
+    log(f"pherocom reproduce: trails {code}: swarm on E3x2, 3 robots, r_t = 6, {duration:g} s at speedup 20")
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=duration * 3 + 120)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        return None, f"`pherocom swarm` failed ({type(e).__name__})"
-    if p.returncode != 0:
-        last = (p.stderr.strip().splitlines() or ["no message"])[-1][:200]
-        return None, f"`pherocom swarm` exited with status {p.returncode}: {last}"
+        run_swarm(spec)  # its summary is in the run directory too
+    except Exception as e:  # noqa: BLE001 - the mass engine draws the figure instead
+        return None, f"the swarm run failed: {type(e).__name__}: {str(e)[:200]}"
     data = _load_swarm_dir(d)
     if data is None:
-        return None, f"`pherocom swarm` wrote no readable trails in {d}"
+        return None, f"the swarm run wrote no readable trails in {d}"
     return data, "pymunk swarm (`pherocom swarm`)"
 
 
@@ -467,6 +477,7 @@ class _Draft:
     md: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     info: dict = field(default_factory=dict)  # numbers for summary.json and the differences
+    run_swarm: SwarmRunner | None = None  # for the E3x2 trails
 
     @property
     def figs(self) -> Path:
@@ -721,7 +732,7 @@ def _trail_figure(d: _Draft, i: int, code: str, trails: str, m3) -> tuple[str, d
     plan = d.plan
     path = d.figs / f"fig{11 + i}_trails_E3x2_{code}.png"
     run, note = (None, "mass engine requested (`--trails mass`)") if trails == "mass" else \
-        swarm_trails(code, d.out / "swarm", plan.swarm_duration, d.log)
+        swarm_trails(code, d.out / "swarm", plan.swarm_duration, d.log, d.run_swarm)
     src, b = note, None
     if run is not None:
         p = d.figure(fig_trails, run.trails, m3.free, path,
@@ -781,12 +792,14 @@ def _swarm_bytes_figure(d: _Draft, swarm_bytes: dict[str, list[float]], swarm_ru
 
 
 def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails: str = "auto",
-                 workers: int | None = None, log: Callable[[str], None] | None = None) -> Path:
+                 workers: int | None = None, log: Callable[[str], None] | None = None,
+                 run_swarm: SwarmRunner | None = None) -> Path:
     """Draw every figure from the store and write OUT/REPORT.md; returns its path."""
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
-    d = _Draft(plan, store, out, log or (lambda m: print(m, file=sys.stderr, flush=True)), collect(plan, store))
+    d = _Draft(plan, store, out, log or (lambda m: print(m, file=sys.stderr, flush=True)), collect(plan, store),
+               run_swarm=run_swarm)
     _header(d, workers)
     _summary_section(d)
     _fig6_section(d)

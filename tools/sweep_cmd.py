@@ -175,6 +175,7 @@ def cmd_reproduce(args) -> int:
 
     workers = _workers(args.workers) or sw.default_workers()
     mode = "full" if args.full else ("tiny" if args.tiny else "quick")
+    run_swarm = getattr(args, "run_swarm", None)  # the swarm launcher, handed in by the pherocom command
     if args.seeds is not None and args.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     if args.steps is not None and args.steps < 1:
@@ -188,7 +189,7 @@ def cmd_reproduce(args) -> int:
     try:
         if not args.report_only:
             def on_plan(jobs, skipped: int, est: float) -> None:
-                extra = report.extra_seconds(plan, args.trails, out_dir)
+                extra = report.extra_seconds(plan, args.trails, out_dir, swarm=run_swarm is not None)
                 _err(f"pherocom reproduce --{mode}: {len(plan.setups)} setups, "
                      + sw.plan_line(len(jobs), skipped, est, workers)
                      + f"; then about {format_duration(extra)} for the E3x2 trails and the figures")
@@ -213,7 +214,7 @@ def cmd_reproduce(args) -> int:
             _err(f"pherocom reproduce: ran {res.executed} runs in {format_duration(res.wall_seconds)} "
                  f"({res.skipped} were already stored)")
         path = report.write_report(plan, store, out_dir, trails=args.trails, workers=workers,
-                                   log=_err)
+                                   log=_err, run_swarm=run_swarm)
     finally:
         store.close()
     _err(f"pherocom reproduce: wrote {path}")
