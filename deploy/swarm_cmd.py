@@ -62,15 +62,16 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                                        "unlisted ones form one more) stop hearing each other, healed after DURATION")):
         f.add_argument(flag, action="append", default=[], metavar=OPS[FLAGS[flag]].flag_syntax, help=what)
     m = p.add_argument_group("emulation")
-    m.add_argument("--cell-size", type=float, default=e.cell_size, help="metres per cell (default %(default)g)")
-    m.add_argument("--robot-speed", type=float, default=e.robot_speed, help="robot speed m/s (default %(default)g, e-puck)")
-    m.add_argument("--physics-hz", type=float, default=e.physics_hz,
-                   help="physics steps per simulated second (default %(default)g)")
-    m.add_argument("--pose-hz", type=float, default=e.pose_hz, help="pose broadcasts per wall second (default %(default)g)")
-    m.add_argument("--think", type=float, default=e.think,
-                   help="robot think time per cycle, sim seconds (default %(default)g)")
-    m.add_argument("--block", type=float, default=e.block,
-                   help="sim seconds without progress before a robot is blocked (default %(default)g)")
+    for name, what in (("cell_size", "metres per cell"), ("robot_speed", "robot speed m/s, e-puck"),
+                       ("physics_hz", "physics steps per simulated second"), ("pose_hz", "pose broadcasts per wall second"),
+                       ("think", "robot think time per cycle, sim seconds"),
+                       ("block", "sim seconds without progress before a robot is blocked"),
+                       ("clock_jitter", "robot clock rate spread, +/-"),
+                       ("clock_drift", "max clock-rate drift per simulated second"),
+                       ("start_delay", "max random delay of a robot's first cycle, sim s"),
+                       ("map_hz", "whole-map publications per robot per wall second")):
+        m.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(e, name),
+                       help=f"{what} (default %(default)g)")
     m.add_argument("--tile", type=int, default=n.tile,
                    help="ViBIT region size in cells for key filtering (default %(default)s)")
     m.add_argument("--metric", choices=("cells", "metres"), default=n.metric, help="radio range metric (default %(default)s)")
@@ -78,14 +79,6 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="judge range on the sender's true pose (default) or on the cell it states")
     m.add_argument("--qbits", type=int, default=n.qbits,
                    help="wire precision bits (default: from beta, <= 1 evaporation step)")
-    m.add_argument("--clock-jitter", type=float, default=e.clock_jitter,
-                   help="robot clock rate spread, +/- (default %(default)g)")
-    m.add_argument("--clock-drift", type=float, default=e.clock_drift,
-                   help="max clock-rate drift per simulated second (default %(default)g)")
-    m.add_argument("--start-delay", type=float, default=e.start_delay,
-                   help="max random delay of a robot's first cycle, sim s (default %(default)g)")
-    m.add_argument("--map-hz", type=float, default=e.map_hz,
-                   help="whole-map publications per robot per wall second (default %(default)g)")
     m.add_argument("--child-mode", choices=("client", "peer"), default=n.child_mode,
                    help="zenoh mode of the children (default %(default)s)")
     m.add_argument("--robot-nice", type=int, default=e.robot_nice, help="nice value of robot processes, so the world "
