@@ -16,11 +16,14 @@ Each FSM cycle (RobotModel.cycle, never re-implemented here): take the due ViBIT
 (transport.link.Receiver: header, range, freshness and loss checks before any payload is
 decoded), count the model's verdicts, aggregate, detect, decide (the cells other robots stand
 on or head to are ``occupied``), deposit, evaporate, disseminate (wire-encoded, published on the
-key of the region of its cell), then think for ``think_s``, send the target cell to the world
-and wait for the world's word that the motion ended (arrived or blocked). The step counter
+key of the region of its cell), then think for ``Emulation.think``, send the target cell to the
+world and wait for the world's word that the motion ended (arrived or blocked). The step counter
 is the model's. If the world goes silent, the robot waits (re-sending its target every second)
-and resumes when the world is back; it never busy-loops. After ``step_timeout_s`` of robot
+and resumes when the world is back; it never busy-loops. After ``Emulation.step_timeout`` of robot
 time with the world alive but no word on the step, it decides again from its last true cell.
+
+Every setting comes from the run's spec (world/specs.SwarmSpec, read from config.json or the
+launcher's config reply); the process has no defaults of its own.
 
 A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` so the
 others do not take its new messages for stale ones.

@@ -40,9 +40,11 @@ key                         from -> to              payload
                                                     :class:`CmdLoss`, :class:`CmdPartition`,
                                                     :class:`CmdForget`
 ``ctl/<command>``           ``pherocom ctl`` ->     a query of the launcher's queryable; query
-                            launcher                payload and reply are JSON (``deploy/ctl.py``)
+                            launcher                payload (``transport.control.Command.payload``)
+                                                    and reply are JSON (``deploy/ctl.py``)
 ``config``                  children on other       a query of the launcher's queryable; the reply
-                            hosts -> launcher       is the run configuration, JSON
+                            hosts -> launcher       is the run configuration: the SwarmSpec's JSON
+                                                    (world/specs.py) and the remote ids ``taken``
                                                     (``transport.node.fetch_config``)
 ==========================  ======================  ================================================
 
