@@ -22,6 +22,7 @@ from functools import cached_property
 
 import numpy as np
 
+from pherocom.agent.cell import Cell
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelError, ModelParams, parse_strategy_code
 from pherocom.agent.pheromone import concentrations
@@ -57,7 +58,7 @@ class MassConfig:
     beta: float | None = None
     seeds: tuple[int, ...] = (1,)
     record_trails: bool = False
-    starts: tuple[tuple[int, int], ...] | None = None  # (x, y) per robot
+    starts: tuple[Cell, ...] | None = None  # per robot
     replay: str | None = None  # 'authors': world.replay's seed-exact path instead of the lockstep engine
     rooms_path: str | None = None  # room labels of map_path (default: its .rooms.csv, else segmented)
 
@@ -109,7 +110,7 @@ class MassConfig:
         d = dict(d)
         d["seeds"] = tuple(d.get("seeds") or (1,))
         if d.get("starts") is not None:
-            d["starts"] = tuple(tuple(c) for c in d["starts"])
+            d["starts"] = tuple(map(Cell.of, d["starts"]))
         return cls(**d)
 
     @cached_property

@@ -17,11 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
+from pherocom.agent.cell import Cell
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelParams, Strategy, parse_strategy_code
 from pherocom.agent.radius import Radius
 
-Cells = tuple[tuple[int, int], ...]
+Cells = tuple[Cell, ...]
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class Scenario:
         """With the start cells and, for a user's map, the map itself."""
         gm = self.gridmap
         mine = self.map_path is not None or self.map_text is not None
-        return replace(self, env=None if mine else gm.name, starts=tuple(tuple(map(int, c)) for c in self.start_cells),
+        return replace(self, env=None if mine else gm.name, starts=tuple(map(Cell.of, self.start_cells)),
                        map_name=gm.name, map_text=gm.to_text() if mine else None,
                        map_rooms=tuple(map(tuple, gm.rooms.tolist())) if mine else None)
 
@@ -107,9 +108,10 @@ class Scenario:
         kw = {f.name: d[f.name] for f in fields(cls) if f.name in d}
         if "radius" in kw:
             kw["radius"] = Radius.parse(kw["radius"], iaca=False)
-        for k in ("starts", "map_rooms"):
-            if kw.get(k) is not None:
-                kw[k] = tuple(tuple(int(v) for v in c) for c in kw[k])
+        if kw.get("starts") is not None:
+            kw["starts"] = tuple(map(Cell.of, kw["starts"]))
+        if kw.get("map_rooms") is not None:
+            kw["map_rooms"] = tuple(tuple(int(v) for v in row) for row in kw["map_rooms"])
         return cls(**kw)
 
 

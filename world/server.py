@@ -12,7 +12,7 @@ jumping (the lag is reported); it never takes more than ``MAX_CATCHUP`` steps in
 Keys and payloads are in transport/protocol.py's table. Per robot, the world keeps the target
 cell the robot last sent (``robot/<id>/target``, a Target) and drives its disc there. The step
 ends when the disc's centre is within 4 mm of the target cell's centre (ARRIVED) or when it made
-no progress (1 mm) for ``block_s`` simulated seconds (BLOCKED: it then stands still); the world
+no progress (1 mm) for ``Emulation.block`` simulated seconds (BLOCKED: it then stands still); the world
 tells the robot on ``robot/<id>/arrival`` (an Arrival: the step, status, its true cell, sim time,
 and every robot's true cell and target), and records the step's end in the ground truth
 (world/truth.py). Poses of all robots go out ``pose_hz`` times per wall second on
