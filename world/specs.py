@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS
 from pherocom.agent.radius import Radius
-from pherocom.transport.control import OPS, Command, Fault, check_loss
+from pherocom.transport.control import OPS, Command, Fault, check_loss, check_partition
 
 from .scenario import Scenario
 
@@ -137,8 +137,6 @@ class Network:
             parse_latency(self.latency)
         except ValueError as e:
             raise UsageError(f"--latency: {e}") from None
-        from pherocom.transport.control import check_partition
-
         check_partition(self.partition, "partition", total or robots)
         if not 0 <= self.remote <= robots:
             raise UsageError(f"--remote must be in 0..--robots ({robots}), got {self.remote}")
