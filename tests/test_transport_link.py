@@ -69,7 +69,7 @@ def test_partition_cuts_across_groups_only_and_heals():
 def test_range_is_checked_before_the_payload():
     good = _buf(1, 1, (20, 5))
     items = msgpack.unpackb(good)
-    items[-1] = b"\xff" * len(items[-1])  # valid frame, broken payload
+    items[-2] = b"\xff" * len(items[-2])  # valid frame, broken payload
     bad = msgpack.packb(items, use_bin_type=True)
     rx = Receiver(0, FREE, radius=3)
     rx.offer(bad, 0.0, (5, 5))  # out of range: never decoded

@@ -148,7 +148,7 @@ def test_header_is_cheap_and_checked_before_payload(e4):
     free, msgs = e4
     buf = encode(msgs[0], free)
     items = msgpack.unpackb(buf)
-    items[-1] = bytes(len(items[-1]))  # same size, garbage stream
+    items[-2] = bytes(len(items[-2]))  # same size, garbage stream
     bad = msgpack.packb(items, use_bin_type=True)
     h = decode_header(bad)
     assert h == decode_header(buf)
@@ -170,9 +170,9 @@ def test_specific_reasons(e4):
     free, msgs = e4
     good = _fields(encode(msgs[0], free, run="r"))
     cases = {
-        0: ("XX", "magic"), 1: (2, "version"), 2: (9, "codec"), 3: (40, "qbits"),
-        4: (1, "type"), 6: (-5, "counter"), 9: (200, "window"), 13: (2, "window"),
-        15: (7, "run"), 16: ("text", "binary"),
+        0: ("XX", "magic"), 1: (1, "version"), 2: (9, "codec"), 3: (40, "qbits"),
+        4: (1, "type"), 6: (-1, "epoch"), 7: (-5, "counter"), 10: (200, "window"), 14: (2, "window"),
+        16: (7, "run"), 17: ("text", "binary"), 18: (b"\x00" * 63, "signature"),
     }
     for i, (v, why) in cases.items():
         it = list(good)
@@ -194,7 +194,7 @@ def test_specific_reasons(e4):
     with pytest.raises(WireError, match="float32 payload"):
         decode(_pack(it), free)
     n = int(_window_free(free, msgs[0]).sum())
-    it[-1] = np.r_[np.full(n - 1, 0.5), np.nan].astype("<f4").tobytes()
+    it[-2] = np.r_[np.full(n - 1, 0.5), np.nan].astype("<f4").tobytes()
     with pytest.raises(WireError, match="finite"):
         decode(_pack(it), free)
 
@@ -220,7 +220,7 @@ def test_fuzz_only_wire_errors(e4):
         n = rnd.randrange(0, 80)
         junk = bytes(rnd.randrange(256) for _ in range(n))
         _only_wire_errors(junk, free)
-        _only_wire_errors(b"\xdc\x00\x11" + junk, free)
+        _only_wire_errors(b"\xdc\x00\x13" + junk, free)
         _only_wire_errors(valid[:30] + junk, free)
     # every truncation and every single-bit flip of a valid message
     for k in range(len(valid)):
@@ -240,7 +240,7 @@ def test_fuzz_only_wire_errors(e4):
     for _ in range(500):
         b = bytearray(valid)
         for _ in range(rnd.randrange(1, 6)):
-            b[rnd.randrange(26, len(b))] = rnd.randrange(256)
+            b[rnd.randrange(28, len(b))] = rnd.randrange(256)
         _only_wire_errors(bytes(b), free)
 
 
@@ -248,13 +248,13 @@ def test_foreign_msgpack_only_wire_errors(e4):
     free, msgs = e4
     good = _fields(encode(msgs[0], free))
     objects = [None, True, 1, -1, 2 ** 63, 1.5, "PV", b"PV", [], {}, {"a": 1}, [good], good[:-1],
-               good + [b""], [None] * 17, ["PV"] * 17, msgpack.ExtType(1, b"xx"), list(range(17)),
+               good + [b""], [None] * 19, ["PV"] * 19, msgpack.ExtType(1, b"xx"), list(range(19)),
                {"magic": "PV"}, [good[0], good[1], {"nested": [1, 2]}] + good[3:]]
     for obj in objects:
         _only_wire_errors(msgpack.packb(obj, use_bin_type=True), free)
     weird = [None, True, False, -1, 2 ** 40, -(2 ** 63), 2 ** 64 - 1, 0.5, float("nan"), "x", b"x",
              [1], {}, 0, 10 ** 6]
-    for i in range(17):  # every field replaced by every odd value
+    for i in range(19):  # every field replaced by every odd value
         for v in weird:
             it = list(good)
             it[i] = v
@@ -262,4 +262,4 @@ def test_foreign_msgpack_only_wire_errors(e4):
     # hostile length prefixes: a huge array/bin/str header with no body
     for prefix in (b"\xdd\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff", b"\xdb\xff\xff\xff\xff", b"\xdf\xff\xff\xff\xff"):
         _only_wire_errors(prefix, free)
-        _only_wire_errors(b"\xdc\x00\x11" + prefix, free)
+        _only_wire_errors(b"\xdc\x00\x13" + prefix, free)

@@ -1,25 +1,47 @@
-"""Compact, versioned wire format for ViBIT messages (msgpack framing).
+"""Compact, versioned wire format for ViBIT messages (msgpack framing), signed by the sender.
 
-A buffer is one msgpack array of 17 items::
+A buffer is one msgpack array of 19 items::
 
     [0] magic     str  "PV"
-    [1] version   int  WIRE_VERSION (1)
+    [1] version   int  WIRE_VERSION (2)
     [2] codec     int  0 = CODEC_F32 (float32), 1 = CODEC_LOG (log-quantised)
     [3] qbits     int  CODEC_LOG: bits per code, QBITS_MIN..QBITS_MAX; CODEC_F32: 0
     [4] masked    bool true = wall cells are not sent (the receiver has the same map)
     [5] sender    int  robot id, 0 <= sender < 2**31
-    [6] counter   int  sender's dissemination counter, 0 <= counter < 2**63
-    [7] cx, [8] cy   int  the sender's cell (x = column, y = row), inside the window
-    [9] x0, [10] y0  int  top-left cell of the window
-    [11] w, [12] h   int  window width and height, >= 1, w*h <= MAX_CELLS
-    [13] W, [14] H   int  map width and height; 0, 0 = not stated (sender had no map)
-    [15] run      str|nil  run id (<= MAX_RUN_CHARS), costs len+1 bytes on every message
-    [16] payload  bin  the window's values, see below
+    [6] epoch     int  the sender's boot epoch, 0 <= epoch < 2**32: its incarnation (0, then
+                       +1 per restart of its process)
+    [7] counter   int  sender's dissemination counter, 0 <= counter < 2**63
+    [8] cx, [9] cy   int  the sender's cell (x = column, y = row), inside the window
+    [10] x0, [11] y0 int  top-left cell of the window
+    [12] w, [13] h   int  window width and height, >= 1, w*h <= MAX_CELLS
+    [14] W, [15] H   int  map width and height; 0, 0 = not stated (sender had no map)
+    [16] run      str|nil  run id (<= MAX_RUN_CHARS), costs len+1 bytes on every message
+    [17] payload  bin  the window's values, see below
+    [18] sig      bin|nil  Ed25519 signature (64 bytes, always as bin8: ``c4 40`` + 64 bytes)
+                       by the sender's key of ``auth.SIG_CONTEXT`` + every byte of the
+                       buffer before this item (array header, run id and epoch included);
+                       nil = unsigned (insecure mode)
 
-All ints take msgpack's smallest form: the frame costs 26 bytes for a 27x27
-window on an 80x120 map with no run id (a counter above 65535 adds 2, a run id
-its length + 1). The payload is last, so :func:`decode_header` validates the whole
-frame and its window but never touches the values.
+Byte by byte, a frame is ``dc 00 13`` (array16 of 19 items), the 18 items above in
+msgpack's smallest forms, then either ``c0`` (unsigned) or ``c4 40`` + signature: signing a
+frame replaces its last byte by 66, so a signed frame is exactly SIGNED_EXTRA_BYTES = 65
+bytes longer than the same frame unsigned, and the signed bytes are ``buf[:-66]``
+(:attr:`Header.signed_len`). A signature in any other msgpack form is refused, so a signed
+frame has one encoding too. Checking the signature is the receiver's business
+(``transport.auth.PublicKeys.verify``, called by transport.link.Receiver after the cheap
+header checks); this module only reads and writes the field.
+
+Freshness: a receiver takes a frame of a sender only if its (epoch, counter) is above the
+last one it took from that sender (lexicographic order): a replayed frame is stale, and a
+restarted robot (next epoch) is heard at once whatever its counter. The robot process also
+starts its counter at ``incarnation << 24``, so the counter alone orders a robot's lives as
+in the model (deploy/robot.py).
+
+All ints take msgpack's smallest form: besides its payload the frame costs 28 bytes
+unsigned, 93 signed, for a 27x27 window on an 80x120 map with no run id, a payload of
+256 bytes or more, epoch < 128 and a counter below 65536 (a larger counter adds 2 or
+4, an epoch >= 128 1 to 4, a run id its length + 1). :func:`decode_header` validates
+the whole frame and its window but never touches the values.
 
 Payload. The *sent cells* are the window's cells in row-major order (top row
 first, left to right), skipping walls when ``masked``; n = their number.
@@ -67,11 +89,16 @@ beta = 0.001; :func:`qbits_for` picks the bits for another beta.
 >>> vals = np.array([[1e-5, 0.5], [0.25, 1.0]])
 >>> buf = encode(Message(sender=3, counter=7, cell=(1, 0), x0=0, y0=0, values=vals), run="r1")
 >>> h = decode_header(buf)
->>> (h.sender, h.counter, h.cell, h.w, h.h, h.run, h.codec, len(buf))
-(3, 7, (1, 0), 2, 2, 'r1', 1, 33)
+>>> (h.sender, h.epoch, h.counter, h.cell, h.w, h.h, h.run, h.codec, h.signature, len(buf))
+(3, 0, 7, (1, 0), 2, 2, 'r1', 1, None, 35)
 >>> m = decode(buf, header=h)
 >>> bool(np.all(m.values <= vals) and np.allclose(m.values, vals, rtol=7.1e-4, atol=0))
 True
+>>> from pherocom.transport.auth import generate_keys
+>>> signed = encode(Message(3, 7, (1, 0), 0, 0, vals), run="r1", epoch=2, signer=generate_keys([3])[3])
+>>> hs = decode_header(signed)
+>>> hs.freshness, len(signed) - len(buf), signed[:3].hex(), signed[hs.signed_len:hs.signed_len + 2].hex()
+((2, 7), 65, 'dc0013', 'c440')
 >>> decode_header(b"\\x93hello")
 Traceback (most recent call last):
 ...
@@ -91,7 +118,7 @@ from pherocom.agent.params import PSI_MAX, PSI_MIN
 from pherocom.agent.vibit import Message
 
 WIRE_MAGIC = "PV"
-WIRE_VERSION = 1
+WIRE_VERSION = 2
 CODEC_F32 = 0
 CODEC_LOG = 1
 QBITS_MIN, QBITS_MAX = 8, 24
@@ -99,7 +126,11 @@ DEFAULT_QBITS = 14  # max relative error 7.0e-4 (see qbits_for)
 MAX_MESSAGE_BYTES = 1 << 20  # a whole 80x120 map in float32 is ~38 KB
 MAX_CELLS = 1 << 20  # window and map cell limits (no huge allocations from a header)
 MAX_RUN_CHARS = 64
-_N_FIELDS = 17
+_N_FIELDS = 19
+SIGNATURE_BYTES = 64
+SIGNED_EXTRA_BYTES = 65  # bin8 header + signature - the nil of an unsigned frame
+_SIG_PREFIX = b"\xc4\x40"  # msgpack bin8 of 64 bytes
+MAX_EPOCH = (1 << 32) - 1
 _EG_MAX = 40  # longest Exp-Golomb prefix + order a decoder accepts (values < 2**41)
 
 
@@ -125,6 +156,14 @@ class Header:
     masked: bool = False
     nbytes: int = 0  # size of the whole buffer
     payload_len: int = 0
+    epoch: int = 0
+    signature: bytes | None = None  # None = unsigned frame
+    signed_len: int = 0  # the signature covers buf[:signed_len] (the payload ends there too)
+
+    @property
+    def freshness(self) -> tuple[int, int]:
+        """What "newer" compares: (epoch, counter)."""
+        return self.epoch, self.counter
 
     @property
     def n_cells(self) -> int:
@@ -168,10 +207,12 @@ def qbits_for(beta: float, steps: float = 1.0) -> int:
 
 def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None, *,
            codec: int = CODEC_LOG, qbits: int = DEFAULT_QBITS,
-           shape: tuple[int, int] | None = None) -> bytes:
+           shape: tuple[int, int] | None = None, epoch: int = 0, signer=None) -> bytes:
     """One message as bytes; with ``free`` (the map's free mask) walls are not sent.
 
-    ``shape`` (H, W) states the map size when ``free`` is not given.
+    ``shape`` (H, W) states the map size when ``free`` is not given. ``signer`` (a
+    transport.auth.Signer of the message's sender, or anything with ``robot_id`` and
+    ``sign(bytes) -> 64 bytes``) signs the frame; None sends it unsigned.
     """
     vals = np.asarray(msg.values, dtype=np.float64)
     if vals.ndim != 2 or vals.size == 0:
@@ -184,9 +225,11 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
         shape = free.shape
     H, W = (int(shape[0]), int(shape[1])) if shape is not None else (0, 0)
     header = [WIRE_MAGIC, WIRE_VERSION, int(codec), int(qbits) if codec == CODEC_LOG else 0,
-              free is not None, int(msg.sender), int(msg.counter), int(msg.cell[0]), int(msg.cell[1]),
-              int(msg.x0), int(msg.y0), w, h, W, H, run]
+              free is not None, int(msg.sender), int(epoch), int(msg.counter), int(msg.cell[0]),
+              int(msg.cell[1]), int(msg.x0), int(msg.y0), w, h, W, H, run]
     _check_header_fields(header)  # the sender's own bugs get the same reasons as a receiver's
+    if signer is not None and signer.robot_id != msg.sender:
+        raise WireError(f"robot {signer.robot_id}'s key cannot sign robot {msg.sender}'s message")
     if not np.all(np.isfinite(vals)) or vals.min() < 0:
         raise WireError("values must be finite and >= 0")
     if vals.max() > PSI_MAX * (1 + 1e-6):
@@ -201,7 +244,13 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
         grid = np.where(sent, quantise(v, qbits), -1).astype(np.int64)
         out = np.zeros(16 * grid.size + 16, np.uint8)  # > the 106-bit worst case per cell
         payload = out[: _pack_log(grid, out)].tobytes()
-    buf = msgpack.packb(header + [payload], use_bin_type=True)
+    buf = msgpack.packb(header + [payload, None], use_bin_type=True)
+    if signer is not None:  # the trailing nil becomes the signature of everything before it
+        body = buf[:-1]
+        sig = signer.sign(body)
+        if type(sig) is not bytes or len(sig) != SIGNATURE_BYTES:
+            raise WireError(f"a signature must be {SIGNATURE_BYTES} bytes")
+        buf = body + _SIG_PREFIX + sig
     if len(buf) > MAX_MESSAGE_BYTES:
         raise WireError(f"message of {len(buf)} bytes exceeds MAX_MESSAGE_BYTES={MAX_MESSAGE_BYTES}")
     return buf
@@ -242,13 +291,21 @@ def decode_header(buf: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Header:
         raise WireError("not a ViBIT frame (wrong msgpack shape)")
     if items[0] != WIRE_MAGIC:
         raise WireError("bad magic")
-    _check_header_fields(items[:-1])
-    payload = items[-1]
+    _check_header_fields(items[:-2])
+    payload, sig = items[-2:]
     if type(payload) is not bytes:
         raise WireError("payload is not binary")
-    (_, _, codec, qbits, masked, sender, counter, cx, cy, x0, y0, w, h, W, H, run) = items[:-1]
+    if sig is None:
+        if data[-1] != 0xC0:
+            raise WireError("bad signature field")
+        signed_len = len(data) - 1
+    else:  # exactly bin8 + 64 bytes at the very end: what was signed is everything before
+        signed_len = len(data) - len(_SIG_PREFIX) - SIGNATURE_BYTES
+        if type(sig) is not bytes or len(sig) != SIGNATURE_BYTES or data[signed_len:signed_len + 2] != _SIG_PREFIX:
+            raise WireError("bad signature field")
+    (_, _, codec, qbits, masked, sender, epoch, counter, cx, cy, x0, y0, w, h, W, H, run) = items[:-2]
     return Header(sender, counter, (cx, cy), x0, y0, w, h, run, (H, W), codec, qbits, masked,
-                  len(data), len(payload))
+                  len(data), len(payload), epoch, sig, signed_len)
 
 
 def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = None) -> Message:
@@ -260,7 +317,7 @@ def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = N
     data = _view(buf)
     if len(data) != hd.nbytes:
         raise WireError("header does not belong to this buffer")
-    payload = np.frombuffer(data, np.uint8, hd.payload_len, hd.nbytes - hd.payload_len)
+    payload = np.frombuffer(data, np.uint8, hd.payload_len, hd.signed_len - hd.payload_len)
     if free is not None:
         free = np.asarray(free, dtype=np.bool_)
         if free.ndim != 2:
@@ -301,8 +358,8 @@ def _view(buf: bytes) -> memoryview:
 
 
 def _check_header_fields(f: list) -> None:
-    (_, version, codec, qbits, masked, sender, counter, cx, cy, x0, y0, w, h, W, H, run) = f
-    ints = (version, codec, qbits, sender, counter, cx, cy, x0, y0, w, h, W, H)
+    (_, version, codec, qbits, masked, sender, epoch, counter, cx, cy, x0, y0, w, h, W, H, run) = f
+    ints = (version, codec, qbits, sender, epoch, counter, cx, cy, x0, y0, w, h, W, H)
     if any(type(i) is not int for i in ints) or type(masked) is not bool:
         raise WireError("header field of the wrong type")
     if version != WIRE_VERSION:
@@ -315,6 +372,8 @@ def _check_header_fields(f: list) -> None:
         raise WireError("qbits must be 0 for float32")
     if not 0 <= sender < 1 << 31 or not 0 <= counter < 1 << 63:
         raise WireError("sender or counter out of range")
+    if not 0 <= epoch <= MAX_EPOCH:
+        raise WireError("epoch out of range")
     if min(x0, y0, W, H) < 0 or min(w, h) < 1 or w * h > MAX_CELLS or W * H > MAX_CELLS:
         raise WireError("bad window or map size")
     if (W, H) != (0, 0) and (min(W, H) < 1 or x0 + w > W or y0 + h > H):
