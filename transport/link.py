@@ -2,10 +2,16 @@
 
 A robot process hands every buffer its subscriber gets to :meth:`Receiver.offer`
 and, at the start of each cycle, takes :meth:`Receiver.ready` messages into the
-model. ``offer`` runs the cheap checks first and decodes the payload last::
+model. ``offer`` runs the cheap checks first, then the signature, and decodes the payload last::
 
-    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> newer? -> loss -> decode
-    -> queue(latency)
+    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> newer? -> loss
+    -> signed by the sender? -> decode -> queue(latency)
+
+"Newer" compares (epoch, counter) with the last frame *taken* from that sender (see
+transport.wire): only a frame that passed the signature check and decoded moves that state,
+so a forged frame, whatever counter it claims, silences nobody. With ``auth`` (the run's
+transport.auth.PublicKeys) every frame must carry its sender's signature; with None (the
+insecure mode) nothing is verified.
 
 Who counts what (every buffer from another robot lands in exactly one bucket,
 so ``received == sum of dropped_* + aggregations + pending`` once every ready()
@@ -15,7 +21,9 @@ batch has been accounted):
   (other run or map), ``dropped_partition`` (sender on the other side of an
   injected network partition), ``dropped_range`` (out of radio range, judged on the
   sender's true pose when given, else on its stated cell), ``dropped_stale``
-  (counter not above the last one queued from that sender), ``dropped_loss``.
+  ((epoch, counter) not above the last one queued from that sender), ``dropped_loss``,
+  ``dropped_unauthenticated`` (unsigned, signed by another key, or a sender without a
+  public key, when ``auth`` is set).
 * Receiver.ready: the latest due message per sender; ``dropped_partition`` for those
   a partition cut while they were in flight; ``dropped_superseded`` for
   the older ones due in the same call (the model only sees a sender's latest
@@ -30,9 +38,10 @@ batch has been accounted):
   :meth:`Counters.sent`.
 
 Own messages (Zenoh delivers a session's publications to its own subscribers)
-are ignored and not counted. A restarted robot starts its counter again, so its
-messages are stale until the counter passes the old one, as in the model;
-:meth:`Receiver.forget` drops what is known of a sender.
+are ignored and not counted. A restarted robot sends a higher epoch, so it is heard at
+once even if its counter started again; its first message handed out also clears the
+model's filter entry for it (in :meth:`Receiver.account`). :meth:`Receiver.forget` drops
+what is known of a sender.
 
 >>> import numpy as np
 >>> from pherocom.agent.vibit import AggregationFilter, Message
@@ -64,6 +73,7 @@ import numpy as np
 from pherocom.agent.params import is_count
 from pherocom.agent.vibit import AggregationFilter, Message
 
+from .auth import AuthError, PublicKeys
 from .loss import Latency, LossModel, NoLoss
 from .protocol import Counters
 from .wire import MAX_MESSAGE_BYTES, WireError, decode, decode_header
@@ -169,7 +179,8 @@ class Receiver:
     def __init__(self, robot_id: int, free: np.ndarray, radius: int, metric: str = "cells",
                  cell_size: float = 1.0, loss: LossModel | None = None, latency: Latency | None = None,
                  *, run: str | None = None, range_m: float | None = None,
-                 counters: Counters | None = None, max_bytes: int = MAX_MESSAGE_BYTES) -> None:
+                 counters: Counters | None = None, max_bytes: int = MAX_MESSAGE_BYTES,
+                 auth: PublicKeys | None = None) -> None:
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.range = RadioRange(int(radius), metric, cell_size, range_m)
@@ -178,11 +189,13 @@ class Receiver:
         self.run = run
         self.counters = counters if counters is not None else Counters()
         self.max_bytes = max_bytes
+        self.auth = auth  # None: the insecure mode, nothing verified
         self.partition: Partition | None = None
-        self._queue: list[tuple[float, int, Message, int]] = []  # (due, seq, message, nbytes)
+        self._queue: list[tuple[float, int, Message, int, int]] = []  # (due, seq, message, nbytes, epoch)
         self._seq = itertools.count()
-        self._last_in: dict[int, int] = {}  # highest counter queued per sender
-        self._last_out: dict[int, int] = {}  # highest counter handed out per sender
+        self._last_in: dict[int, tuple[int, int]] = {}  # highest (epoch, counter) queued per sender
+        self._last_out: dict[int, tuple[int, int]] = {}  # highest (epoch, counter) handed out per sender
+        self._new_epoch: set[int] = set()  # senders handed out in a new epoch, for account()
         self._out_bytes: dict[int, tuple[int, int]] = {}  # sender -> (counter, nbytes) last handed out
         self._lock = threading.Lock()
 
@@ -212,43 +225,52 @@ class Receiver:
             if not self.range.reaches(where, my_cell):
                 c.dropped_range += 1
                 return
-            if hd.counter <= self._last_in.get(hd.sender, 0):
+            if hd.freshness <= self._last_in.get(hd.sender, (0, 0)):
                 c.dropped_stale += 1
                 return
             if self.loss.drop():
                 c.dropped_loss += 1
                 return
+            if self.auth is not None:
+                try:
+                    self.auth.verify(buf, hd)
+                except AuthError:
+                    c.dropped_unauthenticated += 1
+                    return
             try:
                 msg = decode(buf, self.free, hd)
             except WireError:
                 c.dropped_malformed += 1
                 return
-            self._last_in[hd.sender] = hd.counter
-            heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes))
+            self._last_in[hd.sender] = hd.freshness
+            heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
 
     def ready(self, now: float) -> list[Message]:
         """The latest due message of each sender (by sender id), newer than any handed out before."""
         with self._lock:
-            best: dict[int, tuple[Message, int]] = {}
+            best: dict[int, tuple[Message, int, int]] = {}
             while self._queue and self._queue[0][0] <= now:
-                _, _, m, n = heapq.heappop(self._queue)
+                _, _, m, n, epoch = heapq.heappop(self._queue)
                 part = self.partition
                 if part is not None and part.separates(m.sender, self.id):
                     self.counters.dropped_partition += 1  # cut while in flight (latency)
                     continue
-                if m.counter <= self._last_out.get(m.sender, 0):
+                if (epoch, m.counter) <= self._last_out.get(m.sender, (0, 0)):
                     self.counters.dropped_stale += 1  # overtaken in flight by a newer one
                     continue
                 old = best.get(m.sender)
                 if old is not None:
                     self.counters.dropped_superseded += 1
-                    if old[0].counter > m.counter:
+                    if (old[2], old[0].counter) > (epoch, m.counter):
                         continue
-                best[m.sender] = (m, n)
+                best[m.sender] = (m, n, epoch)
             out = []
             for s in sorted(best):
-                m, n = best[s]
-                self._last_out[s] = m.counter
+                m, n, epoch = best[s]
+                last = self._last_out.get(s)
+                if last is not None and epoch > last[0]:
+                    self._new_epoch.add(s)
+                self._last_out[s] = (epoch, m.counter)
                 self._out_bytes[s] = (m.counter, n)
                 out.append(m)
             return out
@@ -266,6 +288,9 @@ class Receiver:
         ``accepted``, if given, gets the (sender, counter) of each message the model will merge."""
         out = {"accept": 0, "range": 0, "stale": 0}
         with self._lock:
+            for s in self._new_epoch:  # a restarted sender may have started its counter again
+                filt.last.pop(s, None)
+            self._new_epoch.clear()
             c = self.counters
             for m in messages:
                 v = filt.verdict(m, my_cell)

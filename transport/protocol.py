@@ -97,6 +97,7 @@ class Counters:
     dropped_malformed: int = 0
     dropped_foreign: int = 0
     dropped_partition: int = 0
+    dropped_unauthenticated: int = 0  # ViBIT frame not signed by the robot it names (transport.auth)
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
