@@ -22,8 +22,10 @@ is the model's. If the world goes silent, the robot waits (re-sending its target
 and resumes when the world is back; it never busy-loops. After ``step_timeout_s`` of robot
 time with the world alive but no word on the step, it decides again from its last true cell.
 
-A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` so the
-others do not take its new messages for stale ones.
+A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` and sends
+epoch N in its frames, so the others do not take its new messages for stale ones. Every frame is
+signed with the robot's own key (transport.auth: the run's ``keys/robot_<id>.key``, or ``--key
+FILE`` on another host) unless the run is insecure.
 
 Published (the key table and payload codecs are in transport/protocol.py): ViBIT messages,
 ``robot/<id>/target``, ``robot/<id>/status`` (twice a wall second and at the end, with
@@ -61,7 +63,7 @@ _HOST = socket.gethostname()
 
 
 class RobotProcess:
-    def __init__(self, cfg: dict, rid: int, session, incarnation: int = 0, log=print) -> None:
+    def __init__(self, cfg: dict, rid: int, session, incarnation: int = 0, log=print, key_file=None) -> None:
         from pherocom.agent.params import ModelParams, parse_strategy_code
         from pherocom.agent.vibit import effective_radius
         from pherocom.world.scenario import gridmap_from_config
@@ -94,11 +96,14 @@ class RobotProcess:
         self.start_delay = rng.uniform(0.0, float(cfg.get("start_delay_s", 1.0)))
         self.model_seed = seed * 1000 + self.id + 7 * self.incarnation
         self.range_truth = cfg.get("range_from", "truth") == "truth"
+        from pherocom.transport.auth import robot_auth
+
+        self.signer, auth = robot_auth(cfg, self.id, key_file)  # (None, None): an insecure run
         self.rx = Receiver(self.id, self.free, radius=self.k_radius, metric=cfg.get("metric", "cells"),
                            cell_size=float(cfg.get("cell_size", 0.1)),
                            loss=parse_loss(cfg.get("loss"), seed=rng.randrange(1 << 30)),
                            latency=parse_latency(cfg.get("latency"), seed=rng.randrange(1 << 30)),
-                           run=self.run_id)
+                           run=self.run_id, auth=auth)
         from pherocom.transport.link import parse_partition
 
         self.rx.partition = parse_partition(cfg.get("partition"))  # a restarted robot starts inside it
@@ -378,7 +383,8 @@ class RobotProcess:
                 occ[y, x] = True
         target, msg = m.cycle(msgs, occ)
         if msg is not None:
-            buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits)
+            buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits, epoch=self.incarnation,
+                               signer=self.signer)
             self._vibit_publisher(msg.cell).put(buf)
             self.rx.counters.sent(len(buf))
         if accepted:
@@ -484,6 +490,7 @@ def main(argv: list[str] | None = None) -> int:
     p = child_parser("pherocom _robot", "one robot of the swarm (started by pherocom swarm)")
     p.add_argument("--id", type=int, required=True)
     p.add_argument("--incarnation", type=int, default=0)
+    p.add_argument("--key", default=None, help="this robot's ViBIT key file (default: the run directory's)")
     p.add_argument("--out", default=None, help="with --run: write robot_<id>.json and heatmap_<id>.npy here at the end")
     p.add_argument("--give-up", type=float, default=60.0,
                    help="with --run: wall seconds without the world before ending (0 = never)")
@@ -534,8 +541,15 @@ def main(argv: list[str] | None = None) -> int:
                 return code
             out = Path(args.out) if args.out else None
             cfg = dict(cfg, give_up_wall_s=max(0.0, args.give_up))
-        robot = RobotProcess(cfg, args.id, session, args.incarnation,
-                             log=lambda msg: print(msg, file=sys.stderr, flush=True))
+        from pherocom.transport.auth import AuthError
+
+        try:
+            robot = RobotProcess(cfg, args.id, session, args.incarnation,
+                                 log=lambda msg: print(msg, file=sys.stderr, flush=True), key_file=args.key)
+        except AuthError as e:
+            print(f"pherocom robot: error: {e}", file=sys.stderr)
+            code = 2
+            return code
         signal.signal(signal.SIGTERM, lambda *_: robot.request_stop())
         signal.signal(signal.SIGINT, lambda *_: robot.request_stop())
         node.watch_parent(args.parent_pid, robot.request_stop)

@@ -208,6 +208,7 @@ class Launcher:
             "out": str(self.out), "child_mode": o["child_mode"], "connect": [], "robot_nice": o.get("robot_nice", 5),
             "remote": self.remote_ids,
         }
+        self.cfg.update(_vibit_keys_hook(self))  # every robot id's ViBIT key (transport/auth.py)
 
     def write_config(self) -> None:
         rundir.write_config(self.out, self.cfg)
@@ -437,7 +438,7 @@ class Launcher:
             from pherocom.agent.params import MAX_ROBOTS
 
             k = int(arg)
-            room = MAX_ROBOTS - self.next_id
+            room = _vibit_key_room(self, MAX_ROBOTS) - self.next_id
             if not 1 <= k <= room:
                 raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {k}")
             ids = list(range(self.next_id, self.next_id + k))
@@ -574,7 +575,7 @@ class Launcher:
             if self.remote_ids:
                 ids = ",".join(map(str, self.remote_ids))
                 self.say(f"pherocom swarm: waiting for robots {ids} from other hosts: on each, run `pherocom robot "
-                         f"--connect {self.join_endpoint} --run {self.run_id} --id ID`")
+                         f"--connect {self.join_endpoint} --run {self.run_id} --id ID`" + _vibit_key_hint(self))
             self.wait_ready(o.get("ready_timeout") or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
                 self._cpu_mark()
@@ -814,6 +815,7 @@ class Launcher:
             # paper's "306 bytes per aggregation" that fits its own table (see the module doc)
             "bytes_aggregated_per_cycle": tot["bytes_aggregated"] / steps_total if steps_total else 0.0,
             "dropped": {k[8:]: tot[k] for k in fields if k.startswith("dropped_")},
+            "vibit_auth": _vibit_summary_hook(self, tot),
             "rates": {
                 "steps_per_s_per_robot": (sum(alive_rates) / len(alive_rates)) if alive_rates else None,
                 "steps_per_s_per_robot_min": min(alive_rates) if alive_rates else None,
@@ -869,6 +871,51 @@ class Launcher:
         rundir.write_swarm_arrays(out, gm.free, gm.rooms, heat, ids, source, self.o["cell_size"],
                                   truth.get("tp_times") or [],
                                   truth.get("sim_seconds", self.world_status.get("sim_time", 0.0)))
+
+
+# -- hooks into transport/auth.py (ViBIT frames signed per robot id) --
+SPARE_KEY_IDS = 16  # ids beyond --robots and --add that `ctl add` may bring (keys are made up front)
+
+
+def _vibit_keys_hook(launcher) -> dict:
+    """The config entries of the run's ViBIT keys: a key pair for every id the run may use (its
+    robots, --add, and as many again but at least SPARE_KEY_IDS for ``ctl add``), made before any
+    robot starts, since a robot reads the public keys once; private keys in RUN_DIR/keys (0600)."""
+    from pherocom.agent.params import MAX_ROBOTS
+    from pherocom.transport import auth
+
+    o = launcher.o
+    if o.get("unsigned_vibit"):
+        launcher.say("pherocom swarm: WARNING: --unsigned-vibit: ViBIT frames are neither signed nor checked; "
+                     "any process on the run's network can speak as any robot")
+        return dict(auth.INSECURE)
+    n = int(o["robots"]) + sum(int(k) for k, _ in o.get("add", []))
+    return auth.provision(launcher.out / "keys", range(min(MAX_ROBOTS, n + max(n, SPARE_KEY_IDS))))
+
+
+def _vibit_key_room(launcher, max_robots: int) -> int:
+    """Robot ids the run can have: those with a key when frames are signed."""
+    keys = launcher.cfg.get("vibit_keys")
+    return max_robots if keys is None else min(max_robots, len(keys))
+
+
+def _vibit_key_hint(launcher) -> str:
+    if launcher.cfg.get("vibit_keys") is None:
+        return ""
+    return (f" with --key FILE, a copy of {launcher.out / 'keys'}/robot_ID.key (mode 0600; not needed where "
+            "that folder is readable)")
+
+
+def _vibit_summary_hook(launcher, tot: dict) -> dict:
+    """What the signatures cost in bytes: every signed frame is SIGNED_EXTRA_BYTES longer."""
+    from pherocom.transport.wire import SIGNED_EXTRA_BYTES
+
+    signed = launcher.cfg.get("vibit_keys") is not None
+    extra = SIGNED_EXTRA_BYTES if signed else 0
+    bpd = tot["bytes_sent"] / tot["disseminations"] if tot["disseminations"] else 0.0
+    return {"signed": signed, "scheme": "ed25519" if signed else None, "bytes_per_frame": extra,
+            "bytes_per_dissemination_unsigned": bpd - extra if bpd else 0.0,
+            "signature_share": extra / bpd if bpd else 0.0}
 
 
 # -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --

@@ -67,6 +67,9 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--range-from", choices=("truth", "stated"), default="truth",
                    help="judge range on the sender's true pose (default) or on the cell it states")
     m.add_argument("--qbits", type=int, default=None, help="wire precision bits (default: from beta, <= 1 evaporation step)")
+    m.add_argument("--unsigned-vibit", action="store_true",
+                   help="INSECURE: ViBIT frames unsigned and unchecked, so any process on the network can speak as "
+                        "any robot (to measure the paper's bytes and the signatures' cost)")
     m.add_argument("--clock-jitter", type=float, default=0.05, help="robot clock rate spread, +/- (default 0.05)")
     m.add_argument("--clock-drift", type=float, default=0.0, help="max clock-rate drift per simulated second (default 0)")
     m.add_argument("--start-delay", type=float, default=1.0, help="max random delay of a robot's first cycle, sim s (default 1)")
@@ -183,7 +186,7 @@ def options_from_args(a: argparse.Namespace) -> dict:
         "think": a.think, "block": a.block, "tile": a.tile, "metric": a.metric, "range_from": a.range_from,
         "qbits": a.qbits, "clock_jitter": a.clock_jitter, "clock_drift": a.clock_drift, "start_delay": a.start_delay,
         "map_hz": a.map_hz, "child_mode": a.child_mode, "spawn": a.spawn, "robot_nice": a.robot_nice, "ready_timeout": a.ready_timeout,
-        "remote": a.remote, "remote_timeout": a.remote_timeout,
+        "remote": a.remote, "remote_timeout": a.remote_timeout, "unsigned_vibit": a.unsigned_vibit,
         "mode": a.mode, "connect": a.connect, "listen": a.listen, "zenoh_cfg": a.cfg,
         "multicast_scouting": a.multicast_scouting,
     }
@@ -210,8 +213,11 @@ def print_summary(s: dict, file=sys.stdout) -> None:
     d = s["dropped"]
     w(f"  bytes per dissemination: {s['bytes_per_dissemination']:.1f}; per aggregation: {s['bytes_per_aggregation']:.1f} "
       f"(per accepted message), {s['bytes_aggregated_per_cycle']:.1f} per robot cycle")
-    w(f"  dropped: loss {d['loss']}, range {d['range']}, stale {d['stale']}, malformed {d['malformed']}, "
-      f"foreign {d['foreign']}, superseded {d['superseded']}, partition {d['partition']}")
+    va = s.get("vibit_auth") or {}
+    w(f"  ViBIT frames: " + (f"signed (ed25519, {va['bytes_per_frame']} bytes: {100 * va['signature_share']:.1f}% of "
+                              f"a dissemination; unsigned {va['bytes_per_dissemination_unsigned']:.1f})"
+                              if va.get("signed") else "UNSIGNED (--unsigned-vibit)"))
+    w(f"  dropped: {', '.join(f'{k} {v}' for k, v in d.items())}")
     full = {p["id"]: p["ring_full"] for p in s["per_robot"] if p.get("ring_full")}
     if full:
         w(f"  receive ring full at a drain (older messages may be lost uncounted): {full}")
@@ -257,6 +263,8 @@ def _robot_main(a: argparse.Namespace) -> int:
         argv += ["--out", a.out]
     if a.cfg:
         argv += ["--cfg", a.cfg]
+    if a.key:
+        argv += ["--key", a.key]
     return process.main(argv)
 
 
@@ -297,6 +305,8 @@ def add_swarm_commands(subparsers) -> None:
                    help="wall seconds without the world before the robot ends (default 60; 0 = never)")
     r.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode (default client)")
     r.add_argument("--cfg", default=None, help="zenoh JSON5 config file")
+    r.add_argument("--key", default=None, metavar="FILE",
+                   help="this robot's ViBIT signing key (a copy of the launcher's RUN_DIR/keys/robot_ID.key, mode 0600)")
     r.set_defaults(func=_robot_main)
     for name, module in (("_world", "pherocom.world.server"), ("_robot", "pherocom.deploy.robot")):
         c = subparsers.add_parser(name, add_help=False)

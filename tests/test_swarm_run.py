@@ -22,11 +22,13 @@ import pytest
 from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, wait_for
 
 from pherocom.agent.vibit import Message
-from pherocom.transport.wire import MAX_MESSAGE_BYTES, encode, qbits_for
+from pherocom.transport.auth import generate_keys, load_signer
+from pherocom.transport.wire import MAX_MESSAGE_BYTES, SIGNED_EXTRA_BYTES, encode, qbits_for
 from pherocom.world.maps import load_env
 from pherocom.world.rundir import check_run_dir
 
 E1 = load_env("E1")
+SIGNER = generate_keys([2])[2]  # any key: a signature is 64 bytes whoever signs
 
 
 READY = re.compile(r"pherocom swarm: ready:")
@@ -79,7 +81,7 @@ def check_counters(p: dict) -> None:
 
 
 def wire_size_bounds(run: str, radius: int, qbits: int) -> tuple[int, int]:
-    """Smallest and largest encoded size of an r_t-square window on E1 for this run id."""
+    """Smallest and largest encoded size of a signed r_t-square window on E1 for this run id."""
     rng = np.random.default_rng(0)
     sizes_lo, sizes_hi = [], []
     for (x, y) in [(1, 1), (28, 18), (15, 10), (5, 9), (24, 4)]:
@@ -87,14 +89,16 @@ def wire_size_bounds(run: str, radius: int, qbits: int) -> tuple[int, int]:
         w, h = min(30, x + radius + 1) - x0, min(20, y + radius + 1) - y0
         flat = np.full((h, w), 1e-5)
         noisy = 10 ** rng.uniform(-5, 0, size=(h, w))
-        sizes_lo.append(len(encode(Message(2, 1, (x, y), x0, y0, flat), E1.free, run, qbits=qbits)))
-        sizes_hi.append(len(encode(Message(2, 1 << 20, (x, y), x0, y0, noisy), E1.free, run, qbits=qbits)))
+        sizes_lo.append(len(encode(Message(2, 1, (x, y), x0, y0, flat), E1.free, run, qbits=qbits, signer=SIGNER)))
+        sizes_hi.append(len(encode(Message(2, 1 << 20, (x, y), x0, y0, noisy), E1.free, run, qbits=qbits,
+                                   signer=SIGNER)))
     return min(sizes_lo), max(sizes_hi)
 
 
 def forged_payloads(run: str) -> tuple[list[bytes], list[bytes], list[bytes]]:
     """(malformed, foreign, corrupt): buffers a robot must drop, count and survive. ``corrupt`` has a
-    valid header and a bad payload: malformed when in range (decoded), a range drop otherwise."""
+    valid header and a bad payload, unsigned: in a signed run it is never decoded (unauthenticated when
+    in range, a range drop otherwise)."""
     vals = np.full((5, 5), 0.5)
     good = encode(Message(99, 5, (3, 3), 1, 1, vals), E1.free, run)
     items = msgpack.unpackb(good)
@@ -106,13 +110,13 @@ def forged_payloads(run: str) -> tuple[list[bytes], list[bytes], list[bytes]]:
     malformed = [
         b"", b"\x00garbage\xff" * 7, os.urandom(300), good[: len(good) // 2], good + b"\x00",
         msgpack.packb({"not": "a frame"}), msgpack.packb(["PV"] * 17),
-        frame(f0="XX"), frame(f11=10 ** 9), frame(f6=-1), frame(f9=29, f11=5),
+        frame(f0="XX"), frame(f12=10 ** 9), frame(f7=-1), frame(f10=29, f12=5),
         b"\x91" + b"\xc6\x00\x10\x00\x00" + b"\x00" * (1 << 20),  # > MAX_MESSAGE_BYTES
     ]
     assert len(malformed[-1]) > MAX_MESSAGE_BYTES
     foreign = [encode(Message(99, 5, (3, 3), 1, 1, vals), E1.free, "another-run"),
                encode(Message(99, 5, (3, 3), 1, 1, vals), None, run, shape=(40, 60))]
-    return malformed, foreign, [frame(f16=b"\x01\x02")]
+    return malformed, foreign, [frame(f17=b"\x01\x02")]
 
 
 def inject(endpoint: str, run: str, rounds: int = 4) -> tuple[int, int]:
@@ -181,6 +185,10 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
     for p in per:
         assert lo * p["disseminations"] <= p["bytes_sent"] <= hi * p["disseminations"]
     assert s["bytes_aggregated"] == sum(p["bytes_received"] for p in per)
+    va = s["vibit_auth"]  # every frame signed: the signature's share of a dissemination
+    assert va["signed"] and va["bytes_per_frame"] == SIGNED_EXTRA_BYTES == 65
+    assert va["bytes_per_dissemination_unsigned"] == pytest.approx(s["bytes_per_dissemination"] - 65)
+    assert va["signature_share"] == pytest.approx(65 / s["bytes_per_dissemination"])
     # the garbage: every robot hears its own region's copies; nobody crashed
     d = s["dropped"]
     assert d["malformed"] >= 3 * n_mal and d["foreign"] >= 3 * n_for, d
@@ -202,6 +210,127 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
         assert z["trails"].shape[1:] == (3, 2) and z["trails"].shape[0] > 100
     lines = (out / "robots.csv").read_text().strip().splitlines()
     assert len(lines) == 4 and lines[0].startswith("id,pid,alive")
+
+
+def _vibit_frame(run: str, sender: int, counter: int, *, epoch: int = 0, signer=None) -> bytes:
+    """A frame naming ``sender`` from its E1 start region; ``signer`` may hold another id's key."""
+    cell = (3, 3)
+    msg = Message(sender, counter, cell, 1, 1, np.full((5, 5), 0.5))
+    if signer is None or signer.robot_id == sender:
+        return encode(msg, E1.free, run, epoch=epoch, signer=signer)
+    body = encode(msg, E1.free, run, epoch=epoch)[:-1]  # signed by its own key, naming another robot
+    return body + b"\xc4\x40" + signer.sign(body)
+
+
+def test_a_member_robot_cannot_speak_for_another(tmp_path):
+    """Issue 9's attack by a member: a process holding robot 1's key (from the run directory) sends
+    frames naming robots 0 and 2 with huge counters (signed by its key, or unsigned) and replays genuine
+    frames it recorded. Every attempt is counted (unauthenticated or stale) and changes nobody's state:
+    robots 0 and 2 are still heard by every robot afterwards. Then robot 2 restarts (epoch 1): heard at
+    once, and its first life's frames replayed are stale. No private key is on a command line."""
+    import zenoh
+
+    from pherocom.transport import protocol as proto
+    from pherocom.transport.zconf import zenoh_config
+
+    out = tmp_path / "run"
+    sw = Swarm(out, "--env", "E1", "--robots", "3", "--radius", "inf", "--duration", "0", "--speedup", "40",
+               "--quiet")
+    recorded: list[tuple[str, bytes]] = []
+    aggs: list[tuple[float, dict]] = []
+    try:
+        sw.wait_ready()
+        cfg = sw.config()
+        run = cfg["run"]
+        keys = out / "keys"
+        assert len(cfg["vibit_keys"]) >= 3 + 16 and oct(keys.stat().st_mode & 0o777) == "0o700"
+        seeds = [json.loads(f.read_text())["seed"] for f in sorted(keys.glob("robot_*.key"))]
+        assert all(f.stat().st_mode & 0o777 == 0o600 for f in keys.glob("robot_*.key"))
+        for pid in sw.pids()[1:]:  # the children: no key material in argv
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+            assert not any(sd in cmd for sd in seeds), cmd
+        assert not any(sd in (out / "config.json").read_text() for sd in seeds)
+        rogue = load_signer(keys / "robot_1.key", 1)  # a member's own credentials
+        s = zenoh.open(zenoh_config("client", [cfg["connect"][0]], [], None, False))
+        block = zenoh.CongestionControl.BLOCK
+        try:
+            subs = [s.declare_subscriber(f"pherocom/{run}/vibit/**",
+                                         lambda x: recorded.append((str(x.key_expr), x.payload.to_bytes()))),
+                    s.declare_subscriber(f"pherocom/{run}/robot/*/agg",
+                                         lambda x: aggs.append((time.monotonic(), proto.unpack(x.payload.to_bytes()))))]
+            wait_for(out, lambda st: all(r["steps"] > 30 for r in st["robots"]), "30 steps per robot")
+            genuine = [(k, b) for k, b in list(recorded) if not k.endswith("/1")][:20]  # robots 0 and 2
+            assert len(genuine) == 20
+            aimed = {0: 0, 1: 0, 2: 0}  # forged frames each robot hears (a robot ignores its own id)
+            own = {0: 0, 1: 0, 2: 0}  # frames naming the robot itself: heard, ignored, not counted
+            for rnd in range(8):
+                for victim in (0, 2):
+                    for buf in (_vibit_frame(run, victim, (1 << 62) + rnd, signer=rogue),
+                                _vibit_frame(run, victim, (1 << 62) + rnd, epoch=1 << 30, signer=rogue),
+                                _vibit_frame(run, victim, (1 << 62) + rnd)):  # unsigned
+                        s.put(f"pherocom/{run}/vibit/0_0/{victim}", buf, congestion_control=block)
+                        for r in aimed:
+                            aimed[r] += r != victim
+                            own[r] += r == victim
+                time.sleep(0.15)
+            replayed = {0: 0, 1: 0, 2: 0}
+            for key, buf in genuine:
+                s.put(key, buf, congestion_control=block)
+                sender = int(key.rsplit("/", 1)[1])
+                for r in replayed:
+                    replayed[r] += r != sender
+                    own[r] += r == sender
+            t_attack = time.monotonic()
+            st = wait_for(out, lambda st: all(r["steps"] > 30 for r in st["robots"]), "steps")
+            k0 = {r["id"]: r["steps"] for r in st["robots"]}
+            wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + 20 for r in st["robots"]), "20 more steps each")
+            heard = {r: set() for r in range(3)}
+            for t, d in list(aggs):
+                if t > t_attack:
+                    heard[d["r"]] |= {snd for snd, c in d["from"] if c < 1 << 62}
+            assert heard == {0: {1, 2}, 1: {0, 2}, 2: {0, 1}}, heard  # nobody silenced
+            first_life = [(k, b) for k, b in genuine if k.endswith("/2")]
+            r = ctl(out, "restart", "2")
+            assert r.returncode == 0, r.stderr
+            t_restart = time.monotonic()
+            deadline = t_restart + 120
+            while True:  # robots 0 and 1 accept robot 2's second life (counter from 1 << 24, epoch 1)
+                got = {d["r"] for t, d in list(aggs) if t > t_restart
+                       for snd, c in d["from"] if snd == 2 and c >= 1 << 24}
+                if got >= {0, 1}:
+                    break
+                assert time.monotonic() < deadline, f"robot 2's new life not heard by 0 and 1: {got}"
+                time.sleep(0.3)
+            for key, buf in first_life:  # its first life, replayed: stale
+                s.put(key, buf, congestion_control=block)
+                for rr in (0, 1):
+                    replayed[rr] += 1
+            time.sleep(1.0)
+            st = wait_for(out, lambda st: all(r["steps"] > 0 for r in st["robots"]), "status")
+            k0 = {r["id"]: r["steps"] for r in st["robots"]}
+            wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + 5 for r in st["robots"]), "5 more steps each")
+            for sub in subs:
+                sub.undeclare()
+        finally:
+            s.close()
+        assert ctl(out, "stop").returncode == 0
+        rc, summary = sw.finish()
+    finally:
+        sw.kill()
+    assert rc == 0, "".join(sw.stderr)
+    assert_no_process_left(sw.pids())
+    per = {p["id"]: p for p in summary["per_robot"]}
+    for rid in (0, 1):  # robot 2's counters restarted with its process; its first life's are in the sum
+        d = per[rid]["dropped"]
+        assert d["unauthenticated"] >= aimed[rid] and d["stale"] >= replayed[rid], (rid, d, aimed, replayed)
+        assert d["malformed"] == 0
+        c = per[rid]["counters"]
+        assert c["received"] + own[rid] == per[rid]["messages_heard"]  # each frame in one bucket, or ignored
+        pending = c["received"] - sum(v for k, v in c.items() if k.startswith("dropped_")) - c["aggregations"]
+        assert 0 <= pending <= 12, c
+    assert per[2]["dropped"]["unauthenticated"] >= aimed[2] and per[2]["restarts"] == 1
+    assert summary["dropped"]["unauthenticated"] >= sum(aimed.values())
+    assert all(p["alive"] for p in per.values())
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
