@@ -6,7 +6,11 @@ Two real runs (processes, Zenoh, pymunk), one after the other:
    wall-clock second per robot (mean and slowest), CPU per robot-step, memory per process,
    ViBIT messages per second;
 2. *bytes*: E4 with 12 robots at r_t = 13: bytes per dissemination and per aggregation (the
-   paper reports about 644 and 306).
+   paper reports about 644 and 306), and the signatures' share of them;
+3. *auth*: in this process (timeit on CPU time, best of 5): Ed25519 sign and verify of one r_t = 13 frame,
+   beside its encode and decode, with the load average (the machine may be shared).
+
+``--unsigned-vibit`` runs the swarms without signatures, for the comparison.
 
 It is a benchmark, not a test: it prints the figures (``--json`` for a document) and exits 0
 unless a run failed. Each run's directory is kept under ``--out``.
@@ -16,7 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import time
+import timeit
 from pathlib import Path
 
 from pherocom.agent.errors import Parser, UsageError
@@ -52,13 +59,51 @@ def _figures(s: dict) -> dict:
         "bytes_per_dissemination": s["bytes_per_dissemination"], "bytes_per_aggregation": s["bytes_per_aggregation"],
         "bytes_aggregated_per_cycle": s["bytes_aggregated_per_cycle"],
         "dropped": s["dropped"], "alive": sum(p["alive"] for p in s["per_robot"]),
-        "run_dir": s["run_dir"],
+        "vibit_auth": s.get("vibit_auth"), "run_dir": s["run_dir"],
     }
+
+
+def auth_costs(number: int = 300) -> dict:
+    """Microseconds per call (best of 5 repeats of ``number``) on a realistic frame: the r_t = 13
+    window around robot 0 of an E4 run of the mass engine (12 robots, 3,000 steps), signed, as a
+    robot sends and checks it."""
+    import numpy as np
+
+    from pherocom.agent.vibit import Message
+    from pherocom.transport.auth import PublicKeys, generate_keys, public_table
+    from pherocom.transport.wire import decode, decode_header, encode
+    from pherocom.world.maps import load_env
+    from pherocom.world.mass import MassConfig, run_one
+
+    free = load_env("E4").free
+    res = run_one(MassConfig(env="E4", robots=12, strategies="552", radius=13, seeds=(1,), steps=3000,
+                             record_trails=True), 1)
+    y, x = (int(v) for v in res.trails[-1, 0])
+    y0, x0 = max(0, y - 13), max(0, x - 13)
+    vals = res.heatmaps[0].astype(np.float64)[y0:y + 14, x0:x + 14]
+    msg = Message(0, 5000, (x, y), x0, y0, vals)
+    signer = generate_keys([0])[0]
+    keys = PublicKeys.from_table(public_table({0: signer}))
+    buf = encode(msg, free, "bench", signer=signer)
+    hd = decode_header(buf)
+    body = buf[:hd.signed_len]
+    load_before = os.getloadavg()[0]
+
+    def us(fn) -> float:  # CPU time of this process, not wall time: other processes' load does not count
+        return min(timeit.repeat(fn, number=number, repeat=5, timer=time.process_time)) / number * 1e6
+
+    out = {"frame_bytes": len(buf), "sign_us": us(lambda: signer.sign(body)),
+           "verify_us": us(lambda: keys.verify(buf, hd)),
+           "encode_unsigned_us": us(lambda: encode(msg, free, "bench")),
+           "decode_us": us(lambda: decode(buf, free, hd))}
+    out["load_avg_1min"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]  # before, after
+    out["cpu_count"] = os.cpu_count()
+    return out
 
 
 def bench_main(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    common = ["--speedup", str(args.speedup), "--seed", str(args.seed)]
+    common = ["--speedup", str(args.speedup), "--seed", str(args.seed)] + (["--unsigned-vibit"] if args.unsigned_vibit else [])
     if args.skip_scale and args.skip_bytes:
         raise UsageError("--skip-scale and --skip-bytes leave nothing to measure")
     for flag, v in (("--robots", args.robots), ("--bytes-robots", args.bytes_robots)):
@@ -67,7 +112,7 @@ def bench_main(args: argparse.Namespace) -> int:
     for flag, v in (("--duration", args.duration), ("--bytes-duration", args.bytes_duration)):
         if not (v > 0 and v < float("inf")):  # 0 would be a run until stopped
             raise UsageError(f"{flag} must be > 0 seconds, got {v}")
-    results = {}
+    results = {"auth": auth_costs()}
     try:
         if not args.skip_scale:
             results["scale"] = _figures(_run(["--env", args.env, "--robots", str(args.robots), "--radius", str(args.radius),
@@ -83,6 +128,10 @@ def bench_main(args: argparse.Namespace) -> int:
         print(json.dumps(results, indent=1))
         return 0
     f = lambda v, nd=1: "-" if v is None else f"{v:.{nd}f}"  # noqa: E731
+    a = results.pop("auth")
+    print(f"[auth] in-process CPU time, best of 5: Ed25519 sign {a['sign_us']:.0f} us, verify {a['verify_us']:.0f} us per "
+          f"{a['frame_bytes']}-byte frame (encode {a['encode_unsigned_us']:.0f} us, decode {a['decode_us']:.0f} us); "
+          f"load average {a['load_avg_1min'][0]:.1f} -> {a['load_avg_1min'][1]:.1f} on {a['cpu_count']} cores")
     for name, r in results.items():
         print(f"[{name}] {r['env']}, {r['robots']} robot processes + world, r_t = {r['radius']}, speedup {r['speedup']:g} "
               f"(effective {f(r['effective_speedup'])}), {r['duration_s']:.1f} s wall, {r['sim_seconds']:.0f} s sim, "
@@ -96,6 +145,10 @@ def bench_main(args: argparse.Namespace) -> int:
         print(f"  bytes per dissemination {f(r['bytes_per_dissemination'])} (paper ~644); per aggregation: "
               f"{f(r['bytes_per_aggregation'])} per accepted message, {f(r['bytes_aggregated_per_cycle'])} per robot "
               f"cycle (paper ~306, which fits the per-cycle reading: see deploy/swarm.py)")
+        va = r.get("vibit_auth") or {}
+        print("  ViBIT frames: " + (f"signed, +{va['bytes_per_frame']} bytes each = {100 * va['signature_share']:.1f}% "
+                                    f"of a dissemination ({f(va['bytes_per_dissemination_unsigned'])} unsigned)"
+                                    if va.get("signed") else "unsigned (--unsigned-vibit)"))
     return 0
 
 
@@ -114,6 +167,7 @@ def add_bench_command(subparsers) -> None:
     p.add_argument("--out", default="runs/bench-swarm")
     p.add_argument("--skip-scale", action="store_true")
     p.add_argument("--skip-bytes", action="store_true")
+    p.add_argument("--unsigned-vibit", action="store_true", help="run the swarms without ViBIT signatures (INSECURE)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=bench_main)

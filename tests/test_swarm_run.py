@@ -19,7 +19,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, wait_for
+from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, wait_for
 
 from pherocom.agent.vibit import Message
 from pherocom.transport.auth import generate_keys, load_signer
@@ -222,6 +222,12 @@ def _vibit_frame(run: str, sender: int, counter: int, *, epoch: int = 0, signer=
     return body + b"\xc4\x40" + signer.sign(body)
 
 
+def _more_steps(out: Path, k: int) -> dict:
+    """Wait until every robot made ``k`` more steps than now."""
+    k0 = {r["id"]: r["steps"] for r in status(out)["robots"]}
+    return wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + k for r in st["robots"]), f"{k} more steps each")
+
+
 def test_a_member_robot_cannot_speak_for_another(tmp_path):
     """Issue 9's attack by a member: a process holding robot 1's key (from the run directory) sends
     frames naming robots 0 and 2 with huge counters (signed by its key, or unsigned) and replays genuine
@@ -281,9 +287,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
                     replayed[r] += r != sender
                     own[r] += r == sender
             t_attack = time.monotonic()
-            st = wait_for(out, lambda st: all(r["steps"] > 30 for r in st["robots"]), "steps")
-            k0 = {r["id"]: r["steps"] for r in st["robots"]}
-            wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + 20 for r in st["robots"]), "20 more steps each")
+            _more_steps(out, 20)
             heard = {r: set() for r in range(3)}
             for t, d in list(aggs):
                 if t > t_attack:
@@ -305,10 +309,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
                 s.put(key, buf, congestion_control=block)
                 for rr in (0, 1):
                     replayed[rr] += 1
-            time.sleep(1.0)
-            st = wait_for(out, lambda st: all(r["steps"] > 0 for r in st["robots"]), "status")
-            k0 = {r["id"]: r["steps"] for r in st["robots"]}
-            wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + 5 for r in st["robots"]), "5 more steps each")
+            _more_steps(out, 5)
             for sub in subs:
                 sub.undeclare()
         finally:
