@@ -890,7 +890,7 @@ def _vibit_keys_hook(launcher) -> dict:
                      "any process on the run's network can speak as any robot")
         return dict(auth.INSECURE)
     n = int(o["robots"]) + sum(int(k) for k, _ in o.get("add", []))
-    return auth.provision(launcher.out / "keys", range(min(MAX_ROBOTS, n + max(n, SPARE_KEY_IDS))))
+    return auth.provision(launcher.out / rundir.KEYS_DIR, range(min(MAX_ROBOTS, n + max(n, SPARE_KEY_IDS))))
 
 
 def _vibit_key_room(launcher, max_robots: int) -> int:
@@ -902,7 +902,7 @@ def _vibit_key_room(launcher, max_robots: int) -> int:
 def _vibit_key_hint(launcher) -> str:
     if launcher.cfg.get("vibit_keys") is None:
         return ""
-    return (f" with --key FILE, a copy of {launcher.out / 'keys'}/robot_ID.key (mode 0600; not needed where "
+    return (f" with --key FILE, a copy of {launcher.out / rundir.KEYS_DIR}/robot_ID.key (mode 0600; not needed where "
             "that folder is readable)")
 
 

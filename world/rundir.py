@@ -31,6 +31,8 @@ Swarm run (``pherocom swarm --out DIR``, deploy/swarm.py; files of :data:`SWARM_
                      heatmaps.npz (heatmaps (N, H, W) float32, NaN: no map; ids; source), and
                      world.npz: everything the pictures draw, :data:`WORLD_ARRAYS` (launcher)
   logs/<name>.log    each child's output
+  keys/robot_<id>.key  each robot id's private ViBIT signing key, mode 0600 in a 0700 folder
+                     (launcher, through transport/auth.py; their public halves are in config.json)
 
 >>> import tempfile
 >>> d = Path(tempfile.mkdtemp())
@@ -76,6 +78,7 @@ WORLD_NPZ = "world.npz"
 ROBOTS_CSV = "robots.csv"
 ROBOTS_DIR = "robots"
 LOGS_DIR = "logs"
+KEYS_DIR = "keys"  # written and read by transport/auth.py (private keys: never another writer)
 
 RUNS_COLUMNS = ("seed", "task_points", "aggregations", "cells_received", "disseminations", "wall_seconds")
 MASS_SEED_ARRAYS = ("cellsteps", "heatmaps", "tp_steps", "aggregations", "cells_received", "disseminations",
