@@ -66,7 +66,9 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   delivered before filtering), ``alive``, ...}], ``bytes_per_dissemination``,
   ``bytes_per_aggregation`` (per accepted message), ``bytes_aggregated_per_cycle`` (bytes merged
   per robot FSM cycle), ``dropped`` {``loss``, ``range``, ``stale``, ``malformed``,
-  ``foreign``, ``superseded``, ``partition``}, ``ring_full`` per robot, rates and resources.
+  ``foreign``, ``superseded``, ``partition``, ``unauthenticated``}, ``vibit_auth`` (``signed``,
+  ``bytes_per_frame`` a signature adds, ``bytes_per_dissemination_unsigned``,
+  ``signature_share``), ``ring_full`` per robot, rates and resources.
 
   Why two aggregation figures: an accepted message is somebody's dissemination, so per accepted
   message the paper's "about 306 bytes per aggregation" would have to be near its 644 bytes per
@@ -78,7 +80,8 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   ``cellsteps.npy``/``.csv``; ``heatmaps.npz`` (``heatmaps`` (N, H, W) float32, ``ids``);
   ``trails.npz`` (``trails`` (T, N, 2) metres (x, y), ``sim_time``, ``ids``, ``cell_size``);
   ``world.npz`` (everything tools/plots.py draws); ``world_truth.json``; ``config.json``;
-  ``pids.json``; ``logs/`` (each child's output); ``robots/`` (each robot's final status and map).
+  ``pids.json``; ``logs/`` (each child's output); ``robots/`` (each robot's final status and map);
+  ``keys/`` (each robot id's private ViBIT key, mode 0600).
   world/rundir.py writes and reads every one of them (and checks a run directory).
 
 This module is the launcher; deploy/swarm_cmd.py has the command line and the printed summary,

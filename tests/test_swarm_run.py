@@ -236,14 +236,14 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
     once, and its first life's frames replayed are stale. No private key is on a command line."""
     import zenoh
 
-    from pherocom.transport import protocol as proto
+    from pherocom.transport.protocol import AggEvent
     from pherocom.transport.zconf import zenoh_config
 
     out = tmp_path / "run"
     sw = Swarm(out, "--env", "E1", "--robots", "3", "--radius", "inf", "--duration", "0", "--speedup", "40",
                "--quiet")
     recorded: list[tuple[str, bytes]] = []
-    aggs: list[tuple[float, dict]] = []
+    aggs: list[tuple[float, object]] = []  # (arrival time, protocol.AggEvent)
     try:
         sw.wait_ready()
         cfg = sw.config()
@@ -263,7 +263,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
             subs = [s.declare_subscriber(f"pherocom/{run}/vibit/**",
                                          lambda x: recorded.append((str(x.key_expr), x.payload.to_bytes()))),
                     s.declare_subscriber(f"pherocom/{run}/robot/*/agg",
-                                         lambda x: aggs.append((time.monotonic(), proto.unpack(x.payload.to_bytes()))))]
+                                         lambda x: aggs.append((time.monotonic(), AggEvent.decode(x.payload.to_bytes()))))]
             wait_for(out, lambda st: all(r["steps"] > 30 for r in st["robots"]), "30 steps per robot")
             genuine = [(k, b) for k, b in list(recorded) if not k.endswith("/1")][:20]  # robots 0 and 2
             assert len(genuine) == 20
@@ -289,9 +289,9 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
             t_attack = time.monotonic()
             _more_steps(out, 20)
             heard = {r: set() for r in range(3)}
-            for t, d in list(aggs):
+            for t, e in list(aggs):
                 if t > t_attack:
-                    heard[d["r"]] |= {snd for snd, c in d["from"] if c < 1 << 62}
+                    heard[e.receiver] |= {snd for snd, c in e.accepted if c < 1 << 62}
             assert heard == {0: {1, 2}, 1: {0, 2}, 2: {0, 1}}, heard  # nobody silenced
             first_life = [(k, b) for k, b in genuine if k.endswith("/2")]
             r = ctl(out, "restart", "2")
@@ -299,8 +299,8 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
             t_restart = time.monotonic()
             deadline = t_restart + 120
             while True:  # robots 0 and 1 accept robot 2's second life (counter from 1 << 24, epoch 1)
-                got = {d["r"] for t, d in list(aggs) if t > t_restart
-                       for snd, c in d["from"] if snd == 2 and c >= 1 << 24}
+                got = {e.receiver for t, e in list(aggs) if t > t_restart
+                       for snd, c in e.accepted if snd == 2 and c >= 1 << 24}
                 if got >= {0, 1}:
                     break
                 assert time.monotonic() < deadline, f"robot 2's new life not heard by 0 and 1: {got}"

@@ -656,6 +656,8 @@ def _fig8_section(d: _Draft, m: _E4Maps) -> None:
         d.md += ["No E4/12/552 runs with stored maps: figure 8 not drawn.", ""]
         return
     data, refs = boxes
+    from pherocom.transport.wire import SIGNED_EXTRA_BYTES
+
     p = d.figure(fig_boxes, data, d.figs / "fig08_bytes_per_message.png", "per-robot message size (ours; stars: paper)",
                  "bytes", refs)
     d.image("figure 8", p)
@@ -664,7 +666,8 @@ def _fig8_section(d: _Draft, m: _E4Maps) -> None:
         d.info.setdefault("boxes", {})[k.split(chr(10))[0]] = float(a.mean()) if a.size else math.nan
     d.md += ["**Sampled estimate**: the mass engine does not encode messages, so each robot's bytes are the "
              "mean size `transport.wire.encode` gives to windows of its final heatmap (seed "
-             f"{m.seeds[0]}) at cells drawn from the run's cellsteps; aggregations are windows of other robots "
+             f"{m.seeds[0]}; unsigned frames, as the paper's: the swarm signs each, {SIGNED_EXTRA_BYTES} bytes more) "
+             "at cells drawn from the run's cellsteps; aggregations are windows of other robots "
              "within r_t; per robot cycle multiplies that by the robot's accepted "
              "messages per step. The stars are the paper's 644 and 306 bytes: an accepted message is a "
              "full-sized dissemination, so 306 per *accepted message* cannot hold beside 644 per "
