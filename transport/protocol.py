@@ -112,6 +112,8 @@ class Counters:
 DROP_CAUSES = tuple(f.name.removeprefix("dropped_") for f in fields(Counters) if f.name.startswith("dropped_"))
 
 
+MAX_MAP_CELLS = 1 << 20  # a map payload larger than this is refused before decompressing
+
 # -- the codec machinery ----------------------------------------------------------------
 # what reading a decoded msgpack document can raise when it is not the expected shape
 _SHAPE_ERRORS = (ValueError, KeyError, TypeError, IndexError, AttributeError, OverflowError, zlib.error)
@@ -395,7 +397,14 @@ class PheromoneMap(_Payload):
     @classmethod
     def _read(cls, d) -> PheromoneMap:
         h, w = _int(d["h"]), _int(d["w"])
-        q = np.frombuffer(zlib.decompress(d["q"]), "<u2").reshape(h, w)
+        if not (0 < h and 0 < w and h * w <= MAX_MAP_CELLS) or type(d["q"]) is not bytes:
+            raise ValueError("map size")
+        # bounded by the stated size: a small zlib bomb must not expand into gigabytes
+        z = zlib.decompressobj()
+        raw = z.decompress(d["q"], 2 * h * w)
+        if z.unconsumed_tail or not z.eof:
+            raise ValueError("map data longer than its size, or truncated")
+        q = np.frombuffer(raw, "<u2").reshape(h, w)
         psi = PSI_MIN * np.exp(q.astype(np.float64) * (_LOG_SPAN / 65535.0))
         final = d.get("final", False)
         if type(final) is not bool:
