@@ -25,8 +25,10 @@ time with the world alive but no word on the step, it decides again from its las
 Every setting comes from the run's spec (world/specs.SwarmSpec, read from config.json or the
 launcher's config reply); the process has no defaults of its own.
 
-A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` so the
-others do not take its new messages for stale ones.
+A restarted robot (``--incarnation N``) starts its dissemination counter at ``N << 24`` and sends
+epoch N in its frames, so the others do not take its new messages for stale ones. Every frame is
+signed with the robot's own key (transport.auth: the run's ``keys/robot_<id>.key``, or ``--key
+FILE`` on another host) unless the run is insecure.
 
 Published (the key table and payload codecs are in transport/protocol.py): ViBIT messages,
 ``robot/<id>/target``, ``robot/<id>/status`` (twice a wall second and at the end, with
@@ -69,7 +71,7 @@ _HOST = socket.gethostname()
 
 class RobotProcess:
     def __init__(self, spec: SwarmSpec, rid: int, session, incarnation: int = 0, log=print,
-                 give_up_s: float = 0.0) -> None:
+                 give_up_s: float = 0.0, key_file=None) -> None:
         from pherocom.transport.keys import Keys
         from pherocom.transport.link import Receiver, parse_partition
         from pherocom.transport.loss import parse_latency, parse_loss
@@ -99,9 +101,14 @@ class RobotProcess:
         self.start_delay = rng.uniform(0.0, em.start_delay)
         self.model_seed = seed * 1000 + self.id + 7 * self.incarnation
         self.range_truth = net.range_from == "truth"
+        from pherocom.transport.auth import robot_auth
+
+        # (None, None): an unsigned run
+        self.signer, auth = robot_auth({"vibit_keys": spec.vibit_keys, "vibit_key_dir": spec.vibit_key_dir}, self.id,
+                                       key_file)
         self.rx = Receiver(self.id, self.free, radius=self.k_radius, metric=net.metric, cell_size=em.cell_size,
                            loss=parse_loss(net.loss, seed=rng.randrange(1 << 30)),
-                           latency=parse_latency(net.latency, seed=rng.randrange(1 << 30)), run=self.run_id)
+                           latency=parse_latency(net.latency, seed=rng.randrange(1 << 30)), run=self.run_id, auth=auth)
         self.rx.partition = parse_partition(net.partition)  # a restarted robot starts inside it
         self._encode = encode
         self.qbits = net.qbits or qbits_for(self.params.beta)
@@ -375,7 +382,8 @@ class RobotProcess:
                 occ[y, x] = True
         target, msg = m.cycle(msgs, occ)
         if msg is not None:
-            buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits)
+            buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits, epoch=self.incarnation,
+                               signer=self.signer)
             self._vibit_publisher(msg.cell).put(buf)
             self.rx.counters.sent(len(buf))
         if accepted:
@@ -481,6 +489,7 @@ def main(argv: list[str] | None = None) -> int:
     p = child_parser("pherocom _robot", "one robot of the swarm (started by pherocom swarm)")
     p.add_argument("--id", type=int, required=True)
     p.add_argument("--incarnation", type=int, default=0)
+    p.add_argument("--key", default=None, help="this robot's ViBIT key file (default: the run directory's)")
     p.add_argument("--out", default=None, help="with --run: write robot_<id>.json and heatmap_<id>.npy here at the end")
     p.add_argument("--give-up", type=float, default=60.0,
                    help="with --run: wall seconds without the world before ending (0 = never)")
@@ -533,8 +542,16 @@ def main(argv: list[str] | None = None) -> int:
                 return code
             out = Path(args.out) if args.out else None
             give_up = max(0.0, args.give_up)
-        robot = RobotProcess(spec, args.id, session, args.incarnation,
-                             log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up)
+        from pherocom.transport.auth import AuthError
+
+        try:
+            robot = RobotProcess(spec, args.id, session, args.incarnation,
+                                 log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up,
+                                 key_file=args.key)
+        except AuthError as e:
+            print(f"pherocom robot: error: {e}", file=sys.stderr)
+            code = 2
+            return code
         signal.signal(signal.SIGTERM, lambda *_: robot.request_stop())
         signal.signal(signal.SIGINT, lambda *_: robot.request_stop())
         node.watch_parent(args.parent_pid, robot.request_stop)

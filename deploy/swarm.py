@@ -66,7 +66,9 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   delivered before filtering), ``alive``, ...}], ``bytes_per_dissemination``,
   ``bytes_per_aggregation`` (per accepted message), ``bytes_aggregated_per_cycle`` (bytes merged
   per robot FSM cycle), ``dropped`` {``loss``, ``range``, ``stale``, ``malformed``,
-  ``foreign``, ``superseded``, ``partition``}, ``ring_full`` per robot, rates and resources.
+  ``foreign``, ``superseded``, ``partition``, ``unauthenticated``}, ``vibit_auth`` (``signed``,
+  ``bytes_per_frame`` a signature adds, ``bytes_per_dissemination_unsigned``,
+  ``signature_share``), ``ring_full`` per robot, rates and resources.
 
   Why two aggregation figures: an accepted message is somebody's dissemination, so per accepted
   message the paper's "about 306 bytes per aggregation" would have to be near its 644 bytes per
@@ -78,7 +80,8 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   ``cellsteps.npy``/``.csv``; ``heatmaps.npz`` (``heatmaps`` (N, H, W) float32, ``ids``);
   ``trails.npz`` (``trails`` (T, N, 2) metres (x, y), ``sim_time``, ``ids``, ``cell_size``);
   ``world.npz`` (everything tools/plots.py draws); ``world_truth.json``; ``config.json``;
-  ``pids.json``; ``logs/`` (each child's output); ``robots/`` (each robot's final status and map).
+  ``pids.json``; ``logs/`` (each child's output); ``robots/`` (each robot's final status and map);
+  ``keys/`` (each robot id's private ViBIT key, mode 0600).
   world/rundir.py writes and reads every one of them (and checks a run directory).
 
 This module is the launcher; deploy/swarm_cmd.py has the command line and the printed summary,
@@ -89,7 +92,6 @@ vocabulary (ctl, the failure-injection flags, what ``act`` dispatches on).
 from __future__ import annotations
 
 import json
-import math
 import os
 import queue
 import re
@@ -220,7 +222,8 @@ class Launcher:
         self.next_id = n
         self.remote_ids = list(spec.remote_ids)
         self.config = replace(spec, scenario=spec.scenario.resolved(), run=self.run_id, out=str(self.out),
-                              network=replace(spec.network, partition=spec.start_partition))
+                              network=replace(spec.network, partition=spec.start_partition),
+                              **_vibit_keys_hook(self, spec))  # every robot id's ViBIT key (transport/auth.py)
 
     def _set_network(self, **changes) -> None:
         """A live change (loss, partition): robots (re)started later begin with it."""
@@ -464,7 +467,7 @@ class Launcher:
     def _add(self, cmd: Command) -> str:
         from pherocom.agent.params import MAX_ROBOTS
 
-        room = MAX_ROBOTS - self.next_id
+        room = _vibit_key_room(self, MAX_ROBOTS) - self.next_id
         if not 1 <= cmd.n <= room:
             raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {cmd.n}")
         ids = list(range(self.next_id, self.next_id + cmd.n))
@@ -581,7 +584,7 @@ class Launcher:
             if self.remote_ids:
                 ids = ",".join(map(str, self.remote_ids))
                 self.say(f"pherocom swarm: waiting for robots {ids} from other hosts: on each, run `pherocom robot "
-                         f"--connect {self.join_endpoint} --run {self.run_id} --id ID`")
+                         f"--connect {self.join_endpoint} --run {self.run_id} --id ID`" + _vibit_key_hint(self))
             self.wait_ready(spec.emulation.ready_timeout
                             or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
@@ -821,6 +824,7 @@ class Launcher:
             # paper's "306 bytes per aggregation" that fits its own table (see the module doc)
             "bytes_aggregated_per_cycle": tot["bytes_aggregated"] / steps_total if steps_total else 0.0,
             "dropped": {k[8:]: tot[k] for k in fields if k.startswith("dropped_")},
+            "vibit_auth": _vibit_summary_hook(self, tot),
             "rates": {
                 "steps_per_s_per_robot": (sum(alive_rates) / len(alive_rates)) if alive_rates else None,
                 "steps_per_s_per_robot_min": min(alive_rates) if alive_rates else None,
@@ -876,6 +880,50 @@ class Launcher:
         rundir.write_swarm_arrays(out, gm.free, gm.rooms, heat, ids, source, self.spec.emulation.cell_size,
                                   truth.get("tp_times") or [],
                                   truth.get("sim_seconds", self.world_status.get("sim_time", 0.0)))
+
+
+# -- hooks into transport/auth.py (ViBIT frames signed per robot id) --
+SPARE_KEY_IDS = 16  # ids beyond --robots and --add that `ctl add` may bring (keys are made up front)
+
+
+def _vibit_keys_hook(launcher, spec) -> dict:
+    """The config entries of the run's ViBIT keys: a key pair for every id the run may use (its
+    robots, --add, and as many again but at least SPARE_KEY_IDS for ``ctl add``), made before any
+    robot starts, since a robot reads the public keys once; private keys in RUN_DIR/keys (0600)."""
+    from pherocom.agent.params import MAX_ROBOTS
+    from pherocom.transport import auth
+
+    if spec.network.unsigned_vibit:
+        launcher.say("pherocom swarm: WARNING: --unsigned-vibit: ViBIT frames are neither signed nor checked; "
+                     "any process on the run's network can speak as any robot")
+        return dict(auth.INSECURE)
+    n = spec.robots_total
+    return auth.provision(launcher.out / rundir.KEYS_DIR, range(min(MAX_ROBOTS, n + max(n, SPARE_KEY_IDS))))
+
+
+def _vibit_key_room(launcher, max_robots: int) -> int:
+    """Robot ids the run can have: those with a key when frames are signed."""
+    keys = launcher.config.vibit_keys
+    return max_robots if keys is None else min(max_robots, len(keys))
+
+
+def _vibit_key_hint(launcher) -> str:
+    if launcher.config.vibit_keys is None:
+        return ""
+    return (f" with --key FILE, a copy of {launcher.out / rundir.KEYS_DIR}/robot_ID.key (mode 0600; not needed where "
+            "that folder is readable)")
+
+
+def _vibit_summary_hook(launcher, tot: dict) -> dict:
+    """What the signatures cost in bytes: every signed frame is SIGNED_EXTRA_BYTES longer."""
+    from pherocom.transport.wire import SIGNED_EXTRA_BYTES
+
+    signed = launcher.config.vibit_keys is not None
+    extra = SIGNED_EXTRA_BYTES if signed else 0
+    bpd = tot["bytes_sent"] / tot["disseminations"] if tot["disseminations"] else 0.0
+    return {"signed": signed, "scheme": "ed25519" if signed else None, "bytes_per_frame": extra,
+            "bytes_per_dissemination_unsigned": bpd - extra if bpd else 0.0,
+            "signature_share": extra / bpd if bpd else 0.0}
 
 
 # -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --

@@ -23,7 +23,7 @@ pherocom.agent.errors.UsageError: --think must be in 0..3600 simulated seconds, 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace  # noqa: F401 (the docstring examples use replace)
 
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS
@@ -115,6 +115,7 @@ class Network:
     child_mode: str = "client"  # zenoh mode of the children: client | peer
     remote: int = 0  # the last K robot ids join from other hosts (pherocom robot)
     remote_timeout: float = 5.0  # wall seconds without a status before a remote robot counts as lost
+    unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
 
     def validate(self, robots: int, total: int | None = None) -> Network:
         """``robots`` at the start, ``total`` once every scheduled add happened."""
@@ -156,6 +157,8 @@ class SwarmSpec:
     run: str | None = None  # the run id (zenoh keys are pherocom/<run>/...)
     out: str | None = None  # the run directory (None before the start: runs/swarm-ENV-TIME)
     connect: tuple[str, ...] = ()  # the launcher's endpoints, for the children
+    vibit_keys: dict | None = None  # robot id -> its ViBIT public key (None: an unsigned run)
+    vibit_key_dir: str | None = None  # where a robot on the launcher's host finds its private key
 
     # -- building --------------------------------------------------------------------
     @classmethod
@@ -223,7 +226,8 @@ class SwarmSpec:
     def to_json(self) -> dict:
         return {**self.scenario.to_json(), **asdict(self.emulation), **asdict(self.network),
                 "faults": [f.to_json() for f in self.faults], "duration": self.duration, "run": self.run,
-                "out": self.out, "connect": list(self.connect)}
+                "out": self.out, "connect": list(self.connect), "vibit_keys": self.vibit_keys,
+                "vibit_key_dir": self.vibit_key_dir}
 
     @classmethod
     def from_json(cls, d: dict) -> SwarmSpec:
@@ -232,7 +236,7 @@ class SwarmSpec:
         def part(kind):
             return kind(**{f.name: d[f.name] for f in fields(kind) if f.name in d})
 
-        own = {k: d[k] for k in ("duration", "run", "out") if k in d}
+        own = {k: d[k] for k in ("duration", "run", "out", "vibit_keys", "vibit_key_dir") if k in d}
         return cls(Scenario.from_json(d), part(Emulation), part(Network),
                    tuple(Fault.from_json(f) for f in d.get("faults") or ()),
                    connect=tuple(d.get("connect") or ()), **own)
