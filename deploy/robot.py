@@ -544,6 +544,7 @@ def main(argv: list[str] | None = None) -> int:
             give_up = max(0.0, args.give_up)
         from pherocom.transport.auth import AuthError
 
+        node.name_process(f"pherocom robot {args.id} (run {spec.run})")
         try:
             robot = RobotProcess(spec, args.id, session, args.incarnation,
                                  log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up,

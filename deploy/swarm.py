@@ -215,6 +215,7 @@ class Launcher:
         self.out = out.resolve()
         base = re.sub(r"[^A-Za-z0-9_.-]+", "-", self.out.name).strip("-.")[:40] or "run"
         self.run_id = f"{base}-{secrets.token_hex(3)}"
+        node.name_process(f"pherocom swarm (run {self.run_id})")
         # a bad --cfg/--connect/--listen is refused before any file is touched (the real port is taken later)
         self._zenoh_config(list(self.launch.listen) or ["tcp/127.0.0.1:0"])
         make_out_dir(self.out)

@@ -152,8 +152,15 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
         cfg = sw.config()
         n_mal, n_for = inject(cfg["connect"][0], cfg["run"])
         # about 230 robot-steps per task-point on E1: wait for one, and for 60 steps of every robot
-        wait_for(out, lambda st: (st["task_points"] or 0) >= 1 and all(r["steps"] > 60 for r in st["robots"]),
-                 "a task-point and 60 steps per robot", timeout=240)
+        st = wait_for(out, lambda st: (st["task_points"] or 0) >= 1 and all(r["steps"] > 60 for r in st["robots"]),
+                      "a task-point and 60 steps per robot", timeout=240)
+        # ps and top tell the processes apart (not the fork server's command line)
+        titles = {pid: Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode()
+                  for pid in [st["world_pid"], sw.p.pid] + [r["pid"] for r in st["robots"]]}
+        assert titles[st["world_pid"]] == f"pherocom world (run {cfg['run']})", titles
+        assert titles[sw.p.pid] == f"pherocom swarm (run {cfg['run']})", titles
+        for r in st["robots"]:
+            assert titles[r["pid"]] == f"pherocom robot {r['id']} (run {cfg['run']})", titles
         assert ctl(out, "stop").returncode == 0
         rc, s = sw.finish()
     finally:

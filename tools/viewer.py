@@ -663,6 +663,9 @@ def cmd_from_args(args, stop: threading.Event | None = None, out=None) -> int:
     run = args.run or (config or {}).get("run")
     if not run:
         raise ValueError("need --run RUN (pherocom swarm prints it) or --config RUN_DIR/config.json")
+    from pherocom.transport import node
+
+    node.name_process(f"pherocom view (run {run})")
     return run_viewer(args.viewer, run, connect=args.connect or (config or {}).get("connect") or [],
                       mode=args.mode, cfg_file=args.cfg, config=config,
                       duration=args.duration, linger=args.linger, web_port=args.web_port, grpc_port=args.grpc_port,

@@ -57,6 +57,18 @@ def watch_parent(parent_pid: int | None, on_gone: Callable[[], None], period: fl
 
 
 
+def name_process(title: str) -> None:
+    """What ``ps``/``top`` show for this process (e.g. ``pherocom robot 17 (run demo-1d60b9)``)
+    instead of the fork server's ``python3 -B -c from multiprocessing.forkserver import main ...``.
+    Best effort: a title that cannot be set leaves the process as it was."""
+    try:
+        import setproctitle
+
+        setproctitle.setproctitle(title)
+    except Exception:  # noqa: BLE001 - cosmetic; never worth a failed start
+        pass
+
+
 def load_config(path: str | Path) -> dict:
     try:
         return json.loads(Path(path).read_text())

@@ -359,6 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if spec is None:
             spec = SwarmSpec.from_json(fetch_config(session, args.run))
+        node.name_process(f"pherocom world (run {spec.run})")
         server = WorldServer(spec, session, log=lambda m: print(m, file=sys.stderr, flush=True))
 
         def stop(*_a) -> None:
