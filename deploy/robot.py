@@ -19,7 +19,9 @@ on or head to are ``occupied``), deposit, evaporate, disseminate (wire-encoded, 
 key of the region of its cell), then think for ``Emulation.think``, send the target cell to the
 world and wait for the world's word that the motion ended (arrived or blocked). The step counter
 is the model's. If the world goes silent, the robot waits (re-sending its target every second)
-and resumes when the world is back; it never busy-loops. After ``Emulation.step_timeout`` of robot
+and resumes when the world is back; it never busy-loops. A world that came back as a new process
+(its status names another pid: the launcher restarted it from its checkpoint) is sent the target
+again at once, even if the robot did not yet count it as silent. After ``Emulation.step_timeout`` of robot
 time with the world alive but no word on the step, it decides again from its last true cell.
 
 Every setting comes from the run's spec (world/specs.SwarmSpec, read from config.json or the
@@ -55,7 +57,7 @@ from pherocom.transport import node
 from pherocom.transport.keys import parse_vibit_key
 from pherocom.transport.protocol import (
     BLOCKED, INVALID, AggEvent, Arrival, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, Poses,
-    ProtocolError, RobotStatus, Target,
+    ProtocolError, RobotStatus, Target, WorldStatus,
 )
 from pherocom.world import rundir
 
@@ -126,6 +128,9 @@ class RobotProcess:
         self.targets: dict[int, tuple[int, int]] = {}
         self.world_running = False
         self.world_seen = time.monotonic()  # of the last message from the world (or of our start)
+        self.world_pid: int | None = None
+        self.world_restarted = threading.Event()  # a new world process: re-send the current target
+        self.world_restarts_seen = 0
         self.pending_step = -1
         self.arrival: Arrival | None = None
         self.arrived = threading.Event()
@@ -190,6 +195,15 @@ class RobotProcess:
     def _on_world_status(self, sample) -> None:
         """The world's 2 Hz heartbeat: enough to know it is alive once we no longer take poses."""
         self.world_seen = time.monotonic()
+        try:
+            pid = WorldStatus.decode(sample.payload.to_bytes()).pid
+        except ProtocolError:
+            pid = None
+        if pid is not None and pid != self.world_pid:
+            if self.world_pid is not None:
+                self.world_restarts_seen += 1
+                self.world_restarted.set()
+            self.world_pid = pid
         self.pose_event.set()
 
     def _on_arrival(self, sample) -> None:
@@ -398,6 +412,7 @@ class RobotProcess:
         self.arrival = None
         self.arrived.clear()
         order = Target(m.steps, target[0], target[1]).encode()
+        self.world_restarted.clear()
         self._target_pub.put(order)
         sent_at, sent_wall = self.clock.now(), time.monotonic()
         waiting_world = False
@@ -408,6 +423,12 @@ class RobotProcess:
                 break
             if self.stop.is_set():
                 return
+            if self.world_restarted.is_set():  # a restarted world may not have had this order
+                self.world_restarted.clear()
+                self.log(f"robot {self.id}: the world restarted (pid {self.world_pid}); step {m.steps} sent again")
+                self._target_pub.put(order)
+                sent_at, sent_wall = self.clock.now(), time.monotonic()
+                continue
             silent = time.monotonic() - self.world_seen > self.world_timeout
             if silent and self._world_gone():
                 return

@@ -642,8 +642,8 @@ class Launcher:
                 self.events_done.append({"t": round(now, 3), "op": c.op, "arg": c.arg, "via": "cli", "result": msg})
                 self.log(f"pherocom swarm: t={now:.1f}s {c.op}: {msg}")
             self._housekeeping()
-            if not self.world.alive():
-                raise SwarmError(f"the world server exited with status {self.world.proc.returncode}: {_tail(self.world.log)}")
+            if err := _world_keeper_hook(self):  # a dead world is restarted, a few times (deploy/world_keeper.py)
+                raise SwarmError(err)
             for rid, c in self.children.items():
                 if c.killed == "lost" and (c.alive() or c.proc.returncode == 0):  # heard again: the same process
                     c.killed = None
@@ -848,6 +848,7 @@ class Launcher:
             "world": {"pid": self.world.pid if self.world else None, "alive": world_alive,
                       "effective_speedup": truth.get("effective_speedup"), "physics": truth.get("physics"),
                       "bad_targets": truth.get("bad_targets")},
+            **_world_keeper_summary_hook(self, truth),  # world_restarts, world_down_s (deploy/world_keeper.py)
             "events": self.events_done, "run": self.run_id, "run_dir": str(out),
             "connect": getattr(self, "endpoint", None), "cell_size": self.spec.emulation.cell_size,
             "interrupted": signal.Signals(self.signal_received).name if self.signal_received else None,
@@ -925,6 +926,22 @@ def _vibit_summary_hook(launcher, tot: dict) -> dict:
     return {"signed": signed, "scheme": "ed25519" if signed else None, "bytes_per_frame": extra,
             "bytes_per_dissemination_unsigned": bpd - extra if bpd else 0.0,
             "signature_share": extra / bpd if bpd else 0.0}
+
+
+# -- hooks into deploy/world_keeper.py (a world server that dies mid-run is restarted from its checkpoint) --
+def _world_keeper_hook(launcher) -> str | None:
+    """Restart a dead world (or see it back); the error that ends the run once it died too often."""
+    from .world_keeper import WorldKeeper
+
+    if getattr(launcher, "_world_keeper", None) is None:
+        launcher._world_keeper = WorldKeeper(launcher)
+    return launcher._world_keeper.check()
+
+
+def _world_keeper_summary_hook(launcher, truth: dict) -> dict:
+    from .world_keeper import WorldKeeper
+
+    return (getattr(launcher, "_world_keeper", None) or WorldKeeper(launcher)).summary(truth)
 
 
 # -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --

@@ -155,6 +155,15 @@ class World:
         self._vbuf.set_float_buf(self._vel.reshape(-1))
         self._read()
 
+    def place(self, rid: int, xy: tuple[float, float], heading: float | None = None) -> None:
+        """Put a disc (at rest) at ``xy`` metres: where a checkpoint of the world had it."""
+        body, control = self.bodies[rid], self.controls[rid]
+        body.position = control.position = (float(xy[0]), float(xy[1]))
+        body.velocity = control.velocity = (0.0, 0.0)
+        if heading is not None:
+            self.heading[self.row[rid]] = heading
+        self._read()
+
     def set_target(self, rid: int, cell: Cell | None) -> None:
         k = self.row[rid]
         if cell is None:

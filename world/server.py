@@ -23,6 +23,20 @@ Commands (``cmd/world``): CmdStart, CmdStop, CmdAdd (``ids``: new discs placed o
 over distinct rooms). On stop, SIGTERM or SIGINT it writes
 its part of the run directory: ``world_truth.json``, ``task_points.csv``, ``cellsteps.npy``,
 ``cellsteps.csv``, ``trails.npz`` (world/rundir.py), then exits 0.
+
+Crash recovery (the launcher restarts a world that died, deploy/world_keeper.py): while it runs,
+the world keeps two files in the run directory (world/rundir.py). ``world_checkpoint.npz``, every
+``CHECKPOINT_PERIOD`` wall seconds (and at start and after an ``add``): the ground truth (room
+marks, task-points with their times, cellsteps, per-robot step counts, trails), every disc's pose
+and target, each robot's current step and how it ended, sim time and counters. ``world_journal.bin``:
+every step end counted since that checkpoint (robot, step, status, cell, exact pose, sim time),
+written before the robot is told, so no counted step is only in memory. Started with ``--resume``,
+the world loads the checkpoint, replays the journal (each replayed step counts once, its disc is
+put where it ended), resumes sim time at the last counted event and runs at once; robots re-send
+the target of the step they are on (deploy/robot.py) and carry on. Discs that were moving are put
+back where the checkpoint saw them (up to CHECKPOINT_PERIOD of motion is redone); trail samples
+after the checkpoint are lost (``recovery`` in world_truth.json says how much). Both files are
+removed when the world ends cleanly.
 """
 
 from __future__ import annotations
@@ -54,6 +68,7 @@ from .truth import Truth
 
 
 MAX_CATCHUP = 8  # physics steps in one burst when late (then the lag is given up, not caught up)
+CHECKPOINT_PERIOD = 0.5  # wall seconds between checkpoints (the journal holds every step end in between)
 
 
 class WorldServer:
@@ -99,6 +114,14 @@ class WorldServer:
         self.arrivals_sent = 0
         self.bad_targets = 0
         self.bad_cmds = 0
+        # crash recovery (see the module doc): files in spec.out, opened by open_recovery()
+        self.out = Path(spec.out) if spec.out else None
+        self.journal: rundir.WorldJournal | None = None
+        self.checkpoint_period = CHECKPOINT_PERIOD
+        self.checkpoints = 0
+        self.checkpoint_seconds = 0.0  # wall time spent writing them
+        self._checkpoint_due = False
+        self.recovery: list[dict] = []  # one entry per restart from a checkpoint
 
     # -- robots ----------------------------------------------------------------------
     def _add(self, rid: int, cell: Cell) -> None:
@@ -187,6 +210,7 @@ class WorldServer:
                     self.running = True
                     self._t0 = time.monotonic() - self.sim_time / self.speedup
                     self._wall_start = time.time()
+                    self._checkpoint_due = True
                     self.log(f"world: running at speedup {self.speedup:g}")
                 case CmdStop():
                     self.stopping.set()
@@ -196,6 +220,7 @@ class WorldServer:
                             continue
                         cell = self._place(rid)
                         self._add(rid, cell)
+                        self._checkpoint_due = True  # a restarted world must know the new disc
                         self.log(f"world: robot {rid} added at {cell}")
 
     def _set_target(self, rid: int, k: int, x: int, y: int) -> None:
@@ -261,15 +286,24 @@ class WorldServer:
             self.m_best[better] = dist[better]
             self.m_since[better] = t
             blocked = act & ~arrived & (t - self.m_since > self.block_s)
-            for row in np.flatnonzero(arrived | blocked).tolist():
+            ended = np.flatnonzero(arrived | blocked).tolist()
+            rec = np.zeros(len(ended), rundir.JOURNAL_DTYPE) if self.journal is not None else None
+            for i, row in enumerate(ended):
                 rid = w.rids[row]
                 act[row] = False
                 if blocked[row]:
                     w.set_target(rid, None)  # stand still until the robot decides again
                     self._arrival_arrays = None
-                self.truth.step_end(rid, w.cell_of(rid), t)
+                cell = w.cell_of(rid)
+                self.truth.step_end(rid, cell, t)
                 self.m_status[row] = BLOCKED if blocked[row] else ARRIVED
-                self._send_arrival(rid, int(self.m_status[row]))
+                if rec is not None:
+                    rec[i] = (self.truth.steps, rid, self.m_status[row], self.m_step[row], cell.x, cell.y,
+                              w.pos[row, 0], w.pos[row, 1], t)
+            if rec is not None:
+                self.journal.append(rec)  # on disk before any robot hears of it
+            for row in ended:
+                self._send_arrival(w.rids[row], int(self.m_status[row]))
         if self.truth.want_sample(self.sim_time):
             self.truth.sample(self.sim_time, w.rids, w.pos)
 
@@ -290,9 +324,103 @@ class WorldServer:
     def publish_status(self, state: str) -> None:
         self._status_pub.put(self.status(state).encode())
 
+    # -- crash recovery: checkpoint, journal, resume -------------------------------------
+    def open_recovery(self) -> None:
+        """Start keeping the journal (after :meth:`resume` read the old one, if resuming)."""
+        if self.out is not None and self.journal is None:
+            self.journal = rundir.WorldJournal(self.out)
+
+    def checkpoint(self) -> None:
+        """Write the checkpoint (atomically), then empty the journal: it holds nothing the checkpoint lacks."""
+        if self.journal is None:
+            return
+        t = time.perf_counter()
+        w = self.world
+        tmeta, arrays = self.truth.state()
+        meta = {"version": 1, "written": time.time(), "sim_time": self.sim_time, "physics_steps": self.physics_steps,
+                "running": self.running, "wall_start": self._wall_start, "lag_dropped": self.lag_dropped,
+                "physics_seconds": self.physics_seconds, "pose_seq": self.pose_seq,
+                "targets_received": self.targets_received, "arrivals_sent": self.arrivals_sent,
+                "bad_targets": self.bad_targets, "bad_cmds": self.bad_cmds, "rids": list(w.rids),
+                "recovery": self.recovery, "truth": tmeta}
+        arrays.update(pos=w.pos.copy(), heading=w.heading.copy(), tgt_cell=w.tgt_cell.copy(), m_step=self.m_step,
+                      m_active=self.m_active, m_best=self.m_best, m_since=self.m_since, m_status=self.m_status)
+        rundir.write_world_checkpoint(self.out, meta, arrays)
+        self.journal.reset()
+        self.checkpoints += 1
+        self.checkpoint_seconds += time.perf_counter() - t
+
+    def resume(self) -> dict:
+        """Take back the last checkpoint and replay the journal after it; what was done (also in ``recovery``)."""
+        got = rundir.read_world_checkpoint(self.out) if self.out is not None else None
+        records = rundir.read_world_journal(self.out) if self.out is not None else np.zeros(0, rundir.JOURNAL_DTYPE)
+        w_old = self.world
+        if got is not None:
+            meta, a = got
+            self.world = w = World(self.map.free, w_old.c, w_old.r, w_old.speed)
+            self.ids = []
+            self.m_step = np.zeros(0, np.int64)
+            self.m_active = np.zeros(0, bool)
+            self.m_best = np.zeros(0)
+            self.m_since = np.zeros(0)
+            self.m_status = np.zeros(0, np.int64)
+            for row, rid in enumerate(meta["rids"]):
+                self._add(int(rid), Cell(0, 0))
+                w.place(int(rid), a["pos"][row], float(a["heading"][row]))
+                tg = a["tgt_cell"][row]
+                w.set_target(int(rid), None if tg[0] < 0 else Cell.of(tg.tolist()))
+            self.m_step, self.m_active = a["m_step"].astype(np.int64), a["m_active"].astype(bool)
+            self.m_best, self.m_since = a["m_best"].astype(float), a["m_since"].astype(float)
+            self.m_status = a["m_status"].astype(np.int64)
+            self.truth.restore(meta["truth"], a)
+            self.physics_steps = int(meta["physics_steps"])
+            self.lag_dropped = float(meta["lag_dropped"])
+            self.physics_seconds = float(meta["physics_seconds"])
+            self.pose_seq = int(meta["pose_seq"])
+            for k in ("targets_received", "arrivals_sent", "bad_targets", "bad_cmds"):
+                setattr(self, k, int(meta[k]))
+            self._wall_start = meta["wall_start"]
+            self.recovery = list(meta.get("recovery") or [])
+            running, written = bool(meta["running"]), float(meta["written"])
+        else:
+            running, written = False, None
+        self.sim_time = self.physics_steps * self.dt
+        ck_steps, ck_tp, ck_time = self.truth.steps, self.truth.task_points, self.sim_time
+        replay = np.sort(records[records["seq"] > ck_steps], order="seq")
+        unknown, last_t = 0, self.sim_time
+        for r in replay:
+            rid = int(r["rid"])
+            row = self.world.row.get(rid)
+            if row is None:  # a disc the checkpoint does not have (cannot happen: add checkpoints at once)
+                unknown += 1
+                continue
+            cell = Cell(int(r["cx"]), int(r["cy"]))
+            self.truth.step_end(rid, cell, float(r["t"]))
+            self.world.place(rid, (float(r["px"]), float(r["py"])))
+            self.world.set_target(rid, None if r["status"] == BLOCKED else cell)
+            self.m_step[row], self.m_status[row], self.m_active[row] = int(r["step"]), int(r["status"]), False
+            last_t = max(last_t, float(r["t"]))
+        # sim time resumes at the last counted event (discs the checkpoint saw moving wait for it)
+        self.physics_steps = max(self.physics_steps, math.ceil(last_t / self.dt - 1e-9))
+        self.sim_time = self.physics_steps * self.dt
+        self.m_since[self.m_active] += self.sim_time - ck_time  # their wait does not count as no progress
+        self._snapshot = self._arrival_arrays = None
+        if running:
+            self.running = True
+            self._t0 = time.monotonic() - self.sim_time / self.speedup
+        info = {"at": time.time(), "checkpoint": got is not None, "checkpoint_sim_time": ck_time,
+                "checkpoint_age_s": (time.time() - written) if written else None,
+                "checkpoint_steps": ck_steps, "checkpoint_task_points": ck_tp,
+                "replayed_steps": len(replay) - unknown, "replayed_task_points": self.truth.task_points - ck_tp,
+                "unknown_robot_records": unknown, "resumed_sim_time": self.sim_time,
+                "trail_gap_sim_s": self.sim_time - ck_time, "running": self.running}
+        self.recovery.append(info)
+        return info
+
     def loop(self) -> None:
         next_pose = time.monotonic()
         next_status = time.monotonic()
+        next_checkpoint = time.monotonic() + self.checkpoint_period
         while not self.stopping.is_set():
             self._handle_inbox()
             now = time.monotonic()
@@ -309,6 +437,10 @@ class WorldServer:
                     self.lag_dropped += behind
                     self._t0 += behind / self.speedup
             now = time.monotonic()
+            if self.journal is not None and (self._checkpoint_due or (self.running and now >= next_checkpoint)):
+                self.checkpoint()
+                self._checkpoint_due = False
+                next_checkpoint = now + self.checkpoint_period
             if now >= next_pose:
                 self.publish_poses()
                 next_pose = now + self.pose_period
@@ -342,13 +474,19 @@ class WorldServer:
             "bad_targets": self.bad_targets, "bad_cmds": self.bad_cmds, "pid": os.getpid(),
             "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(),
             "final_cells": {str(r): list(self.world.cell_of(r)) for r in self.ids},
+            "checkpoints": {"count": self.checkpoints, "period_s": self.checkpoint_period,
+                            "mean_ms": 1000 * self.checkpoint_seconds / self.checkpoints if self.checkpoints else None},
+            "restarts": len(self.recovery), "recovery": self.recovery,
         }
         t, pos = tr.trails(self.ids)
         rundir.write_world_results(out, info, tr.timeline, tr.cellsteps, t, pos, self.ids, self.world.c)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = child_parser("pherocom _world", "the swarm's world server (started by pherocom swarm)").parse_args(argv)
+    parser = child_parser("pherocom _world", "the swarm's world server (started by pherocom swarm)")
+    parser.add_argument("--resume", action="store_true",
+                        help="a restart: take back the run directory's checkpoint and journal (the launcher's)")
+    args = parser.parse_args(argv)
     node.set_parent_death_signal()
     spec = SwarmSpec.from_json(node.load_config(args.config)) if args.config else None
     if spec is None and not args.run:
@@ -369,12 +507,23 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
         node.watch_parent(args.parent_pid, stop)
+        if args.resume:
+            info = server.resume()
+            server.log(f"world: resumed from {'a checkpoint' if info['checkpoint'] else 'the start'} at sim "
+                       f"{info['checkpoint_sim_time']:.2f} s, {info['replayed_steps']} step ends replayed from the "
+                       f"journal; sim time now {info['resumed_sim_time']:.2f} s, {server.truth.task_points} task-points")
+        server.open_recovery()
+        if args.resume:
+            server.checkpoint()  # the replayed journal folded into a new checkpoint
         server.attach()
-        server.publish_status("ready")
+        server.publish_status("running" if server.running else "ready")
         server.publish_poses()
         run_maybe_profiled(server.loop, "world")
         if spec.out:
             server.write_results(Path(spec.out))
+            if server.journal is not None:
+                server.journal.close()
+                rundir.remove_world_recovery(Path(spec.out))  # a finished world is not resumed
         server.publish_status("stopped")
         time.sleep(0.05)
     except Exception as e:  # noqa: BLE001 - report one line, keep the traceback in the log

@@ -89,3 +89,50 @@ class Truth:
                 if k is not None:
                     out[i, k] = xy[j]
         return t, out
+
+    # -- checkpoint (world/rundir.py writes it; a restarted world server reads it back) --------
+    def state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """Everything counted so far, as (JSON-able scalars, arrays): :meth:`restore` reads it back.
+
+        >>> rooms = np.array([[1, 0, 2]], np.int32)
+        >>> t = Truth(rooms, n_rooms=2); _ = t.step_end(0, (0, 0), 1.0); _ = t.step_end(1, (2, 0), 2.0)
+        >>> _ = t.step_end(1, (0, 0), 3.0); t.sample(3.0, [0, 1], np.ones((2, 2)))
+        >>> u = Truth(rooms, n_rooms=2); u.restore(*t.state())
+        >>> u.task_points, u.tp_times, u.cellsteps.tolist(), u.steps_by_robot, u.visited.tolist()
+        (1, [2.0], [[2, 0, 1]], {0: 1, 1: 2}, [False, True, False])
+        >>> [a.tolist() for a in u.trails([0, 1])[1][0]]
+        [[1.0, 1.0], [1.0, 1.0]]
+        """
+        counts = np.array([len(ids) for ids, _ in self._trail], np.int64)
+        meta = {"n_visited": self.n_visited, "task_points": self.task_points, "steps": self.steps,
+                "trail_dt": self.trail_dt, "next_sample": self._next_sample}
+        arrays = {
+            "truth_visited": self.visited.copy(), "truth_cellsteps": self.cellsteps.copy(),
+            "truth_timeline": np.array(self.timeline, np.float64).reshape(-1, 3),
+            "truth_robot_ids": np.array(list(self.steps_by_robot), np.int64),
+            "truth_robot_steps": np.array(list(self.steps_by_robot.values()), np.int64),
+            "trail_t": np.array(self._trail_t, np.float64), "trail_n": counts,
+            "trail_ids": np.concatenate([np.asarray(i, np.int64) for i, _ in self._trail]) if self._trail
+            else np.zeros(0, np.int64),
+            "trail_xy": np.concatenate([xy for _, xy in self._trail]).astype(np.float32) if self._trail
+            else np.zeros((0, 2), np.float32),
+        }
+        return meta, arrays
+
+    def restore(self, meta: dict, a: dict[str, np.ndarray]) -> None:
+        """Take back the counts of :meth:`state` (this Truth's map must be the checkpoint's)."""
+        if a["truth_cellsteps"].shape != self.cellsteps.shape or a["truth_visited"].shape != self.visited.shape:
+            raise ValueError("the checkpoint is of another map")
+        self.visited = a["truth_visited"].astype(bool)
+        self.n_visited = int(meta["n_visited"])
+        self.task_points = int(meta["task_points"])
+        self.steps = int(meta["steps"])
+        self.cellsteps = a["truth_cellsteps"].astype(np.int64)
+        self.timeline = [(float(t), int(k), int(p)) for t, k, p in a["truth_timeline"].tolist()]
+        self.steps_by_robot = dict(zip(a["truth_robot_ids"].tolist(), a["truth_robot_steps"].tolist()))
+        self.trail_dt = float(meta["trail_dt"])
+        self._next_sample = float(meta["next_sample"])
+        self._trail_t = a["trail_t"].tolist()
+        ends = np.cumsum(a["trail_n"])
+        starts = ends - a["trail_n"]
+        self._trail = [(a["trail_ids"][s:e].tolist(), a["trail_xy"][s:e].copy()) for s, e in zip(starts, ends)]
