@@ -39,6 +39,7 @@ class Truth:
         self._trail_t: list[float] = []
         self._trail: list[tuple[list[int], np.ndarray]] = []
         self._next_sample = 0.0
+        self._packed: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None  # state()'s trails so far
 
     @property
     def tp_times(self) -> list[float]:
@@ -77,6 +78,7 @@ class Truth:
             self._trail_t = self._trail_t[::2]
             self._trail = self._trail[::2]
             self.trail_dt *= 2
+            self._packed = None
 
     def trails(self, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """(times (T,), positions (T, N, 2) float32 metres in (x, y) order, NaN where absent)."""
@@ -103,7 +105,7 @@ class Truth:
         >>> [a.tolist() for a in u.trails([0, 1])[1][0]]
         [[1.0, 1.0], [1.0, 1.0]]
         """
-        counts = np.array([len(ids) for ids, _ in self._trail], np.int64)
+        counts, ids, xy = self._pack_trails()
         meta = {"n_visited": self.n_visited, "task_points": self.task_points, "steps": self.steps,
                 "trail_dt": self.trail_dt, "next_sample": self._next_sample}
         arrays = {
@@ -111,13 +113,22 @@ class Truth:
             "truth_timeline": np.array(self.timeline, np.float64).reshape(-1, 3),
             "truth_robot_ids": np.array(list(self.steps_by_robot), np.int64),
             "truth_robot_steps": np.array(list(self.steps_by_robot.values()), np.int64),
-            "trail_t": np.array(self._trail_t, np.float64), "trail_n": counts,
-            "trail_ids": np.concatenate([np.asarray(i, np.int64) for i, _ in self._trail]) if self._trail
-            else np.zeros(0, np.int64),
-            "trail_xy": np.concatenate([xy for _, xy in self._trail]).astype(np.float32) if self._trail
-            else np.zeros((0, 2), np.float32),
+            "trail_t": np.array(self._trail_t, np.float64), "trail_n": counts, "trail_ids": ids, "trail_xy": xy,
         }
         return meta, arrays
+
+    def _pack_trails(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ids per sample, ids, positions) flat; only samples new since the last call are packed
+        (a checkpoint every half second must not redo a long run's trail)."""
+        done, counts, ids, xy = self._packed or (0, np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                                 np.zeros((0, 2), np.float32))
+        new = self._trail[done:]
+        if new:
+            counts = np.concatenate([counts, np.array([len(i) for i, _ in new], np.int64)])
+            ids = np.concatenate([ids, np.fromiter((r for i, _ in new for r in i), np.int64)])
+            xy = np.concatenate([xy, *(p for _, p in new)]).astype(np.float32, copy=False)
+            self._packed = (len(self._trail), counts, ids, xy)
+        return counts, ids, xy
 
     def restore(self, meta: dict, a: dict[str, np.ndarray]) -> None:
         """Take back the counts of :meth:`state` (this Truth's map must be the checkpoint's)."""
