@@ -552,3 +552,54 @@ def test_failures_injected_from_the_command_line_and_ctl_on_a_users_map(tmp_path
     assert "task-points:" in text and "bytes per dissemination:" in text and "dropped: loss" in text, text
     rows = [r for r in (ln.split() for ln in text.splitlines()) if len(r) >= 9 and r[0].isdigit()]  # the robot table
     assert [int(r[0]) for r in rows] == [0, 1, 2, 3] and [int(r[1]) for r in rows] == [per[i]["pid"] for i in range(4)]
+
+
+def test_sigkill_of_the_world_server_mid_run(tmp_path):
+    """SIGKILL the world after a task-point: the launcher restarts it from its checkpoint and journal,
+    robots resume on the restarted world, nothing counted before the kill is lost, and the summary
+    says how long the world was gone."""
+    out = tmp_path / "run"
+    sw = Swarm(out, "--env", "E1", "--robots", "3", "--strategies", "552", "--radius", "6",
+               "--duration", "0", "--speedup", "40", "--quiet")
+    try:
+        sw.wait_ready(180)
+        before = wait_for(out, lambda st: (st["task_points"] or 0) >= 1 and all(r["steps"] > 20 for r in st["robots"]),
+                          "a task-point and 20 steps per robot", timeout=240)
+        old = before["world_pid"]
+        assert old in [c["pid"] for c in json.loads((out / "pids.json").read_text())["children"]]
+        seen = status(out)  # the last look before the kill: the world counted at least this much
+        os.kill(old, signal.SIGKILL)
+        back = wait_for(out, lambda st: st["world_pid"] != old and (st["task_points"] or 0) >= seen["task_points"]
+                        and all(r["steps"] > s["steps"] + 20 for r, s in zip(st["robots"], seen["robots"])),
+                        "the world back and every robot 20 steps further", timeout=240)
+        assert ctl(out, "stop").returncode == 0
+        rc, s = sw.finish()
+    finally:
+        sw.kill()
+    assert rc == 0, "".join(sw.stderr)
+    assert_no_process_left(sw.pids() + [old])
+    assert s["complete"] and s["error"] is None
+    assert s["world_restarts"] == 1 and s["world_down_s"] > 0 and s["world_back"], s["world_downtimes"]
+    assert s["world"]["pid"] == back["world_pid"] != old and s["world"]["alive"]
+    assert s["task_points"] >= seen["task_points"] >= 1
+    assert all(p["alive"] for p in s["per_robot"])
+    cellsteps = np.load(out / "cellsteps.npy")
+    truth = json.loads((out / "world_truth.json").read_text())
+    # a robot's step count before the kill: the world ended each of those steps first, except the few
+    # a robot gave up waiting for (step timeouts) or that the world refused (invalid)
+    per = {p["id"]: p for p in s["per_robot"]}
+    not_world = {rid: per[rid]["step_timeouts"] + per[rid]["invalid_targets"] for rid in per}
+    seen_steps = sum(r["steps"] for r in seen["robots"])
+    assert int(cellsteps.sum()) == truth["robot_steps"] >= seen_steps - sum(not_world.values())
+    steps_by_robot = {int(k): v for k, v in truth["steps_by_robot"].items()}
+    assert all(steps_by_robot[r["id"]] >= r["steps"] - not_world[r["id"]] for r in seen["robots"])
+    (resume,) = truth["recovery"]
+    assert resume["checkpoint"] and resume["resumed_sim_time"] >= resume["checkpoint_sim_time"] > 0
+    assert resume["checkpoint_task_points"] + resume["replayed_task_points"] >= seen["task_points"]
+    restarts = [e for e in s["events"] if e["op"] == "world-restart"]
+    assert len(restarts) == 1 and str(old) in restarts[0]["result"]
+    assert not any((out / n).exists() for n in ("world_checkpoint.npz", "world_journal.bin"))  # ended cleanly
+    check_run_dir(out, "swarm")
+    print(f"world restart: task-points {seen['task_points']} before the kill, {s['task_points']} at the end; "
+          f"steps {seen_steps} before, {truth['robot_steps']} at the end; down {s['world_down_s']:.2f} s; "
+          f"{resume['replayed_steps']} step ends replayed")
