@@ -43,7 +43,7 @@ def ctl_main(args: argparse.Namespace) -> int:
     from pherocom.transport.keys import check_run, ctl_key
     from pherocom.transport.zconf import zenoh_config
 
-    connect, run = list(args.connect), args.run
+    connect, run, auth = list(args.connect), args.run, getattr(args, "auth", None)
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise UsageError(f"--timeout must be a number of seconds > 0, got {args.timeout}")
     if args.out:
@@ -55,6 +55,10 @@ def ctl_main(args: argparse.Namespace) -> int:
                              "(is --out a swarm run directory?)")
         connect = connect or cfg.get("connect") or []
         run = run or cfg.get("run")
+        if auth is None and cfg.get("zenoh_auth_dir"):  # the operator's credential (transport/credentials.py)
+            from pherocom.transport.credentials import user_path
+
+            auth = str(user_path(cfg["zenoh_auth_dir"], "operator"))
     if not connect and os.environ.get("PHEROCOM_CONNECT"):
         connect = [os.environ["PHEROCOM_CONNECT"]]
     if not connect:
@@ -68,13 +72,20 @@ def ctl_main(args: argparse.Namespace) -> int:
     command = Command.from_ctl([op.name] + [v for a in op.args if (v := getattr(args, a.rstrip("?"))) is not None])
     cmd, payload = command.op, command.payload()  # heal is a partition with no groups
     try:
-        session = zenoh.open(zenoh_config(args.mode or "client", connect, args.listen, args.cfg, False))
-    except ValueError as e:
+        conf = zenoh_config(args.mode or "client", connect, args.listen, args.cfg, False)
+        if auth:
+            from pherocom.transport import credentials
+
+            credentials.apply_to_config(conf, credentials.load(auth))
+        session = zenoh.open(conf)
+    except ValueError as e:  # a bad endpoint or config, or an unreadable credential file
         raise UsageError(str(e)) from None
-    except Exception as e:  # noqa: BLE001 - zenoh.ZError: nothing listening there
+    except Exception as e:  # noqa: BLE001 - zenoh.ZError: nothing listening there, or refused
         from pherocom.transport.zconf import zenoh_message
 
-        print(f"pherocom ctl: error: cannot reach {', '.join(connect)}: {zenoh_message(e)}", file=sys.stderr)
+        why = ("" if auth else " (a secure run refuses a session without the operator's credential: "
+               "give --out RUN_DIR or --auth FILE)")
+        print(f"pherocom ctl: error: cannot reach {', '.join(connect)}: {zenoh_message(e)}{why}", file=sys.stderr)
         return 1
     try:
         if run is None:
@@ -123,6 +134,8 @@ def add_ctl_command(subparsers) -> None:
                               description=__doc__.split("\n\n")[0])
     p.add_argument("--out", metavar="RUN_DIR", help="the swarm's run directory (gives endpoint and run id)")
     p.add_argument("--run", help="run id (printed by the launcher)")
+    p.add_argument("--auth", metavar="FILE", default=None,
+                   help="the operator's zenoh credential (default: RUN_DIR/auth/operator.json with --out)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the launcher's answer")
     p.add_argument("--json", action="store_true", help="print the launcher's JSON reply")
     add_zenoh_args(p)

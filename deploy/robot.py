@@ -530,11 +530,16 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
     try:
-        session = session_for(args, spec.connect, spec.network.child_mode) if spec else session_for(args)
+        from pherocom.transport.acl import robot_user
+
+        auth = node.credential_file(args, spec, robot_user(args.id))  # the run's zenoh user robot-<id>
+        session = (session_for(args, spec.connect, spec.network.child_mode, auth=auth) if spec
+                   else session_for(args, auth=auth))
     except Exception as e:  # noqa: BLE001 - a bad endpoint or zenoh config: one line
         from pherocom.transport.zconf import zenoh_message
 
-        print(f"pherocom robot: error: cannot open the zenoh session: {zenoh_message(e)}", file=sys.stderr)
+        why = "" if auth else " (a secure run refuses a robot without its credentials: give --join FILE)"
+        print(f"pherocom robot: error: cannot open the zenoh session: {zenoh_message(e)}{why}", file=sys.stderr)
         return 2
     code = 0
     robot = None

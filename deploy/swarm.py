@@ -116,6 +116,7 @@ from pherocom.transport.control import Command
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
+from . import zenoh_auth
 from .children import Child, Forker, RemoteProc, _tail
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -145,6 +146,7 @@ class LaunchOptions:
     listen: tuple[str, ...] = ()
     zenoh_cfg: str | None = None
     multicast_scouting: bool = False
+    insecure: bool = False  # --insecure: no zenoh authentication nor access control (deploy/zenoh_auth.py)
 
     @classmethod
     def from_args(cls, a) -> LaunchOptions:
@@ -154,7 +156,7 @@ class LaunchOptions:
             check_usable(a.viewer)
         return cls(quiet=a.quiet, viewer=a.viewer, plots=not a.no_plots, mode=a.mode or "router",
                    connect=tuple(a.connect), listen=tuple(a.listen), zenoh_cfg=a.cfg,
-                   multicast_scouting=a.multicast_scouting)
+                   multicast_scouting=a.multicast_scouting, insecure=getattr(a, "insecure", False))
 
 
 def run_swarm(spec: SwarmSpec, launch: LaunchOptions | None = None, log=None) -> dict:
@@ -218,13 +220,15 @@ class Launcher:
         node.name_process(f"pherocom swarm (run {self.run_id})")
         # a bad --cfg/--connect/--listen is refused before any file is touched (the real port is taken later)
         self._zenoh_config(list(self.launch.listen) or ["tcp/127.0.0.1:0"])
+        zenoh_auth.check_secure(spec, self.launch)  # secure runs: clients of this router only
         make_out_dir(self.out)
         rundir.prepare_swarm_dir(self.out)  # an earlier run's results in the same folder are replaced
         self.next_id = n
         self.remote_ids = list(spec.remote_ids)
         self.config = replace(spec, scenario=spec.scenario.resolved(), run=self.run_id, out=str(self.out),
                               network=replace(spec.network, partition=spec.start_partition),
-                              **_vibit_keys_hook(self, spec))  # every robot id's ViBIT key (transport/auth.py)
+                              **_vibit_keys_hook(self, spec),  # every robot id's ViBIT key (transport/auth.py)
+                              **zenoh_auth.provision(self, self.out, _run_robot_ids(spec)))  # zenoh users (0600)
 
     def _set_network(self, **changes) -> None:
         """A live change (loss, partition): robots (re)started later begin with it."""
@@ -250,12 +254,16 @@ class Launcher:
         from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
 
         listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
+        conf = self._zenoh_config(listen)
+        users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
         try:
-            self.session = zenoh.open(self._zenoh_config(listen))
+            self.session = zenoh.open(conf)
         except Exception as e:  # noqa: BLE001 - zenoh.ZError: e.g. the port is taken
             from pherocom.transport.zconf import zenoh_message
 
             raise SwarmError(f"cannot open the zenoh session on {', '.join(listen)}: {zenoh_message(e)}") from None
+        finally:
+            zenoh_auth.close_dictionary(users_fd)  # zenoh read it at open
         ep = listen[0]
         self.endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
         # what other hosts dial: the address as listened on (a wildcard means "this host's address")
@@ -582,7 +590,9 @@ class Launcher:
                     self.add_remote(rid)
                 else:
                     self.spawn_robot(rid)
-            if self.remote_ids:
+            if self.remote_ids and zenoh_auth.write_joins(self):  # a join file per remote id (0600)
+                self.say(zenoh_auth.join_hint(self))
+            elif self.remote_ids:
                 ids = ",".join(map(str, self.remote_ids))
                 self.say(f"pherocom swarm: waiting for robots {ids} from other hosts: on each, run `pherocom robot "
                          f"--connect {self.join_endpoint} --run {self.run_id} --id ID`" + _vibit_key_hint(self))
@@ -888,25 +898,35 @@ class Launcher:
 SPARE_KEY_IDS = 16  # ids beyond --robots and --add that `ctl add` may bring (keys are made up front)
 
 
+def _run_robot_ids(spec) -> range:
+    """Every robot id the run may use: its robots, --add, and as many again but at least
+    SPARE_KEY_IDS for ``ctl add`` (keys and zenoh users are made up front)."""
+    from pherocom.agent.params import MAX_ROBOTS
+
+    n = spec.robots_total
+    return range(min(MAX_ROBOTS, n + max(n, SPARE_KEY_IDS)))
+
+
 def _vibit_keys_hook(launcher, spec) -> dict:
     """The config entries of the run's ViBIT keys: a key pair for every id the run may use (its
     robots, --add, and as many again but at least SPARE_KEY_IDS for ``ctl add``), made before any
     robot starts, since a robot reads the public keys once; private keys in RUN_DIR/keys (0600)."""
-    from pherocom.agent.params import MAX_ROBOTS
     from pherocom.transport import auth
 
     if spec.network.unsigned_vibit:
         launcher.say("pherocom swarm: WARNING: --unsigned-vibit: ViBIT frames are neither signed nor checked; "
                      "any process on the run's network can speak as any robot")
         return dict(auth.INSECURE)
-    n = spec.robots_total
-    return auth.provision(launcher.out / rundir.KEYS_DIR, range(min(MAX_ROBOTS, n + max(n, SPARE_KEY_IDS))))
+    return auth.provision(launcher.out / rundir.KEYS_DIR, _run_robot_ids(spec))
 
 
 def _vibit_key_room(launcher, max_robots: int) -> int:
     """Robot ids the run can have: those with a key when frames are signed."""
     keys = launcher.config.vibit_keys
-    return max_robots if keys is None else min(max_robots, len(keys))
+    room = max_robots if keys is None else min(max_robots, len(keys))
+    if launcher.config.zenoh_auth_dir:  # and a zenoh user (deploy/zenoh_auth.py)
+        room = min(room, len(launcher._zenoh_robot_ids))
+    return room
 
 
 def _vibit_key_hint(launcher) -> str:

@@ -83,7 +83,10 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="INSECURE: ViBIT frames unsigned and unchecked, so any process on the network can speak as "
                         "any robot (to measure the paper's bytes and the signatures' cost)")
     m.add_argument("--child-mode", choices=("client", "peer"), default=n.child_mode,
-                   help="zenoh mode of the children (default %(default)s)")
+                   help="zenoh mode of the children (default %(default)s; peer needs --insecure)")
+    m.add_argument("--insecure", action="store_true",
+                   help="INSECURE: the zenoh router asks no credentials and checks no access, so any process that "
+                        "reaches its endpoint can command the run (ViBIT frames stay signed unless --unsigned-vibit)")
     m.add_argument("--robot-nice", type=int, default=e.robot_nice, help="nice value of robot processes, so the world "
                    "and the router are never starved (default %(default)s; 0 = same priority)")
     m.add_argument("--spawn", choices=("fork", "exec"), default=e.spawn,
@@ -162,10 +165,35 @@ def run_swarm_quietly(spec) -> dict:
     return run_swarm(spec, LaunchOptions(quiet=True), log=lambda _m: None)
 
 
+def _read_join(a: argparse.Namespace) -> dict | None:
+    """``pherocom robot --join FILE``: fills --run, --connect and --id from the launcher's join file."""
+    if not a.join:
+        if not (a.run and a.connect):
+            raise UsageError("need --join FILE (the launcher's RUN_DIR/auth/join_robot_ID.json), or --connect and --run")
+        return None
+    from pherocom.transport.credentials import CredentialError, read_private
+
+    try:
+        d = read_private(a.join)
+    except CredentialError as e:
+        raise UsageError(str(e)) from None
+    if d.get("join") is None or not d.get("run"):
+        raise UsageError(f"{a.join} is not a join file (RUN_DIR/auth/join_robot_ID.json)")
+    if a.id is not None and a.id != d.get("id"):
+        raise UsageError(f"{a.join} is robot {d.get('id')}'s join file, not robot {a.id}'s")
+    a.id, a.run = d["id"], a.run or d["run"]
+    a.connect = a.connect or list(d.get("connect") or [])
+    if not a.connect:
+        raise UsageError("the launcher listens on a wildcard address: give --connect tcp/<its address>:<port>")
+    return d
+
+
 def _robot_main(a: argparse.Namespace) -> int:
     from . import robot as process
 
-    if a.id < 0:
+    if a.id is None and not a.join:
+        raise UsageError("need --id ID (or --join FILE)")
+    if a.id is not None and a.id < 0:
         raise UsageError(f"--id must be >= 0, got {a.id}")
     if not (a.give_up >= 0 and math.isfinite(a.give_up)):
         raise UsageError(f"--give-up must be >= 0 seconds (0 = never), got {a.give_up}")
@@ -175,7 +203,10 @@ def _robot_main(a: argparse.Namespace) -> int:
         from pherocom.tools.paths import make_out_dir
 
         make_out_dir(Path(a.out))  # a bad --out is found now, not after the run
+    join = _read_join(a)  # --join FILE: run, endpoint, id, zenoh credential and ViBIT key in one file
     argv = ["--run", a.run, "--id", str(a.id), "--mode", a.mode, "--give-up", str(a.give_up)]
+    if join:
+        argv += ["--auth", a.join] + ([] if a.key or "seed" not in join else ["--key", a.join])
     for ep in a.connect:
         argv += ["--connect", ep]
     if a.out:
@@ -215,10 +246,13 @@ def add_swarm_commands(subparsers) -> None:
                     "on another host. The robot fetches the run's configuration from the launcher, runs the same "
                     "model as the local robots and ends when the launcher stops the run, on Ctrl-C, or after "
                     "--give-up seconds without the world.")
-    r.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
-                   help="the launcher's zenoh endpoint, e.g. tcp/10.0.0.1:7447 (as its waiting line prints)")
-    r.add_argument("--run", required=True, help="the run id (as the launcher's waiting line prints)")
-    r.add_argument("--id", type=int, required=True, help="the robot id, one of the launcher's --remote ids")
+    r.add_argument("--join", default=None, metavar="FILE",
+                   help="the launcher's RUN_DIR/auth/join_robot_ID.json, copied here (mode 0600): run, endpoint, id, "
+                        "this robot's zenoh credential and ViBIT key")
+    r.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="the launcher's zenoh endpoint, e.g. tcp/10.0.0.1:7447 (default: the join file's)")
+    r.add_argument("--run", default=None, help="the run id (default: the join file's)")
+    r.add_argument("--id", type=int, default=None, help="the robot id, one of the launcher's --remote ids")
     r.add_argument("--out", default=None, help="write robot_<id>.json and heatmap_<id>.npy here at the end")
     r.add_argument("--give-up", type=float, default=60.0,
                    help="wall seconds without the world before the robot ends (default 60; 0 = never)")

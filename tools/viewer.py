@@ -424,12 +424,18 @@ def _flush(rec, timeout: float, log) -> None:
 
 # -- running it ------------------------------------------------------------------------------
 
-def zenoh_session(connect=(), mode: str = "client", listen=(), cfg_file=None):
+def zenoh_session(connect=(), mode: str = "client", listen=(), cfg_file=None, auth=None):
+    """``auth``: the viewer's zenoh credential file (a secure run's RUN_DIR/auth/viewer.json)."""
     import zenoh
 
     from pherocom.transport.zconf import zenoh_config
 
-    return zenoh.open(zenoh_config(mode, list(connect), list(listen), cfg_file, False))
+    conf = zenoh_config(mode, list(connect), list(listen), cfg_file, False)
+    if auth:
+        from pherocom.transport import credentials
+
+        credentials.apply_to_config(conf, credentials.load(auth))
+    return zenoh.open(conf)
 
 
 def fetch_run_config(session, run: str, timeout: float = 10.0) -> dict:
@@ -453,7 +459,7 @@ def run_viewer(spec: str, run: str, *, connect=(), mode: str = "client", cfg_fil
                duration: float | None = None, linger: bool | None = None, web_port: int | None = None,
                grpc_port: int | None = None, open_browser: bool = False, config_timeout: float = 15.0,
                pose_hz: float = 20.0, map_hz: float | None = None, out=print,
-               stop_event: threading.Event | None = None, ready_file: str | Path | None = None) -> int:
+               stop_event: threading.Event | None = None, ready_file: str | Path | None = None, auth=None) -> int:
     """Attach to run ``run`` and log it to ``spec`` until the world stops (or ``duration``, Ctrl-C, SIGTERM).
 
     ``linger`` (default: True for ``web``) keeps serving the web viewer after
@@ -464,7 +470,7 @@ def run_viewer(spec: str, run: str, *, connect=(), mode: str = "client", cfg_fil
     from pherocom.transport.zconf import zenoh_message
 
     try:
-        session = zenoh_session(connect, mode, (), cfg_file)
+        session = zenoh_session(connect, mode, (), cfg_file, auth)
     except ValueError:  # a bad endpoint or config file: the caller's usage error
         raise
     except Exception as e:  # noqa: BLE001 - zenoh.ZError: nobody listens there
@@ -645,6 +651,8 @@ def add_view_args(p) -> None:
     p.add_argument("--config-timeout", type=float, default=15.0, help="seconds to wait for the run's launcher")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="the run's config.json (default: ask the launcher over zenoh)")
+    p.add_argument("--auth", default=None, metavar="FILE",
+                   help="the viewer's zenoh credential (default: RUN_DIR/auth/viewer.json beside --config)")
 
 
 def argparse_bool():
@@ -671,7 +679,19 @@ def cmd_from_args(args, stop: threading.Event | None = None, out=None) -> int:
                       duration=args.duration, linger=args.linger, web_port=args.web_port, grpc_port=args.grpc_port,
                       open_browser=args.open_browser, config_timeout=args.config_timeout, pose_hz=args.pose_hz,
                       map_hz=args.map_hz, out=out or (lambda s: print(s, flush=True)), stop_event=stop,
-                      ready_file=getattr(args, "ready_file", None))
+                      ready_file=getattr(args, "ready_file", None), auth=_viewer_auth(args, config))
+
+
+def _viewer_auth(args, config: dict | None) -> str | None:
+    """The viewer's credential: --auth, else the run's (a secure run's config names its auth folder)."""
+    if getattr(args, "auth", None):
+        return args.auth
+    d = (config or {}).get("zenoh_auth_dir")
+    if not d:
+        return None
+    from pherocom.transport.credentials import user_path
+
+    return str(user_path(d, "viewer"))
 
 
 if __name__ == "__main__":

@@ -86,12 +86,28 @@ def child_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--connect", action="append", default=[])
     p.add_argument("--listen", action="append", default=[])
     p.add_argument("--cfg", default=None, help="zenoh JSON5 config file")
+    p.add_argument("--auth", default=None, metavar="FILE",
+                   help="this process's zenoh credential file (default: its own in the run's auth folder)")
     return p
 
 
-def session_for(args, connect: Sequence[str] = (), mode: str = "client"):
+def credential_file(args, spec, user: str) -> str | None:
+    """The zenoh credential file of a child (``--auth``, else ``user``'s in the run's auth
+    folder); None for an --insecure run."""
+    if getattr(args, "auth", None):
+        return args.auth
+    d = getattr(spec, "zenoh_auth_dir", None) if spec is not None else None
+    if not d:
+        return None
+    from pherocom.transport.credentials import user_path
+
+    return str(user_path(d, user))
+
+
+def session_for(args, connect: Sequence[str] = (), mode: str = "client", auth: str | None = None):
     """A zenoh session for a child: the run's endpoints and child mode (its spec's), unless its
-    command line says otherwise."""
+    command line says otherwise; with ``auth`` (a credential file, transport/credentials.py) a
+    client authenticated to the launcher's router."""
     import zenoh
 
     from pherocom.transport.zconf import zenoh_config
@@ -99,7 +115,14 @@ def session_for(args, connect: Sequence[str] = (), mode: str = "client"):
     connect = args.connect or list(connect)
     mode = args.mode or mode
     listen = args.listen or (["tcp/127.0.0.1:0"] if mode == "peer" else [])
-    return zenoh.open(zenoh_config(mode, connect, listen, args.cfg, False))
+    conf = zenoh_config(mode, connect, listen, args.cfg, False)
+    if auth:
+        from pherocom.transport import credentials
+
+        if mode == "peer":
+            raise ValueError("a secure run's processes are zenoh clients: peers would bypass the router's access control")
+        credentials.apply_to_config(conf, credentials.load(auth))
+    return zenoh.open(conf)
 
 
 def fetch_config(session, run: str, timeout: float = 10.0) -> dict:

@@ -82,6 +82,7 @@ WORLD_NPZ = "world.npz"
 ROBOTS_CSV = "robots.csv"
 ROBOTS_DIR = "robots"
 LOGS_DIR = "logs"
+AUTH_DIR = "auth"  # zenoh credentials, written and read by transport/credentials.py (0600 files, 0700 dir)
 KEYS_DIR = "keys"  # written and read by transport/auth.py (private keys: never another writer)
 WORLD_CHECKPOINT = "world_checkpoint.npz"
 WORLD_JOURNAL = "world_journal.bin"

@@ -54,6 +54,7 @@ import numpy as np
 
 from pherocom.agent.cell import Cell
 from pherocom.transport import node
+from pherocom.transport.acl import WORLD as WORLD_USER
 from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for
 from pherocom.transport.protocol import (
@@ -492,7 +493,9 @@ def main(argv: list[str] | None = None) -> int:
     if spec is None and not args.run:
         print("pherocom _world: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
-    session = session_for(args, spec.connect, spec.network.child_mode) if spec else session_for(args)
+    auth = node.credential_file(args, spec, WORLD_USER)  # the run's zenoh user "world" (transport/acl.py)
+    session = (session_for(args, spec.connect, spec.network.child_mode, auth=auth) if spec
+               else session_for(args, auth=auth))
     code = 0
     try:
         if spec is None:

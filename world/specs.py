@@ -159,6 +159,7 @@ class SwarmSpec:
     connect: tuple[str, ...] = ()  # the launcher's endpoints, for the children
     vibit_keys: dict | None = None  # robot id -> its ViBIT public key (None: an unsigned run)
     vibit_key_dir: str | None = None  # where a robot on the launcher's host finds its private key
+    zenoh_auth_dir: str | None = None  # where a child finds its zenoh credential (None: an --insecure run)
 
     # -- building --------------------------------------------------------------------
     @classmethod
@@ -227,7 +228,7 @@ class SwarmSpec:
         return {**self.scenario.to_json(), **asdict(self.emulation), **asdict(self.network),
                 "faults": [f.to_json() for f in self.faults], "duration": self.duration, "run": self.run,
                 "out": self.out, "connect": list(self.connect), "vibit_keys": self.vibit_keys,
-                "vibit_key_dir": self.vibit_key_dir}
+                "vibit_key_dir": self.vibit_key_dir, "zenoh_auth_dir": self.zenoh_auth_dir}
 
     @classmethod
     def from_json(cls, d: dict) -> SwarmSpec:
@@ -236,7 +237,7 @@ class SwarmSpec:
         def part(kind):
             return kind(**{f.name: d[f.name] for f in fields(kind) if f.name in d})
 
-        own = {k: d[k] for k in ("duration", "run", "out", "vibit_keys", "vibit_key_dir") if k in d}
+        own = {k: d[k] for k in ("duration", "run", "out", "vibit_keys", "vibit_key_dir", "zenoh_auth_dir") if k in d}
         return cls(Scenario.from_json(d), part(Emulation), part(Network),
                    tuple(Fault.from_json(f) for f in d.get("faults") or ()),
                    connect=tuple(d.get("connect") or ()), **own)

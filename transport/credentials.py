@@ -1,0 +1,139 @@
+"""A run's zenoh credentials: a random password per user (transport/acl.py's roles), each in its
+own file of mode 0600 in RUN_DIR/auth (made 0700), the router's usrpwd dictionary in an anonymous
+memory file (never on disk, never on a command line), and a join file per remote robot id.
+
+A process gets only the *path* of its own file (beside the run's config for the launcher's
+children, ``--join FILE`` / ``--auth FILE`` by hand); the password never shows in a process list,
+a log or config.json. A file readable by others is refused, as ssh refuses such a key.
+
+>>> import tempfile
+>>> d = Path(tempfile.mkdtemp())
+>>> users = provision(d, ["world", "robot-1"])
+>>> c = load(user_path(d, "robot-1"))
+>>> c.user, c.password == users["robot-1"], oct(user_path(d, "robot-1").stat().st_mode & 0o777)
+('robot-1', True, '0o600')
+>>> "robot-1:" in dictionary_text(users)
+True
+>>> json.loads(client_json5(c))["transport"]["auth"]["usrpwd"]["user"]
+'robot-1'
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import stat
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+_KIND = "pherocom-zenoh-user"
+
+
+class CredentialError(ValueError):
+    """A credential file that is missing, malformed or readable by others."""
+
+
+@dataclass(frozen=True)
+class Credential:
+    user: str
+    password: str = field(repr=False)  # never printed
+
+
+def user_path(directory: str | Path, user: str) -> Path:
+    return Path(directory) / f"{user}.json"
+
+
+def join_path(directory: str | Path, robot_id: int) -> Path:
+    return Path(directory) / f"join_robot_{int(robot_id)}.json"
+
+
+def _write_private(path: Path, obj: Mapping) -> None:
+    """JSON through a file opened 0600 from the start, then renamed into place."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f)
+    os.replace(tmp, path)
+
+
+def provision(directory: str | Path, users: Iterable[str]) -> dict[str, str]:
+    """A fresh random password for each user, each in ``directory``/<user>.json (0600; the
+    directory 0700 and emptied of an earlier run's files); returns {user: password}."""
+    d = Path(directory)
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    os.chmod(d, 0o700)
+    for old in d.glob("*.json*"):
+        old.unlink(missing_ok=True)
+    out = {}
+    for u in users:
+        if ":" in u or u != u.strip() or not u:
+            raise CredentialError(f"bad zenoh user name {u!r}")
+        out[u] = pw = secrets.token_urlsafe(24)  # no ':' and no white space (zenoh's dictionary format)
+        _write_private(user_path(d, u), {"kind": _KIND, "user": u, "password": pw})
+    return out
+
+
+def write_join(directory: str | Path, robot_id: int, password: str, run: str, connect: list[str],
+               vibit_key: Mapping | None = None) -> Path:
+    """The one file a robot on another host needs: run, endpoints, its zenoh user and password,
+    and (``vibit_key``: the fields of its transport/auth key file) its ViBIT key, so the file is
+    also that key file (``--key``)."""
+    from pherocom.transport.acl import robot_user
+
+    path = join_path(directory, robot_id)
+    _write_private(path, {**(vibit_key or {}), "id": int(robot_id), "join": _KIND, "user": robot_user(robot_id),
+                          "password": password, "run": run, "connect": list(connect)})
+    return path
+
+
+def read_private(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        st = p.stat()
+        text = p.read_text()
+    except OSError as e:
+        raise CredentialError(f"cannot read the credential file {p}: {e.strerror or e}") from None
+    if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise CredentialError(f"the credential file {p} is readable by others (mode {stat.S_IMODE(st.st_mode):o}): "
+                              "chmod 600 it")
+    try:
+        d = json.loads(text)
+        if not (isinstance(d, dict) and isinstance(d.get("user"), str) and isinstance(d.get("password"), str)):
+            raise ValueError
+    except ValueError:
+        raise CredentialError(f"{p} is not a pherocom credential file") from None
+    return d
+
+
+def load(path: str | Path) -> Credential:
+    d = read_private(path)
+    return Credential(d["user"], d["password"])
+
+
+def dictionary_text(users: Mapping[str, str]) -> str:
+    """zenoh's usrpwd dictionary: one ``user:password`` a line."""
+    return "".join(f"{u}:{p}\n" for u, p in users.items())
+
+
+def dictionary_memfd(users: Mapping[str, str]) -> tuple[int, str]:
+    """The dictionary in an anonymous memory file: (fd, the path zenoh opens). Close the fd once
+    the router's session is open (zenoh reads the file then, once)."""
+    fd = os.memfd_create("pherocom-zenoh-users", os.MFD_CLOEXEC)
+    os.write(fd, dictionary_text(users).encode())
+    return fd, f"/proc/{os.getpid()}/fd/{fd}"
+
+
+def client_json5(cred: Credential) -> str:
+    """The client settings that carry the credential (merged into a session's config)."""
+    return json.dumps({"mode": "client",
+                       "transport": {"auth": {"usrpwd": {"user": cred.user, "password": cred.password}}}})
+
+
+def apply_to_config(conf, cred: Credential) -> None:
+    """Set usrpwd on a zenoh.Config (a secure run's children are clients only: peers bypass the
+    router's access control)."""
+    conf.insert_json5("mode", json.dumps("client"))
+    conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": cred.user, "password": cred.password}))
