@@ -95,8 +95,8 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="seconds to wait for every process (default 30 + 1.5 N, plus 300 with --remote)")
     h = p.add_argument_group("robots on other hosts")
     h.add_argument("--remote", type=int, default=n.remote, metavar="K",
-                   help="the last K robot ids are not started here: each joins with `pherocom robot --connect "
-                        "ENDPOINT --run RUN --id ID` on its own host (the launcher prints the line; use --listen "
+                   help="the last K robot ids are not started here: each joins with `pherocom robot --join "
+                        "FILE` on its own host, FILE a copy of RUN_DIR/auth/join_robot_ID.json (the launcher prints the line; use --listen "
                         "on an address the other hosts reach)")
     h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
                    help="wall seconds without a status message before a remote robot counts as lost (default %(default)g)")
@@ -206,7 +206,9 @@ def _robot_main(a: argparse.Namespace) -> int:
     join = _read_join(a)  # --join FILE: run, endpoint, id, zenoh credential and ViBIT key in one file
     argv = ["--run", a.run, "--id", str(a.id), "--mode", a.mode, "--give-up", str(a.give_up)]
     if join:
-        argv += ["--auth", a.join] + ([] if a.key or "seed" not in join else ["--key", a.join])
+        argv += ["--auth", a.auth or a.join] + ([] if a.key or "seed" not in join else ["--key", a.join])
+    elif a.auth:
+        argv += ["--auth", a.auth]
     for ep in a.connect:
         argv += ["--connect", ep]
     if a.out:
@@ -249,6 +251,8 @@ def add_swarm_commands(subparsers) -> None:
     r.add_argument("--join", default=None, metavar="FILE",
                    help="the launcher's RUN_DIR/auth/join_robot_ID.json, copied here (mode 0600): run, endpoint, id, "
                         "this robot's zenoh credential and ViBIT key")
+    r.add_argument("--auth", default=None, metavar="FILE",
+                   help="this robot's zenoh credential file only (default: the join file's)")
     r.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="the launcher's zenoh endpoint, e.g. tcp/10.0.0.1:7447 (default: the join file's)")
     r.add_argument("--run", default=None, help="the run id (default: the join file's)")

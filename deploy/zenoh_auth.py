@@ -91,7 +91,7 @@ def join_hint(launcher) -> str | None:
     if not getattr(launcher, "_zenoh_users", None):
         return None
     d = Path(launcher.config.zenoh_auth_dir)
-    return (f"pherocom swarm: waiting for robots {','.join(map(str, launcher.remote_ids))} from other hosts: copy "
-            f"{credentials.join_path(d, 0).name.replace('_0.', '_ID.')} from {d} to that host (keep it mode 0600: it "
-            f"holds the robot's password and ViBIT key), then run `pherocom robot --join join_robot_ID.json` there "
-            f"(it dials {launcher.join_endpoint}; give --connect if that host reaches this one by another address)")
+    return (f"pherocom swarm: waiting for robots {','.join(map(str, launcher.remote_ids))} from other hosts "
+            f"(endpoint {launcher.join_endpoint}, run {launcher.run_id}): on each, run `pherocom robot --join FILE` "
+            f"with FILE a copy of {d}/join_robot_ID.json (keep it mode 0600: it holds that robot's zenoh password and "
+            f"ViBIT key; add --connect ENDPOINT if that host reaches this one by another address)")

@@ -20,8 +20,9 @@ import pytest
 
 from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, wait_for
 
-WAITING = re.compile(r"waiting for robots ([\d,]+) from other hosts: on each, run `pherocom robot --connect (\S+) "
-                     r"--run (\S+) --id ID`")
+# a secure run (the default) prints where the join files are; each holds a remote robot's credentials
+WAITING = re.compile(r"waiting for robots ([\d,]+) from other hosts \(endpoint (\S+), run (\S+)\): on each, run "
+                     r"`pherocom robot --join FILE` with FILE a copy of (\S+)/join_robot_ID\.json")
 
 
 def swarm(out: Path, *args: str, remote: int = 1, prefix: tuple[str, ...] = ()) -> Proc:
@@ -29,8 +30,11 @@ def swarm(out: Path, *args: str, remote: int = 1, prefix: tuple[str, ...] = ()) 
                  "--speedup", "40", "--out", str(out), "--json", "--no-plots", "--quiet", *args])
 
 
-def robot(endpoint: str, run: str, rid: int, *args: str, prefix: tuple[str, ...] = ()) -> Proc:
-    return Proc([*prefix, *PHEROCOM, "robot", "--connect", endpoint, "--run", run, "--id", str(rid), *args])
+def robot(m: re.Match, rid: int, *args: str, prefix: tuple[str, ...] = ()) -> Proc:
+    """``pherocom robot`` for id ``rid`` of the run whose WAITING line is ``m``, with its join file."""
+    join = str(Path(m.group(4)) / f"join_robot_{rid}.json")
+    return Proc([*prefix, *PHEROCOM, "robot", "--connect", m.group(2), "--run", m.group(3), "--id", str(rid),
+                 "--join", join, *args])
 
 
 def ctl_status(out: Path, prefix: tuple[str, ...] = ()) -> dict:
@@ -59,11 +63,17 @@ def test_remote_robot_joins_then_is_lost(tmp_path):
         m = sw.wait_line(WAITING)
         assert m.group(1) == "2"
         ep, run = m.group(2), m.group(3)
-        wrong = subprocess.run(PHEROCOM + ["robot", "--connect", ep, "--run", run, "--id", "1"],
+        wrong = subprocess.run(PHEROCOM + ["robot", "--connect", ep, "--run", run, "--id", "1",
+                                           "--auth", str(out / "auth" / "robot-1.json")],
                                capture_output=True, text=True, timeout=60)
         assert wrong.returncode == 2 and "does not wait for robot 1" in wrong.stderr
         assert len(wrong.stderr.strip().splitlines()) == 1 and "Traceback" not in wrong.stderr
-        far = robot(ep, run, 2)
+        # without its credentials (no join file) the router refuses the session: one line, nothing sent
+        stranger = subprocess.run(PHEROCOM + ["robot", "--connect", ep, "--run", run, "--id", "2"],
+                                  capture_output=True, text=True, timeout=60)
+        assert stranger.returncode == 2 and "cannot open the zenoh session" in stranger.stderr, stranger.stderr
+        assert "--join" in stranger.stderr and len(stranger.stderr.strip().splitlines()) == 1
+        far = robot(m, 2)
         sw.wait_line(re.compile(r"pherocom swarm: ready:"))
         wait_steps(out, 2, 20)
         os.kill(far.p.pid, signal.SIGKILL)
@@ -103,7 +113,7 @@ def test_lost_remote_robot_rejoins(tmp_path):
     far = None
     try:
         m = sw.wait_line(WAITING)
-        far = robot(m.group(2), m.group(3), 2)
+        far = robot(m, 2)
         sw.wait_line(re.compile(r"pherocom swarm: ready:"))
         wait_steps(out, 2, 10)
         os.kill(far.p.pid, signal.SIGSTOP)
@@ -145,7 +155,7 @@ def test_remote_robot_gives_up_when_the_launcher_dies(tmp_path):
     far = None
     try:
         m = sw.wait_line(WAITING)
-        far = robot(m.group(2), m.group(3), 2, "--give-up", "2", "--out", str(tmp_path / "far"))
+        far = robot(m, 2, "--give-up", "2", "--out", str(tmp_path / "far"))
         sw.wait_line(re.compile(r"pherocom swarm: ready:"))
         wait_steps(out, 2, 10)
         pids = run_pids(out)
@@ -173,16 +183,16 @@ def test_remote_robots_join_apart_and_an_id_is_taken_once(tmp_path):
         m = sw.wait_line(WAITING)
         assert m.group(1) == "1,2"
         ep, run = m.group(2), m.group(3)
-        procs.append(robot(ep, run, 1))
+        procs.append(robot(m, 1))
         wait_for(out, lambda st: st["robots"][1]["state"] == "ready", "robot 1 ready")
         time.sleep(4.0)  # twice the remote timeout: waiting, not lost
         st = ctl_status(out)
         assert st[1]["state"] == "ready" and st[1]["alive"] and st[1]["remote"]
         assert st[2]["state"] == "not joined" and st[2]["pid"] is None
-        procs.append(robot(ep, run, 2))
+        procs.append(robot(m, 2))
         sw.wait_line(re.compile(r"pherocom swarm: ready:"))
         before = wait_steps(out, 2, 5)["steps"]
-        twin = robot(ep, run, 2)
+        twin = robot(m, 2)
         assert twin.finish(60) == 2
         wait_steps(out, 2, before + 20)
         ctl_stop(out)
@@ -277,7 +287,10 @@ def test_robot_on_another_host(tmp_path, two_hosts):
     try:
         m = sw.wait_line(WAITING)
         assert m.group(2) == "tcp/10.231.0.1:7447"
-        far = robot(m.group(2), m.group(3), 2, prefix=host_b)
+        refused = subprocess.run([*host_b, *PHEROCOM, "robot", "--connect", m.group(2), "--run", m.group(3), "--id", "2"],
+                                 capture_output=True, text=True, timeout=60)  # B without robot 2's join file
+        assert refused.returncode == 2 and "cannot open the zenoh session" in refused.stderr, refused.stderr
+        far = robot(m, 2, prefix=host_b)
         sw.wait_line(re.compile(r"pherocom swarm: ready:"))
         for i in range(3):
             wait_steps(out, i, 50, prefix=host_a)

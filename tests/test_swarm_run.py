@@ -145,8 +145,10 @@ def inject(endpoint: str, run: str, rounds: int = 4) -> tuple[int, int]:
 def test_three_robots_on_e1_over_zenoh(tmp_path):
     """Distinct PIDs, task-points, aggregations at r_t = 6, real wire bytes, garbage survives."""
     out = tmp_path / "run"
+    # --insecure: the injector below is a process inside the network (the router's own gate, usrpwd +
+    # ACL, is tested in test_swarm_acl.py); this checks the robots' codec behind it
     sw = Swarm(out, "--env", "E1", "--robots", "3", "--strategies", "552", "--radius", "6",
-               "--duration", "0", "--speedup", "60", "--quiet")
+               "--duration", "0", "--speedup", "60", "--quiet", "--insecure")
     try:
         sw.wait_ready()
         cfg = sw.config()
@@ -247,8 +249,10 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
     from pherocom.transport.zconf import zenoh_config
 
     out = tmp_path / "run"
+    # --insecure: the ACL would drop these frames at the router (test_swarm_acl.py); this checks the
+    # ViBIT signatures behind it, as if a member got past the ACL
     sw = Swarm(out, "--env", "E1", "--robots", "3", "--radius", "inf", "--duration", "0", "--speedup", "40",
-               "--quiet")
+               "--quiet", "--insecure")
     recorded: list[tuple[str, bytes]] = []
     aggs: list[tuple[float, object]] = []  # (arrival time, protocol.AggEvent)
     try:

@@ -62,7 +62,8 @@ def swarm(tmp_path_factory):
             if m and "proc" not in view:
                 run, ep = m.group(1), m.group(2)
                 view["proc"] = subprocess.Popen(
-                    PHEROCOM + ["view", "--connect", ep, "--run", run, "--viewer", f"rrd:{rrd_view}", "--duration", "4"],
+                    PHEROCOM + ["view", "--connect", ep, "--run", run, "--viewer", f"rrd:{rrd_view}", "--duration", "4",
+                                "--auth", str(out / "auth" / "viewer.json")],  # the run's read-only user
                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
 
     t = threading.Thread(target=read_err, daemon=True)
