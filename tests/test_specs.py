@@ -109,7 +109,7 @@ def test_json_round_trip_is_the_run_config(tmp_path):
     assert gm.name == s.scenario.gridmap.name and (gm.free == s.scenario.gridmap.free).all()
     # one flat namespace: no part of the spec shadows another's key
     names = [f.name for part in (Scenario, Emulation, Network) for f in fields(part)]
-    names += ["faults", "duration", "run", "out", "connect", "vibit_keys", "vibit_key_dir"]
+    names += ["faults", "duration", "run", "out", "connect", "vibit_keys", "vibit_key_dir", "zenoh_auth_dir"]
     assert len(names) == len(set(names)) == len(d)
 
 

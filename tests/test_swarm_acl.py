@@ -151,6 +151,9 @@ def test_a_stranger_and_a_rogue_member_reach_no_one(tmp_path):
         r = subprocess.run([*PHEROCOM, "ctl", "--connect", ep, "--run", run, "--auth", str(auth / "viewer.json"),
                             "--timeout", "2", "stop"], capture_output=True, text=True, timeout=60)
         assert r.returncode == 1 and "did not answer" in r.stderr, r.stderr
+        r = subprocess.run([*PHEROCOM, "ctl", "--connect", ep, "--auth", str(auth / "operator.json"), "--json",
+                            "status"], capture_output=True, text=True, timeout=60)  # no --run: found by asking
+        assert r.returncode == 0 and json.loads(r.stdout)["run"] == run, r.stderr
         r = ctl(out, "stop")
         assert r.returncode == 0, r.stderr
         rc = sw.finish(90)
