@@ -7,10 +7,11 @@
 The launcher opens a Zenoh session in *router* mode listening on ``tcp/127.0.0.1:<free port>``
 (multicast scouting off; ``--listen``/``--connect``/``--cfg`` for other networks), writes
 ``RUN_DIR/config.json``, starts the world server (world/server.py) and one robot process per
-robot (deploy/robot.py), each connecting to that endpoint as a Zenoh *client* authenticated by its own
-user (deploy/zenoh_auth.py; ``--insecure --child-mode peer`` makes them unauthenticated peers), waits until every process reports ready, tells the world to start,
-runs ``--duration`` wall-clock seconds (0: until Ctrl-C or ``pherocom ctl stop``), stops every
-process, and writes the run directory. Ctrl-C or SIGTERM: every child ends and the results so
+robot (deploy/robot.py), each connecting to that endpoint as a Zenoh *client* authenticated by
+its own user (deploy/zenoh_auth.py; ``--insecure --child-mode peer`` makes them unauthenticated
+peers), waits until every process reports ready, tells the world to start, runs ``--duration``
+wall-clock seconds (0: until Ctrl-C or ``pherocom ctl stop``), stops every process, and writes the
+run directory. Ctrl-C or SIGTERM: every child ends and the results so
 far are written; the exit status is then 130 (SIGINT) or 143 (SIGTERM).
 
 Children run in their own sessions (so a terminal's Ctrl-C reaches only the launcher), ask the
@@ -33,10 +34,11 @@ the receiver drops and counts the cut messages, transport.link.Partition), ``--l
 ``pherocom ctl kill|pause|resume|restart|add|loss|partition|heal|status|stop`` (deploy/ctl.py).
 
 Robots on other hosts: ``--remote K`` does not start the last K robot ids; each is taken by a
-``pherocom robot --join FILE`` on another host (FILE: a copy of the id's join file, which holds its
-zenoh credential, deploy/zenoh_auth.py; the launcher prints the line). Such a robot is a RemoteProc here: known by its status messages only, stopped with the run's
-stop command, *lost* after ``--remote-timeout`` seconds of silence (and back, *rejoined*, when the
-same process is heard again), never signalled.
+``pherocom robot --join FILE`` on another host (FILE: a copy of the id's join file, which holds
+its zenoh credential, deploy/zenoh_auth.py; the launcher prints the line). Such a robot is a
+RemoteProc here: known by its status messages only, stopped with the run's stop command, *lost*
+after ``--remote-timeout`` seconds of silence (and back, *rejoined*, when the same process is
+heard again), never signalled.
 
 Key space of a run: everything lives under ``pherocom/<run>/``; the one table of its keys (who
 sends what to whom, and each payload's codec) is in transport/protocol.py, the key builders and

@@ -5,8 +5,8 @@ Roles are zenoh usernames: ``world``, ``operator`` (``pherocom ctl``), ``viewer`
 ``robot-<id>``, one per robot id the run may ever use (zenoh reads its ACL once, when the router
 opens, so ids that ``--add``, ``ctl add`` and remote hosts bring are provisioned up front).
 
-Rules are ALLOW rules over ``default_permission: "deny"``. What zenoh 1.10 checks (tested in
-tests/test_swarm_acl.py and /work notes; see the README's threat model):
+Rules are ALLOW rules over ``default_permission: "deny"``. What zenoh 1.10 checks (tested by
+tests/test_swarm_acl.py on real processes; the README has the threat model):
 
 * a rule matches a message only if one of its key expressions INCLUDES the message's key
   expression, so every child subscribes with the concrete run id, never ``pherocom/*/...``;

@@ -14,8 +14,6 @@ a log or config.json. A file readable by others is refused, as ssh refuses such 
 ('robot-1', True, '0o600')
 >>> "robot-1:" in dictionary_text(users)
 True
->>> json.loads(client_json5(c))["transport"]["auth"]["usrpwd"]["user"]
-'robot-1'
 """
 
 from __future__ import annotations
@@ -124,12 +122,6 @@ def dictionary_memfd(users: Mapping[str, str]) -> tuple[int, str]:
     fd = os.memfd_create("pherocom-zenoh-users", os.MFD_CLOEXEC)
     os.write(fd, dictionary_text(users).encode())
     return fd, f"/proc/{os.getpid()}/fd/{fd}"
-
-
-def client_json5(cred: Credential) -> str:
-    """The client settings that carry the credential (merged into a session's config)."""
-    return json.dumps({"mode": "client",
-                       "transport": {"auth": {"usrpwd": {"user": cred.user, "password": cred.password}}}})
 
 
 def apply_to_config(conf, cred: Credential) -> None:
