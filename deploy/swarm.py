@@ -103,33 +103,29 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
 from pherocom.agent.errors import UsageError
 from pherocom.tools.paths import make_out_dir
 from pherocom.transport import node
-from pherocom.transport.keys import parse_ctl_key, parse_robot_key
+from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.protocol import (
-    CmdAdd, CmdLoss, CmdPartition, CmdStart, CmdStop, PheromoneMap, ProtocolError, RobotStatus, WorldStatus,
+    CmdLoss, CmdPartition, CmdStart, CmdStop, ProtocolError, RobotStatus, WorldStatus,
 )
 from pherocom.transport.control import Command
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
 from .children import Child, Forker, RemoteProc, _tail
+from .swarm_control import Control, live_status
+from .swarm_liveness import Liveness
+from .swarm_resources import ResourceMeter
+from .swarm_results import RobotEnd, RunEnd, write_results
+from .swarm_schedule import EventSchedule
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 class SwarmError(RuntimeError):
     """The run could not go on (a child failed to start, the world died...)."""
-
-
-@dataclass(order=True)
-class Event:
-    t: float
-    seq: int  # equal times: in the order scheduled
-    command: Command = field(compare=False)
 
 
 @dataclass(frozen=True)
@@ -182,11 +178,8 @@ class Launcher:
         self.maps: dict[int, bytes] = {}
         self.world_status: dict = {}
         self.ctlq: queue.Queue = queue.Queue()
-        self._imposters: queue.Queue = queue.Queue()  # second processes claiming a remote robot's id
-        self._resync: queue.Queue = queue.Queue()  # robots to tell the current loss and partition
-        self._live_changes = False  # loss or partition changed during the run
-        self._resynced: set = set()
         self.signal_received: int | None = None
+        self._hurry = False  # a second signal: stop without waiting for the children's goodbyes
         self.stop_requested = False
         self.events_done: list[dict] = []
         self.session = None
@@ -197,6 +190,24 @@ class Launcher:
         self.next_id = 0
         self.error: str | None = None
         self._forker: Forker | None = None
+        # the units it composes (deploy/swarm_*.py): each testable without a process
+        self.control = Control(self)
+        self.events = EventSchedule()
+        self.liveness = Liveness()
+        self.meter = ResourceMeter()
+        # set by prepare() (the run's identity and directory) and open_zenoh() (its network)
+        self.gridmap = None
+        self.out: Path | None = None
+        self.run_id: str | None = None
+        self.remote_ids: list[int] = []
+        self.config: SwarmSpec | None = None  # the run's spec as config.json has it
+        self.endpoint: str | None = None  # what children here dial
+        self.join_endpoint: str | None = None  # what robots of other hosts dial
+        self.keys = None
+        self._zsubs: list = []
+        self._zq: list = []
+        self._cmd_world = self._cmd_robots = None
+        self._viewer = None  # --viewer: the rerun bridge's process
 
     def log(self, msg: str) -> None:
         if not self.quiet:
@@ -226,10 +237,24 @@ class Launcher:
                               network=replace(spec.network, partition=spec.start_partition),
                               **_vibit_keys_hook(self, spec))  # every robot id's ViBIT key (transport/auth.py)
 
-    def _set_network(self, **changes) -> None:
-        """A live change (loss, partition): robots (re)started later begin with it."""
+    def set_network(self, **changes) -> None:
+        """A live change (loss, partition): robots (re)started later begin with it, and robots that
+        may have missed it are told again (swarm_liveness)."""
         self.config = replace(self.config, network=replace(self.config.network, **changes))
         self.write_config()
+        self.liveness.live_changes = True
+
+    def tell_world(self, payload: bytes) -> None:
+        self._cmd_world.put(payload)
+
+    def tell_robots(self, payload: bytes) -> None:
+        self._cmd_robots.put(payload)
+
+    def robot_id_room(self) -> int:
+        """How many robot ids the run can have (``ctl add`` brings ids below it)."""
+        from pherocom.agent.params import MAX_ROBOTS
+
+        return _vibit_key_room(self, MAX_ROBOTS)
 
     def write_config(self) -> None:
         rundir.write_config(self.out, self.config.to_json())
@@ -281,23 +306,8 @@ class Launcher:
             d = RobotStatus.decode(sample.payload.to_bytes()).as_dict()
         except ProtocolError:
             return
-        rid = d["id"]
-        cur = self.children.get(rid)
-        if cur is None:
-            return
-        if cur.remote:
-            if cur.proc.seen(d):
-                self.status[rid] = d
-            elif d.get("nonce") and not d.get("final") and d.get("state") != "stopped":
-                self._imposters.put((rid, d["nonce"], d.get("pid"), d.get("host")))  # main thread stops it
-                return
-        elif d.get("pid") == cur.pid:
-            self.status[rid] = d
-        else:
-            return
-        if d.get("state") == "ready" and self._live_changes and (rid, d.get("nonce")) not in self._resynced:
-            self._resynced.add((rid, d.get("nonce")))  # once per process: it may have read an old config
-            self._resync.put(rid)
+        if self.liveness.take_status(self.children.get(d["id"]), d):
+            self.status[d["id"]] = d
 
     def _on_world_status(self, sample) -> None:
         try:
@@ -393,172 +403,36 @@ class Launcher:
 
     def _housekeeping(self) -> None:
         """Main-thread chores: ctl queries, robots to resynchronise, id claims to refuse."""
-        self._handle_ctl()
-        while not self._resync.empty():
-            rid = self._resync.get_nowait()
+        self.control.serve(self.ctlq, self.keys.ctl_reply)
+        for rid in self.liveness.drain(self.liveness.resync):
             key = self.keys.cmd_robot(rid)
             self.session.put(key, CmdLoss(self.config.network.loss).encode())
             self.session.put(key, CmdPartition(self.config.network.partition).encode())
-        while not self._imposters.empty():
-            rid, nonce, pid, host = self._imposters.get_nowait()
+        for rid, nonce, pid, host in self.liveness.drain(self.liveness.imposters):
             c = self.children.get(rid)
             self.say(f"pherocom swarm: robot {rid} claimed again by pid {pid} on {host or '?'}; told to stop "
                      f"(the id belongs to pid {c.pid if c else '?'})")
             self.session.put(self.keys.cmd_robot(rid), CmdStop(
                 nonce, f"robot id {rid} is taken by another process").encode())
 
-    # -- actions (scheduled faults and ctl): one handler per transport.control op --------
+    # -- control (deploy/swarm_control.py) ---------------------------------------------
     def act(self, cmd: Command) -> str:
         """Carry out a command; returns the line for the log and the ctl reply."""
-        handler = {"kill": self._kill, "pause": self._pause_or_resume, "resume": self._pause_or_resume,
-                   "restart": self._restart,
-                   "add": self._add, "loss": self._loss, "partition": self._partition, "stop": self._stop}.get(cmd.op)
-        if handler is None:
-            raise UsageError(f"unknown action {cmd.op!r}")
-        return handler(cmd)
+        return self.control.act(cmd)
 
-    def _local(self, cmd: Command) -> Child:
-        """The robot a signal is for; only a robot of this host can be signalled."""
-        c = self._robot(cmd.robot)
-        if c.remote:
-            raise UsageError(f"{cmd.op}: robot {cmd.robot} runs on another host (pid {c.pid} on {c.proc.host or '?'}); "
-                             "only its own host can signal it")
-        return c
-
-    def _kill(self, cmd: Command) -> str:
-        c = self._local(cmd)
-        if not c.alive():
-            return f"robot {cmd.robot} is already dead"
-        c.killed = "kill"
-        c.signal(signal.SIGCONT)
-        c.signal(signal.SIGKILL)
-        c.proc.wait()
-        return f"robot {cmd.robot} (pid {c.pid}) killed"
-
-    def _pause_or_resume(self, cmd: Command) -> str:
-        c = self._local(cmd)
-        if not c.alive():
-            return f"robot {cmd.robot} is dead"
-        c.paused = cmd.op == "pause"
-        c.signal(signal.SIGSTOP if c.paused else signal.SIGCONT)
-        if not c.paused:
-            return f"robot {cmd.robot} (pid {c.pid}) resumed"
-        if cmd.seconds:
-            self.schedule(self.now() + cmd.seconds, Command("resume", robot=cmd.robot))
-        return f"robot {cmd.robot} (pid {c.pid}) paused" + (f" for {cmd.seconds:g} s" if cmd.seconds else "")
-
-    def _restart(self, cmd: Command) -> str:
-        rid = cmd.robot
-        c = self._local(cmd)
-        if c.alive():
-            c.killed = "restart"
-            c.signal(signal.SIGCONT)
-            c.signal(signal.SIGTERM)
-            try:
-                c.proc.wait(3.0)
-            except subprocess.TimeoutExpired:
-                c.signal(signal.SIGKILL)
-                c.proc.wait()
-        last = self._final_status(rid, c)
-        if last:
-            self.previous.setdefault(rid, []).append(last)
-        n = self.spawn_robot(rid, c.incarnation + 1)
-        return f"robot {rid} restarted (pid {c.pid} -> {n.pid})"
-
-    def _add(self, cmd: Command) -> str:
-        from pherocom.agent.params import MAX_ROBOTS
-
-        room = _vibit_key_room(self, MAX_ROBOTS) - self.next_id
-        if not 1 <= cmd.n <= room:
-            raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {cmd.n}")
-        ids = list(range(self.next_id, self.next_id + cmd.n))
-        self.next_id += cmd.n
-        self._cmd_world.put(CmdAdd(ids).encode())
-        time.sleep(0.05)  # the world places the discs before the robots look for them
-        pids = [self.spawn_robot(r).pid for r in ids]
-        return f"robots {ids} added (pids {pids})"
-
-    def _loss(self, cmd: Command) -> str:
-        self._set_network(loss=cmd.spec)
-        self._cmd_robots.put(CmdLoss(cmd.spec).encode())
-        self._live_changes = True
-        return f"loss now {cmd.spec or 'none'!r}"
-
-    def _partition(self, cmd: Command) -> str:
-        self._set_network(partition=cmd.spec)
-        self._cmd_robots.put(CmdPartition(cmd.spec).encode())
-        self._live_changes = True
-        if cmd.seconds is not None:  # a scheduled partition heals itself
-            self.schedule(self.now() + cmd.seconds, Command("partition", spec=""))
-        return f"partition {cmd.spec}" if cmd.spec else "partition healed"
-
-    def _stop(self, cmd: Command) -> str:
-        self.stop_requested = True
-        return "stopping"
-
-    def _robot(self, rid: int) -> Child:
-        c = self.children.get(int(rid))
-        if c is None:
-            ids = sorted(self.children)
-            raise UsageError(f"robot {rid} out of range: this run has robots {ids[0]}..{ids[-1]}" if ids else "no robots")
-        return c
+    def live_status(self) -> dict:
+        return live_status(self.run_id, self.gridmap.name, self.now(), self.children, self.status,
+                           self.world_status, self.world.pid if self.world else None, self.out)
 
     def schedule(self, t: float, command: Command) -> None:
-        self._seq += 1
-        self.events.append(Event(t, self._seq, command))
-        self.events.sort()
+        self.events.add(t, command)
 
     def now(self) -> float:
         return 0.0 if self.t_start is None else time.monotonic() - self.t_start
 
-    def _handle_ctl(self) -> None:
-        while True:
-            try:
-                q = self.ctlq.get_nowait()
-            except queue.Empty:
-                return
-            with q:
-                cmd = parse_ctl_key(str(q.key_expr))[1]  # the queryable is on ctl/**: always one
-                try:
-                    args = json.loads(q.payload.to_bytes() or b"{}") if q.payload is not None else {}
-                    command = Command.from_payload(cmd, args)
-                    if cmd == "status":
-                        reply = {"ok": True, **self.live_status()}
-                    else:
-                        if cmd == "partition":  # command-line ones may name robots --add brings later; ctl's not
-                            command.check_robots(self.next_id)
-                        msg = self.act(command)
-                        self.events_done.append({"t": round(self.now(), 3), "op": cmd, "arg": command.payload(),
-                                                 "via": "ctl", "result": msg})
-                        self.log(f"pherocom swarm: ctl {cmd}: {msg}")
-                        reply = {"ok": True, "message": msg}
-                except (UsageError, ValueError, KeyError, TypeError, OverflowError) as e:
-                    reply = {"ok": False, "error": str(e) or type(e).__name__}
-                except Exception as e:  # noqa: BLE001 - a control command must never end the run
-                    self.log(f"pherocom swarm: ctl {cmd} failed: {type(e).__name__}: {e}")
-                    reply = {"ok": False, "error": f"{cmd} failed: {type(e).__name__}: {e}"}
-                q.reply(self.keys.ctl_reply(cmd), json.dumps(reply))
-
-    def live_status(self) -> dict:
-        robots = []
-        for rid in sorted(self.children):
-            c = self.children[rid]
-            st = self.status.get(rid, {})
-            state = st.get("state") or ("not joined" if c.remote and not c.proc.joined else None)
-            robots.append({"id": rid, "pid": c.pid, "alive": c.alive(), "paused": c.paused, "state": state,
-                           "remote": c.remote, "host": c.proc.host if c.remote else None,
-                           "steps": st.get("steps", 0), "cell": st.get("cell"),
-                           "aggregations": st.get("counters", {}).get("aggregations", 0)})
-        ws = self.world_status
-        return {"run": self.run_id, "env": self.gridmap.name, "elapsed_s": round(self.now(), 3),
-                "sim_seconds": ws.get("sim_time"), "task_points": ws.get("task_points"),
-                "world_pid": self.world.pid if self.world else None, "robots": robots, "run_dir": str(self.out)}
-
     # -- main loop ---------------------------------------------------------------
     def run(self) -> dict:
         spec = self.spec
-        self.events: list[Event] = []
-        self._seq = 0
         self.prepare()
         for f in spec.faults:
             self.schedule(f.at, f.command)
@@ -589,7 +463,7 @@ class Launcher:
             self.wait_ready(spec.emulation.ready_timeout
                             or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
-                self._cpu_mark()
+                self.meter.mark(self.history, self.status)
                 if self.remote_ids:
                     self._write_pids()  # now with the remote robots' pids and hosts
                 self.say(f"pherocom swarm: ready: run {self.run_id}, world pid {self.world.pid}, "
@@ -614,18 +488,6 @@ class Launcher:
             self._hurry = True
         self.signal_received = signum
 
-    def _cpu(self, c: Child) -> tuple[float | None, int | None, int | None]:
-        """CPU seconds, RSS and USS of a process: from /proc here, from its status when remote."""
-        if c.remote:
-            st = self.status.get(c.rid, {}) if c.alive() else {}
-            return st.get("cpu_s"), st.get("rss"), None
-        return node.cpu_seconds(c.pid), node.rss_bytes(c.pid), node.uss_bytes(c.pid)
-
-    def _cpu_mark(self) -> None:
-        for c in self.history:
-            c.cpu_ready = self._cpu(c)[0]
-        self._launcher_cpu_ready = node.cpu_seconds()
-
     def loop(self) -> None:
         duration = self.spec.duration
         next_progress = 5.0
@@ -633,33 +495,13 @@ class Launcher:
             now = self.now()
             if duration and now >= duration:
                 break
-            while self.events and self.events[0].t <= now:
-                c = self.events.pop(0).command
-                try:
-                    msg = self.act(c)
-                except UsageError as err:
-                    msg = f"skipped: {err}"
-                self.events_done.append({"t": round(now, 3), "op": c.op, "arg": c.arg, "via": "cli", "result": msg})
-                self.log(f"pherocom swarm: t={now:.1f}s {c.op}: {msg}")
+            for done in self.events.fire_due(now, self.act):
+                self.events_done.append(done)
+                self.log(f"pherocom swarm: t={now:.1f}s {done['op']}: {done['result']}")
             self._housekeeping()
-            if err := _world_keeper_hook(self):  # a dead world is restarted, a few times (deploy/world_keeper.py)
-                raise SwarmError(err)
-            for rid, c in self.children.items():
-                if c.killed == "lost" and (c.alive() or c.proc.returncode == 0):  # heard again: the same process
-                    c.killed = None
-                    self.say(f"pherocom swarm: robot {rid} (pid {c.pid} on {c.proc.host or '?'}) is heard again "
-                             f"after {c.proc.silent_s:.1f} s lost in all: rejoined")
-                    if self._live_changes:  # it may have missed loss/partition commands meanwhile
-                        self._resync.put(rid)
-                if c.killed is None and not c.alive() and c.remote:
-                    c.killed = "lost" if c.proc.lost else "ended"
-                    self.say(f"pherocom swarm: robot {rid} (pid {c.pid} on {c.proc.host or '?'}) "
-                             + ("sent no status for " f"{c.proc.lost_after:g} s: counted as lost"
-                                if c.killed == "lost" else "ended on its own"))
-                if c.killed is None and not c.alive():
-                    c.killed = f"exited ({c.proc.returncode})"
-                    self.say(f"pherocom swarm: robot {rid} (pid {c.pid}) exited with status {c.proc.returncode}: "
-                             f"{_tail(c.log, 2)}")
+            if not self.world.alive():
+                raise SwarmError(f"the world server exited with status {self.world.proc.returncode}: {_tail(self.world.log)}")
+            self.liveness.check(self.children, self.say)
             if now >= next_progress:
                 self.progress(now)
                 next_progress = now + 5.0
@@ -672,20 +514,6 @@ class Launcher:
         rate = (sum(steps) / len(steps) / now) if steps and now > 0 else 0.0
         self.log(f"pherocom swarm: t={now:5.1f}s sim={ws.get('sim_time', 0):7.1f}s task-points={ws.get('task_points', 0)} "
                  f"robots alive={alive}/{len(self.children)} steps/s per robot={rate:.1f}")
-
-    # -- the end -----------------------------------------------------------------
-    def _measure(self) -> None:
-        def usage(cpu, rss, uss, ready) -> dict:
-            return {"rss": rss, "uss": uss, "cpu_s": cpu,
-                    "cpu_run_s": (cpu - ready) if cpu is not None and ready is not None else None}
-
-        res = {"robots": {rid: usage(*self._cpu(c), c.cpu_ready) for rid, c in self.children.items() if c.alive()},
-               "world": None}
-        if self.world and self.world.alive():
-            res["world"] = usage(*self._cpu(self.world), self.world.cpu_ready)
-        res["launcher"] = usage(node.cpu_seconds(), node.rss_bytes(), node.uss_bytes(),
-                                getattr(self, "_launcher_cpu_ready", None))
-        self.resources = res
 
     def shutdown(self) -> dict | None:
         """Stop everything and write the results; None when nothing ever started (no session, no child)."""
@@ -700,8 +528,8 @@ class Launcher:
                 c.killed = "never joined"
         self.alive_at_end = {rid: c.alive() for rid, c in self.children.items()}
         world_alive = bool(self.world and self.world.alive())
-        self._measure()
-        hurry = getattr(self, "_hurry", False)
+        self.resources = self.meter.measure(self.children, self.world, self.status)
+        hurry = self._hurry
         procs = [c for c in self.history if c.alive()]
         for c in procs:
             if c.paused:
@@ -749,139 +577,25 @@ class Launcher:
                 c.signal(signal.SIGKILL)
                 c.proc.wait()
 
-    def _final_status(self, rid: int, c: Child) -> dict | None:
+    def final_status(self, rid: int, c: Child) -> dict | None:
+        """The last status of process ``c``: its final file in robots/, else the last one heard."""
         st = rundir.read_robot_status(self.out, rid)
         return st if st is not None and st.get("pid") == c.pid else self.status.get(rid)
 
     def write_results(self, world_alive: bool) -> dict:
-        from pherocom.transport.protocol import Counters
-
-        out = self.out
-        duration = (self.t_end - self.t_start) if self.t_start is not None else 0.0
-        truth = rundir.read_world_truth(out)
-        ws = self.world_status
-        fields = list(Counters().as_dict())
-        per_robot = []
-        tot = dict.fromkeys(fields, 0)
-        heard = bytes_heard = 0
-        res = self.resources.get("robots", {})
-        for rid in sorted(self.children):
-            c = self.children[rid]
-            lives = list(self.previous.get(rid, [])) + [self._final_status(rid, c) or {}]
-            counters = dict.fromkeys(fields, 0)
-            for st in lives:
-                for k, v in (st.get("counters") or {}).items():
-                    if k in counters:
-                        counters[k] += int(v)
-            n = {k: sum(int(st.get(k, 0)) for st in lives)  # summed over the robot's lives (restarts)
-                 for k in ("steps", "heard", "bytes_heard", "blocked", "step_timeouts", "invalid", "ring_full")}
-            steps, h, bh = n["steps"], n["heard"], n["bytes_heard"]
-            for k in fields:
-                tot[k] += counters[k]
-            heard += h
-            bytes_heard += bh
-            last = lives[-1]
-            r = res.get(rid, {})
-            per_robot.append({
-                "id": rid, "pid": c.pid, "pids": [x.pid for x in self.history if x.rid == rid],
-                "remote": c.remote, "host": c.proc.host if c.remote else None,
-                "steps": steps, "disseminations": counters["disseminations"], "aggregations": counters["aggregations"],
-                "bytes_sent": counters["bytes_sent"], "bytes_received": counters["bytes_aggregated"],
-                "bytes_heard": bh, "messages_heard": h, "cells_received": counters["cells_received"],
-                "alive": bool(self.alive_at_end.get(rid, False)), "ended_by": c.killed,
-                "exit_code": c.proc.returncode, "restarts": c.incarnation, "state": last.get("state"),
-                "strategy": last.get("strategy"), "blocked": n["blocked"], "step_timeouts": n["step_timeouts"],
-                "invalid_targets": n["invalid"],
-                "cell": last.get("cell"),
-                "ring_full": n["ring_full"],
-                **({"rejoins": c.proc.rejoins, "silent_s": round(c.proc.silent_s, 3)} if c.remote else {}),
-                "steps_per_s": steps / duration if duration > 0 else None,
-                "rss": r.get("rss"), "uss": r.get("uss"), "cpu_run_s": r.get("cpu_run_s"),
-                "dropped": {k[8:]: counters[k] for k in fields if k.startswith("dropped_")},
-                "counters": counters,
-            })
-        steps_total = sum(p["steps"] for p in per_robot)
-        alive_rates = [p["steps_per_s"] for p in per_robot if p["alive"] and p["steps_per_s"] is not None]
-        cpu = [r["cpu_run_s"] for r in res.values() if r.get("cpu_run_s") is not None]
-        rss = [r["rss"] for r in res.values() if r.get("rss")]
-        uss = [r["uss"] for r in res.values() if r.get("uss")]
-        steps_measured = sum(p["steps"] for p in per_robot if p["id"] in res)
-        world_res = self.resources.get("world") or {}
-        scn = self.spec.scenario
-        summary = {
-            "env": self.gridmap.name, "robots": scn.robots, "robots_total": len(self.children),
-            "strategies": scn.strategies, "radius": scn.radius.label, "speedup": self.spec.emulation.speedup,
-            "loss": self.spec.network.loss, "loss_final": self.config.network.loss, "seed": scn.seed,
-            "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.get("sim_time", 0.0)),
-            "task_points": truth.get("task_points", ws.get("task_points", 0)), "tp_times": truth.get("tp_times"),
-            "robot_steps": steps_total, "world_robot_steps": truth.get("robot_steps", ws.get("steps")),
-            "per_robot": per_robot,
-            "disseminations": tot["disseminations"], "aggregations": tot["aggregations"],
-            "bytes_sent": tot["bytes_sent"], "bytes_aggregated": tot["bytes_aggregated"],
-            "cells_received": tot["cells_received"], "messages_heard": heard, "bytes_heard": bytes_heard,
-            "bytes_per_dissemination": tot["bytes_sent"] / tot["disseminations"] if tot["disseminations"] else 0.0,
-            "bytes_per_aggregation": tot["bytes_aggregated"] / tot["aggregations"] if tot["aggregations"] else 0.0,
-            # bytes merged per FSM cycle (one aggregation state each, accepted or not): the reading of the
-            # paper's "306 bytes per aggregation" that fits its own table (see the module doc)
-            "bytes_aggregated_per_cycle": tot["bytes_aggregated"] / steps_total if steps_total else 0.0,
-            "dropped": {k[8:]: tot[k] for k in fields if k.startswith("dropped_")},
-            "vibit_auth": _vibit_summary_hook(self, tot),
-            "rates": {
-                "steps_per_s_per_robot": (sum(alive_rates) / len(alive_rates)) if alive_rates else None,
-                "steps_per_s_per_robot_min": min(alive_rates) if alive_rates else None,
-                "disseminations_per_s": tot["disseminations"] / duration if duration > 0 else None,
-                "messages_heard_per_s": heard / duration if duration > 0 else None,
-                "aggregations_per_s": tot["aggregations"] / duration if duration > 0 else None,
-            },
-            "resources": {
-                "cpu_ms_per_robot_step": 1000 * sum(cpu) / steps_measured if cpu and steps_measured else None,
-                "robot_rss_mb_mean": sum(rss) / len(rss) / 2**20 if rss else None,
-                "robot_rss_mb_max": max(rss) / 2**20 if rss else None,
-                "robot_uss_mb_mean": sum(uss) / len(uss) / 2**20 if uss else None,
-                "world_rss_mb": (world_res.get("rss") or 0) / 2**20 or None,
-                "world_uss_mb": (world_res.get("uss") or 0) / 2**20 or None,
-                "world_cpu_run_s": world_res.get("cpu_run_s"),
-                "launcher_rss_mb": (self.resources.get("launcher", {}).get("rss") or 0) / 2**20 or None,
-                "launcher_cpu_run_s": self.resources.get("launcher", {}).get("cpu_run_s"),
-                "cpu_count": os.cpu_count(),
-            },
-            "world": {"pid": self.world.pid if self.world else None, "alive": world_alive,
-                      "effective_speedup": truth.get("effective_speedup"), "physics": truth.get("physics"),
-                      "bad_targets": truth.get("bad_targets")},
-            **_world_keeper_summary_hook(self, truth),  # world_restarts, world_down_s (deploy/world_keeper.py)
-            "events": self.events_done, "run": self.run_id, "run_dir": str(out),
-            "connect": getattr(self, "endpoint", None), "cell_size": self.spec.emulation.cell_size,
-            "interrupted": signal.Signals(self.signal_received).name if self.signal_received else None,
-            "error": self.error, "complete": self.error is None and not self.signal_received,
-        }
-        rundir.write_swarm_summary(out, summary)
-        rundir.write_robots_csv(out, per_robot)
-        self._write_arrays(truth)
-        return summary
-
-    def _write_arrays(self, truth: dict) -> None:
-        out = self.out
-        gm = self.gridmap
-        ids = sorted(self.children)
-        heat = np.full((len(ids), *gm.shape), np.nan, np.float32)
-        source = []
-        for k, rid in enumerate(ids):
-            got = rundir.read_robot_heatmap(out, rid) if self.children[rid].killed in (None, "restart") else None
-            if got is not None:
-                source.append("final")
-            elif rid in self.maps:
-                try:
-                    got = PheromoneMap.decode(self.maps[rid]).psi
-                    source.append("last-published")
-                except ValueError:
-                    got = None
-            if got is None:
-                source.append("none")
-            else:
-                heat[k] = got
-        rundir.write_swarm_arrays(out, gm.free, gm.rooms, heat, ids, source, self.spec.emulation.cell_size,
-                                  truth.get("tp_times") or [],
-                                  truth.get("sim_seconds", self.world_status.get("sim_time", 0.0)))
+        """summary.json, robots.csv and the arrays (deploy/swarm_results.py) from what the run kept."""
+        run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out,
+                     duration=(self.t_end - self.t_start) if self.t_start is not None else 0.0,
+                     truth=rundir.read_world_truth(self.out), world_status=self.world_status,
+                     world_pid=self.world.pid if self.world else None, world_alive=world_alive,
+                     events=self.events_done, endpoint=self.endpoint, signal_received=self.signal_received,
+                     error=self.error)
+        robots = [RobotEnd(rid, c, [x.pid for x in self.history if x.rid == rid],
+                           list(self.previous.get(rid, [])) + [self.final_status(rid, c) or {}],
+                           alive=bool(self.alive_at_end.get(rid, False)))
+                  for rid, c in sorted(self.children.items())]
+        return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
+                             self.gridmap, self.maps)
 
 
 # -- hooks into transport/auth.py (ViBIT frames signed per robot id) --
@@ -957,7 +671,7 @@ def _viewer_hook_start(launcher):
 
 def _viewer_hook_stop(launcher) -> None:
     """After the children ended: the bridge logs their last words, flushes and exits."""
-    p = getattr(launcher, "_viewer", None)
+    p = launcher._viewer
     if p is not None:
         from pherocom.tools.viewer import stop_viewer_process
 

@@ -1,0 +1,199 @@
+"""The launcher's control: one handler per transport.control op (scheduled faults and ``pherocom
+ctl`` alike), the ctl queries it answers, and the live status ``ctl status`` shows.
+
+The handlers act on a ``ControlHost`` (the Launcher; a fake one in the tests): its robot
+processes and the few things it does for them (spawn, tell the world or the robots, schedule).
+A refused command is a UsageError whose one-line message is the ctl reply's ``error``.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Protocol
+
+from pherocom.agent.errors import UsageError
+from pherocom.transport.control import Command
+from pherocom.transport.keys import parse_ctl_key
+from pherocom.transport.protocol import CmdAdd, CmdLoss, CmdPartition
+
+from .children import Child
+
+
+class ControlHost(Protocol):
+    """What the control handlers need of the launcher."""
+
+    children: dict[int, Child]  # robot id -> its current process
+    previous: dict[int, list[dict]]  # robot id -> final statuses of older incarnations
+    next_id: int
+    stop_requested: bool
+    events_done: list[dict]
+
+    def spawn_robot(self, rid: int, incarnation: int = 0) -> Child: ...
+    def final_status(self, rid: int, c: Child) -> dict | None: ...
+    def robot_id_room(self) -> int: ...
+    def set_network(self, **changes) -> None: ...
+    def tell_world(self, payload: bytes) -> None: ...
+    def tell_robots(self, payload: bytes) -> None: ...
+    def schedule(self, t: float, command: Command) -> None: ...
+    def now(self) -> float: ...
+    def live_status(self) -> dict: ...
+    def log(self, msg: str) -> None: ...
+
+
+class Control:
+    def __init__(self, host: ControlHost) -> None:
+        self.host = host
+
+    # -- actions (scheduled faults and ctl): one handler per transport.control op --------
+    def act(self, cmd: Command) -> str:
+        """Carry out a command; returns the line for the log and the ctl reply."""
+        handler = {"kill": self._kill, "pause": self._pause_or_resume, "resume": self._pause_or_resume,
+                   "restart": self._restart,
+                   "add": self._add, "loss": self._loss, "partition": self._partition, "stop": self._stop}.get(cmd.op)
+        if handler is None:
+            raise UsageError(f"unknown action {cmd.op!r}")
+        return handler(cmd)
+
+    def _local(self, cmd: Command) -> Child:
+        """The robot a signal is for; only a robot of this host can be signalled."""
+        c = self._robot(cmd.robot)
+        if c.remote:
+            raise UsageError(f"{cmd.op}: robot {cmd.robot} runs on another host (pid {c.pid} on {c.proc.host or '?'}); "
+                             "only its own host can signal it")
+        return c
+
+    def _kill(self, cmd: Command) -> str:
+        c = self._local(cmd)
+        if not c.alive():
+            return f"robot {cmd.robot} is already dead"
+        c.killed = "kill"
+        c.signal(signal.SIGCONT)
+        c.signal(signal.SIGKILL)
+        c.proc.wait()
+        return f"robot {cmd.robot} (pid {c.pid}) killed"
+
+    def _pause_or_resume(self, cmd: Command) -> str:
+        c = self._local(cmd)
+        if not c.alive():
+            return f"robot {cmd.robot} is dead"
+        c.paused = cmd.op == "pause"
+        c.signal(signal.SIGSTOP if c.paused else signal.SIGCONT)
+        if not c.paused:
+            return f"robot {cmd.robot} (pid {c.pid}) resumed"
+        if cmd.seconds:
+            self.host.schedule(self.host.now() + cmd.seconds, Command("resume", robot=cmd.robot))
+        return f"robot {cmd.robot} (pid {c.pid}) paused" + (f" for {cmd.seconds:g} s" if cmd.seconds else "")
+
+    def _restart(self, cmd: Command) -> str:
+        rid = cmd.robot
+        c = self._local(cmd)
+        if c.alive():
+            c.killed = "restart"
+            c.signal(signal.SIGCONT)
+            c.signal(signal.SIGTERM)
+            try:
+                c.proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                c.signal(signal.SIGKILL)
+                c.proc.wait()
+        last = self.host.final_status(rid, c)
+        if last:
+            self.host.previous.setdefault(rid, []).append(last)
+        n = self.host.spawn_robot(rid, c.incarnation + 1)
+        return f"robot {rid} restarted (pid {c.pid} -> {n.pid})"
+
+    def _add(self, cmd: Command) -> str:
+        from pherocom.agent.params import MAX_ROBOTS
+
+        h = self.host
+        room = h.robot_id_room() - h.next_id
+        if not 1 <= cmd.n <= room:
+            raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {cmd.n}")
+        ids = list(range(h.next_id, h.next_id + cmd.n))
+        h.next_id += cmd.n
+        h.tell_world(CmdAdd(ids).encode())
+        time.sleep(0.05)  # the world places the discs before the robots look for them
+        pids = [h.spawn_robot(r).pid for r in ids]
+        return f"robots {ids} added (pids {pids})"
+
+    def _loss(self, cmd: Command) -> str:
+        self.host.set_network(loss=cmd.spec)
+        self.host.tell_robots(CmdLoss(cmd.spec).encode())
+        return f"loss now {cmd.spec or 'none'!r}"
+
+    def _partition(self, cmd: Command) -> str:
+        self.host.set_network(partition=cmd.spec)
+        self.host.tell_robots(CmdPartition(cmd.spec).encode())
+        if cmd.seconds is not None:  # a scheduled partition heals itself
+            self.host.schedule(self.host.now() + cmd.seconds, Command("partition", spec=""))
+        return f"partition {cmd.spec}" if cmd.spec else "partition healed"
+
+    def _stop(self, cmd: Command) -> str:
+        self.host.stop_requested = True
+        return "stopping"
+
+    def _robot(self, rid: int) -> Child:
+        children = self.host.children
+        c = children.get(int(rid))
+        if c is None:
+            ids = sorted(children)
+            raise UsageError(f"robot {rid} out of range: this run has robots {ids[0]}..{ids[-1]}" if ids else "no robots")
+        return c
+
+    # -- ctl ----------------------------------------------------------------------
+    def answer(self, op: str, raw: bytes | None) -> dict:
+        """The reply to a ctl query for ``op`` with JSON payload ``raw``: ``{'ok': True, ...}`` or
+        ``{'ok': False, 'error': one line}``; a command that fails never ends the run."""
+        h = self.host
+        try:
+            args = json.loads(raw or b"{}") if raw is not None else {}
+            command = Command.from_payload(op, args)
+            if op == "status":
+                return {"ok": True, **h.live_status()}
+            if op == "partition":  # command-line ones may name robots --add brings later; ctl's not
+                command.check_robots(h.next_id)
+            msg = self.act(command)
+            h.events_done.append({"t": round(h.now(), 3), "op": op, "arg": command.payload(),
+                                  "via": "ctl", "result": msg})
+            h.log(f"pherocom swarm: ctl {op}: {msg}")
+            return {"ok": True, "message": msg}
+        except (UsageError, ValueError, KeyError, TypeError, OverflowError) as e:
+            return {"ok": False, "error": str(e) or type(e).__name__}
+        except Exception as e:  # noqa: BLE001 - a control command must never end the run
+            h.log(f"pherocom swarm: ctl {op} failed: {type(e).__name__}: {e}")
+            return {"ok": False, "error": f"{op} failed: {type(e).__name__}: {e}"}
+
+    def serve(self, queries: queue.Queue, reply_key) -> None:
+        """Answer every waiting ctl query (zenoh queries on ``ctl/<op>``; ``reply_key(op)`` the key)."""
+        while True:
+            try:
+                q = queries.get_nowait()
+            except queue.Empty:
+                return
+            with q:
+                op = parse_ctl_key(str(q.key_expr))[1]  # the queryable is on ctl/**: always one
+                reply = self.answer(op, q.payload.to_bytes() if q.payload is not None else None)
+                q.reply(reply_key(op), json.dumps(reply))
+
+
+def live_status(run_id: str, env: str, elapsed: float, children: dict[int, Child], status: dict[int, dict],
+                world_status: dict, world_pid: int | None, out: Path) -> dict:
+    """What ``ctl status`` shows: every robot's process, state, steps and aggregations."""
+    robots = []
+    for rid in sorted(children):
+        c = children[rid]
+        st = status.get(rid, {})
+        state = st.get("state") or ("not joined" if c.remote and not c.proc.joined else None)
+        robots.append({"id": rid, "pid": c.pid, "alive": c.alive(), "paused": c.paused, "state": state,
+                       "remote": c.remote, "host": c.proc.host if c.remote else None,
+                       "steps": st.get("steps", 0), "cell": st.get("cell"),
+                       "aggregations": st.get("counters", {}).get("aggregations", 0)})
+    ws = world_status
+    return {"run": run_id, "env": env, "elapsed_s": round(elapsed, 3),
+            "sim_seconds": ws.get("sim_time"), "task_points": ws.get("task_points"),
+            "world_pid": world_pid, "robots": robots, "run_dir": str(out)}
