@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -159,6 +160,48 @@ class RemoteProc:
             if sig == signal.SIGKILL:  # we give up on it: it has had its stop command
                 with self._lock:
                     self.returncode, self.lost = -signal.SIGKILL, False
+
+
+def exec_child(module: str, argv: list[str], log: Path) -> subprocess.Popen:
+    """A child as a fresh interpreter (``--spawn exec``), in its own session, output to ``log``."""
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    with open(log, "ab") as f:
+        return subprocess.Popen([sys.executable, "-m", module] + argv, stdin=subprocess.DEVNULL, stdout=f,
+                                stderr=subprocess.STDOUT, start_new_session=True, env=env, close_fds=True)
+
+
+def pids_record(history: list[Child], helpers: list[int]) -> dict:
+    """pids.json: this launcher, every local child ever started, the remote robots, the fork helpers."""
+    return {"launcher": os.getpid(), "children": [{"name": c.name, "pid": c.pid} for c in history if not c.remote],
+            "remote": [{"name": c.name, "pid": c.pid, "host": c.proc.host} for c in history if c.remote],
+            "helpers": helpers}
+
+
+def reap(procs: list[Child], history: list[Child], grace: float) -> None:
+    """Wait ``grace`` seconds for ``procs`` (told to stop) to end, SIGTERM the rest, SIGKILL after
+    2 s more; then wait for every process ever started, so none is left a zombie."""
+    deadline = time.monotonic() + grace
+    for c in procs:
+        try:
+            c.proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    left = [c for c in procs if c.alive()]
+    for c in left:
+        c.signal(signal.SIGTERM)
+    deadline = time.monotonic() + 2.0
+    for c in left:
+        try:
+            c.proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.signal(signal.SIGKILL)
+    for c in history:
+        try:
+            c.proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            c.signal(signal.SIGKILL)
+            c.proc.wait()
 
 
 class Forker:

@@ -84,41 +84,50 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   ``keys/`` (each robot id's private ViBIT key, mode 0600).
   world/rundir.py writes and reads every one of them (and checks a run directory).
 
-This module is the launcher; deploy/swarm_cmd.py has the command line and the printed summary,
-deploy/children.py the process handles (local, forked, remote); transport/control.py the command
-vocabulary (ctl, the failure-injection flags, what ``act`` dispatches on).
+This module is the launcher: it supervises (spawns, waits for readiness, runs the main loop, stops
+and reaps every process) and composes units that are tested without a process:
+
+* deploy/swarm_control.py: one handler per command (faults and ctl), the ctl queries, ``ctl status``;
+* deploy/swarm_schedule.py: the event schedule (commands due at wall seconds after the start);
+* deploy/swarm_liveness.py: which statuses count, remote robots lost/rejoined, imposters, resyncs;
+* deploy/swarm_inbox.py: what the launcher hears (statuses, the world's status, maps, ctl queries);
+* deploy/swarm_resources.py: CPU, RSS and USS of the children and the launcher;
+* deploy/swarm_results.py: the summary and robots.csv from the statuses (world/rundir.py writes them).
+
+deploy/swarm_cmd.py has the command line and the printed summary, deploy/children.py the process
+handles (local, forked, remote) and their reaping; transport/control.py the command vocabulary
+(ctl, the failure-injection flags, what ``act`` dispatches on).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import queue
 import re
 import secrets
 import signal
-import subprocess
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pherocom.agent.errors import UsageError
+from pherocom.agent.params import MAX_ROBOTS
 from pherocom.tools.paths import make_out_dir
 from pherocom.transport import node
-from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.protocol import (
-    CmdLoss, CmdPartition, CmdStart, CmdStop, ProtocolError, RobotStatus, WorldStatus,
+    CmdStart, CmdStop,
 )
 from pherocom.transport.control import Command
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
-from .children import Child, Forker, RemoteProc, _tail
+from .children import Child, Forker, RemoteProc, _tail, exec_child, pids_record, reap
 from .swarm_control import Control, live_status
-from .swarm_liveness import Liveness
+from .swarm_inbox import Inbox
+from .swarm_liveness import Liveness, died_starting, not_ready, progress_line
 from .swarm_resources import ResourceMeter
-from .swarm_results import RobotEnd, RunEnd, write_results
+from .swarm_results import RunEnd, robot_ends, write_results
 from .swarm_schedule import EventSchedule
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -173,11 +182,7 @@ class Launcher:
         self.children: dict[int, Child] = {}  # robot id -> its current process
         self.history: list[Child] = []  # every process ever started
         self.world: Child | None = None
-        self.status: dict[int, dict] = {}  # robot id -> last status (this incarnation)
         self.previous: dict[int, list[dict]] = {}  # robot id -> final statuses of older incarnations
-        self.maps: dict[int, bytes] = {}
-        self.world_status: dict = {}
-        self.ctlq: queue.Queue = queue.Queue()
         self.signal_received: int | None = None
         self._hurry = False  # a second signal: stop without waiting for the children's goodbyes
         self.stop_requested = False
@@ -194,6 +199,8 @@ class Launcher:
         self.control = Control(self)
         self.events = EventSchedule()
         self.liveness = Liveness()
+        self.inbox = Inbox(self.liveness, self.children)
+        self.status, self.maps, self.ctlq = self.inbox.status, self.inbox.maps, self.inbox.ctl  # the same objects
         self.meter = ResourceMeter()
         # set by prepare() (the run's identity and directory) and open_zenoh() (its network)
         self.gridmap = None
@@ -204,10 +211,13 @@ class Launcher:
         self.endpoint: str | None = None  # what children here dial
         self.join_endpoint: str | None = None  # what robots of other hosts dial
         self.keys = None
-        self._zsubs: list = []
-        self._zq: list = []
+        self._zsubs, self._zq = [], []  # subscribers and queryables: kept, or zenoh undeclares them
         self._cmd_world = self._cmd_robots = None
         self._viewer = None  # --viewer: the rerun bridge's process
+
+    @property
+    def world_status(self) -> dict:
+        return self.inbox.world_status
 
     def log(self, msg: str) -> None:
         if not self.quiet:
@@ -238,8 +248,7 @@ class Launcher:
                               **_vibit_keys_hook(self, spec))  # every robot id's ViBIT key (transport/auth.py)
 
     def set_network(self, **changes) -> None:
-        """A live change (loss, partition): robots (re)started later begin with it, and robots that
-        may have missed it are told again (swarm_liveness)."""
+        """A live change (loss, partition): robots (re)started later begin with it (swarm_liveness resyncs)."""
         self.config = replace(self.config, network=replace(self.config.network, **changes))
         self.write_config()
         self.liveness.live_changes = True
@@ -251,10 +260,7 @@ class Launcher:
         self._cmd_robots.put(payload)
 
     def robot_id_room(self) -> int:
-        """How many robot ids the run can have (``ctl add`` brings ids below it)."""
-        from pherocom.agent.params import MAX_ROBOTS
-
-        return _vibit_key_room(self, MAX_ROBOTS)
+        return _vibit_key_room(self, MAX_ROBOTS)  # ``ctl add`` brings ids below it
 
     def write_config(self) -> None:
         rundir.write_config(self.out, self.config.to_json())
@@ -289,45 +295,21 @@ class Launcher:
         self.keys = Keys(self.run_id)
         s = self.session
         self._zsubs = [
-            s.declare_subscriber(self.keys.status_all, self._on_status),
-            s.declare_subscriber(self.keys.world_status, self._on_world_status),
-            s.declare_subscriber(self.keys.robots_all("map"), self._on_map),
+            s.declare_subscriber(self.keys.status_all, self.inbox.on_status),
+            s.declare_subscriber(self.keys.world_status, self.inbox.on_world_status),
+            s.declare_subscriber(self.keys.robots_all("map"), self.inbox.on_map),
         ]
         self._zq = [
             s.declare_queryable(self.keys.config, self._on_config_query),
-            s.declare_queryable(self.keys.ctl, lambda q: self.ctlq.put(q)),
+            s.declare_queryable(self.keys.ctl, self.inbox.on_ctl),
         ]
         block = zenoh.CongestionControl.BLOCK
         self._cmd_world = s.declare_publisher(self.keys.cmd_world, congestion_control=block)
         self._cmd_robots = s.declare_publisher(self.keys.cmd_robots, congestion_control=block)
 
-    def _on_status(self, sample) -> None:
-        try:
-            d = RobotStatus.decode(sample.payload.to_bytes()).as_dict()
-        except ProtocolError:
-            return
-        if self.liveness.take_status(self.children.get(d["id"]), d):
-            self.status[d["id"]] = d
-
-    def _on_world_status(self, sample) -> None:
-        try:
-            self.world_status = WorldStatus.decode(sample.payload.to_bytes()).as_dict()
-        except ProtocolError:
-            pass
-
-    def _on_map(self, sample) -> None:
-        try:
-            rid = parse_robot_key(str(sample.key_expr)).robot_id
-        except ValueError:
-            return
-        self.maps[rid] = sample.payload.to_bytes()
-
     def _on_config_query(self, q) -> None:
-        # remote ids a process already holds (ids are single-use: a lost process may come back)
-        taken = {str(rid): {"pid": c.proc.pid, "host": c.proc.host} for rid, c in list(self.children.items())
-                 if c.remote and c.proc.joined}
         with q:
-            q.reply(self.keys.config, json.dumps({**self.config.to_json(), "taken": taken}))
+            q.reply(self.keys.config, json.dumps({**self.config.to_json(), "taken": self.inbox.taken()}))
 
     # -- children ----------------------------------------------------------------
     def _spawn(self, name: str, module: str, extra: list[str], rid: int | None, incarnation: int = 0) -> Child:
@@ -336,22 +318,15 @@ class Launcher:
         if self.spec.emulation.spawn == "fork":
             p = self._forker.spawn(module, argv, log)
         else:
-            env = dict(os.environ)
-            env.setdefault("PYTHONUNBUFFERED", "1")
-            with open(log, "ab") as f:
-                p = subprocess.Popen([sys.executable, "-m", module] + argv, stdin=subprocess.DEVNULL, stdout=f,
-                                     stderr=subprocess.STDOUT, start_new_session=True, env=env, close_fds=True)
+            p = exec_child(module, argv, log)
         c = Child(name, rid, p, log, incarnation)
         self.history.append(c)
         self._write_pids()
         return c
 
     def _write_pids(self) -> None:
-        pids = {"launcher": os.getpid(), "children": [{"name": c.name, "pid": c.pid} for c in self.history if not c.remote],
-                "remote": [{"name": c.name, "pid": c.pid, "host": c.proc.host} for c in self.history if c.remote],
-                "helpers": self._forker.helper_pids() if self._forker else []}
         try:
-            rundir.write_pids(self.out, pids)
+            rundir.write_pids(self.out, pids_record(self.history, self._forker.helper_pids() if self._forker else []))
         except OSError:
             pass
 
@@ -381,15 +356,10 @@ class Launcher:
         while True:
             if self.signal_received:
                 return
-            if not self.world.alive():
-                raise SwarmError(f"the world server exited with status {self.world.proc.returncode} while starting: "
-                                 f"{_tail(self.world.log)}")
-            for rid, c in self.children.items():
-                if not c.alive():
-                    raise SwarmError(f"robot {rid} (pid {c.pid}) exited with status {c.proc.returncode} while "
-                                     f"starting: {_tail(c.log)}")
-            world_ok = self.world_status.get("state") in ("ready", "running") and self.world_status.get("pid") == self.world.pid
-            waiting = [rid for rid in self.children if self.status.get(rid, {}).get("state") not in ("ready", "running")]
+            died = died_starting(self.world, self.children)
+            if died:
+                raise SwarmError(died)
+            world_ok, waiting = not_ready(self.world, self.world_status, self.children, self.status)
             if world_ok and not waiting:
                 return
             self._housekeeping()  # ctl answers (status, stop...) while we wait, maybe minutes for remote robots
@@ -404,16 +374,8 @@ class Launcher:
     def _housekeeping(self) -> None:
         """Main-thread chores: ctl queries, robots to resynchronise, id claims to refuse."""
         self.control.serve(self.ctlq, self.keys.ctl_reply)
-        for rid in self.liveness.drain(self.liveness.resync):
-            key = self.keys.cmd_robot(rid)
-            self.session.put(key, CmdLoss(self.config.network.loss).encode())
-            self.session.put(key, CmdPartition(self.config.network.partition).encode())
-        for rid, nonce, pid, host in self.liveness.drain(self.liveness.imposters):
-            c = self.children.get(rid)
-            self.say(f"pherocom swarm: robot {rid} claimed again by pid {pid} on {host or '?'}; told to stop "
-                     f"(the id belongs to pid {c.pid if c else '?'})")
-            self.session.put(self.keys.cmd_robot(rid), CmdStop(
-                nonce, f"robot id {rid} is taken by another process").encode())
+        for rid, payload in self.liveness.orders(self.config.network, self.children, self.say):
+            self.session.put(self.keys.cmd_robot(rid), payload)
 
     # -- control (deploy/swarm_control.py) ---------------------------------------------
     def act(self, cmd: Command) -> str:
@@ -508,12 +470,7 @@ class Launcher:
             time.sleep(0.05)
 
     def progress(self, now: float) -> None:
-        ws = self.world_status
-        steps = [self.status.get(r, {}).get("steps", 0) for r, c in self.children.items() if c.alive()]
-        alive = sum(c.alive() for c in self.children.values())
-        rate = (sum(steps) / len(steps) / now) if steps and now > 0 else 0.0
-        self.log(f"pherocom swarm: t={now:5.1f}s sim={ws.get('sim_time', 0):7.1f}s task-points={ws.get('task_points', 0)} "
-                 f"robots alive={alive}/{len(self.children)} steps/s per robot={rate:.1f}")
+        self.log(progress_line(now, self.world_status, self.children, self.status))
 
     def shutdown(self) -> dict | None:
         """Stop everything and write the results; None when nothing ever started (no session, no child)."""
@@ -522,10 +479,7 @@ class Launcher:
                 self._forker.stop()
             return None
         self.t_end = time.monotonic()
-        for c in self.children.values():
-            if c.remote and not c.proc.joined:
-                c.proc.never_joined()
-                c.killed = "never joined"
+        self.liveness.end(self.children)
         self.alive_at_end = {rid: c.alive() for rid, c in self.children.items()}
         world_alive = bool(self.world and self.world.alive())
         self.resources = self.meter.measure(self.children, self.world, self.status)
@@ -541,7 +495,7 @@ class Launcher:
                 self._cmd_world.put(CmdStop().encode())
             except Exception:  # noqa: BLE001
                 pass
-        self._reap(procs, 0.5 if hurry else 8.0)
+        reap(procs, self.history, 0.5 if hurry else 8.0)
         _viewer_hook_stop(self)
         summary = self.write_results(world_alive)
         if self._forker is not None:
@@ -553,29 +507,6 @@ class Launcher:
             except Exception:  # noqa: BLE001
                 pass
         return summary
-
-    def _reap(self, procs: list[Child], grace: float) -> None:
-        deadline = time.monotonic() + grace
-        for c in procs:
-            try:
-                c.proc.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-        left = [c for c in procs if c.alive()]
-        for c in left:
-            c.signal(signal.SIGTERM)
-        deadline = time.monotonic() + 2.0
-        for c in left:
-            try:
-                c.proc.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                c.signal(signal.SIGKILL)
-        for c in self.history:
-            try:
-                c.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                c.signal(signal.SIGKILL)
-                c.proc.wait()
 
     def final_status(self, rid: int, c: Child) -> dict | None:
         """The last status of process ``c``: its final file in robots/, else the last one heard."""
@@ -590,10 +521,7 @@ class Launcher:
                      world_pid=self.world.pid if self.world else None, world_alive=world_alive,
                      events=self.events_done, endpoint=self.endpoint, signal_received=self.signal_received,
                      error=self.error)
-        robots = [RobotEnd(rid, c, [x.pid for x in self.history if x.rid == rid],
-                           list(self.previous.get(rid, [])) + [self.final_status(rid, c) or {}],
-                           alive=bool(self.alive_at_end.get(rid, False)))
-                  for rid, c in sorted(self.children.items())]
+        robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
         return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
                              self.gridmap, self.maps)
 

@@ -17,6 +17,9 @@ from __future__ import annotations
 import queue
 from collections.abc import Callable
 
+from pherocom.transport.protocol import CmdLoss, CmdPartition, CmdStop
+from pherocom.world.specs import Network
+
 from .children import Child, _tail
 
 
@@ -51,6 +54,20 @@ class Liveness:
             out.append(q.get_nowait())
         return out
 
+    def orders(self, network: Network, children: dict[int, Child],
+               say: Callable[[str], None]) -> list[tuple[int, bytes]]:
+        """What to send to whom (robot id, command payload) for the queued resyncs (the current
+        loss and partition) and imposters (a stop that names the imposter's nonce)."""
+        out = []
+        for rid in self.drain(self.resync):
+            out += [(rid, CmdLoss(network.loss).encode()), (rid, CmdPartition(network.partition).encode())]
+        for rid, nonce, pid, host in self.drain(self.imposters):
+            c = children.get(rid)
+            say(f"pherocom swarm: robot {rid} claimed again by pid {pid} on {host or '?'}; told to stop "
+                f"(the id belongs to pid {c.pid if c else '?'})")
+            out.append((rid, CmdStop(nonce, f"robot id {rid} is taken by another process").encode()))
+        return out
+
     def check(self, children: dict[int, Child], say: Callable[[str], None]) -> None:
         """Mark robots lost, rejoined, ended or exited since the last check (``Child.killed``)."""
         for rid, c in children.items():
@@ -69,3 +86,39 @@ class Liveness:
                 c.killed = f"exited ({c.proc.returncode})"
                 say(f"pherocom swarm: robot {rid} (pid {c.pid}) exited with status {c.proc.returncode}: "
                     f"{_tail(c.log, 2)}")
+
+    def end(self, children: dict[int, Child]) -> None:
+        """At the end of a run: a remote robot that never came is not waited for."""
+        for c in children.values():
+            if c.remote and not c.proc.joined:
+                c.proc.never_joined()
+                c.killed = "never joined"
+
+
+# -- the state of every process, read on the main thread --------------------------------
+def died_starting(world: Child, children: dict[int, Child]) -> str | None:
+    """Why the run cannot start: a process that exited while starting (None if none did)."""
+    if not world.alive():
+        return f"the world server exited with status {world.proc.returncode} while starting: {_tail(world.log)}"
+    for rid, c in children.items():
+        if not c.alive():
+            return f"robot {rid} (pid {c.pid}) exited with status {c.proc.returncode} while starting: {_tail(c.log)}"
+    return None
+
+
+def not_ready(world: Child, world_status: dict, children: dict[int, Child],
+              status: dict[int, dict]) -> tuple[bool, list[int]]:
+    """Whether the world reported ready (this process of it), and the robot ids that did not yet."""
+    world_ok = world_status.get("state") in ("ready", "running") and world_status.get("pid") == world.pid
+    waiting = [rid for rid in children if status.get(rid, {}).get("state") not in ("ready", "running")]
+    return world_ok, waiting
+
+
+def progress_line(now: float, world_status: dict, children: dict[int, Child], status: dict[int, dict]) -> str:
+    """The launcher's line every 5 s: simulated time, task points, robots alive, their step rate."""
+    ws = world_status
+    steps = [status.get(r, {}).get("steps", 0) for r, c in children.items() if c.alive()]
+    alive = sum(c.alive() for c in children.values())
+    rate = (sum(steps) / len(steps) / now) if steps and now > 0 else 0.0
+    return (f"pherocom swarm: t={now:5.1f}s sim={ws.get('sim_time', 0):7.1f}s task-points={ws.get('task_points', 0)} "
+            f"robots alive={alive}/{len(children)} steps/s per robot={rate:.1f}")

@@ -64,6 +64,15 @@ class RunEnd:
     error: str | None
 
 
+def robot_ends(children: dict[int, Child], history: list[Child], previous: dict[int, list[dict]],
+               final_status: Callable[[int, Child], dict | None], alive_at_end: dict[int, bool]) -> list[RobotEnd]:
+    """Every robot id of the run, with the pids and final statuses of all its processes."""
+    return [RobotEnd(rid, c, [x.pid for x in history if x.rid == rid],
+                     list(previous.get(rid, [])) + [final_status(rid, c) or {}],
+                     alive=bool(alive_at_end.get(rid, False)))
+            for rid, c in sorted(children.items())]
+
+
 def robot_row(r: RobotEnd, res: dict, duration: float) -> dict:
     """The summary's ``per_robot`` entry (and robots.csv row) of one robot id; ``res`` its resources."""
     c, lives = r.child, r.lives

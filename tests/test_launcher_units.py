@@ -285,8 +285,9 @@ def test_the_summary_sums_a_restarted_robots_lives_and_counts_a_lost_remote_robo
 
 def test_an_interrupted_run_without_truth_falls_back_to_the_worlds_last_status(tmp_path):
     run = a_run(tmp_path, truth={}, world_status={"sim_time": 12.5, "task_points": 2, "steps": 7},
-                signal_received=int(signal.SIGINT), duration=0.0)
+                signal_received=int(signal.SIGINT), duration=0.0, extra={"world_restarts": 1})
     s = summarise(run, [], {}, vibit_auth=lambda tot: {})
+    assert s["world_restarts"] == 1  # a hook's field, beside the others
     assert (s["sim_seconds"], s["task_points"], s["world_robot_steps"]) == (12.5, 2, 7)
     assert (s["interrupted"], s["complete"], s["robots_total"], s["per_robot"]) == ("SIGINT", False, 0, [])
     assert s["bytes_per_dissemination"] == 0.0 and s["rates"]["disseminations_per_s"] is None
