@@ -515,9 +515,10 @@ class Launcher:
 
     def write_results(self, world_alive: bool) -> dict:
         """summary.json, robots.csv and the arrays (deploy/swarm_results.py) from what the run kept."""
+        truth = rundir.read_world_truth(self.out)
         run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out,
                      duration=(self.t_end - self.t_start) if self.t_start is not None else 0.0,
-                     truth=rundir.read_world_truth(self.out), world_status=self.world_status,
+                     truth=truth, world_status=self.world_status,
                      world_pid=self.world.pid if self.world else None, world_alive=world_alive,
                      events=self.events_done, endpoint=self.endpoint, signal_received=self.signal_received,
                      error=self.error)

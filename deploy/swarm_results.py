@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import signal
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +62,7 @@ class RunEnd:
     endpoint: str | None
     signal_received: int | None
     error: str | None
+    extra: dict = field(default_factory=dict)  # more top-level fields from the launcher's hooks
 
 
 def robot_ends(children: dict[int, Child], history: list[Child], previous: dict[int, list[dict]],
@@ -147,6 +148,7 @@ def summarise(run: RunEnd, robots: list[RobotEnd], resources: dict,
         "world": {"pid": run.world_pid, "alive": run.world_alive,
                   "effective_speedup": truth.get("effective_speedup"), "physics": truth.get("physics"),
                   "bad_targets": truth.get("bad_targets")},
+        **run.extra,
         "events": run.events, "run": run.run_id, "run_dir": str(run.out),
         "connect": run.endpoint, "cell_size": spec.emulation.cell_size,
         "interrupted": signal.Signals(run.signal_received).name if run.signal_received else None,
