@@ -125,7 +125,7 @@ from pherocom.world.specs import SwarmSpec
 from .children import Child, Forker, RemoteProc, _tail, exec_child, pids_record, reap
 from .swarm_control import Control, live_status
 from .swarm_inbox import Inbox
-from .swarm_liveness import Liveness, died_starting, not_ready, progress_line
+from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line
 from .swarm_resources import ResourceMeter
 from .swarm_results import RunEnd, robot_ends, write_results
 from .swarm_schedule import EventSchedule
@@ -210,9 +210,8 @@ class Launcher:
         self.config: SwarmSpec | None = None  # the run's spec as config.json has it
         self.endpoint: str | None = None  # what children here dial
         self.join_endpoint: str | None = None  # what robots of other hosts dial
-        self.keys = None
+        self.keys = self._cmd_world = self._cmd_robots = None  # the run's key builders, two publishers
         self._zsubs, self._zq = [], []  # subscribers and queryables: kept, or zenoh undeclares them
-        self._cmd_world = self._cmd_robots = None
         self._viewer = None  # --viewer: the rerun bridge's process
 
     @property
@@ -366,9 +365,7 @@ class Launcher:
             if self.stop_requested:
                 return
             if time.monotonic() > deadline:
-                who = ([] if world_ok else ["the world server"]) + [f"robot {r}" for r in waiting[:8]]
-                more = f" and {len(waiting) - 8} more" if len(waiting) > 8 else ""
-                raise SwarmError(f"not ready after {timeout:g} s: {', '.join(who)}{more} (see {self.out / 'logs'})")
+                raise SwarmError(not_ready_message(timeout, world_ok, waiting, self.out))
             time.sleep(0.05)
 
     def _housekeeping(self) -> None:
@@ -516,12 +513,10 @@ class Launcher:
     def write_results(self, world_alive: bool) -> dict:
         """summary.json, robots.csv and the arrays (deploy/swarm_results.py) from what the run kept."""
         truth = rundir.read_world_truth(self.out)
-        run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out,
-                     duration=(self.t_end - self.t_start) if self.t_start is not None else 0.0,
-                     truth=truth, world_status=self.world_status,
-                     world_pid=self.world.pid if self.world else None, world_alive=world_alive,
-                     events=self.events_done, endpoint=self.endpoint, signal_received=self.signal_received,
-                     error=self.error)
+        duration = (self.t_end - self.t_start) if self.t_start is not None else 0.0
+        run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out, duration, truth,
+                     self.world_status, self.world.pid if self.world else None, world_alive, self.events_done,
+                     self.endpoint, self.signal_received, self.error)
         robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
         return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
                              self.gridmap, self.maps)

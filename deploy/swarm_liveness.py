@@ -114,6 +114,13 @@ def not_ready(world: Child, world_status: dict, children: dict[int, Child],
     return world_ok, waiting
 
 
+def not_ready_message(timeout: float, world_ok: bool, waiting: list[int], out) -> str:
+    """Who kept the run from starting (the first 8 robots by id, then how many more)."""
+    who = ([] if world_ok else ["the world server"]) + [f"robot {r}" for r in waiting[:8]]
+    more = f" and {len(waiting) - 8} more" if len(waiting) > 8 else ""
+    return f"not ready after {timeout:g} s: {', '.join(who)}{more} (see {out / 'logs'})"
+
+
 def progress_line(now: float, world_status: dict, children: dict[int, Child], status: dict[int, dict]) -> str:
     """The launcher's line every 5 s: simulated time, task points, robots alive, their step rate."""
     ws = world_status

@@ -489,7 +489,7 @@ def test_at_the_end_a_remote_robot_that_never_joined_is_not_waited_for(clock):
 
 
 def test_readiness_and_progress_from_statuses(tmp_path):
-    from pherocom.deploy.swarm_liveness import died_starting, not_ready, progress_line
+    from pherocom.deploy.swarm_liveness import died_starting, not_ready, not_ready_message, progress_line
 
     world = FakeChild("world", None, FakeProc(9), tmp_path / "world.log")
     kids = {0: local(0, 500), 1: local(1, 501)}
@@ -501,6 +501,9 @@ def test_readiness_and_progress_from_statuses(tmp_path):
     assert died_starting(world, kids) == "robot 1 (pid 501) exited with status 2 while starting: "
     world.proc.returncode = 1
     assert died_starting(world, kids).startswith("the world server exited with status 1 while starting")
+    assert not_ready_message(30, False, list(range(10)), tmp_path) == (
+        "not ready after 30 s: the world server, robot 0, robot 1, robot 2, robot 3, robot 4, robot 5, robot 6, "
+        f"robot 7 and 2 more (see {tmp_path / 'logs'})")
     line = progress_line(10.0, {"sim_time": 200.0, "task_points": 3}, kids, {0: {"steps": 50}, 1: {"steps": 99}})
     assert line == ("pherocom swarm: t= 10.0s sim=  200.0s task-points=3 robots alive=1/2 steps/s per robot=5.0")
 
