@@ -213,6 +213,7 @@ class Launcher:
         self.keys = self._cmd_world = self._cmd_robots = None  # the run's key builders, two publishers
         self._zsubs, self._zq = [], []  # subscribers and queryables: kept, or zenoh undeclares them
         self._viewer = None  # --viewer: the rerun bridge's process
+        self._world_keeper = None  # deploy/world_keeper.py, made by its hook
 
     @property
     def world_status(self) -> dict:
@@ -458,8 +459,8 @@ class Launcher:
                 self.events_done.append(done)
                 self.log(f"pherocom swarm: t={now:.1f}s {done['op']}: {done['result']}")
             self._housekeeping()
-            if not self.world.alive():
-                raise SwarmError(f"the world server exited with status {self.world.proc.returncode}: {_tail(self.world.log)}")
+            if err := _world_keeper_hook(self):  # a dead world is restarted, a few times (deploy/world_keeper.py)
+                raise SwarmError(err)
             self.liveness.check(self.children, self.say)
             if now >= next_progress:
                 self.progress(now)
@@ -516,7 +517,8 @@ class Launcher:
         duration = (self.t_end - self.t_start) if self.t_start is not None else 0.0
         run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out, duration, truth,
                      self.world_status, self.world.pid if self.world else None, world_alive, self.events_done,
-                     self.endpoint, self.signal_received, self.error)
+                     self.endpoint, self.signal_received, self.error,
+                     extra=_world_keeper_summary_hook(self, truth))  # world_restarts... (deploy/world_keeper.py)
         robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
         return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
                              self.gridmap, self.maps)
