@@ -1,5 +1,5 @@
 # Set-up is part of every target: the first run creates .venv and installs
-# pherocom (editable) with its test extras; later runs reuse it.
+# pherocom (editable) with its test and cluster extras; later runs reuse it.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,cluster]'
 	touch $(STAMP)
 
 # The main job: 3 robot processes, a pymunk world server and an embedded Zenoh

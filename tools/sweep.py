@@ -371,14 +371,18 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
               label: str = "sweep", command: str = "", progress: bool | None = None,
               seeds_for: Callable[[Setup], Sequence[int]] | None = None,
               on_plan: Callable[[list[Job], int, float], None] | None = None,
-              ) -> SweepOutcome:
+              executor=None) -> SweepOutcome:
     """Run every (setup, seed) not yet stored; store each as it finishes.
 
     ``on_plan(jobs, skipped, estimated_wall_seconds)`` is called before any
     run starts. Handles SIGINT/SIGTERM itself when called from the main
     thread and returns with ``interrupted=True``.
+
+    ``executor`` runs the jobs: local threads (``ThreadExecutor``, the
+    default) or a cluster (``tools.cluster.DaskExecutor``); either puts
+    ``(job, result, error)`` on a queue that this thread drains into the store.
     """
-    workers = workers or default_workers()
+    workers = (executor.workers if executor is not None else None) or workers or default_workers()
     jobs, skipped = plan_jobs(setups, seeds, store, seeds_for)
     est = estimate_wall(jobs, workers)
     if on_plan:  # may raise to run nothing (e.g. the user declined a long run)
@@ -391,54 +395,28 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
         store.end_session(session, "complete")
         return SweepOutcome(planned, skipped, 0, store.count(keys), False, 0.0, 0.0, session)
 
-    # Load kernels (numba cache) and maps once, before threads.
-    warm_up(MassConfig(env="E1", robots=3))
-    configs: dict[Setup, MassConfig] = {}
-    for j in jobs:
-        if j.setup not in configs:
-            cfg = j.setup.config()
-            cfg.start_cells  # noqa: B018 - resolve the map and start cells in this thread
-            configs[j.setup] = cfg
-
-    todo = deque(jobs)
-    lock = threading.Lock()
+    ex = executor if executor is not None else ThreadExecutor(workers)
+    kinds_for = (lambda j: arrays_for(j.setup, j.seed)) if arrays_for else None
     results: queue.Queue = queue.Queue()
     stop = _Stop()
-    in_flight = [0]
-
-    def worker() -> None:
-        while True:
-            with lock:
-                if stop.level or not todo:
-                    return
-                job = todo.popleft()
-                in_flight[0] += 1
-            try:
-                res = run_one(configs[job.setup], job.seed)
-                results.put((job, res, None))
-            except BaseException as e:  # reported by the main thread
-                results.put((job, None, e))
-
     old = {}
     if threading.current_thread() is threading.main_thread():
         old[signal.SIGINT] = signal.signal(signal.SIGINT, stop.on_sigint)
         old[signal.SIGTERM] = signal.signal(signal.SIGTERM, stop.on_sigterm)
-    threads = [threading.Thread(target=worker, name=f"sweep-{i}", daemon=True)
-               for i in range(min(workers, len(jobs)))]
     executed, errors = 0, []
     work_total = sum(estimate_seconds(j.setup) for j in jobs)
     bar = Progress(len(jobs), label, work_total=work_total, enabled=progress)
     noted = 0
     try:
         with bar:
-            for t in threads:
-                t.start()
+            ex.start(jobs, kinds_for, results)
             while True:
                 if stop.level >= 2:
+                    ex.stop(2)
                     break
                 if stop.level == 1 and noted < 1:
                     noted = 1
-                    note = f"stopping: finishing {in_flight[0]} running run(s); Ctrl-C again to abandon them"
+                    note = ex.stop(1)
                     if bar.enabled:
                         bar.set_note(note)
                     else:
@@ -446,14 +424,10 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
                 try:
                     job, res, err = results.get(timeout=0.1)
                 except queue.Empty:
-                    with lock:
-                        idle = in_flight[0] == 0 and (stop.level or not todo)
-                    if idle and results.empty():
+                    if ex.done() and results.empty():
                         break
                     continue
                 executed += _handle(store, job, res, err, session, arrays_for, errors)
-                with lock:
-                    in_flight[0] -= 1
                 bar.advance(1, work=estimate_seconds(job.setup))
                 if err is not None:
                     stop.level = max(stop.level, 1)
@@ -475,6 +449,57 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
     if errors:
         raise SweepError(f"{len(errors)} run(s) failed; first: {errors[0]}")
     return SweepOutcome(planned, skipped, executed, stored, interrupted and stored < planned, wall, est, session)
+
+
+class ThreadExecutor:
+    """The local executor: ``workers`` threads of this process (run_one releases the GIL)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._lock = threading.Lock()
+        self._todo: deque[Job] = deque()
+        self._in_flight = 0  # taken by a thread and not yet on the results queue
+        self._stopped = False
+
+    def start(self, jobs: Sequence[Job], kinds_for, results: queue.Queue) -> None:
+        # Load kernels (numba cache) and maps once, before threads.
+        warm_up(MassConfig(env="E1", robots=3))
+        configs: dict[Setup, MassConfig] = {}
+        for j in jobs:
+            if j.setup not in configs:
+                cfg = j.setup.config()
+                cfg.start_cells  # noqa: B018 - resolve the map and start cells in this thread
+                configs[j.setup] = cfg
+        self._todo.extend(jobs)
+
+        def worker() -> None:
+            while True:
+                with self._lock:
+                    if self._stopped or not self._todo:
+                        return
+                    job = self._todo.popleft()
+                    self._in_flight += 1
+                try:
+                    res, err = run_one(configs[job.setup], job.seed), None
+                except BaseException as e:  # reported by the main thread
+                    res, err = None, e
+                results.put((job, res, err))
+                with self._lock:
+                    self._in_flight -= 1
+
+        for i in range(min(self.workers, len(jobs))):
+            threading.Thread(target=worker, name=f"sweep-{i}", daemon=True).start()
+
+    def done(self) -> bool:
+        with self._lock:
+            return self._in_flight == 0 and (self._stopped or not self._todo)
+
+    def stop(self, level: int) -> str:
+        """Start no more runs; returns the note shown to the user."""
+        with self._lock:
+            self._stopped = True
+            n = self._in_flight
+        return f"stopping: finishing {n} running run(s); Ctrl-C again to abandon them"
 
 
 class SweepError(RuntimeError):

@@ -23,6 +23,10 @@ from .progress import format_duration
 from .store import ResultStore, StoreError
 
 
+SCHEDULER_HELP = ("run every (setup, seed) as a task on this Dask scheduler's workers (pip install "
+                  "'pherocom[cluster]' on every host); the store stays here")
+
+
 def add_sweep_commands(subparsers) -> None:
     p = subparsers.add_parser(
         "sweep", help="run a parameter sweep of mass experiments (resumable, stored run by run)",
@@ -40,6 +44,7 @@ def add_sweep_commands(subparsers) -> None:
                    help="authors: the authors' runs seed for seed (world.replay; E1 with 3 robots, no IACA-DI)")
     p.add_argument("--store", default="sweep.sqlite", help="results store (SQLite; default sweep.sqlite)")
     p.add_argument("--workers", type=int, help="worker threads (default: all cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786", help=SCHEDULER_HELP)
     p.add_argument("--csv", help="export task-points in the paper's layout (one column per setup, one row per seed)")
     p.add_argument("--long-csv", help="export one row per run with every field")
     p.add_argument("--metric", default="task_points",
@@ -63,6 +68,8 @@ def add_sweep_commands(subparsers) -> None:
     q.add_argument("--seeds", type=int, help="override the number of seeds of every setup")
     q.add_argument("--steps", type=int, help="override the steps of every run (results then differ from the paper)")
     q.add_argument("--workers", type=int, help="worker threads (default: all cores)")
+    q.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                   help=SCHEDULER_HELP + " (the E3x2 trails and the figures run here)")
     q.add_argument("--trails", choices=["auto", "swarm", "mass"], default="auto",
                    help="where the E3x2 trails come from (auto: the pymunk swarm if it runs, else the mass engine)")
     q.add_argument("--report-only", action="store_true", help="run nothing; write the report from what is stored")
@@ -86,6 +93,26 @@ def _workers(n: int | None) -> int | None:
     if n is not None and n < 1:
         raise UsageError(f"--workers must be >= 1, got {n}")
     return n
+
+
+def _executor(args):
+    """None (local threads) or a DaskExecutor for --scheduler; the address is checked first (exit 2)."""
+    if not getattr(args, "scheduler", None):
+        return None
+    from . import cluster
+
+    cluster.normalise_address(args.scheduler)
+    if args.workers is not None:
+        raise UsageError("--workers sets local threads; with --scheduler each `dask worker --nthreads` decides")
+    return cluster.connect(args.scheduler)
+
+
+def _cluster_errors() -> tuple[type[BaseException], ...]:
+    try:
+        from .cluster import ClusterError
+    except ImportError:  # pragma: no cover
+        return ()
+    return (ClusterError,)
 
 
 def _sweep_setups(args) -> tuple[list[sw.Setup], tuple[int, ...]]:
@@ -116,7 +143,25 @@ def _export(store: ResultStore, args, keys) -> None:
 
 
 def cmd_sweep(args) -> int:
-    workers = _workers(args.workers) or sw.default_workers()
+    if args.export_only:
+        args.scheduler = None  # runs nothing
+    try:
+        ex = _executor(args)
+    except _cluster_errors() as e:
+        _err(f"pherocom sweep: error: {e}")
+        return 1
+    try:
+        return _cmd_sweep(args, ex)
+    except _cluster_errors() + ((sw.SweepError,) if ex is not None else ()) as e:
+        _err(f"pherocom sweep: error: {e}; the finished runs are stored in {args.store}, run again to resume")
+        return 1
+    finally:
+        if ex is not None:
+            ex.close()
+
+
+def _cmd_sweep(args, ex) -> int:
+    workers = ex.workers if ex is not None else (_workers(args.workers) or sw.default_workers())
     if args.export_only:
         if not Path(args.store).exists():
             raise UsageError(f"no results store at {args.store}")
@@ -135,7 +180,8 @@ def cmd_sweep(args) -> int:
     keys = [s.key for s in setups]
 
     def on_plan(jobs, skipped, est):
-        _err(f"pherocom sweep: {len(setups)} setups x {len(seeds)} seeds: " + sw.plan_line(len(jobs), skipped, est, workers))
+        _err(f"pherocom sweep: {len(setups)} setups x {len(seeds)} seeds: " + sw.plan_line(len(jobs), skipped, est, workers)
+             + (f"; on {ex.describe()}" if ex is not None else ""))
 
     if args.dry_run:
         jobs, skipped = sw.plan_jobs(setups, seeds, store)
@@ -145,7 +191,7 @@ def cmd_sweep(args) -> int:
     arrays_for = (lambda s, seed: ("cellsteps", "heatmaps")) if args.keep_maps else None
     out = sw.run_sweep(setups, seeds, store, workers=workers, arrays_for=arrays_for, label="sweep",
                        command=" ".join(sys.argv[1:]) or "sweep", progress=False if args.no_progress else None,
-                       on_plan=on_plan)
+                       on_plan=on_plan, executor=ex)
     if out.interrupted:
         store.close()
         _err(sw.interrupted_message("sweep", out, args.store))
@@ -171,9 +217,28 @@ class _Declined(Exception):
 
 
 def cmd_reproduce(args) -> int:
+    if args.report_only:
+        args.scheduler = None  # runs nothing
+    try:
+        ex = _executor(args)
+    except _cluster_errors() as e:
+        _err(f"pherocom reproduce: error: {e}")
+        return 1
+    try:
+        return _cmd_reproduce(args, ex)
+    except _cluster_errors() + ((sw.SweepError,) if ex is not None else ()) as e:
+        _err(f"pherocom reproduce: error: {e}; the finished runs are stored in {Path(args.out) / 'results.sqlite'}, "
+             "run again to resume")
+        return 1
+    finally:
+        if ex is not None:
+            ex.close()
+
+
+def _cmd_reproduce(args, ex) -> int:
     from . import report
 
-    workers = _workers(args.workers) or sw.default_workers()
+    workers = ex.workers if ex is not None else (_workers(args.workers) or sw.default_workers())
     mode = "full" if args.full else ("tiny" if args.tiny else "quick")
     run_swarm = getattr(args, "run_swarm", None)  # the swarm launcher, handed in by the pherocom command
     if args.seeds is not None and args.seeds < 1:
@@ -192,6 +257,7 @@ def cmd_reproduce(args) -> int:
                 extra = report.extra_seconds(plan, args.trails, out_dir, swarm=run_swarm is not None)
                 _err(f"pherocom reproduce --{mode}: {len(plan.setups)} setups, "
                      + sw.plan_line(len(jobs), skipped, est, workers)
+                     + (f" ({ex.describe()})" if ex is not None else "")
                      + f"; then about {format_duration(extra)} for the E3x2 trails and the figures")
                 est += extra
                 if est > 3600 and not args.yes and sys.stdin.isatty():
@@ -204,7 +270,7 @@ def cmd_reproduce(args) -> int:
                 res = sw.run_sweep(plan.setups, (), store, workers=workers, arrays_for=plan.arrays_for,
                                    label=f"reproduce --{mode}", command=f"reproduce --{mode}",
                                    progress=False if args.no_progress else None, seeds_for=plan.seeds_for,
-                                   on_plan=on_plan)
+                                   on_plan=on_plan, executor=ex)
             except _Declined:
                 _err("pherocom reproduce: nothing run")
                 return 1
