@@ -162,34 +162,39 @@ class DaskExecutor:
     def _collect(self, done, results: queue.Queue) -> None:
         for f in done:
             with self._lock:
-                entry = self._futures.pop(f.key, None)
+                entry = self._futures.get(f.key)
                 if entry is None or self._stopped:
                     continue
             job = entry[1]
-            try:
+            try:  # may take a while: the worker holding the result may die and the task be re-run
                 res, err = f.result(), None
             except BaseException as e:  # a task error, or the scheduler lost the task
                 res, err = None, e
                 if f.status == "cancelled" and not self._stopped:
                     err = ClusterError(f"the cluster at {self.address} lost the task (scheduler gone?)")
-            self._deliver(job, res, err, results)
+            self._deliver(job, res, err, results, f.key)
 
-    def _deliver(self, job, res, err, results: queue.Queue) -> bool:
+    def _deliver(self, job, res, err, results: queue.Queue, key=None) -> bool:
+        """Put the job's result on the queue once, then forget its future (in that order: see done())."""
         pair = (job.setup.key, int(job.seed))
         with self._lock:
-            if pair in self._delivered:
-                self.duplicates += 1
+            if self._stopped:  # cancelled: the stored runs stay, this one is dropped
                 return False
-            self._delivered.add(pair)
-        results.put((job, res, err))
-        return True
+            fresh = pair not in self._delivered
+            if fresh:
+                self._delivered.add(pair)
+                results.put((job, res, err))
+            else:
+                self.duplicates += 1
+            self._futures.pop(key, None)
+        return fresh
 
     def running(self) -> int:
         with self._lock:
             return len(self._futures)
 
     def done(self) -> bool:
-        """Nothing more will reach the results queue."""
+        """Nothing more will reach the results queue (a result is queued before its future is forgotten)."""
         with self._lock:
             return not self._futures
 
@@ -219,7 +224,7 @@ class DaskExecutor:
         self.close()
 
 
-def connect(spec: str, timeout: float = CONNECT_TIMEOUT) -> DaskExecutor:
+def connect(spec: str, timeout: float | None = None) -> DaskExecutor:
     """A client of the scheduler at ``spec`` with the warm-up plugin on every worker.
 
     UsageError for a bad address; ClusterError when the scheduler cannot be reached.
@@ -230,7 +235,7 @@ def connect(spec: str, timeout: float = CONNECT_TIMEOUT) -> DaskExecutor:
     except ImportError:
         raise ClusterError("--scheduler needs Dask distributed: pip install 'pherocom[cluster]'") from None
     try:
-        client = Client(address, timeout=timeout, set_as_default=False)
+        client = Client(address, timeout=CONNECT_TIMEOUT if timeout is None else timeout, set_as_default=False)
     except Exception as e:  # OSError, TimeoutError, CommClosedError ...
         raise ClusterError(f"cannot reach the Dask scheduler at {address}: {_one_line(e)}") from None
     try:

@@ -97,7 +97,7 @@ def _workers(n: int | None) -> int | None:
 
 def _executor(args):
     """None (local threads) or a DaskExecutor for --scheduler; the address is checked first (exit 2)."""
-    if not getattr(args, "scheduler", None):
+    if getattr(args, "scheduler", None) is None:
         return None
     from . import cluster
 
