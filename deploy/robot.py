@@ -54,7 +54,6 @@ from pathlib import Path
 import numpy as np
 
 from pherocom.transport import node
-from pherocom.transport.keys import parse_vibit_key
 from pherocom.transport.protocol import (
     BLOCKED, INVALID, AggEvent, Arrival, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, Poses,
     ProtocolError, RobotStatus, Target, WorldStatus,
@@ -64,9 +63,9 @@ from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
 from .robot_clock import RobotClock
+from .robot_radio import Radio
 
 COUNTER_EPOCH_BITS = 24
-VIBIT_RING = 256  # ViBIT samples a subscription's ring channel holds between two drains
 WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
 _HOST = socket.gethostname()
 
@@ -137,22 +136,15 @@ class RobotProcess:
         self.pose_event = threading.Event()
         self.stop = threading.Event()
         self.state = "starting"
-        self.heard = 0
-        self.bytes_heard = 0
         self.blocked = 0
         self.invalid = 0
         self.step_timeouts = 0
         self.refused = False  # the launcher told this process its id belongs to another one
         self.world_waits = 0
-        self.vibit_subs: dict[str, object] = {}
-        # ViBIT samples wait in a zenoh ring channel (never blocks zenoh's receive thread) that the
-        # main thread drains at the start of each cycle: no Python callback and GIL hand-off per
-        # message. With latency emulation a callback stamps each message when it arrives instead.
-        self.use_channels = self.rx.latency.mean_s == 0
-        self.ring = VIBIT_RING
         self.nonce = secrets.token_hex(6)  # who this process is, whatever its host's pid space
-        self.ring_full = 0  # drains that found a ring full (older samples may have been overwritten)
-        self.vibit_pubs: dict[str, object] = {}
+        self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, lambda rid: self.truth.get(rid), lambda: self.cell,
+                           radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
+                           range_truth=self.range_truth)
         self._next_status = 0.0
         self._next_map = 0.0
 
@@ -163,7 +155,7 @@ class RobotProcess:
         s = self.session
         rid = self.id
         block = zenoh.CongestionControl.BLOCK
-        self._zenoh = zenoh
+        self.radio.attach(zenoh)
         self._poses_sub = s.declare_subscriber(self.keys.poses, self._on_poses)
         self._subs = [
             s.declare_subscriber(self.keys.world_status, self._on_world_status),
@@ -229,82 +221,8 @@ class RobotProcess:
                     self.log(f"pherocom robot: error: robot {self.id} stopped by the launcher: {why}")
                     self.refused = True
                 self.request_stop()
-            case CmdLoss(spec=spec):
-                from pherocom.transport.loss import parse_loss
-
-                try:
-                    self.rx.loss = parse_loss(spec, seed=random.randrange(1 << 30))
-                    self.log(f"robot {self.id}: loss now {spec!r}")
-                except ValueError as e:
-                    self.log(f"robot {self.id}: ignored loss spec: {e}")
-            case CmdPartition(spec=spec):
-                from pherocom.transport.link import parse_partition
-
-                try:
-                    self.rx.partition = parse_partition(spec)
-                    self.log(f"robot {self.id}: partition now {str(self.rx.partition or 'none')!r}")
-                except ValueError as e:
-                    self.log(f"robot {self.id}: ignored partition spec: {e}")
-            case CmdForget(sender=sid):
-                self.rx.forget(sid)
-                if self.model is not None:
-                    self.model.filter.last.pop(sid, None)
-
-    def _on_vibit(self, sample) -> None:
-        buf = sample.payload.to_bytes()
-        self.heard += 1
-        self.bytes_heard += len(buf)
-        where = None
-        if self.range_truth:
-            try:
-                where = self.truth.get(parse_vibit_key(str(sample.key_expr))[2])
-            except ValueError:
-                where = None
-        self.rx.offer(buf, self.clock.now(), self.cell, where)
-
-    def _subscribe(self, cell: tuple[int, int]) -> None:
-        """Hear only the regions that can hold a sender in range (one margin cell when the range
-        check uses true poses, which can be a cell ahead of the stated one)."""
-        if self.k_radius <= 0:
-            want = []
-        elif self.radius is None:
-            want = [self.keys.vibit_all]
-        else:
-            margin = 1 if self.range_truth else 0
-            want = self.keys.subscriptions(cell, self.k_radius + margin, self.tile, self.shape)
-        want_set = set(want)
-        for k in list(self.vibit_subs):
-            if k not in want_set:
-                sub = self.vibit_subs.pop(k)
-                if self.use_channels:
-                    self._drain_one(sub)
-                sub.undeclare()
-        for k in want:
-            if k not in self.vibit_subs:
-                handler = self._zenoh.handlers.RingChannel(self.ring) if self.use_channels else self._on_vibit
-                self.vibit_subs[k] = self.session.declare_subscriber(
-                    k, handler, allowed_origin=self._zenoh.Locality.REMOTE)
-
-    def _drain_one(self, sub) -> None:
-        n = 0
-        while (sample := sub.try_recv()) is not None:
-            self._on_vibit(sample)
-            n += 1
-        if n >= self.ring:  # zenoh's ring overwrites its oldest samples silently: say that it may have
-            self.ring_full += 1
-
-    def drain(self) -> None:
-        """Take every ViBIT sample the subscriptions' ring channels hold into the Receiver."""
-        if self.use_channels:
-            for sub in self.vibit_subs.values():
-                self._drain_one(sub)
-
-    def _vibit_publisher(self, cell: tuple[int, int]):
-        k = self.keys.vibit(cell, self.id, self.tile)
-        p = self.vibit_pubs.get(k)
-        if p is None:
-            p = self.vibit_pubs[k] = self.session.declare_publisher(k, allowed_destination=self._zenoh.Locality.REMOTE)
-        return p
+            case CmdLoss() | CmdPartition() | CmdForget():
+                self.radio.retune(cmd, self.log, self.model.filter if self.model is not None else None)
 
     # -- reporting -------------------------------------------------------------------
     def status(self, final: bool = False) -> RobotStatus:
@@ -313,10 +231,10 @@ class RobotProcess:
             id=self.id, pid=os.getpid(), incarnation=self.incarnation, state=self.state,
             final=final, steps=m.steps if m else 0, cell=list(m.cell) if m else None,
             strategy=int(self.strategy), counters=self.rx.counters.as_dict(),
-            heard=self.heard, bytes_heard=self.bytes_heard, pending=self.rx.pending,
+            heard=self.radio.heard, bytes_heard=self.radio.bytes_heard, pending=self.rx.pending,
             blocked=self.blocked, invalid=self.invalid, step_timeouts=self.step_timeouts,
             world_waits=self.world_waits, clock=self.clock.now(), clock_rate=self.clock.current_rate(),
-            subscriptions=len(self.vibit_subs), qbits=self.qbits, ring_full=self.ring_full,
+            subscriptions=len(self.radio.subs), qbits=self.qbits, ring_full=self.radio.ring_full,
             cpu_s=node.cpu_seconds(), rss=node.rss_bytes(), time=time.time(), host=_HOST,
             nonce=self.nonce,
         )
@@ -374,7 +292,7 @@ class RobotProcess:
         self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy,
                                 radius=self.radius, cell=self.cell, seed=self.model_seed)
         self.model.counter = self.incarnation << COUNTER_EPOCH_BITS
-        self._subscribe(self.model.cell)
+        self.radio.subscribe(self.model.cell)
         self.state = "ready"
         self._report(force=True)
         return True
@@ -383,7 +301,7 @@ class RobotProcess:
         m = self.model
         cell = m.cell
         self.cell = cell
-        self.drain()
+        self.radio.drain()
         msgs = self.rx.ready(self.clock.now())
         accepted: list[tuple[int, int]] = []
         self.rx.account(msgs, m.filter, cell, accepted)
@@ -398,7 +316,7 @@ class RobotProcess:
         if msg is not None:
             buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits, epoch=self.incarnation,
                                signer=self.signer)
-            self._vibit_publisher(msg.cell).put(buf)
+            self.radio.publisher(msg.cell).put(buf)
             self.rx.counters.sent(len(buf))
         if accepted:
             self._agg_pub.put(AggEvent(self.id, m.steps, accepted).encode())
@@ -469,7 +387,7 @@ class RobotProcess:
         m.move(cell)
         self.cell = m.cell
         if old != m.cell:
-            self._subscribe(m.cell)
+            self.radio.subscribe(m.cell)
         self._report()
 
     def live(self) -> None:

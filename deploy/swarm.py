@@ -242,7 +242,7 @@ class Launcher:
         self.run_id = f"{base}-{secrets.token_hex(3)}"
         node.name_process(f"pherocom swarm (run {self.run_id})")
         # a bad --cfg/--connect/--listen is refused before any file is touched (the real port is taken later)
-        self._zenoh_config(list(self.launch.listen) or ["tcp/127.0.0.1:0"])
+        _zenoh_config(self.launch, list(self.launch.listen) or ["tcp/127.0.0.1:0"])
         zenoh_auth.check_secure(spec, self.launch)  # secure runs: clients of this router only
         make_out_dir(self.out)
         rundir.prepare_swarm_dir(self.out)  # an earlier run's results in the same folder are replaced
@@ -271,15 +271,6 @@ class Launcher:
     def write_config(self) -> None:
         rundir.write_config(self.out, self.config.to_json())
 
-    def _zenoh_config(self, listen: list[str]):
-        from pherocom.transport.zconf import zenoh_config
-
-        z = self.launch
-        try:
-            return zenoh_config(z.mode, list(z.connect), listen, z.zenoh_cfg, z.multicast_scouting)
-        except ValueError as e:
-            raise UsageError(str(e)) from None
-
     def open_zenoh(self) -> None:
         import zenoh
 
@@ -287,7 +278,7 @@ class Launcher:
         from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
 
         listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
-        conf = self._zenoh_config(listen)
+        conf = _zenoh_config(self.launch, listen)
         users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
         try:
             self.session = zenoh.open(conf)
@@ -426,12 +417,8 @@ class Launcher:
                     self.add_remote(rid)
                 else:
                     self.spawn_robot(rid)
-            if self.remote_ids and zenoh_auth.write_joins(self):  # a join file per remote id (0600)
-                self.say(zenoh_auth.join_hint(self))
-            elif self.remote_ids:
-                ids = ",".join(map(str, self.remote_ids))
-                self.say(f"pherocom swarm: waiting for robots {ids} from other hosts: on each, run `pherocom robot "
-                         f"--connect {self.join_endpoint} --run {self.run_id} --id ID`" + _vibit_key_hint(self))
+            if self.remote_ids:
+                self.say(_remote_join_hint(self))
             self.wait_ready(spec.emulation.ready_timeout
                             or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
@@ -569,6 +556,26 @@ def _vibit_key_room(launcher, max_robots: int) -> int:
     if launcher.config.zenoh_auth_dir:  # and a zenoh user (deploy/zenoh_auth.py)
         room = min(room, len(launcher._zenoh_robot_ids))
     return room
+
+
+def _zenoh_config(z: LaunchOptions, listen: list[str]):
+    """The launcher's zenoh config (router mode unless told otherwise); a bad one is a UsageError."""
+    from pherocom.transport.zconf import zenoh_config
+
+    try:
+        return zenoh_config(z.mode, list(z.connect), listen, z.zenoh_cfg, z.multicast_scouting)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
+def _remote_join_hint(launcher) -> str:
+    """The line that tells how robots of other hosts join: a join file per remote id (0600) when the
+    run is secure, else the command with --connect and --run."""
+    if zenoh_auth.write_joins(launcher):
+        return zenoh_auth.join_hint(launcher)
+    ids = ",".join(map(str, launcher.remote_ids))
+    return (f"pherocom swarm: waiting for robots {ids} from other hosts: on each, run `pherocom robot "
+            f"--connect {launcher.join_endpoint} --run {launcher.run_id} --id ID`" + _vibit_key_hint(launcher))
 
 
 def _vibit_key_hint(launcher) -> str:

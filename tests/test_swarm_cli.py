@@ -187,7 +187,7 @@ def test_truth_task_points_like_the_mass_engine():
 
 def test_a_full_receive_ring_is_reported():
     """zenoh's ring channel overwrites old samples silently; a drain that finds it full says so."""
-    from pherocom.deploy.robot import RobotProcess
+    from pherocom.deploy.robot_radio import Radio
 
     class Sub:
         def __init__(self, n):
@@ -196,12 +196,12 @@ def test_a_full_receive_ring_is_reported():
         def try_recv(self):
             return self.items.pop(0) if self.items else None
 
-    rp = RobotProcess.__new__(RobotProcess)  # only the drain's state: no session needed
+    rp = Radio.__new__(Radio)  # only the drain's state: no session needed
     rp.ring, rp.ring_full, got = 4, 0, []
-    rp._on_vibit = got.append
-    rp._drain_one(Sub(3))
+    rp.on_vibit = got.append
+    rp.drain_one(Sub(3))
     assert (rp.ring_full, got) == (0, [0, 1, 2])
-    rp._drain_one(Sub(4))
+    rp.drain_one(Sub(4))
     assert rp.ring_full == 1 and len(got) == 7
 
 

@@ -182,7 +182,7 @@ def test_remote_robots_join_apart_and_an_id_is_taken_once(tmp_path):
     try:
         m = sw.wait_line(WAITING)
         assert m.group(1) == "1,2"
-        ep, run = m.group(2), m.group(3)
+        _ep, run = m.group(2), m.group(3)
         procs.append(robot(m, 1))
         wait_for(out, lambda st: st["robots"][1]["state"] == "ready", "robot 1 ready")
         time.sleep(4.0)  # twice the remote timeout: waiting, not lost

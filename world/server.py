@@ -61,8 +61,9 @@ from pherocom.transport.protocol import (
     ARRIVED, BLOCKED, INVALID, Arrival, Cmd, CmdAdd, CmdStart, CmdStop, Poses, ProtocolError, Target, WorldStatus,
 )
 
-from . import rundir
+from . import recovery, rundir
 from .maps import spread_starts
+
 from .physics import World
 from .specs import SwarmSpec
 from .truth import Truth
@@ -332,91 +333,12 @@ class WorldServer:
             self.journal = rundir.WorldJournal(self.out)
 
     def checkpoint(self) -> None:
-        """Write the checkpoint (atomically), then empty the journal: it holds nothing the checkpoint lacks."""
-        if self.journal is None:
-            return
-        t = time.perf_counter()
-        w = self.world
-        tmeta, arrays = self.truth.state()
-        meta = {"version": 1, "written": time.time(), "sim_time": self.sim_time, "physics_steps": self.physics_steps,
-                "running": self.running, "wall_start": self._wall_start, "lag_dropped": self.lag_dropped,
-                "physics_seconds": self.physics_seconds, "pose_seq": self.pose_seq,
-                "targets_received": self.targets_received, "arrivals_sent": self.arrivals_sent,
-                "bad_targets": self.bad_targets, "bad_cmds": self.bad_cmds, "rids": list(w.rids),
-                "recovery": self.recovery, "truth": tmeta}
-        arrays.update(pos=w.pos.copy(), heading=w.heading.copy(), tgt_cell=w.tgt_cell.copy(), m_step=self.m_step,
-                      m_active=self.m_active, m_best=self.m_best, m_since=self.m_since, m_status=self.m_status)
-        rundir.write_world_checkpoint(self.out, meta, arrays)
-        self.journal.reset()
-        self.checkpoints += 1
-        self.checkpoint_seconds += time.perf_counter() - t
+        """Write the checkpoint (atomically), then empty the journal (world/recovery.py)."""
+        recovery.checkpoint(self)
 
     def resume(self) -> dict:
-        """Take back the last checkpoint and replay the journal after it; what was done (also in ``recovery``)."""
-        got = rundir.read_world_checkpoint(self.out) if self.out is not None else None
-        records = rundir.read_world_journal(self.out) if self.out is not None else np.zeros(0, rundir.JOURNAL_DTYPE)
-        w_old = self.world
-        if got is not None:
-            meta, a = got
-            self.world = w = World(self.map.free, w_old.c, w_old.r, w_old.speed)
-            self.ids = []
-            self.m_step = np.zeros(0, np.int64)
-            self.m_active = np.zeros(0, bool)
-            self.m_best = np.zeros(0)
-            self.m_since = np.zeros(0)
-            self.m_status = np.zeros(0, np.int64)
-            for row, rid in enumerate(meta["rids"]):
-                self._add(int(rid), Cell(0, 0))
-                w.place(int(rid), a["pos"][row], float(a["heading"][row]))
-                tg = a["tgt_cell"][row]
-                w.set_target(int(rid), None if tg[0] < 0 else Cell.of(tg.tolist()))
-            self.m_step, self.m_active = a["m_step"].astype(np.int64), a["m_active"].astype(bool)
-            self.m_best, self.m_since = a["m_best"].astype(float), a["m_since"].astype(float)
-            self.m_status = a["m_status"].astype(np.int64)
-            self.truth.restore(meta["truth"], a)
-            self.physics_steps = int(meta["physics_steps"])
-            self.lag_dropped = float(meta["lag_dropped"])
-            self.physics_seconds = float(meta["physics_seconds"])
-            self.pose_seq = int(meta["pose_seq"])
-            for k in ("targets_received", "arrivals_sent", "bad_targets", "bad_cmds"):
-                setattr(self, k, int(meta[k]))
-            self._wall_start = meta["wall_start"]
-            self.recovery = list(meta.get("recovery") or [])
-            running, written = bool(meta["running"]), float(meta["written"])
-        else:
-            running, written = False, None
-        self.sim_time = self.physics_steps * self.dt
-        ck_steps, ck_tp, ck_time = self.truth.steps, self.truth.task_points, self.sim_time
-        replay = np.sort(records[records["seq"] > ck_steps], order="seq")
-        unknown, last_t = 0, self.sim_time
-        for r in replay:
-            rid = int(r["rid"])
-            row = self.world.row.get(rid)
-            if row is None:  # a disc the checkpoint does not have (cannot happen: add checkpoints at once)
-                unknown += 1
-                continue
-            cell = Cell(int(r["cx"]), int(r["cy"]))
-            self.truth.step_end(rid, cell, float(r["t"]))
-            self.world.place(rid, (float(r["px"]), float(r["py"])))
-            self.world.set_target(rid, None if r["status"] == BLOCKED else cell)
-            self.m_step[row], self.m_status[row], self.m_active[row] = int(r["step"]), int(r["status"]), False
-            last_t = max(last_t, float(r["t"]))
-        # sim time resumes at the last counted event (discs the checkpoint saw moving wait for it)
-        self.physics_steps = max(self.physics_steps, math.ceil(last_t / self.dt - 1e-9))
-        self.sim_time = self.physics_steps * self.dt
-        self.m_since[self.m_active] += self.sim_time - ck_time  # their wait does not count as no progress
-        self._snapshot = self._arrival_arrays = None
-        if running:
-            self.running = True
-            self._t0 = time.monotonic() - self.sim_time / self.speedup
-        info = {"at": time.time(), "checkpoint": got is not None, "checkpoint_sim_time": ck_time,
-                "checkpoint_age_s": (time.time() - written) if written else None,
-                "checkpoint_steps": ck_steps, "checkpoint_task_points": ck_tp,
-                "replayed_steps": len(replay) - unknown, "replayed_task_points": self.truth.task_points - ck_tp,
-                "unknown_robot_records": unknown, "resumed_sim_time": self.sim_time,
-                "trail_gap_sim_s": self.sim_time - ck_time, "running": self.running}
-        self.recovery.append(info)
-        return info
+        """Take back the last checkpoint and replay the journal after it (world/recovery.py)."""
+        return recovery.resume(self)
 
     def loop(self) -> None:
         next_pose = time.monotonic()

@@ -1,0 +1,119 @@
+"""A robot's ViBIT radio over zenoh: it hears only the regions its radius covers, keeps the samples
+in ring channels the robot drains once per cycle into its Receiver (transport/link.py), and
+publishes its frames on the key of the region of its cell (transport/keys.py)."""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+
+from pherocom.transport.keys import Keys, parse_vibit_key
+from pherocom.transport.protocol import CmdForget, CmdLoss, CmdPartition
+
+VIBIT_RING = 256  # ViBIT samples a subscription's ring channel holds between two drains
+
+
+class Radio:
+    """ViBIT subscriptions, drains and publishers of one robot process.
+
+    ViBIT samples wait in a zenoh ring channel (never blocks zenoh's receive thread) that the
+    main thread drains at the start of each cycle: no Python callback and GIL hand-off per
+    message. With latency emulation a callback stamps each message when it arrives instead.
+    """
+
+    def __init__(self, session, keys: Keys, robot_id: int, rx, clock, true_cell: Callable[[int], object],
+                 my_cell: Callable[[], object], *,
+                 radius: int | None, k_radius: int, tile: int, shape: tuple[int, int], range_truth: bool) -> None:
+        self.session, self.keys, self.id, self.rx, self.clock = session, keys, robot_id, rx, clock
+        self.true_cell = true_cell  # a robot id's true cell as the world last said (None: unknown)
+        self.my_cell = my_cell
+        self.radius, self.k_radius, self.tile, self.shape, self.range_truth = radius, k_radius, tile, shape, range_truth
+        self.use_channels = rx.latency.mean_s == 0
+        self.ring = VIBIT_RING
+        self.subs: dict[str, object] = {}
+        self.pubs: dict[str, object] = {}
+        self.heard = 0
+        self.bytes_heard = 0
+        self.ring_full = 0  # drains that found a ring full (older samples may have been overwritten)
+        self._zenoh = None
+
+    def attach(self, zenoh_module) -> None:
+        self._zenoh = zenoh_module
+
+    def on_vibit(self, sample) -> None:
+        buf = sample.payload.to_bytes()
+        self.heard += 1
+        self.bytes_heard += len(buf)
+        where = None
+        if self.range_truth:
+            try:
+                where = self.true_cell(parse_vibit_key(str(sample.key_expr))[2])
+            except ValueError:
+                where = None
+        self.rx.offer(buf, self.clock.now(), self.my_cell(), where)
+
+    def subscribe(self, cell: tuple[int, int]) -> None:
+        """Hear only the regions that can hold a sender in range (one margin cell when the range
+        check uses true poses, which can be a cell ahead of the stated one)."""
+        if self.k_radius <= 0:
+            want = []
+        elif self.radius is None:
+            want = [self.keys.vibit_all]
+        else:
+            margin = 1 if self.range_truth else 0
+            want = self.keys.subscriptions(cell, self.k_radius + margin, self.tile, self.shape)
+        want_set = set(want)
+        for k in list(self.subs):
+            if k not in want_set:
+                sub = self.subs.pop(k)
+                if self.use_channels:
+                    self.drain_one(sub)
+                sub.undeclare()
+        for k in want:
+            if k not in self.subs:
+                handler = self._zenoh.handlers.RingChannel(self.ring) if self.use_channels else self.on_vibit
+                self.subs[k] = self.session.declare_subscriber(k, handler, allowed_origin=self._zenoh.Locality.REMOTE)
+
+    def drain_one(self, sub) -> None:
+        n = 0
+        while (sample := sub.try_recv()) is not None:
+            self.on_vibit(sample)
+            n += 1
+        if n >= self.ring:  # zenoh's ring overwrites its oldest samples silently: say that it may have
+            self.ring_full += 1
+
+    def drain(self) -> None:
+        """Take every ViBIT sample the subscriptions' ring channels hold into the Receiver."""
+        if self.use_channels:
+            for sub in self.subs.values():
+                self.drain_one(sub)
+
+    def publisher(self, cell: tuple[int, int]):
+        k = self.keys.vibit(cell, self.id, self.tile)
+        p = self.pubs.get(k)
+        if p is None:
+            p = self.pubs[k] = self.session.declare_publisher(k, allowed_destination=self._zenoh.Locality.REMOTE)
+        return p
+
+    def retune(self, cmd: CmdLoss | CmdPartition | CmdForget, log: Callable[[str], None], model_filter=None) -> None:
+        """The launcher changed the radio: a new loss model or partition, or a sender to forget."""
+        from pherocom.transport.link import parse_partition
+        from pherocom.transport.loss import parse_loss
+
+        match cmd:
+            case CmdLoss(spec=spec):
+                try:
+                    self.rx.loss = parse_loss(spec, seed=random.randrange(1 << 30))
+                    log(f"robot {self.id}: loss now {spec!r}")
+                except ValueError as e:
+                    log(f"robot {self.id}: ignored loss spec: {e}")
+            case CmdPartition(spec=spec):
+                try:
+                    self.rx.partition = parse_partition(spec)
+                    log(f"robot {self.id}: partition now {str(self.rx.partition or 'none')!r}")
+                except ValueError as e:
+                    log(f"robot {self.id}: ignored partition spec: {e}")
+            case CmdForget(sender=sid):
+                self.rx.forget(sid)
+                if model_filter is not None:
+                    model_filter.last.pop(sid, None)
