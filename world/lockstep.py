@@ -7,9 +7,32 @@ stays in the channel until it publishes again. Because a robot's grid only
 changes during its own turn, its latest message equals its grid's current
 window around the cell the message states, so the engine merges straight from
 the sender's grid instead of copying a snapshot (same values, no copy).
+
+Two pieces of bookkeeping keep a step's cost to the model's own work at
+hundreds of robots, without changing any result:
+
+* Above ``SCAN_MAX_ROBOTS`` robots, senders are found through a bucket grid of
+  the cells their latest messages state (``LockstepState.head``/``nxt``/``prv``/
+  ``bkt``): a receiver visits the buckets that overlap its square of radius r_t
+  instead of every robot. The max-merge is exact and order-independent and the
+  counters are sums, so the visiting order changes nothing. Smaller teams (and
+  squares that cover most of the map) scan every robot, which is cheaper there.
+* Freshness needs no n x n "last counter accepted" matrix. Every robot
+  publishes once per step, so a message stays in the channel from its
+  sender's turn to the sender's next turn and meets a receiver's turn at most
+  twice. At the receiver's turn it is stale exactly when the sender has not yet
+  moved this step (the message is from the previous step), the receiver came
+  after the sender in the previous step's order, and the message's cell was
+  within r_t of the receiver's previous cell (the one its own latest message
+  states): then the receiver accepted it then. Memory is linear in robots.
+
+``run_lockstep`` runs a whole run in one call; ``new_state`` and ``advance``
+run it in chunks of steps (progress, interrupts) with bit-identical results.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -19,46 +42,141 @@ from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, 
 from pherocom.agent.rng import randint
 
 
+class LockstepState(NamedTuple):
+    """Everything that carries from one step to the next (numba passes it as a tuple of arrays)."""
+
+    S: np.ndarray  # (G, H, W) float64 pheromone grids (G = 1 with IACA, else N), lazy-evaporated
+    scales: np.ndarray  # (G, 2) (scale, 1/scale) of each grid
+    pos: np.ndarray  # (N, 2) (y, x)
+    heading: np.ndarray  # (N, 2) last move (dy, dx)
+    msg_pos: np.ndarray  # (N, 2) cell (y, x) the robot's latest message states
+    counter: np.ndarray  # (N,) dissemination counter (0 = never sent)
+    rank: np.ndarray  # (N,) position in this step's order
+    prev_rank: np.ndarray  # (N,) position in the previous step's order
+    order: np.ndarray  # (N,) this step's order (reshuffled in place every step)
+    aggs: np.ndarray  # (N,) accepted aggregations
+    cells: np.ndarray  # (N,) cells received
+    diss: np.ndarray  # (N,) disseminations
+    head: np.ndarray  # (BY * BX,) first sender whose message cell is in the bucket, -1 if none
+    nxt: np.ndarray  # (N,) next sender in the same bucket
+    prv: np.ndarray  # (N,) previous sender in the same bucket
+    bkt: np.ndarray  # (N,) bucket of the sender's message cell, -1 before its first message
+    brow: np.ndarray  # (H,) bucket row of each map row (y // side: a table, no division per turn)
+    bcol: np.ndarray  # (W,) bucket column of each map column
+    claimed: np.ndarray  # (H, W) cells claimed as destinations in this step
+    visited: np.ndarray  # (rooms + 1,) rooms visited since the last task-point
+    cellsteps: np.ndarray  # (H, W) robot-steps spent on each cell
+    tp_steps: np.ndarray  # (steps,) step at which each task-point was scored (first tp entries)
+    scalars: np.ndarray  # [task-points so far, rooms visited so far, steps done, bucket side (0: scan)]
+
+
+SCAN_MAX_ROBOTS = 64  # up to this many robots a receiver scans every sender (measured: buckets cost more)
+
+
+def bucket_side(n: int, radius: int, shape: tuple[int, int]) -> int:
+    """Side of a bucket of message cells, or 0 to scan every sender. Half the radius, so a receiver
+    visits at most about 5 x 5 buckets covering about twice the cells of its square."""
+    h, w = shape
+    if n <= SCAN_MAX_ROBOTS or 4 * (2 * radius + 1) ** 2 >= h * w:
+        return 0
+    return max(1, (int(radius) + 1) // 2)
+
+
+def _side(n: int, radius: int, shape: tuple[int, int], iaca: bool, bucket: int | None) -> int:
+    if iaca or radius <= 0:
+        return 0  # no messages
+    return bucket_side(n, radius, shape) if bucket is None else int(bucket)
+
+
+def state_layout(n: int, shape: tuple[int, int], n_rooms: int, steps: int, iaca: bool,
+                 radius: int, bucket: int | None = None) -> dict[str, tuple[tuple[int, ...], type]]:
+    """Shape and dtype of every array of a run's state (what ``new_state`` allocates); ``bucket``
+    overrides the bucket side ``bucket_side`` picks (0: scan every sender)."""
+    h, w = shape
+    g = 1 if iaca else n
+    b = _side(n, radius, shape, iaca, bucket)
+    nb = -(-h // b) * -(-w // b) if b else 0
+    nr = n if b else 0  # the lists exist only with buckets
+    i8, f8 = np.int64, np.float64
+    per_robot = dict.fromkeys(("counter", "rank", "prev_rank", "order", "aggs", "cells", "diss"), ((n,), i8))
+    return {
+        "S": ((g, h, w), f8), "scales": ((g, 2), f8),
+        "pos": ((n, 2), i8), "heading": ((n, 2), i8), "msg_pos": ((n, 2), i8), **per_robot,
+        "head": ((nb,), i8), "nxt": ((nr,), i8), "prv": ((nr,), i8), "bkt": ((nr,), i8),
+        "brow": ((h if b else 0,), i8), "bcol": ((w if b else 0,), i8),
+        "claimed": ((h, w), np.bool_), "visited": ((n_rooms + 1,), np.bool_),
+        "cellsteps": ((h, w), i8), "tp_steps": ((steps,), i8), "scalars": ((4,), i8),
+    }
+
+
+def state_bytes(n: int, shape: tuple[int, int], n_rooms: int, steps: int, iaca: bool, radius: int,
+                bucket: int | None = None) -> dict[str, int]:
+    """Bytes of a run's state by kind: 'grids' (S), 'per_robot', 'per_cell' (incl. buckets and
+    the task-point log), and 'total'."""
+    lay = state_layout(n, shape, n_rooms, steps, iaca, radius, bucket)
+    size = {k: int(np.prod(s)) * np.dtype(d).itemsize for k, (s, d) in lay.items()}
+    robot_keys = {"scales", "pos", "heading", "msg_pos", "counter", "rank", "prev_rank", "order",
+                  "aggs", "cells", "diss", "nxt", "prv", "bkt"}
+    out = {"grids": size["S"], "per_robot": sum(size[k] for k in robot_keys)}
+    out["per_cell"] = sum(size.values()) - out["grids"] - out["per_robot"]
+    out["total"] = sum(size.values())
+    return out
+
+
+def new_state(free: np.ndarray, n_rooms: int, starts_yx: np.ndarray, steps: int, iaca: bool,
+              radius: int, psi_min: float, bucket: int | None = None) -> LockstepState:
+    """A run's state before its first step: robots on their start cells, grids at psi_min.
+    ``bucket`` overrides the bucket side (tests: every side gives the same run)."""
+    n = starts_yx.shape[0]
+    lay = state_layout(n, free.shape, n_rooms, steps, iaca, radius, bucket)
+    a = {k: np.zeros(s, d) for k, (s, d) in lay.items()}
+    a["S"][...] = psi_min
+    a["scales"][...] = 1.0
+    a["pos"][...] = starts_yx
+    a["heading"][...] = -1  # up-left
+    a["order"][...] = np.arange(n)
+    for k in ("head", "nxt", "prv", "bkt"):
+        a[k][...] = -1
+    b = _side(n, radius, free.shape, iaca, bucket)
+    if b:
+        a["brow"][...] = np.arange(free.shape[0]) // b
+        a["bcol"][...] = np.arange(free.shape[1]) // b
+    a["scalars"][3] = b
+    return LockstepState(**a)
+
+
 @njit(cache=True, nogil=True)
-def run_lockstep(
-    free, rooms, n_rooms, starts_yx, strategies, radius, iaca, steps, beta,
+def advance(
+    st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
     psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails,
 ):
-    """One run. ``radius`` < 0 never happens here: unlimited range is passed as
-    a radius covering the whole map. ``trails`` is int16[steps, N, 2], each robot's cell
-    (x, y) after each step, or int16[0, N, 2] when not recorded.
-
-    Returns (task_points, tp_steps, cellsteps, grids, scales, aggregations,
-    cells_received, disseminations) with per-robot counters.
-    """
+    """Run steps ``st.scalars[2]`` .. ``t1 - 1`` of a run on its state ``st``. ``radius`` < 0 never
+    happens here: unlimited range is passed as a radius covering the whole map. ``trails`` is
+    int16[steps, N, 2], each robot's cell (x, y) after each step, or int16[0, N, 2] when not recorded."""
+    S, scales, pos, heading, msg_pos = st.S, st.scales, st.pos, st.heading, st.msg_pos
+    counter, rank, prev_rank, order = st.counter, st.rank, st.prev_rank, st.order
+    aggs, cells, diss, head, nxt, prv, bkt = st.aggs, st.cells, st.diss, st.head, st.nxt, st.prv, st.bkt
+    brow, bcol = st.brow, st.bcol
+    claimed, visited, cellsteps, tp_steps, sc = st.claimed, st.visited, st.cellsteps, st.tp_steps, st.scalars
     h, w = free.shape
-    n = starts_yx.shape[0]
-    n_grids = 1 if iaca else n
-    S = np.full((n_grids, h, w), psi_min)
-    scales = np.ones((n_grids, 2))
-    pos = starts_yx.copy()
-    heading = np.full((n, 2), -1, np.int64)  # up-left
-    msg_pos = np.zeros((n, 2), np.int64)
-    counter = np.zeros(n, np.int64)  # dissemination counter per robot (0 = never sent)
-    last = np.zeros((n, n), np.int64)  # last counter accepted by i from j
-    aggs = np.zeros(n, np.int64)
-    cells = np.zeros(n, np.int64)
-    diss = np.zeros(n, np.int64)
-    claimed = np.zeros((h, w), np.bool_)
-    visited = np.zeros(n_rooms + 1, np.bool_)
-    n_visited = 0
-    cellsteps = np.zeros((h, w), np.int64)
-    tp_steps = np.empty(steps, np.int64)
-    tp = 0
-    order = np.arange(n)
+    n = pos.shape[0]
+    tp = sc[0]
+    n_visited = sc[1]
+    use_buckets = sc[3] > 0
+    nbx = bcol[w - 1] + 1 if use_buckets else 0
     communicate = radius > 0 and not iaca
     record = trails.shape[0] > 0
-    for t in range(steps):
+    for t in range(sc[2], t1):
         for i in range(n - 1, 0, -1):  # fresh random order (Fisher-Yates)
             k = randint(rng, i + 1)
             tmp = order[i]
             order[i] = order[k]
             order[k] = tmp
+        if communicate:
+            for i in range(n):
+                prev_rank[i] = rank[i]
+            for idx in range(n):
+                rank[order[idx]] = idx
         for idx in range(n):
             i = order[idx]
             g = 0 if iaca else i
@@ -66,16 +184,32 @@ def run_lockstep(
             x = pos[i, 1]
             # 1. aggregation
             if communicate:
-                for j in range(n):
-                    my = msg_pos[j, 0]
-                    mx = msg_pos[j, 1]
-                    if j == i or not accepts(radius, my, mx, y, x, counter[j], last[i, j]):
-                        continue
-                    last[i, j] = counter[j]
-                    y0, x0, hh, ww = window(my, mx, radius, h, w)
-                    merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
-                    aggs[i] += 1
-                    cells[i] += hh * ww
+                py = msg_pos[i, 0]  # the cell of i's previous turn (its latest message)
+                px = msg_pos[i, 1]
+                # the senders whose message cells lie in buckets overlapping the square, or (scan) all
+                by0, by1, bx0, bx1 = 0, 0, 0, 0
+                if use_buckets:
+                    by0, by1 = brow[max(0, y - radius)], brow[min(h - 1, y + radius)]
+                    bx0, bx1 = bcol[max(0, x - radius)], bcol[min(w - 1, x + radius)]
+                for by in range(by0, by1 + 1):
+                    for bx in range(bx0, bx1 + 1):
+                        j = head[by * nbx + bx] if use_buckets else 0
+                        while 0 <= j < n:
+                            my = msg_pos[j, 0]
+                            mx = msg_pos[j, 1]
+                            c = counter[j]
+                            # most senders fail the range test: it goes first
+                            if j != i and c > 0 and max(abs(my - y), abs(mx - x)) <= radius:
+                                # stale: sent in the previous step, before i's turn there, and in range of i then
+                                stale = (rank[j] > idx and prev_rank[i] > prev_rank[j]
+                                         and max(abs(my - py), abs(mx - px)) <= radius)
+                                # so the last counter i accepted from j is j's current one if stale, else older
+                                if accepts(radius, my, mx, y, x, c, c if stale else c - 1):
+                                    y0, x0, hh, ww = window(my, mx, radius, h, w)
+                                    merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
+                                    aggs[i] += 1
+                                    cells[i] += hh * ww
+                            j = nxt[j] if use_buckets else j + 1
             # 2-3. detection and decision
             ny, nx = decide(S[g], scales[g], psi_min, free, claimed, y, x,
                             heading[i, 0], heading[i, 1], strategies[i], rng, mu, nu, inertial_force)
@@ -84,12 +218,28 @@ def run_lockstep(
             # 5. evaporation (the shared IACA map evaporates once per global step)
             if not iaca:
                 evaporate(scales[i], beta, S[i], psi_min)
-            # 6. dissemination
+            # 6. dissemination (with buckets, the message's cell moves i to its bucket)
             if communicate:
                 counter[i] += 1
                 msg_pos[i, 0] = y
                 msg_pos[i, 1] = x
                 diss[i] += 1
+                if use_buckets:
+                    b = brow[y] * nbx + bcol[x]
+                    if b != bkt[i]:
+                        if bkt[i] >= 0:  # unlink from the old bucket
+                            if prv[i] >= 0:
+                                nxt[prv[i]] = nxt[i]
+                            else:
+                                head[bkt[i]] = nxt[i]
+                            if nxt[i] >= 0:
+                                prv[nxt[i]] = prv[i]
+                        prv[i] = -1
+                        nxt[i] = head[b]
+                        if head[b] >= 0:
+                            prv[head[b]] = i
+                        head[b] = i
+                        bkt[i] = b
             # 7. movement
             claimed[ny, nx] = True
             if ny != y or nx != x:
@@ -114,4 +264,24 @@ def run_lockstep(
             tp += 1
             visited[:] = False
             n_visited = 0
-    return tp, tp_steps[:tp].copy(), cellsteps, S, scales, aggs, cells, diss
+    sc[0] = tp
+    sc[1] = n_visited
+    sc[2] = max(sc[2], t1)
+
+
+def run_lockstep(
+    free, rooms, n_rooms, starts_yx, strategies, radius, iaca, steps, beta,
+    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails,
+):
+    """One whole run. Returns (task_points, tp_steps, cellsteps, grids, scales, aggregations,
+    cells_received, disseminations) with per-robot counters."""
+    st = new_state(free, n_rooms, starts_yx, steps, iaca, radius, psi_min)
+    advance(st, free, rooms, n_rooms, strategies, radius, iaca, steps, beta,
+            psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails)
+    return outputs(st)
+
+
+def outputs(st: LockstepState):
+    """(task_points, tp_steps, cellsteps, grids, scales, aggregations, cells_received, disseminations)."""
+    tp = int(st.scalars[0])
+    return tp, st.tp_steps[:tp].copy(), st.cellsteps, st.S, st.scales, st.aggs, st.cells, st.diss
