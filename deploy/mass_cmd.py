@@ -23,7 +23,8 @@ from pherocom.world import rundir
 
 
 def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int | None = None,
-                   strategies: str = "552", radius: str = "6", seeds: int = 30) -> None:
+                   strategies: str = "552", radius: str = "6", seeds: int | None = 30,
+                   seeds_help: str = "number of seeds (default %(default)s)") -> None:
     g = p.add_argument_group("model")
     g.add_argument("--env", default=env, help="environment: E1 E2 E3 E1x2 E2x2 E3x2 E4 (default %(default)s)")
     g.add_argument("--map", metavar="FILE", help="a map file ('#' wall, '.' free) instead of --env")
@@ -34,7 +35,7 @@ def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int |
     g.add_argument("--iaca", action="store_true", help="IACA-DI: one shared centralised map instead of gossip")
     g.add_argument("--steps", type=int, help="steps per run (default per environment: 10000, 40000, 120000)")
     g.add_argument("--beta", type=float, help="evaporation rate (default per environment: 0.005 or 0.001)")
-    g.add_argument("--seeds", type=int, default=seeds, help="number of seeds (default %(default)s)")
+    g.add_argument("--seeds", type=int, default=seeds, help=seeds_help)
     g.add_argument("--seed-start", type=int, default=1, help="first seed (default 1)")
     g.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     g.add_argument("--replay", choices=("authors",), help="authors: replay the authors' published runs seed for "
@@ -55,23 +56,31 @@ def add_mass_commands(sub) -> None:
 
     b = sub.add_parser("bench", help="throughput and memory benchmark of the mass engine",
                        description="Robot-steps per second of the lockstep engine (default: E4, 12 robots, 552, r_t = 13).")
-    add_model_args(b, env="E4", robots=12, strategies="552", radius="13", seeds=20)
+    add_model_args(b, env="E4", robots=12, strategies="552", radius="13", seeds=None,
+                   seeds_help="number of seeds (default: 20 at 12 robots; 240 / robots for larger teams, "
+                              "at least one per worker)")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
 
 
 class _Collector:
-    """Thread-safe sink for finished runs, so an interrupt keeps every finished seed."""
+    """Thread-safe sink for finished runs, so an interrupt keeps every finished seed. ``light``
+    keeps a run without its heatmaps and trails (the benchmark needs only its numbers)."""
 
-    def __init__(self, progress=None, also=None) -> None:
+    def __init__(self, progress=None, also=None, light: bool = False) -> None:
         self.results = []
         self.lock = threading.Lock()
         self.progress = progress
         self.also = also
+        self.light = light
 
     def __call__(self, r) -> None:
         if self.also is not None:
             self.also(r)
+        if self.light:
+            import numpy as np
+
+            r = replace(r, heatmaps=np.zeros((0, *r.heatmaps.shape[1:]), np.float32), trails=None)
         with self.lock:
             self.results.append(r)
         if self.progress is not None:
@@ -82,6 +91,22 @@ class _Collector:
             return sorted(self.results, key=lambda r: r.seed)
 
 
+class _StepCounter:
+    """Robot-steps done by all runs so far, finished or not (progress and interrupted benchmarks)."""
+
+    def __init__(self, robots: int, progress=None) -> None:
+        self.robots = robots
+        self.robot_steps = 0
+        self.lock = threading.Lock()
+        self.progress = progress
+
+    def __call__(self, steps: int) -> None:
+        with self.lock:
+            self.robot_steps += steps * self.robots
+        if self.progress is not None:
+            self.progress.advance(0, work=steps * self.robots)
+
+
 def _sigterm_as_interrupt() -> None:
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -90,32 +115,38 @@ def _sigterm_as_interrupt() -> None:
         signal.signal(signal.SIGTERM, handler)
 
 
-def _progress(total: int, label: str):
+def _progress(total: int, label: str, work_total: float | None = None):
     try:
         from pherocom.tools.progress import Progress
     except ImportError:
         return None
-    return Progress(total, label)
+    return Progress(total, label, work_total=work_total)
 
 
-def execute(cfg, workers=None, label="mass", on_result=None):
-    """Run all seeds; returns (results, wall_seconds, interrupted)."""
+def execute(cfg, workers=None, label="mass", on_result=None, light=False):
+    """Run all seeds; returns (results, wall_seconds, interrupted, robot_steps_done).
+
+    The progress bar counts finished seeds and moves with the robot-steps done inside running
+    ones (its ETA too), so a long run of a large team shows progress before its first seed ends.
+    An interrupt stops the running seeds within a chunk (about half a second) and keeps the
+    finished ones."""
     from pherocom.world.mass import run_many, warm_up
 
     warm_up(cfg)  # before the clock starts
-    prog = _progress(len(cfg.seeds), label)
-    sink = _Collector(prog, on_result)
+    prog = _progress(len(cfg.seeds), label, work_total=len(cfg.seeds) * cfg.n_steps * cfg.n_robots)
+    sink = _Collector(prog, on_result, light)
+    count = _StepCounter(cfg.n_robots, prog)
     t0 = time.perf_counter()
     interrupted = False
     try:
-        for _ in run_many(cfg, workers=workers, on_result=sink):
+        for _ in run_many(cfg, workers=workers, on_result=sink, on_steps=count):
             pass
     except KeyboardInterrupt:
         interrupted = True
     finally:
         if prog is not None:
             prog.close()
-    return sink.sorted(), time.perf_counter() - t0, interrupted
+    return sink.sorted(), time.perf_counter() - t0, interrupted, count.robot_steps
 
 
 def cmd_mass(args: argparse.Namespace) -> int:
@@ -137,7 +168,7 @@ def cmd_mass(args: argparse.Namespace) -> int:
         make_out_dir(out)
     _sigterm_as_interrupt()
     save = (lambda r: write_seed(out, cfg, r, args.format)) if out is not None else None
-    results, wall, interrupted = execute(cfg, args.workers, on_result=save)
+    results, wall, interrupted, _ = execute(cfg, args.workers, on_result=save)
     if not results:
         print("pherocom mass: interrupted before any run finished; nothing to write", file=sys.stderr)
         return 130
@@ -202,36 +233,83 @@ def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    """Throughput on all cores, then on one core, plus peak memory."""
-    from pherocom.world.mass import MassConfig, default_workers, run_one, summarize
+def _rss_mib() -> float | None:
+    """Resident memory now (Linux), or None."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return None
 
-    cfg = MassConfig.from_args(args)
+
+BENCH_SEEDS = 20  # at 12 robots; larger teams get about BENCH_ROBOT_RUNS / robots
+BENCH_ROBOT_RUNS = 240
+ONE_CORE_SECONDS = 30.0  # the one-core timing run stops after the first chunk past this
+
+
+def bench_seeds(robots: int, workers: int) -> int:
+    """Default seeds of ``pherocom bench``: 20 at 12 robots, 240 / robots above, at least one per worker."""
+    return max(1, min(BENCH_SEEDS, max(workers, round(BENCH_ROBOT_RUNS / max(1, robots)))))
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Throughput on all cores, then on one core, plus memory."""
+    from pherocom.world.mass import MassConfig, Stopped, default_workers, engine_bytes, run_one, summarize
+
     workers = args.workers or default_workers()
+    if args.seeds is None:
+        args.seeds = bench_seeds(args.robots or 12, workers)
+    cfg = MassConfig.from_args(args)
+    mem = engine_bytes(cfg)
     _sigterm_as_interrupt()
-    results, wall, interrupted = execute(cfg, workers, label="bench")
-    if not results:
-        print("pherocom bench: interrupted before any run finished", file=sys.stderr)
+    from pherocom.world.mass import warm_up
+
+    warm_up(cfg)
+    rss0 = _rss_mib()
+    results, wall, interrupted, done = execute(cfg, workers, label="bench", light=True)
+    n = cfg.n_robots
+    if done == 0:
+        print("pherocom bench: interrupted before any step was timed", file=sys.stderr)
         return 130
-    s = summarize(cfg, results, wall)
-    # one core: the runs' own timings (each run is timed inside its thread) are
-    # inflated by sharing cores, so time one more run alone unless interrupted
-    one = results[0].wall_seconds if interrupted else run_one(cfg, cfg.seeds[0]).wall_seconds
-    single = cfg.n_steps * cfg.n_robots / one
+    s = summarize(cfg, results, wall) if results else None
+    at_once = min(workers, len(cfg.seeds))
+    # one core: the runs' own timings (each run is timed inside its thread) are inflated by
+    # sharing cores, so time one more run alone (at most about ONE_CORE_SECONDS) unless interrupted
+    one_steps = None
+    if interrupted:
+        single = (cfg.n_steps * n / results[0].wall_seconds) if results else done / (wall * at_once)
+    else:
+        try:
+            r = run_one(cfg, cfg.seeds[0], max_seconds=ONE_CORE_SECONDS)
+            one_steps = r.steps
+            single = r.steps * n / r.wall_seconds
+        except (KeyboardInterrupt, Stopped):
+            interrupted = True
+            single = (cfg.n_steps * n / results[0].wall_seconds) if results else done / (wall * at_once)
     report = {
-        "config": f"{s['env']} robots={s['robots']} strategies={s['strategies']} radius={s['radius']}"
+        "config": f"{cfg.gridmap.name} robots={n} strategies={cfg.strategies} radius={cfg.radius_label}"
                   f"{' iaca' if cfg.iaca else ''}{f' replay={cfg.replay}' if cfg.replay else ''}"
-                  f" steps={s['steps']} seeds={len(results)}",
+                  f" steps={cfg.n_steps} seeds={len(results)}",
         "workers": workers,
         "cpus": os.cpu_count(),
-        "robot_steps": s["robot_steps"],
+        "robot_steps": done,
         "wall_seconds": round(wall, 3),
-        "robot_steps_per_second": round(s["robot_steps_per_second"] or 0),
+        "robot_steps_per_second": round(done / wall) if wall > 0 else 0,
         "robot_steps_per_second_one_core": round(single),
         "ns_per_robot_step_one_core": round(1e9 / single, 1),
         "peak_rss_mib": round(_peak_rss_mib(), 1),
-        "task_points_mean": round(s["task_points"]["mean"], 2),
+        "task_points_mean": round(s["task_points"]["mean"], 2) if s else None,
         "interrupted": interrupted,
+        # added for large teams: what was run, and what the memory is made of
+        "runs_finished": len(results),
+        "runs_planned": len(cfg.seeds),
+        "one_core_steps": one_steps,
+        "rss_before_runs_mib": None if rss0 is None else round(rss0, 1),
+        "engine_mib_per_run": round(mem["total"] / 2**20, 2),
+        "engine_grids_mib_per_run": round(mem["grids"] / 2**20, 2),
+        "engine_bytes_per_robot": round(mem["total"] / n),
+        "runs_at_once": at_once,
+        "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
     }
     if args.json:
         print(json.dumps(report))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -30,7 +31,7 @@ from pherocom.agent.rng import make_state
 from pherocom.agent.radius import Radius
 
 from . import replay
-from .lockstep import run_lockstep
+from .lockstep import advance, new_state, outputs, state_bytes
 from .maps import GridMap, load_env, load_map_file
 
 
@@ -178,6 +179,7 @@ class RunResult:
     disseminations: np.ndarray  # (N,)
     wall_seconds: float
     trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
+    steps: int | None = None  # steps run (the config's unless a timing run was cut short)
 
     def as_dict(self) -> dict:
         return {
@@ -190,27 +192,85 @@ class RunResult:
         }
 
 
-def run_one(cfg: MassConfig, seed: int) -> RunResult:
-    """One seeded run (releases the GIL: call it from threads for parallelism)."""
+class Stopped(Exception):
+    """A run ended early because its ``stop`` event was set (it keeps no result)."""
+
+
+CHUNK_SECONDS = 0.5  # a run advances in chunks of about this long, to report progress and stop
+FIRST_CHUNK_ROBOT_STEPS = 20_000  # before the pace is known
+
+
+def _kernel_args(cfg: MassConfig):
     m = cfg.gridmap
     p = cfg.params
     n = cfg.n_robots
     strat = np.array([int(s) for s in parse_strategy_code(cfg.strategies, n)], np.int64)
     starts = np.array([(y, x) for x, y in cfg.start_cells], np.int64)
     radius = cfg.rt.kernel(m.shape)
-    trails = np.zeros((cfg.n_steps if cfg.record_trails else 0, n, 2), np.int16)
+    return m, p, n, strat, starts, radius
+
+
+def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
+            stop: threading.Event | None = None, max_seconds: float | None = None) -> RunResult:
+    """One seeded run (releases the GIL: call it from threads for parallelism).
+
+    The lockstep engine advances in chunks of about CHUNK_SECONDS (results identical to one
+    call): after each, ``on_steps(k)`` hears the k steps just done, and a set ``stop`` event
+    raises Stopped. ``max_seconds`` ends the run after the first chunk that reaches it (timing
+    runs): its result then covers the steps done (``RunResult.steps``), not ``cfg.n_steps``.
+    A replay (``cfg.replay``) runs in one piece."""
+    m, p, n, strat, starts, radius = _kernel_args(cfg)
+    steps = cfg.n_steps
+    trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
     if cfg.replay:
         tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
+        done = steps
+        if on_steps is not None:
+            on_steps(steps)
     else:
-        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = run_lockstep(
-            m.free, m.rooms, m.n_rooms, starts, strat, radius, cfg.iaca, cfg.n_steps, p.beta,
-            p.psi_min, p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, make_state(seed), trails,
-        )
+        st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min)
+        rng = make_state(seed)
+        gains = p.gains()
+        done = 0
+        chunk = max(1, min(steps, FIRST_CHUNK_ROBOT_STEPS // n))  # then sized from the measured pace
+        while done < steps:
+            if stop is not None and stop.is_set():
+                raise Stopped(seed)
+            c0 = time.perf_counter()
+            t1 = min(steps, done + chunk)
+            advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
+                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails)
+            dt = time.perf_counter() - c0
+            if on_steps is not None:
+                on_steps(t1 - done)
+            chunk = max(1, min(4 * chunk, int((t1 - done) * CHUNK_SECONDS / dt) if dt > 0 else 4 * chunk))
+            done = t1
+            if max_seconds is not None and time.perf_counter() - t0 >= max_seconds:
+                break
+        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = outputs(st)
     wall = time.perf_counter() - t0
-    heat = np.stack([concentrations(S[g], scales[g], p.psi_min) for g in range(S.shape[0])]).astype(np.float32)
+    heat = np.empty(S.shape, np.float32)  # one grid at a time: no float64 copy of all of them
+    for g in range(S.shape[0]):
+        heat[g] = concentrations(S[g], scales[g], p.psi_min)
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
-                     trails if cfg.record_trails else None)
+                     trails[:done] if cfg.record_trails else None, steps=done)
+
+
+def engine_bytes(cfg: MassConfig) -> dict[str, int]:
+    """Bytes one run allocates, by kind: the engine's state ('grids' = robots x H x W x 8 with
+    gossip, one grid with IACA; 'per_robot'; 'per_cell'), 'heatmaps' (its float32 result),
+    'trails' (int16 (x, y) per robot-step when recorded) and 'total'. Linear in robots: no
+    n x n table."""
+    m = cfg.gridmap
+    radius = cfg.rt.kernel(m.shape)
+    n = cfg.n_robots
+    out = state_bytes(n, m.shape, m.n_rooms, cfg.n_steps, cfg.iaca, radius)
+    out.pop("total")
+    out["heatmaps"] = (1 if cfg.iaca else n) * m.shape[0] * m.shape[1] * 4
+    out["trails"] = cfg.n_steps * n * 4 if cfg.record_trails else 0
+    out["total"] = sum(out.values())
+    return out
 
 
 _warm = False
@@ -229,25 +289,33 @@ def default_workers() -> int:
 
 
 def run_many(cfg: MassConfig, workers: int | None = None,
-             on_result: Callable[[RunResult], None] | None = None) -> Iterator[RunResult]:
+             on_result: Callable[[RunResult], None] | None = None,
+             on_steps: Callable[[int], None] | None = None,
+             stop: threading.Event | None = None) -> Iterator[RunResult]:
     """Run every seed of ``cfg`` on ``workers`` threads; yields results in seed order.
 
-    ``on_result`` is called as each run finishes (for progress bars and stores).
+    ``on_result`` is called as each run finishes (for progress bars and stores), ``on_steps(k)``
+    as runs advance by k steps. When the caller stops early (an interrupt in the loop), running
+    runs stop within a chunk instead of running to their end; ``stop`` may be set from outside too.
     """
     workers = workers or default_workers()
     seeds = list(cfg.seeds)
+    stop = stop or threading.Event()
     warm_up(cfg)
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_one, cfg, s) for s in seeds]
+        futures = [pool.submit(run_one, cfg, s, on_steps, stop) for s in seeds]
         if on_result:
             for f in futures:
                 f.add_done_callback(lambda fut: not fut.cancelled() and fut.exception() is None and on_result(fut.result()))
         try:
-            for f in futures:
+            for k, f in enumerate(futures):
                 yield f.result()
+                futures[k] = None  # the caller has it: drop our reference (memory of many big runs)
         finally:
+            stop.set()
             for f in futures:
-                f.cancel()
+                if f is not None:
+                    f.cancel()
 
 
 def _stats(values: list[float]) -> dict:
