@@ -8,8 +8,8 @@ changes during its own turn, its latest message equals its grid's current
 window around the cell the message states, so the engine merges straight from
 the sender's grid instead of copying a snapshot (same values, no copy).
 
-Two pieces of bookkeeping keep a step's cost to the model's own work at
-hundreds of robots, without changing any result:
+Two pieces of bookkeeping keep hundreds of robots cheap in time and memory
+beyond the model's own work (the merges), without changing any result:
 
 * Above ``SCAN_MAX_ROBOTS`` robots, senders are found through a bucket grid of
   the cells their latest messages state (``LockstepState.head``/``nxt``/``prv``/
@@ -24,7 +24,7 @@ hundreds of robots, without changing any result:
   moved this step (the message is from the previous step), the receiver came
   after the sender in the previous step's order, and the message's cell was
   within r_t of the receiver's previous cell (the one its own latest message
-  states): then the receiver accepted it then. Memory is linear in robots.
+  states): the receiver accepted it at that turn. Memory is linear in robots.
 
 ``run_lockstep`` runs a whole run in one call; ``new_state`` and ``advance``
 run it in chunks of steps (progress, interrupts) with bit-identical results.

@@ -296,7 +296,8 @@ def run_many(cfg: MassConfig, workers: int | None = None,
 
     ``on_result`` is called as each run finishes (for progress bars and stores), ``on_steps(k)``
     as runs advance by k steps. When the caller stops early (an interrupt in the loop), running
-    runs stop within a chunk instead of running to their end; ``stop`` may be set from outside too.
+    runs stop within a chunk instead of running to their end. ``stop`` may be set from outside
+    too: the loop then raises Stopped.
     """
     workers = workers or default_workers()
     seeds = list(cfg.seeds)
