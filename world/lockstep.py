@@ -145,6 +145,26 @@ def new_state(free: np.ndarray, n_rooms: int, starts_yx: np.ndarray, steps: int,
     return LockstepState(**a)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _move_to_bucket(i, b, head, nxt, prv, bkt):
+    """Put sender ``i`` in bucket ``b`` of the doubly linked bucket lists (a no-op if it is there)."""
+    if b == bkt[i]:
+        return
+    if bkt[i] >= 0:  # unlink from the old bucket
+        if prv[i] >= 0:
+            nxt[prv[i]] = nxt[i]
+        else:
+            head[bkt[i]] = nxt[i]
+        if nxt[i] >= 0:
+            prv[nxt[i]] = prv[i]
+    prv[i] = -1
+    nxt[i] = head[b]
+    if head[b] >= 0:
+        prv[head[b]] = i
+    head[b] = i
+    bkt[i] = b
+
+
 @njit(cache=True, nogil=True)
 def advance(
     st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
@@ -225,21 +245,7 @@ def advance(
                 msg_pos[i, 1] = x
                 diss[i] += 1
                 if use_buckets:
-                    b = brow[y] * nbx + bcol[x]
-                    if b != bkt[i]:
-                        if bkt[i] >= 0:  # unlink from the old bucket
-                            if prv[i] >= 0:
-                                nxt[prv[i]] = nxt[i]
-                            else:
-                                head[bkt[i]] = nxt[i]
-                            if nxt[i] >= 0:
-                                prv[nxt[i]] = prv[i]
-                        prv[i] = -1
-                        nxt[i] = head[b]
-                        if head[b] >= 0:
-                            prv[head[b]] = i
-                        head[b] = i
-                        bkt[i] = b
+                    _move_to_bucket(i, brow[y] * nbx + bcol[x], head, nxt, prv, bkt)
             # 7. movement
             claimed[ny, nx] = True
             if ny != y or nx != x:
