@@ -181,7 +181,7 @@ def test_the_run_processes_build_from_the_spec_alone():
     assert (w.dt, w.speedup, w.block_s, w.world.r, w.world.c, w.ids) == (1 / 25.0, 10.0, 1.5, 0.037, 0.1, [0, 1])
     r = RobotProcess(spec, 1, session=None, log=lambda m: None)
     assert (r.think_s, r.step_timeout_s, r.status_period, r.map_period, r.tile, r.qbits) == (0.2, 11.0, 0.25, None, 7, 9)
-    assert r.radius is None and r.k_radius == max(r.shape) and int(r.strategy) == 5 and r.use_channels
+    assert r.radius is None and r.k_radius == max(r.shape) and int(r.strategy) == 5 and r.radio.use_channels
 
 
 # -- the mass spec -------------------------------------------------------------------
