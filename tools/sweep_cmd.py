@@ -145,15 +145,21 @@ def _export(store: ResultStore, args, keys) -> None:
 def cmd_sweep(args) -> int:
     if args.export_only:
         args.scheduler = None  # runs nothing
+    return _with_executor(args, "sweep", _cmd_sweep, args.store)
+
+
+def _with_executor(args, name: str, body, store) -> int:
+    """Run ``body(args, executor)`` with the --scheduler's executor (None: local threads), closed
+    at the end; a cluster that fails is one line, exit 1, and what was stored stays."""
     try:
         ex = _executor(args)
     except _cluster_errors() as e:
-        _err(f"pherocom sweep: error: {e}")
+        _err(f"pherocom {name}: error: {e}")
         return 1
     try:
-        return _cmd_sweep(args, ex)
+        return body(args, ex)
     except _cluster_errors() + ((sw.SweepError,) if ex is not None else ()) as e:
-        _err(f"pherocom sweep: error: {e}; the finished runs are stored in {args.store}, run again to resume")
+        _err(f"pherocom {name}: error: {e}; the finished runs are stored in {store}, run again to resume")
         return 1
     finally:
         if ex is not None:
@@ -219,20 +225,7 @@ class _Declined(Exception):
 def cmd_reproduce(args) -> int:
     if args.report_only:
         args.scheduler = None  # runs nothing
-    try:
-        ex = _executor(args)
-    except _cluster_errors() as e:
-        _err(f"pherocom reproduce: error: {e}")
-        return 1
-    try:
-        return _cmd_reproduce(args, ex)
-    except _cluster_errors() + ((sw.SweepError,) if ex is not None else ()) as e:
-        _err(f"pherocom reproduce: error: {e}; the finished runs are stored in {Path(args.out) / 'results.sqlite'}, "
-             "run again to resume")
-        return 1
-    finally:
-        if ex is not None:
-            ex.close()
+    return _with_executor(args, "reproduce", _cmd_reproduce, Path(args.out) / "results.sqlite")
 
 
 def _cmd_reproduce(args, ex) -> int:

@@ -170,18 +170,25 @@ def write_private_keys(directory: str | Path, signers: Mapping[int, Signer]) -> 
     return paths
 
 
-def load_signer(path: str | Path, robot_id: int) -> Signer:
-    """A robot's own private key; AuthError if the file is unreadable, for another id, or
-    readable by others (as ssh refuses such a key: somebody else may hold it too)."""
+def read_private_text(path: str | Path, what: str, error: type[Exception]) -> str:
+    """The text of a secret file (a key, credentials); ``error`` if it cannot be read or others
+    may read it (as ssh refuses such a key: somebody else may hold it too)."""
     p = Path(path)
     try:
         st = p.stat()
         text = p.read_text()
     except OSError as e:
-        raise AuthError(f"cannot read the ViBIT key {p}: {e.strerror or e}") from None
+        raise error(f"cannot read {what} {p}: {e.strerror or e}") from None
     if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise AuthError(f"the ViBIT key {p} is readable by others (mode {stat.S_IMODE(st.st_mode):o}): "
-                        f"chmod 600 it")
+        raise error(f"{what} {p} is readable by others (mode {stat.S_IMODE(st.st_mode):o}): chmod 600 it")
+    return text
+
+
+def load_signer(path: str | Path, robot_id: int) -> Signer:
+    """A robot's own private key; AuthError if the file is unreadable, for another id, or
+    readable by others (as ssh refuses such a key: somebody else may hold it too)."""
+    p = Path(path)
+    text = read_private_text(p, "the ViBIT key", AuthError)
     try:
         d = json.loads(text)
         ok = isinstance(d, dict) and d.get("kind") == _KEY_KIND

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import stat
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,15 +87,10 @@ def write_join(directory: str | Path, robot_id: int, password: str, run: str, co
 
 
 def read_private(path: str | Path) -> dict:
+    from .auth import read_private_text
+
     p = Path(path)
-    try:
-        st = p.stat()
-        text = p.read_text()
-    except OSError as e:
-        raise CredentialError(f"cannot read the credential file {p}: {e.strerror or e}") from None
-    if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise CredentialError(f"the credential file {p} is readable by others (mode {stat.S_IMODE(st.st_mode):o}): "
-                              "chmod 600 it")
+    text = read_private_text(p, "the credential file", CredentialError)
     try:
         d = json.loads(text)
         if not (isinstance(d, dict) and isinstance(d.get("user"), str) and isinstance(d.get("password"), str)):
