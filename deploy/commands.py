@@ -10,6 +10,7 @@ REGISTRY: tuple[tuple[str, str], ...] = (
     ("pherocom.deploy.mass_cmd", "add_mass_commands"),
     ("pherocom.deploy.swarm_cmd", "add_swarm_commands"),
     ("pherocom.tools.fidelity", "add_fidelity_commands"),
+    ("pherocom.tools.study_degradation", "add_degradation_parser"),
     ("pherocom.tools.sweep_cmd", "add_sweep_commands"),
     ("pherocom.tools.viewer_cmd", "add_viewer_commands"),
 )

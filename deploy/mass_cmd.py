@@ -40,6 +40,19 @@ def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int |
     g.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     g.add_argument("--replay", choices=("authors",), help="authors: replay the authors' published runs seed for "
                    "seed (their generator and arithmetic; E1 with 3 robots only; seed j = their run j)")
+    add_fault_args(p)
+
+
+def add_fault_args(p: argparse.ArgumentParser) -> None:
+    """The faults of a mass run (world/faults.py): what the swarm's --loss/--latency/--kill/--add do, in steps."""
+    g = p.add_argument_group("faults (world/faults.py)")
+    g.add_argument("--loss", default="", help="link loss: P (independent, per message and receiver) or "
+                   "ge:P_GB,P_BG[,LOSS_G,LOSS_B] (Gilbert-Elliott per link), as the swarm's --loss")
+    g.add_argument("--latency", type=int, default=0, help="messages arrive this many global steps late (default 0)")
+    g.add_argument("--fail", action="append", default=[], metavar="N@STEP",
+                   help="the N highest-numbered robots present stop for good at global step STEP (repeatable)")
+    g.add_argument("--join", action="append", default=[], metavar="N@STEP",
+                   help="N more robots join at global step STEP (--robots counts those at the start; repeatable)")
 
 
 def add_mass_commands(sub) -> None:

@@ -41,6 +41,7 @@ from pherocom.world import reference, rundir
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
+from . import study_degradation
 from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
 from .progress import format_duration
 from .report_figures import fig_boxes, fig_cellsteps, fig_communication, fig_heatmaps, fig_task_points, fig_trails
@@ -123,7 +124,7 @@ class Plan:
             return ("cellsteps", "heatmaps") if seed == first else ("cellsteps",)
         if s == ia:
             return ("cellsteps",)
-        return ()
+        return ("tp_steps",) if study_degradation.wants_tp_steps(s) else ()  # the degradation section's swarm points
 
     def estimate(self, workers: int) -> float:
         cost = sum(estimate_seconds(s) * len(self.seeds_for(s)) for s in self.setups)
@@ -152,6 +153,8 @@ def make_plan(mode: str = "quick", seeds: int | None = None, steps: int | None =
         for c in codes:
             groups.append(Group(env, robots, c, tuple(radii), tuple(range(1, n + 1)), steps))
     plan = Plan(mode, groups, steps)
+    for s, sd in study_degradation.mass_runs(study_degradation.budget_for(mode, steps)):  # section (iii)
+        plan._seeds[s] = tuple(sorted(set(plan._seeds.get(s, ())) | set(range(1, seeds + 1) if seeds else sd)))
     if mode == "tiny":
         plan.trail_steps = 300
         plan.swarm_duration = 5.0
@@ -312,7 +315,9 @@ def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None =
     for code in plan.trail_codes:
         reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
         total += plan.swarm_duration + 12.0 if swarm and not reuse else 2.0
-    return total
+    deg = study_degradation.budget_for(plan.mode, plan.steps)  # its mass runs are in the sweep's estimate
+    return total + study_degradation.estimate_seconds(deg, out_dir=Path(out_dir) / "degradation" if out_dir else None,
+                                                      swarm=swarm, mass=False)
 
 
 def _load_swarm_dir(d: Path) -> rundir.SwarmRun | None:
@@ -813,6 +818,7 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     _fig9_section(d, maps)
     _fig10_section(d, maps)
     _trails_section(d, trails)
+    study_degradation.write_section(d, swarm=trails != "mass")
     d.md += ["## Where our numbers differ from the paper", ""]
     d.md += differences(d.gds, d.info)
     if d.problems:

@@ -12,7 +12,8 @@ Setup keys name a setup everywhere (store, CSV headers):
 ``E1_3_552_r6`` = env E1, 3 robots, strategy code 552, r_t = 6, with the
 environment's default steps and beta; ``rinf`` is unlimited range, ``iaca`` the
 centralised IACA-DI baseline; ``_T500`` / ``_b0.01`` are appended only when
-steps or beta differ from the environment's defaults; ``_authors`` marks ``--replay authors`` runs (world.replay).
+steps or beta differ from the environment's defaults; ``_authors`` marks ``--replay authors`` runs (world.replay);
+faults (world/faults.py) append their tag, e.g. ``_loss0.5`` or ``_fail4@20000``.
 
 >>> parse_radii("0-2,inf", iaca=True)
 ['0', '1', '2', 'inf', 'iaca']
@@ -23,6 +24,10 @@ steps or beta differ from the environment's defaults; ``_authors`` marks ``--rep
 ('E1_3_552_r6', 3, 10000, 0.005)
 >>> make_setup("E1", 3, "222", "iaca", steps=500).key
 'E1_3_222_iaca_T500'
+>>> make_setup("E1", 3, "552", "6", loss="0.50", fail=((1, 5000),)).key
+'E1_3_552_r6_loss0.5_fail1@5000'
+>>> parse_losses(["0,0.1", "ge:0.01,0.1"])
+['', '0.1', 'ge:0.01,0.1,0,1']
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ import numpy as np
 
 from pherocom.agent.params import RADIUS_MAX, ModelError, is_count, parse_strategy_code
 from pherocom.agent.radius import Radius
+from pherocom.world import faults
 from pherocom.world.maps import ENVIRONMENTS, MapError, load_env
 from pherocom.world.mass import MAX_SEED_COUNT, MassConfig, RunResult, default_workers, run_one, warm_up
 
@@ -126,6 +132,16 @@ def parse_ints(spec: str, what: str, lo: int = 1) -> list[int]:
     return list(dict.fromkeys(out))
 
 
+def parse_losses(values: Sequence[str] | None) -> list[str]:
+    """``--loss`` values (repeatable): a list of probabilities '0,0.1,0.5', or one Gilbert-Elliott
+    spec 'ge:P_GB,P_BG[,LOSS_G,LOSS_B]' per flag (its commas are its own). Canonical specs, '' = none."""
+    out: list[str] = []
+    for v in values or [""]:
+        items = [v] if str(v).strip().lower().startswith("ge:") else (_tokens(v, "loss") if str(v).strip() else [""])
+        out += [faults.loss_tag(t) for t in items]
+    return list(dict.fromkeys(out))
+
+
 def parse_codes(spec: str) -> list[str]:
     codes = _tokens(spec, "strategy code")
     for c in codes:
@@ -147,6 +163,14 @@ class Setup:
     steps: int
     beta: float
     replay: str | None = None  # 'authors': world.replay's seed-exact path
+    loss: str = ""  # faults (world/faults.py), canonical; the defaults add nothing to the key
+    latency: int = 0
+    fail: tuple[tuple[int, int], ...] = ()
+    join: tuple[tuple[int, int], ...] = ()
+
+    @property
+    def fault_tag(self) -> str:
+        return faults.tag(self.loss, self.latency, self.fail, self.join)
 
     @property
     def radius_tag(self) -> str:
@@ -162,6 +186,8 @@ class Setup:
             k += f"_b{self.beta:g}"
         if self.replay:
             k += f"_{self.replay}"
+        if self.fault_tag:
+            k += f"_{self.fault_tag}"
         return k
 
     @property
@@ -177,7 +203,8 @@ class Setup:
         r = Radius.parse(self.radius)
         return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies,
                           radius=0 if r.iaca else r.cells, iaca=r.iaca, steps=self.steps, beta=self.beta,
-                          record_trails=record_trails, replay=self.replay)
+                          record_trails=record_trails, replay=self.replay, loss=self.loss, latency=self.latency,
+                          fail=self.fail, join=self.join)
 
 
 @lru_cache(maxsize=None)
@@ -186,15 +213,20 @@ def load_env_cached(env: str):
 
 
 def make_setup(env: str, robots: int | None, strategies: str, radius: str,
-               steps: int | None = None, beta: float | None = None, replay: str | None = None) -> Setup:
+               steps: int | None = None, beta: float | None = None, replay: str | None = None,
+               loss: str = "", latency: int = 0, fail: tuple = (), join: tuple = ()) -> Setup:
     d = load_env_cached(env).defaults
     parse_strategy_code(strategies, robots or d.robots)
     if radius not in RADIUS_ORDER:
         raise ModelError(f"radius {radius!r} must be 0..{RADIUS_MAX}, 'inf' or 'iaca'")
     s = Setup(env, int(robots or d.robots), str(strategies), radius, int(steps or d.steps),
-              float(d.beta if beta is None else beta), replay)
+              float(d.beta if beta is None else beta), replay, faults.loss_tag(loss), int(latency),
+              tuple((int(n), int(k)) for n, k in fail), tuple((int(n), int(k)) for n, k in join))
     MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta,
-               iaca=radius == "iaca", replay=replay)  # validates
+               iaca=radius == "iaca", replay=replay, loss=s.loss, latency=s.latency, fail=s.fail,
+               join=s.join)  # validates
+    if s.fault_tag:
+        faults.check(s.loss, s.latency, s.fail, s.join, s.steps, s.robots)
     n_free = int(load_env_cached(env).free.sum())
     if s.robots > n_free:  # found at planning (and --dry-run), not when runs start
         raise MapError(f"{env} has {n_free} free cells, fewer than {s.robots} robots")
@@ -202,14 +234,19 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
 
 
 def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str], radii: Sequence[str],
-         steps: int | None = None, beta: float | None = None, replay: str | None = None) -> list[Setup]:
-    """The cross product, in a stable order (env, robots, code, radius)."""
+         steps: int | None = None, beta: float | None = None, replay: str | None = None,
+         losses: Sequence[str] = ("",), latencies: Sequence[int] = (0,), fail: tuple = (),
+         join: tuple = ()) -> list[Setup]:
+    """The cross product, in a stable order (env, robots, code, radius, loss, latency); ``fail`` and
+    ``join`` (one schedule) apply to every setup."""
     out = []
     for e in envs:
         for n in robots or [None]:
             for c in codes:
                 for r in radii:
-                    out.append(make_setup(e, n, c, r, steps, beta, replay))
+                    for lo in losses:
+                        for la in latencies:
+                            out.append(make_setup(e, n, c, r, steps, beta, replay, lo, la, fail, join))
     return list(dict.fromkeys(out))
 
 
@@ -258,8 +295,14 @@ def _cells_per_message(env: str, radius: str) -> float:
 
 def estimate_seconds(s: Setup) -> float:
     """Estimated CPU seconds of one run of ``s`` on one core."""
-    cells = ACCEPT * (s.robots - 1) * _cells_per_message(s.env, s.radius)
-    return s.steps * s.robots * (C0 + C1 * cells)
+    if not s.fault_tag:
+        cells = ACCEPT * (s.robots - 1) * _cells_per_message(s.env, s.radius)
+        return s.steps * s.robots * (C0 + C1 * cells)
+    # faults: the robot-steps actually taken, and the merges the loss leaves
+    robot_steps = faults.active_robot_steps(*faults.schedule(s.robots, s.fail, s.join, s.steps), s.steps)
+    kept = 1.0 - faults.mean_loss(s.loss)
+    cells = kept * ACCEPT * (robot_steps / s.steps - 1) * _cells_per_message(s.env, s.radius)
+    return robot_steps * (C0 + C1 * max(0.0, cells))
 
 
 def estimate_wall(jobs: Iterable[Job], workers: int) -> float:

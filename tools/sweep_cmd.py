@@ -42,6 +42,15 @@ def add_sweep_commands(subparsers) -> None:
     p.add_argument("--beta", type=float, help="evaporation rate (default: the environment's)")
     p.add_argument("--replay", choices=("authors",),
                    help="authors: the authors' runs seed for seed (world.replay; E1 with 3 robots, no IACA-DI)")
+    f = p.add_argument_group("faults (world/faults.py; the swarm's --loss/--latency/--kill/--add in steps)")
+    f.add_argument("--loss", action="append", metavar="P,P,...|ge:P_GB,P_BG[,LG,LB]",
+                   help="link loss levels, one setup each: probabilities like 0,0.1,0.3,0.5, or one "
+                        "Gilbert-Elliott spec per flag (repeatable; default none)")
+    f.add_argument("--latency", default="0", help="latencies in global steps, one setup each (e.g. 0,1,5; default 0)")
+    f.add_argument("--fail", action="append", default=[], metavar="N@STEP",
+                   help="in every setup the N highest-numbered robots present stop at global step STEP (repeatable)")
+    f.add_argument("--join", action="append", default=[], metavar="N@STEP",
+                   help="in every setup N more robots join at global step STEP (repeatable)")
     p.add_argument("--store", default="sweep.sqlite", help="results store (SQLite; default sweep.sqlite)")
     p.add_argument("--workers", type=int, help="worker threads (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:8786", help=SCHEDULER_HELP)
@@ -125,7 +134,13 @@ def _sweep_setups(args) -> tuple[list[sw.Setup], tuple[int, ...]]:
     if args.steps is not None and args.steps < 1:
         raise UsageError(f"--steps must be >= 1, got {args.steps}")
     seeds = sw.parse_seeds(args.seeds)
-    return sw.grid(envs, robots, codes, radii, args.steps, args.beta, args.replay), seeds
+    from pherocom.world.faults import parse_event
+
+    losses = sw.parse_losses(getattr(args, "loss", None))
+    latencies = sw.parse_ints(str(getattr(args, "latency", "0")), "latency", lo=0)
+    fail = tuple(parse_event(e, "--fail") for e in getattr(args, "fail", ()))
+    join = tuple(parse_event(e, "--join") for e in getattr(args, "join", ()))
+    return sw.grid(envs, robots, codes, radii, args.steps, args.beta, args.replay, losses, latencies, fail, join), seeds
 
 
 def _export(store: ResultStore, args, keys) -> None:

@@ -28,6 +28,9 @@ beyond the model's own work (the merges), without changing any result:
 
 ``run_lockstep`` runs a whole run in one call; ``new_state`` and ``advance``
 run it in chunks of steps (progress, interrupts) with bit-identical results.
+
+Faults (loss, latency, robots failing or joining: world/faults.py) are opt-in through the state's
+``fx`` field; without them its arrays are empty and every fault branch below is skipped.
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ from numba import njit
 from pherocom.agent.decision import decide
 from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
+
+from . import faults
 
 
 class LockstepState(NamedTuple):
@@ -68,6 +73,7 @@ class LockstepState(NamedTuple):
     cellsteps: np.ndarray  # (H, W) robot-steps spent on each cell
     tp_steps: np.ndarray  # (steps,) step at which each task-point was scored (first tp entries)
     scalars: np.ndarray  # [task-points so far, rooms visited so far, steps done, bucket side (0: scan)]
+    fx: faults.FaultState  # faults (world/faults.py): empty arrays when there are none
 
 
 SCAN_MAX_ROBOTS = 64  # up to this many robots a receiver scans every sender (measured: buckets cost more)
@@ -124,10 +130,15 @@ def state_bytes(n: int, shape: tuple[int, int], n_rooms: int, steps: int, iaca: 
 
 
 def new_state(free: np.ndarray, n_rooms: int, starts_yx: np.ndarray, steps: int, iaca: bool,
-              radius: int, psi_min: float, bucket: int | None = None) -> LockstepState:
+              radius: int, psi_min: float, bucket: int | None = None,
+              fx: faults.FaultState | None = None) -> LockstepState:
     """A run's state before its first step: robots on their start cells, grids at psi_min.
-    ``bucket`` overrides the bucket side (tests: every side gives the same run)."""
+    ``bucket`` overrides the bucket side (tests: every side gives the same run); ``fx`` brings
+    faults (world.faults.new_faults; with latency every sender is scanned)."""
     n = starts_yx.shape[0]
+    fx = faults.no_faults(n) if fx is None else fx
+    if fx.opt[1] > 0:
+        bucket = 0
     lay = state_layout(n, free.shape, n_rooms, steps, iaca, radius, bucket)
     a = {k: np.zeros(s, d) for k, (s, d) in lay.items()}
     a["S"][...] = psi_min
@@ -142,7 +153,8 @@ def new_state(free: np.ndarray, n_rooms: int, starts_yx: np.ndarray, steps: int,
         a["brow"][...] = np.arange(free.shape[0]) // b
         a["bcol"][...] = np.arange(free.shape[1]) // b
     a["scalars"][3] = b
-    return LockstepState(**a)
+    a["msg_pos"][~fx.active] = -(1 << 40)  # a robot that joins later stated no cell before: nothing is stale for it
+    return LockstepState(**a, fx=fx)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -165,6 +177,30 @@ def _move_to_bucket(i, b, head, nxt, prv, bkt):
     bkt[i] = b
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _end_step(t, pos, active, claimed, cellsteps, trails, rooms, n_rooms, visited, n_visited, tp_steps, tp):
+    """After every robot moved: release the claims, count cellsteps, mark rooms, score a task-point
+    when every room is marked. Returns (rooms visited, task-points)."""
+    for i in range(pos.shape[0]):
+        if trails.shape[0] > 0:
+            trails[t, i, 0] = pos[i, 1]  # files and Python code use (x, y)
+            trails[t, i, 1] = pos[i, 0]
+        if not active[i]:  # faults: failed or not joined yet
+            continue
+        claimed[pos[i, 0], pos[i, 1]] = False
+        cellsteps[pos[i, 0], pos[i, 1]] += 1
+        r = rooms[pos[i, 0], pos[i, 1]]
+        if r > 0 and not visited[r]:
+            visited[r] = True
+            n_visited += 1
+    if n_visited == n_rooms:
+        tp_steps[tp] = t + 1
+        tp += 1
+        visited[:] = False
+        n_visited = 0
+    return n_visited, tp
+
+
 @njit(cache=True, nogil=True)
 def advance(
     st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
@@ -178,6 +214,8 @@ def advance(
     aggs, cells, diss, head, nxt, prv, bkt = st.aggs, st.cells, st.diss, st.head, st.nxt, st.prv, st.bkt
     brow, bcol = st.brow, st.bcol
     claimed, visited, cellsteps, tp_steps, sc = st.claimed, st.visited, st.cellsteps, st.tp_steps, st.scalars
+    fx, active = st.fx, st.fx.active  # faults: see world/faults.py
+    lossy, delayed, slot = fx.opt[0] != faults.NONE, fx.opt[1] > 0, 0
     h, w = free.shape
     n = pos.shape[0]
     tp = sc[0]
@@ -185,8 +223,8 @@ def advance(
     use_buckets = sc[3] > 0
     nbx = bcol[w - 1] + 1 if use_buckets else 0
     communicate = radius > 0 and not iaca
-    record = trails.shape[0] > 0
     for t in range(sc[2], t1):
+        faults.apply_events(fx, t, counter)
         for i in range(n - 1, 0, -1):  # fresh random order (Fisher-Yates)
             k = randint(rng, i + 1)
             tmp = order[i]
@@ -199,6 +237,10 @@ def advance(
                 rank[order[idx]] = idx
         for idx in range(n):
             i = order[idx]
+            if not active[i]:  # faults: failed or not joined yet
+                if delayed and communicate:
+                    faults.send_delayed(fx, i, t, 0, 0, 0, S[i], scales[i], radius, psi_min)
+                continue
             g = 0 if iaca else i
             y = pos[i, 0]
             x = pos[i, 1]
@@ -218,15 +260,22 @@ def advance(
                             my = msg_pos[j, 0]
                             mx = msg_pos[j, 1]
                             c = counter[j]
+                            if delayed:  # faults: j's channel as it was `latency` steps ago
+                                slot = faults.slot(fx, t, rank[j] < idx)
+                                my, mx, c = fx.ring_yx[j, slot, 0], fx.ring_yx[j, slot, 1], fx.ring_c[j, slot]
                             # most senders fail the range test: it goes first
                             if j != i and c > 0 and max(abs(my - y), abs(mx - x)) <= radius:
                                 # stale: sent in the previous step, before i's turn there, and in range of i then
                                 stale = (rank[j] > idx and prev_rank[i] > prev_rank[j]
                                          and max(abs(my - py), abs(mx - px)) <= radius)
                                 # so the last counter i accepted from j is j's current one if stale, else older
-                                if accepts(radius, my, mx, y, x, c, c if stale else c - 1):
+                                if (accepts(radius, my, mx, y, x, c, c if stale else c - 1)
+                                        and not (lossy and faults.lost(fx, i, j, c))):
                                     y0, x0, hh, ww = window(my, mx, radius, h, w)
-                                    merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
+                                    if delayed:
+                                        merge_window(S[i], scales[i], fx.ring_v[j, slot], 1.0, y0, x0, 0, 0, hh, ww, psi_min)
+                                    else:
+                                        merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
                                     aggs[i] += 1
                                     cells[i] += hh * ww
                             j = nxt[j] if use_buckets else j + 1
@@ -244,6 +293,8 @@ def advance(
                 msg_pos[i, 0] = y
                 msg_pos[i, 1] = x
                 diss[i] += 1
+                if delayed:
+                    faults.send_delayed(fx, i, t, counter[i], y, x, S[i], scales[i], radius, psi_min)
                 if use_buckets:
                     _move_to_bucket(i, brow[y] * nbx + bcol[x], head, nxt, prv, bkt)
             # 7. movement
@@ -255,21 +306,8 @@ def advance(
             pos[i, 1] = nx
         if iaca:
             evaporate(scales[0], beta, S[0], psi_min)
-        for i in range(n):
-            claimed[pos[i, 0], pos[i, 1]] = False
-            cellsteps[pos[i, 0], pos[i, 1]] += 1
-            if record:
-                trails[t, i, 0] = pos[i, 1]  # files and Python code use (x, y)
-                trails[t, i, 1] = pos[i, 0]
-            r = rooms[pos[i, 0], pos[i, 1]]
-            if r > 0 and not visited[r]:
-                visited[r] = True
-                n_visited += 1
-        if n_visited == n_rooms:
-            tp_steps[tp] = t + 1
-            tp += 1
-            visited[:] = False
-            n_visited = 0
+        n_visited, tp = _end_step(t, pos, active, claimed, cellsteps, trails, rooms, n_rooms, visited, n_visited,
+                                  tp_steps, tp)
     sc[0] = tp
     sc[1] = n_visited
     sc[2] = max(sc[2], t1)

@@ -8,6 +8,9 @@ True
 True
 >>> MassConfig.from_json(cfg.to_json()) == cfg
 True
+>>> f = MassConfig(env="E1", loss="0.5", latency=2, fail=((1, 100),), join=((2, 50),), steps=200)
+>>> f.n_start, f.n_robots, f.fault_tag, MassConfig.from_json(f.to_json()) == f
+(3, 5, 'loss0.5_lat2_fail1@100_join2@50', True)
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from pherocom.agent.pheromone import concentrations
 from pherocom.agent.rng import make_state
 from pherocom.agent.radius import Radius
 
-from . import replay
+from . import faults, replay
 from .lockstep import advance, new_state, outputs, state_bytes
 from .maps import GridMap, load_env, load_map_file
 
@@ -62,6 +65,11 @@ class MassConfig:
     starts: tuple[Cell, ...] | None = None  # per robot
     replay: str | None = None  # 'authors': world.replay's seed-exact path instead of the lockstep engine
     rooms_path: str | None = None  # room labels of map_path (default: its .rooms.csv, else segmented)
+    # faults (world/faults.py); the defaults are a perfect network and a fixed team
+    loss: str = ""  # P (Bernoulli) or ge:P_GB,P_BG[,LOSS_G,LOSS_B], as the swarm's --loss
+    latency: int = 0  # steps
+    fail: tuple[tuple[int, int], ...] = ()  # (N, STEP): the N highest ids present fail at STEP
+    join: tuple[tuple[int, int], ...] = ()  # (N, STEP): N more robots join at STEP (robots counts the start)
 
     def __post_init__(self) -> None:
         Radius(self.radius)  # 0..20 or None
@@ -73,8 +81,15 @@ class MassConfig:
             raise ModelError(f"seeds must be in 1..{MAX_SEED:,}, got {list(self.seeds)[:5]}")
         if self.beta is not None and (math.isnan(self.beta) or not 0 <= self.beta <= 1):
             raise ModelError(f"evaporation rate beta must be in [0, 1], got {self.beta}")
+        object.__setattr__(self, "loss", faults.loss_tag(self.loss))  # canonical: '0.50' and '0.5' are one setup
+        for name in ("fail", "join"):
+            object.__setattr__(self, name, tuple((int(n), int(k)) for n, k in getattr(self, name)))
+        if not isinstance(self.latency, int) or not 0 <= self.latency <= faults.MAX_LATENCY:
+            raise ModelError(f"latency must be 0..{faults.MAX_LATENCY} steps, got {self.latency}")
         if self.replay is not None:
             replay.check(self)
+            if self.fault_tag:
+                raise ModelError("--replay authors replays the authors' runs: it takes no faults")
 
     @classmethod
     def from_args(cls, args) -> MassConfig:
@@ -88,15 +103,25 @@ class MassConfig:
             raise UsageError(f"--workers must be >= 1, got {args.workers}")
         if args.beta is not None and not (0.0 <= args.beta <= 1.0):  # also catches NaN
             raise UsageError(f"--beta (evaporation rate) must be in [0, 1], got {args.beta}")
+        events = {f: tuple(faults.parse_event(e, f"--{f}") for e in getattr(args, f, None) or ()) for f in ("fail", "join")}
         return cls(env=None if args.map else args.env, map_path=args.map, rooms_path=getattr(args, "rooms", None),
                    robots=args.robots, strategies=args.strategies, radius=radius,
                    iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
-                   record_trails=getattr(args, "trails", False), replay=args.replay).validate()
+                   record_trails=getattr(args, "trails", False), replay=args.replay,
+                   loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
+                   **events).validate()
 
     def validate(self) -> MassConfig:
         """Load (and check) the map now, before any work; then the strategy code and start cells."""
         _ = self.gridmap
         parse_strategy_code(self.strategies, self.n_robots)
+        faults.check(self.loss, self.latency, self.fail, self.join, self.n_steps, self.n_start)
+        ring = faults.ring_bytes(self.n_robots, self.latency, self.rt.kernel(self.gridmap.shape), self.gridmap.shape)
+        if ring > faults.RING_MAX_BYTES:
+            raise ModelError(f"--latency {self.latency} keeps {ring / 2**30:.1f} GiB of messages in flight per run "
+                             f"(at most {faults.RING_MAX_BYTES / 2**30:g}); use fewer steps of latency")
+        if self.n_robots > MAX_ROBOTS:
+            raise ModelError(f"--robots and --join make {self.n_robots} robots; a run has at most {MAX_ROBOTS}")
         _ = self.start_cells
         return self
 
@@ -104,6 +129,7 @@ class MassConfig:
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["seeds"] = list(self.seeds)
         d["starts"] = None if self.starts is None else [list(c) for c in self.starts]
+        d["fail"], d["join"] = [list(e) for e in self.fail], [list(e) for e in self.join]
         return d
 
     @classmethod
@@ -126,8 +152,23 @@ class MassConfig:
                              f"per run (at most {TRAILS_MAX_BYTES / 2**30:g}); record fewer steps")
 
     @property
-    def n_robots(self) -> int:
+    def n_start(self) -> int:
+        """Robots at the start."""
         return self.robots or self.gridmap.defaults.robots
+
+    @property
+    def n_robots(self) -> int:
+        """Robots of the run: those at the start and those that join later (``join``)."""
+        return self.n_start + sum(n for n, _ in self.join)
+
+    @property
+    def fault_tag(self) -> str:
+        """The faults as a setup-key part ('' without faults)."""
+        return faults.tag(self.loss, self.latency, self.fail, self.join)
+
+    def fault_schedule(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per robot: the step it fails at (n_steps = never) and the step it joins at (0 = start)."""
+        return faults.schedule(self.n_start, self.fail, self.join, self.n_steps)
 
     @property
     def n_steps(self) -> int:
@@ -148,8 +189,16 @@ class MassConfig:
 
     @property
     def start_cells(self) -> tuple[tuple[int, int], ...]:
-        cells = self.starts or self.gridmap.start_cells(self.n_robots)
         m = self.gridmap
+        cells = self.starts or m.start_cells(self.n_start)
+        if not self.starts and self.n_robots > len(cells):  # joiners: the run's spread, cells not started on
+            from .maps import spread_starts
+
+            spare = [c for c in spread_starts(m.free, m.rooms, self.n_robots) if c not in cells]
+            spare += list(spread_starts(m.free, m.rooms, self.n_robots))  # more robots than spread cells
+            cells = tuple(cells) + tuple(spare[:self.n_robots - len(cells)])
+        if len(cells) != self.n_robots:
+            raise ModelError(f"{len(cells)} start cells given for {self.n_robots} robots")
         for k, (x, y) in enumerate(cells):
             if not (0 <= y < m.shape[0] and 0 <= x < m.shape[1]) or not m.free[y, x]:
                 raise ModelError(f"start cell of robot {k} (x={x}, y={y}) is not a free cell of {m.name}")
@@ -180,6 +229,7 @@ class RunResult:
     wall_seconds: float
     trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
     steps: int | None = None  # steps run (the config's unless a timing run was cut short)
+    lost: np.ndarray | None = None  # (N,) messages each robot lost to link loss (faults), None without loss
 
     def as_dict(self) -> dict:
         return {
@@ -189,7 +239,7 @@ class RunResult:
             "cells_received": int(self.cells_received.sum()),
             "disseminations": int(self.disseminations.sum()),
             "wall_seconds": round(self.wall_seconds, 4),
-        }
+        } | ({} if self.lost is None else {"lost": int(self.lost.sum())})
 
 
 class Stopped(Exception):
@@ -229,7 +279,11 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
         if on_steps is not None:
             on_steps(steps)
     else:
-        st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min)
+        fx = None
+        if cfg.fault_tag:
+            fail_at, join_at = cfg.fault_schedule()
+            fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
+        st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min, fx=fx)
         rng = make_state(seed)
         gains = p.gains()
         done = 0
@@ -253,8 +307,9 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     heat = np.empty(S.shape, np.float32)  # one grid at a time: no float64 copy of all of them
     for g in range(S.shape[0]):
         heat[g] = concentrations(S[g], scales[g], p.psi_min)
+    lost = None if cfg.replay or not cfg.loss else st.fx.lost.copy()
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
-                     trails[:done] if cfg.record_trails else None, steps=done)
+                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost)
 
 
 def engine_bytes(cfg: MassConfig) -> dict[str, int]:
@@ -267,6 +322,8 @@ def engine_bytes(cfg: MassConfig) -> dict[str, int]:
     n = cfg.n_robots
     out = state_bytes(n, m.shape, m.n_rooms, cfg.n_steps, cfg.iaca, radius)
     out.pop("total")
+    if cfg.fault_tag:  # the Gilbert-Elliott links and the latency ring
+        out["faults"] = (n * n if cfg.loss.startswith("ge:") else 0) + faults.ring_bytes(n, cfg.latency, radius, m.shape)
     out["heatmaps"] = (1 if cfg.iaca else n) * m.shape[0] * m.shape[1] * 4
     out["trails"] = cfg.n_steps * n * 4 if cfg.record_trails else 0
     out["total"] = sum(out.values())
@@ -280,7 +337,7 @@ def warm_up(cfg: MassConfig) -> None:
     """Compile or load the kernels once per process, before threads race to do it."""
     global _warm
     if not _warm:
-        run_one(replace(cfg, steps=1, seeds=(1,), record_trails=False), 1)
+        run_one(replace(cfg, steps=1, seeds=(1,), record_trails=False, fail=(), join=()), 1)
         _warm = True
 
 
@@ -328,7 +385,7 @@ def _stats(values: list[float]) -> dict:
 def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) -> dict:
     """The JSON summary (contract of ``pherocom mass --json``)."""
     n = cfg.n_robots
-    robot_steps = len(results) * cfg.n_steps * n
+    robot_steps = len(results) * faults.active_robot_steps(*cfg.fault_schedule(), cfg.n_steps)
     tp = _stats([r.task_points for r in results])
     summary = {
         "env": cfg.gridmap.name,
@@ -354,4 +411,9 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
     }
     if cfg.replay:
         summary.update(replay.summary_fields(cfg, results))
+    if cfg.fault_tag:
+        summary["faults"] = {"loss": cfg.loss, "latency": cfg.latency, "fail": [list(e) for e in cfg.fail],
+                             "join": [list(e) for e in cfg.join], "robots_at_start": cfg.n_start}
+        if cfg.loss:
+            summary["lost"] = _stats([int(r.lost.sum()) for r in results])
     return summary
