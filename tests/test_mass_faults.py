@@ -188,3 +188,31 @@ def test_sweep_makes_one_setup_per_loss_level(tmp_path):
     assert sorted(st) == ["E1_3_552_r6_T300_fail1@150", "E1_3_552_r6_T300_loss0.5_fail1@150",
                           "E1_3_552_r6_T300_lossge:0.1,0.3,0,1_fail1@150"]
     assert all(v["n"] == 2 for v in st.values())
+
+
+def test_degradation_compares_swarm_and_mass_at_equal_work(tmp_path):
+    """The swarm points: task-points a swarm had when its robots had taken S steps each on average
+    (task_points.csv), against the mass runs' task-points at step S (their stored tp_steps); S is the
+    least work of any swarm run, in hundreds."""
+    from pherocom.tools import study_degradation as sd
+    from pherocom.tools.store import ResultStore
+    from pherocom.world import rundir
+
+    dirs = {}
+    for loss, work, tps in (("0", 3 * 1250, [900, 2400, 3600, 3900]), ("0.5", 3 * 2000, [1500, 3000, 6000])):
+        d = sd._swarm_dir(tmp_path, loss, 1)
+        d.mkdir(parents=True)
+        (d / rundir.SUMMARY).write_text(json.dumps({"robot_steps": work}))
+        rows = ["sim_time,robot_steps,task_points", "0.0,0,0"] + [f"{k}.0,{k},{i + 1}" for i, k in enumerate(tps)]
+        (d / rundir.TASK_POINTS_CSV).write_text("\n".join(rows) + "\n")
+        dirs[loss] = [d]
+    with ResultStore(tmp_path / "r.sqlite") as store:
+        for loss, key in (("0", "E1_3_552_r6"), ("0.5", "E1_3_552_r6_loss0.5")):
+            for seed, steps in ((1, [100, 1150, 1300]), (2, [500, 900, 1000])):
+                store.add_run(key, {"env": "E1", "robots": 3, "strategies": "552", "radius": "6", "steps": 10000,
+                                    "beta": 0.005}, seed, len(steps), [0] * 3, [0] * 3, [0] * 3, 0.1,
+                              arrays={"tp_steps": np.array(steps)})
+        points = sd.swarm_points(store, dirs)
+    assert [p.steps for p in points] == [1200, 1200]  # 3750 robot-steps // 3 = 1250 -> 1200 per robot
+    assert [p.swarm_mean for p in points] == [3.0, 2.0]  # task-points scored by 3600 robot-steps
+    assert [p.mass_mean for p in points] == [2.5, 2.5] and points[0].mass_runs == 2

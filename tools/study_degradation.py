@@ -48,7 +48,7 @@ CODE = "552"
 SWARM_CASE = ("E1", 3, "6")  # env, robots, r_t of the swarm points
 SWARM_LOSSES = ("0", "0.5", "0.9")
 SWARM_SIM_SECONDS_PER_STEP = 2.2  # one E1 FSM step of an e-puck (think + move + settle), measured
-SWARM_OVERHEAD = 25.0  # wall seconds to start and stop a 3-robot swarm (more on a loaded machine)
+SWARM_OVERHEAD = 45.0  # wall seconds to start and stop a 3-robot swarm (measured 50-100 at load 16-20)
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class Budget:
 
 MODES = {
     "tiny": Budget({"E1": 2, "E4": 2}, steps=300, swarm_seeds=0),
-    "quick": Budget(),
+    "quick": Budget(swarm_seconds=60.0),
     "full": Budget({"E1": 100, "E4": 20}, swarm_seeds=5, swarm_seconds=120.0),
 }
 
@@ -245,7 +245,9 @@ def swarm_points(store, dirs: dict[str, list[Path]]) -> list[SwarmPoint]:
         mass = [int(np.sum(a <= s_steps)) for seed in store.array_seeds(key, "tp_steps")
                 if (a := store.get_array(key, seed, "tp_steps")) is not None]
         sm, _, sse, n = _stats([v for v in sw if v is not None])
-        mm, _, mse, mn = _stats(mass)
+        mm, msd, mse, mn = _stats(mass)
+        if n == 1:  # one swarm run has no spread of its own: a mass run's (one run's sd) stands in
+            sse = msd
         out.append(SwarmPoint(float(loss), n, s_steps, sm, sse, mm, mse, mn))
     return out
 
@@ -295,7 +297,7 @@ def figure(rows: Sequence[dict], points: Sequence[SwarmPoint], path: Path) -> Pa
                 x = [p.loss for p in points]
                 cx.errorbar(x, [p.mass_mean for p in points], yerr=[p.mass_se for p in points], fmt="o-",
                             color="#1f77b4", label=f"mass ({points[0].mass_runs} seeds)", capsize=3)
-                cx.errorbar(x, [p.swarm_mean for p in points], yerr=[p.swarm_se if p.runs > 1 else 0 for p in points],
+                cx.errorbar(x, [p.swarm_mean for p in points], yerr=[p.swarm_se for p in points],
                             fmt="s", color="#d62728", label="swarm (processes, Zenoh, pymunk)", capsize=3)
                 cx.set_title(f"{SWARM_CASE[0]}/3/{CODE}/r_t {SWARM_CASE[2]} at {points[0].steps} steps per robot "
                              "(error bar: SE)", fontsize=8)
@@ -345,7 +347,8 @@ def section_lines(rows: Sequence[dict], points: Sequence[SwarmPoint], b: Budget)
     if points:
         md += [f"Swarm emulation against the mass engine on {SWARM_CASE[0]}/3/{CODE}/r_t {SWARM_CASE[2]}, at equal "
                f"work ({points[0].steps} steps per robot; swarm runs of {b.swarm_seconds:g} s at speedup "
-               f"{b.speedup:g}):", "",
+               f"{b.speedup:g}); ± is the standard error (for a single swarm run, one mass run's standard "
+               "deviation), z the difference over the standard error of the difference:", "",
                "| loss | swarm runs | swarm | mass runs | mass | z |", "|---|---|---|---|---|---|"]
         md += [f"| {p.loss:g} | {p.runs} | {p.swarm_mean:.1f} ± {p.swarm_se:.1f} | {p.mass_runs} | "
                f"{p.mass_mean:.1f} ± {p.mass_se:.1f} | {p.z:+.2f} |" for p in points]

@@ -159,6 +159,8 @@ class FaultState(NamedTuple):
     ring_c: np.ndarray  # (N, L + 1) counter of the message sent at step s (slot s % (L + 1)), 0 = none
     ring_yx: np.ndarray  # (N, L + 1, 2) its cell (y, x)
     ring_v: np.ndarray  # (N, L + 1, WH, WW) its window's concentrations (floored)
+    own_c: np.ndarray  # (N,) with latency: each robot's own counter (the state's counter is what others see)
+    own_pos: np.ndarray  # (N, 2) with latency: each robot's own latest cell (the state's msg_pos: others' view)
     lost: np.ndarray  # (N,) messages each receiver lost
 
 
@@ -172,7 +174,14 @@ def _state(n: int, mode: int, lp, key: int, ge_n: int, latency: int, win: tuple[
         np.array([e[0] for e in ev], np.int64), np.array([e[1] for e in ev], np.int64),
         np.array([e[2] for e in ev], np.bool_),
         np.zeros((ring, latency + 1 if ring else 0), np.int64), np.zeros((ring, latency + 1 if ring else 0, 2), np.int64),
-        np.zeros((ring, latency + 1 if ring else 0, *(win if ring else (0, 0))), np.float64), np.zeros(n, np.int64))
+        np.zeros((ring, latency + 1 if ring else 0, *(win if ring else (0, 0))), np.float64),
+        np.zeros(ring, np.int64), _own_pos(active, ring), np.zeros(n, np.int64))
+
+
+def _own_pos(active: np.ndarray, ring: int) -> np.ndarray:
+    out = np.zeros((ring, 2), np.int64)
+    out[~active[:ring]] = -(1 << 40)  # a robot that joins later stated no cell before: nothing is stale for it
+    return out
 
 
 def no_faults(n: int) -> FaultState:
@@ -258,7 +267,7 @@ def apply_events(fx, t, counter):
     while k < fx.ev_step.shape[0] and fx.ev_step[k] <= t:
         r = fx.ev_robot[k]
         fx.active[r] = fx.ev_on[k]
-        if not fx.ev_on[k]:
+        if not fx.ev_on[k] and fx.opt[1] == 0:  # with latency its messages in flight still arrive
             counter[r] = 0
         k += 1
     fx.opt[2] = k
@@ -273,13 +282,24 @@ def slot(fx, t, moved):
 
 
 @njit(cache=True, nogil=True)
-def send_delayed(fx, i, t, c, y, x, S, scale, radius, psi_min):
-    """Robot ``i`` sends message ``c`` from (y, x) at step ``t`` (c = 0: it is absent, sends nothing)."""
-    s = t % (fx.opt[1] + 1)
-    fx.ring_c[i, s] = c
-    if c > 0:
+def send_delayed(fx, i, t, y, x, counter, msg_pos, S, scale, radius, psi_min, sending):
+    """Robot ``i``'s turn at step ``t`` with latency: its message from (y, x) goes into the ring
+    (``sending`` False: it is absent and sends nothing), and what others see of it (``counter``,
+    ``msg_pos``) becomes its message of ``latency`` steps ago."""
+    m = fx.opt[1] + 1
+    s = t % m
+    fx.ring_c[i, s] = 0
+    if sending:
+        fx.own_c[i] += 1
+        fx.own_pos[i, 0] = y
+        fx.own_pos[i, 1] = x
+        fx.ring_c[i, s] = fx.own_c[i]
         fx.ring_yx[i, s, 0] = y
         fx.ring_yx[i, s, 1] = x
         h, w = S.shape
         y0, x0 = max(0, y - radius), max(0, x - radius)
         snapshot(S, scale, y0, x0, min(h, y + radius + 1) - y0, min(w, x + radius + 1) - x0, psi_min, fx.ring_v[i, s])
+    v = (t + 1) % m
+    counter[i] = fx.ring_c[i, v]
+    msg_pos[i, 0] = fx.ring_yx[i, v, 0]
+    msg_pos[i, 1] = fx.ring_yx[i, v, 1]

@@ -215,7 +215,8 @@ def advance(
     brow, bcol = st.brow, st.bcol
     claimed, visited, cellsteps, tp_steps, sc = st.claimed, st.visited, st.cellsteps, st.tp_steps, st.scalars
     fx, active = st.fx, st.fx.active  # faults: see world/faults.py
-    lossy, delayed, slot = fx.opt[0] != faults.NONE, fx.opt[1] > 0, 0
+    lossy, delayed = fx.opt[0] != faults.NONE, fx.opt[1] > 0
+    own = fx.own_pos if delayed else msg_pos  # each robot's own latest cell (msg_pos: what others see)
     h, w = free.shape
     n = pos.shape[0]
     tp = sc[0]
@@ -239,15 +240,15 @@ def advance(
             i = order[idx]
             if not active[i]:  # faults: failed or not joined yet
                 if delayed and communicate:
-                    faults.send_delayed(fx, i, t, 0, 0, 0, S[i], scales[i], radius, psi_min)
+                    faults.send_delayed(fx, i, t, 0, 0, counter, msg_pos, S[i], scales[i], radius, psi_min, False)
                 continue
             g = 0 if iaca else i
             y = pos[i, 0]
             x = pos[i, 1]
             # 1. aggregation
             if communicate:
-                py = msg_pos[i, 0]  # the cell of i's previous turn (its latest message)
-                px = msg_pos[i, 1]
+                py = own[i, 0]  # the cell of i's previous turn (its latest message)
+                px = own[i, 1]
                 # the senders whose message cells lie in buckets overlapping the square, or (scan) all
                 by0, by1, bx0, bx1 = 0, 0, 0, 0
                 if use_buckets:
@@ -260,9 +261,6 @@ def advance(
                             my = msg_pos[j, 0]
                             mx = msg_pos[j, 1]
                             c = counter[j]
-                            if delayed:  # faults: j's channel as it was `latency` steps ago
-                                slot = faults.slot(fx, t, rank[j] < idx)
-                                my, mx, c = fx.ring_yx[j, slot, 0], fx.ring_yx[j, slot, 1], fx.ring_c[j, slot]
                             # most senders fail the range test: it goes first
                             if j != i and c > 0 and max(abs(my - y), abs(mx - x)) <= radius:
                                 # stale: sent in the previous step, before i's turn there, and in range of i then
@@ -272,8 +270,9 @@ def advance(
                                 if (accepts(radius, my, mx, y, x, c, c if stale else c - 1)
                                         and not (lossy and faults.lost(fx, i, j, c))):
                                     y0, x0, hh, ww = window(my, mx, radius, h, w)
-                                    if delayed:
-                                        merge_window(S[i], scales[i], fx.ring_v[j, slot], 1.0, y0, x0, 0, 0, hh, ww, psi_min)
+                                    if delayed:  # j's window as it was `latency` steps ago
+                                        merge_window(S[i], scales[i], fx.ring_v[j, faults.slot(fx, t, rank[j] < idx)],
+                                                     1.0, y0, x0, 0, 0, hh, ww, psi_min)
                                     else:
                                         merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
                                     aggs[i] += 1
@@ -293,8 +292,8 @@ def advance(
                 msg_pos[i, 0] = y
                 msg_pos[i, 1] = x
                 diss[i] += 1
-                if delayed:
-                    faults.send_delayed(fx, i, t, counter[i], y, x, S[i], scales[i], radius, psi_min)
+                if delayed:  # others see i's channel as it was `latency` steps ago
+                    faults.send_delayed(fx, i, t, y, x, counter, msg_pos, S[i], scales[i], radius, psi_min, True)
                 if use_buckets:
                     _move_to_bucket(i, brow[y] * nbx + bcol[x], head, nxt, prv, bkt)
             # 7. movement
