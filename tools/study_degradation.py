@@ -64,7 +64,7 @@ class Budget:
 
 MODES = {
     "tiny": Budget({"E1": 2, "E4": 2}, steps=300, swarm_seeds=0),
-    "quick": Budget(swarm_seconds=60.0),
+    "quick": Budget(swarm_seconds=40.0),
     "full": Budget({"E1": 100, "E4": 20}, swarm_seeds=5, swarm_seconds=120.0),
 }
 
