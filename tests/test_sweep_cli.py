@@ -134,7 +134,11 @@ def test_plans_and_estimates():
     ph, ia = q.map_setups()
     assert (ph.key, ia.key) == ("E4_12_552_r13", "E4_12_552_iaca")
     assert q.arrays_for(ph, 1) == ("cellsteps", "heatmaps") and q.arrays_for(ph, 2) == ("cellsteps",)
-    assert not q.arrays_for(sw.make_setup("E1", 3, "552", "6"), 1)
+    assert not q.arrays_for(sw.make_setup("E1", 3, "222", "6"), 1)
+    # the degradation section compares swarm and mass at equal work: its E1/3/552/r6 runs keep their tp_steps
+    assert q.arrays_for(sw.make_setup("E1", 3, "552", "6"), 1) == ("tp_steps",)
+    assert q.arrays_for(sw.make_setup("E1", 3, "552", "6", loss="0.5"), 3) == ("tp_steps",)
+    assert sw.make_setup("E1", 3, "552", "6", loss="0.3") in q.setups
 
 
 def test_progress_is_quiet_off_a_tty_and_draws_on_one(monkeypatch):
