@@ -9,6 +9,7 @@ from collections.abc import Callable, Iterator
 REGISTRY: tuple[tuple[str, str], ...] = (
     ("pherocom.deploy.mass_cmd", "add_mass_commands"),
     ("pherocom.deploy.swarm_cmd", "add_swarm_commands"),
+    ("pherocom.deploy.host", "add_host_command"),
     ("pherocom.tools.fidelity", "add_fidelity_commands"),
     ("pherocom.tools.sweep_cmd", "add_sweep_commands"),
     ("pherocom.tools.viewer_cmd", "add_viewer_commands"),

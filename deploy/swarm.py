@@ -251,7 +251,7 @@ class Launcher:
         self.config = replace(spec, scenario=spec.scenario.resolved(), run=self.run_id, out=str(self.out),
                               network=replace(spec.network, partition=spec.start_partition),
                               **_vibit_keys_hook(self, spec),  # every robot id's ViBIT key (transport/auth.py)
-                              **zenoh_auth.provision(self, self.out, _run_robot_ids(spec)))  # zenoh users (0600)
+                              **zenoh_auth.provision(self, self.out, _run_robot_ids(spec), spec.host_blocks))  # users (0600)
 
     def set_network(self, **changes) -> None:
         """A live change (loss, partition): robots (re)started later begin with it (swarm_liveness resyncs)."""
@@ -419,6 +419,8 @@ class Launcher:
                     self.spawn_robot(rid)
             if self.remote_ids:
                 self.say(_remote_join_hint(self))
+                for line in zenoh_auth.host_hint(self):
+                    self.say(line)
             self.wait_ready(spec.emulation.ready_timeout
                             or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:

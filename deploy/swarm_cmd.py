@@ -98,6 +98,9 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="the last K robot ids are not started here: each joins with `pherocom robot --join "
                         "FILE` on its own host, FILE a copy of RUN_DIR/auth/join_robot_ID.json (the launcher prints the line; use --listen "
                         "on an address the other hosts reach)")
+    h.add_argument("--remote-hosts", type=int, default=n.remote_hosts, metavar="H",
+                   help="split the K remote ids into H blocks, one per host: each host runs them all with one "
+                        "`pherocom host --join FILE`, FILE a copy of RUN_DIR/auth/join_host_<k>.json (default %(default)s)")
     h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
                    help="wall seconds without a status message before a remote robot counts as lost (default %(default)g)")
     add_zenoh_args(p)

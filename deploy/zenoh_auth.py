@@ -31,18 +31,19 @@ def check_secure(spec, launch) -> None:
                          "authenticates every process")
 
 
-def provision(launcher, out: Path, robot_ids: Iterable[int]) -> dict:
-    """Users and passwords for every role and robot id (RUN_DIR/auth, 0600 files); the config's
-    entries back. Keeps the passwords on the launcher for the router's dictionary."""
+def provision(launcher, out: Path, robot_ids: Iterable[int], host_blocks=()) -> dict:
+    """Users and passwords for every role, robot id and host block (RUN_DIR/auth, 0600 files);
+    the config's entries back. Keeps the passwords on the launcher for the router's dictionary."""
     launcher._zenoh_users = None
     launcher._zenoh_robot_ids = ids = sorted(int(i) for i in robot_ids)
+    launcher._host_blocks = tuple(tuple(b) for b in host_blocks)
     if launcher.launch.insecure:
         launcher.say(INSECURE_WARNING)
         return {"zenoh_auth_dir": None}
     from pherocom.world.rundir import AUTH_DIR
 
     d = out / AUTH_DIR
-    launcher._zenoh_users = credentials.provision(d, acl.users_for(ids))
+    launcher._zenoh_users = credentials.provision(d, acl.users_for(ids, len(launcher._host_blocks)))
     return {"zenoh_auth_dir": str(d)}
 
 
@@ -55,7 +56,8 @@ def secure_router(launcher, conf) -> int | None:
     fd, path = credentials.dictionary_memfd(users)
     try:
         conf.insert_json5("transport/auth/usrpwd", json.dumps({"dictionary_file": path}))
-        conf.insert_json5("access_control", json.dumps(acl.policy(launcher.run_id, launcher._zenoh_robot_ids)))
+        conf.insert_json5("access_control", json.dumps(acl.policy(launcher.run_id, launcher._zenoh_robot_ids,
+                                                                  launcher._host_blocks)))
         conf.insert_json5("adminspace/enabled", "false")
     except Exception:
         os.close(fd)
@@ -68,22 +70,48 @@ def close_dictionary(fd: int | None) -> None:
         os.close(fd)
 
 
+def _vibit_key(launcher, rid: int) -> dict | None:
+    """The fields of robot ``rid``'s private ViBIT key file (None: an unsigned run)."""
+    if not launcher.config.vibit_key_dir:
+        return None
+    from pherocom.transport.auth import private_key_path
+
+    return json.loads(private_key_path(launcher.config.vibit_key_dir, rid).read_text())
+
+
+def _join_connect(launcher) -> list[str]:
+    return [] if "<" in launcher.join_endpoint else [launcher.join_endpoint]
+
+
 def write_joins(launcher) -> dict[int, Path]:
-    """A join file per remote robot id (zenoh user, password, run, endpoint, ViBIT key)."""
+    """A join file per remote robot id (zenoh user, password, run, endpoint, ViBIT key), and one
+    per host block (deploy/host.py: the block's ids and each robot's file in one)."""
     users = getattr(launcher, "_zenoh_users", None)
     if not users:
         return {}
-    paths = {}
-    for rid in launcher.remote_ids:
-        key = None
-        if launcher.config.vibit_key_dir:
-            from pherocom.transport.auth import private_key_path
-
-            key = json.loads(private_key_path(launcher.config.vibit_key_dir, rid).read_text())
-        paths[rid] = credentials.write_join(Path(launcher.config.zenoh_auth_dir), rid, users[acl.robot_user(rid)],
-                                            launcher.run_id, [] if "<" in launcher.join_endpoint
-                                            else [launcher.join_endpoint], key)
+    d = Path(launcher.config.zenoh_auth_dir)
+    paths = {rid: credentials.write_join(d, rid, users[acl.robot_user(rid)], launcher.run_id, _join_connect(launcher),
+                                         _vibit_key(launcher, rid))
+             for rid in launcher.remote_ids}
+    for k, block in enumerate(launcher._host_blocks):
+        robots = {rid: {"user": acl.robot_user(rid), "password": users[acl.robot_user(rid)],
+                        "key": _vibit_key(launcher, rid)} for rid in block}
+        credentials.write_host_join(d, k, users[acl.host_user(k)], launcher.run_id, _join_connect(launcher), robots)
     return paths
+
+
+def host_hint(launcher) -> list[str]:
+    """One line per host block: the ``pherocom host`` command that runs it."""
+    blocks = getattr(launcher, "_host_blocks", ())
+    head = [f"pherocom swarm: host {k} of {len(blocks)}: robots {b[0]}-{b[-1]}: on that host run " for k, b in
+            enumerate(blocks)]
+    if getattr(launcher, "_zenoh_users", None):
+        d = Path(launcher.config.zenoh_auth_dir)
+        return [f"{h}`pherocom host --join FILE` with FILE a copy of {credentials.host_join_path(d, k)} (mode 0600: "
+                "it holds the block's zenoh passwords and ViBIT keys)" for k, h in enumerate(head)]
+    keys = "" if launcher.config.vibit_key_dir is None else f" --keys DIR` with DIR a copy of {launcher.config.vibit_key_dir}"
+    return [f"{h}`pherocom host --connect {launcher.join_endpoint} --run {launcher.run_id} --robots {b[0]}-{b[-1]}"
+            + (keys or "`") for h, b in zip(head, blocks)]
 
 
 def join_hint(launcher) -> str | None:

@@ -30,7 +30,7 @@ tests/test_swarm_acl.py on real processes; the README has the threat model):
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 from pherocom.transport.keys import PREFIX, check_run
 
@@ -42,17 +42,23 @@ def robot_user(robot_id: int) -> str:
     return f"robot-{int(robot_id)}"
 
 
-def users_for(robot_ids: Iterable[int]) -> list[str]:
-    """Every username of a run whose robots may have these ids."""
-    return [WORLD, OPERATOR, VIEWER] + [robot_user(r) for r in robot_ids]
+def host_user(block: int) -> str:
+    return f"host-{int(block)}"
+
+
+def users_for(robot_ids: Iterable[int], hosts: int = 0) -> list[str]:
+    """Every username of a run whose robots may have these ids, with ``hosts`` host blocks."""
+    return [WORLD, OPERATOR, VIEWER] + [robot_user(r) for r in robot_ids] + [host_user(k) for k in range(hosts)]
 
 
 def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> dict:
     return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys}
 
 
-def policy(run: str, robot_ids: Iterable[int]) -> dict:
-    """The router's ``access_control`` block for run ``run`` with robots ``robot_ids``."""
+def policy(run: str, robot_ids: Iterable[int], host_blocks: Sequence[Sequence[int]] = ()) -> dict:
+    """The router's ``access_control`` block for run ``run`` with robots ``robot_ids``; a
+    ``host-<k>`` user per host block (``pherocom host``) hears its own robots' statuses, the
+    world's heartbeat and the stop to all robots, and sends nothing."""
     root = f"{PREFIX}/{check_run(run)}"
     rules = [
         # any member with a declared Publisher must learn which subscriptions exist on the run
@@ -98,6 +104,14 @@ def policy(run: str, robot_ids: Iterable[int]) -> dict:
         subjects.append({"id": u, "usernames": [u]})
         policies.append({"id": u, "subjects": [u], "rules": [f"{u}-put", f"{u}-sub", f"{u}-deliver"]})
         robots.append(u)
+    for k, block in enumerate(host_blocks):
+        u = host_user(k)
+        hears = [f"{root}/robot/{int(r)}/status" for r in block] + [f"{root}/world/status", f"{root}/cmd/robots"]
+        rules += [_rule(f"{u}-sub", ["declare_subscriber"], ["ingress"], hears),
+                  _rule(f"{u}-deliver", ["put"], ["egress"], hears)]
+        subjects.append({"id": u, "usernames": [u]})
+        policies.append({"id": u, "subjects": [u], "rules": ["member-config", "member-config-reply", f"{u}-sub",
+                                                             f"{u}-deliver"]})
     if robots:
         policies.append({"id": "robots", "subjects": robots,
                          "rules": ["member-sub-egress", "member-config", "member-config-reply", "robots-sub",

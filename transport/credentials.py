@@ -86,6 +86,27 @@ def write_join(directory: str | Path, robot_id: int, password: str, run: str, co
     return path
 
 
+HOST_KIND = "pherocom-host"
+
+
+def host_join_path(directory: str | Path, block: int) -> Path:
+    return Path(directory) / f"join_host_{int(block)}.json"
+
+
+def write_host_join(directory: str | Path, block: int, password: str, run: str, connect: list[str],
+                    robots: Mapping[int, Mapping]) -> Path:
+    """The one file a host of robots needs (``pherocom host --join FILE``): run, endpoints, the
+    host's own zenoh user and password (it hears its robots' statuses), and for each robot id
+    of its block that robot's user, password and ViBIT key (the fields of its key file)."""
+    from pherocom.transport.acl import host_user
+
+    path = host_join_path(directory, block)
+    _write_private(path, {"join": HOST_KIND, "block": int(block), "user": host_user(block), "password": password,
+                          "run": run, "connect": list(connect), "ids": sorted(int(r) for r in robots),
+                          "robots": {str(int(r)): dict(v) for r, v in robots.items()}})
+    return path
+
+
 def read_private(path: str | Path) -> dict:
     from .auth import read_private_text
 

@@ -115,6 +115,7 @@ class Network:
     child_mode: str = "client"  # zenoh mode of the children: client | peer
     remote: int = 0  # the last K robot ids join from other hosts (pherocom robot)
     remote_timeout: float = 5.0  # wall seconds without a status before a remote robot counts as lost
+    remote_hosts: int = 1  # the remote ids split into this many blocks, one ``pherocom host`` each
     unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
 
     def validate(self, robots: int, total: int | None = None) -> Network:
@@ -141,6 +142,8 @@ class Network:
         check_partition(self.partition, "partition", total or robots)
         if not 0 <= self.remote <= robots:
             raise UsageError(f"--remote must be in 0..--robots ({robots}), got {self.remote}")
+        if not 1 <= self.remote_hosts <= max(1, self.remote):
+            raise UsageError(f"--remote-hosts must be in 1..--remote ({max(1, self.remote)}), got {self.remote_hosts}")
         return self
 
 
@@ -216,6 +219,26 @@ class SwarmSpec:
     def remote_ids(self) -> tuple[int, ...]:
         n = self.scenario.robots
         return tuple(range(n - self.network.remote, n))
+
+    @property
+    def host_blocks(self) -> tuple[tuple[int, ...], ...]:
+        """The remote ids in ``remote_hosts`` contiguous blocks, as equal as can be (the first ones
+        one longer): one ``pherocom host`` takes each (none without --remote).
+
+        >>> SwarmSpec(Scenario(robots=10), network=Network(remote=7, remote_hosts=3)).host_blocks
+        ((3, 4, 5), (6, 7), (8, 9))
+        """
+        ids = self.remote_ids
+        if not ids:
+            return ()
+        h = self.network.remote_hosts
+        size, extra = divmod(len(ids), h)
+        out, i = [], 0
+        for k in range(h):
+            n = size + (k < extra)
+            out.append(ids[i:i + n])
+            i += n
+        return tuple(out)
 
     @property
     def start_partition(self) -> str:

@@ -1,0 +1,471 @@
+"""``pherocom host``: one command per extra host runs a block of a swarm's remote robots.
+
+::
+
+    host A$ pherocom swarm --env E4 --robots 80 --remote 40 --remote-hosts 2 --listen tcp/10.0.0.1:7447
+            ... host 0 of 2: robots 40-59: on that host run `pherocom host --join FILE` with FILE a copy of
+                RUN_DIR/auth/join_host_0.json ...
+    host A$ scp -p RUN_DIR/auth/join_host_0.json hostB:
+    host B$ pherocom host --join join_host_0.json
+
+The launcher (deploy/swarm.py) splits its ``--remote K`` ids into ``--remote-hosts H`` blocks and
+writes one join file per block (RUN_DIR/auth/join_host_<k>.json, mode 0600): the run, the
+endpoint, the block's ids, the host's own zenoh user ``host-<k>`` (it may hear only its robots'
+statuses, the world's heartbeat and the stop to all robots; it sends nothing) and each robot's
+zenoh user, password and ViBIT key. Without the file's secrets a process on the network is refused
+by the router when it opens its session, and a robot without its key cannot sign a frame.
+
+Two forms:
+
+* ``pherocom host --join FILE``: everything from the file; ``--connect`` (the launcher's address
+  as this host reaches it) and ``--robots`` (a part of the block) may narrow it.
+* ``pherocom host --connect ENDPOINT --run RUN --robots 40-79``: an ``--insecure`` run (no zenoh
+  credentials) with ``--keys DIR`` (a copy of RUN_DIR/keys) unless its frames are unsigned.
+
+The host command fetches the run's configuration (so a wrong run or ids it does not wait for are
+refused in one line before anything starts), starts its own warm fork server (deploy/zygote.py:
+numba kernels loaded once on THIS host) and forks one ``pherocom robot`` process per id from it,
+each with its own credential file in HOST_DIR/auth (0700; removed at the end) and
+``--parent-pid`` of this process. The robots join the run exactly as hand-started remote robots do
+(the launcher counts them as remote; one killed here is reported by the launcher as lost after
+``--remote-timeout``). It prints a readiness line when every robot of the block is ready, a status
+line every 5 s, a line for each robot that dies, and ends when the run ends: the launcher's stop
+(its robots end with it), or no word from the world for ``--give-up`` seconds (the run's router
+went away). Ctrl-C / SIGTERM: every robot of the block is stopped (SIGTERM, then SIGKILL) and
+reaped; the fork server ends with this process; none is left.
+
+Exit status: 0 the run ended and every robot of the block ended with it; 1 a robot of the block
+died (killed, crashed, or could not start); 2 bad input (a bad --robots, a missing or foreign join
+file, a run that does not wait for these ids, no launcher answering, credentials refused); 3 the
+run went away without a stop; 130 / 143 after SIGINT / SIGTERM.
+
+HOST_DIR (``--out``, default ``runs/host-<run>-<first id>``): ``logs/robot_<id>.log``, ``robots/``
+(each robot's final status and map), ``host.json`` (the block's summary, also ``--json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pherocom.agent.errors import UsageError
+
+READY_STATES = ("ready", "running")
+EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
+SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
+PROGRESS_S = 5.0
+
+
+def parse_robots(text: str) -> tuple[int, ...]:
+    """Robot ids as ``A-B`` (both included), a list ``A,B,C-D``, or one id.
+
+    >>> parse_robots("40-43"), parse_robots("1,3,5-6")
+    ((40, 41, 42, 43), (1, 3, 5, 6))
+    >>> parse_robots("79-40")
+    Traceback (most recent call last):
+    ...
+    pherocom.agent.errors.UsageError: --robots '79-40': a range A-B needs A <= B
+    """
+    ids: list[int] = []
+    for part in text.split(","):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not m:
+            raise UsageError(f"--robots {text!r}: want robot ids as A-B, A,B,C or a mix like 40-49,60")
+        a, b = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if a > b:
+            raise UsageError(f"--robots {text!r}: a range A-B needs A <= B")
+        ids += range(a, b + 1)
+    if len(set(ids)) != len(ids):
+        raise UsageError(f"--robots {text!r}: an id is named twice")
+    return tuple(sorted(ids))
+
+
+def id_ranges(ids) -> str:
+    """``40-59,61``: ids as short ranges (for lines a person reads)."""
+    ids, out = sorted(ids), []
+    for i in ids:
+        if out and i == out[-1][1] + 1:
+            out[-1][1] = i
+        else:
+            out.append([i, i])
+    return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in out)
+
+
+@dataclass(frozen=True)
+class HostPlan:
+    """What this host runs: the run, the launcher's endpoints, the robot ids and their secrets."""
+
+    run: str
+    connect: tuple[str, ...]
+    ids: tuple[int, ...]
+    block: int | None = None
+    user: str | None = None  # the host's zenoh user (None: an --insecure run)
+    password: str | None = field(default=None, repr=False)
+    robots: dict = field(default_factory=dict, repr=False)  # str(id) -> {user, password, key}
+    keys_dir: str | None = None  # --keys DIR: robot_<id>.key files (an insecure, signed run)
+
+
+def plan_from_args(a: argparse.Namespace) -> HostPlan:
+    """The plan from ``--join FILE`` (narrowed by ``--connect`` and ``--robots``) or from
+    ``--connect --run --robots`` alone; UsageError with one line otherwise."""
+    ids = parse_robots(a.robots) if a.robots is not None else None
+    if a.keys is not None and not Path(a.keys).is_dir():
+        raise UsageError(f"--keys {a.keys}: no such folder (a copy of the launcher's RUN_DIR/keys)")
+    if not a.join:
+        if not (a.connect and a.run and ids):
+            raise UsageError("need --join FILE (a copy of the launcher's RUN_DIR/auth/join_host_<k>.json), or "
+                             "--connect ENDPOINT --run RUN --robots A-B for an --insecure run")
+        return HostPlan(a.run, tuple(a.connect), ids, keys_dir=a.keys)
+    from pherocom.transport.credentials import HOST_KIND, CredentialError, read_private
+
+    try:
+        d = read_private(a.join)
+    except CredentialError as e:
+        raise UsageError(str(e)) from None
+    if d.get("join") != HOST_KIND or not isinstance(d.get("robots"), dict) or not d.get("run"):
+        raise UsageError(f"{a.join} is not a host join file (RUN_DIR/auth/join_host_<k>.json)")
+    block = tuple(sorted(int(r) for r in d["robots"]))
+    if a.run and a.run != d["run"]:
+        raise UsageError(f"{a.join} is for run {d['run']}, not {a.run}")
+    if ids is not None and not set(ids) <= set(block):
+        raise UsageError(f"--robots {a.robots}: {a.join} holds robots {id_ranges(block)} only "
+                         f"(not {id_ranges(set(ids) - set(block))})")
+    connect = tuple(a.connect) or tuple(d.get("connect") or ())
+    if not connect:
+        raise UsageError("the launcher listens on a wildcard address: give --connect tcp/<its address>:<port>")
+    return HostPlan(d["run"], connect, ids or block, d.get("block"), d["user"], d["password"], d["robots"], a.keys)
+
+
+@dataclass
+class _Robot:
+    rid: int
+    child: object  # deploy.children.Child
+    reported: bool = False  # its death was said
+
+
+class Host:
+    """Starts, watches and stops the block's robot processes (see the module's docstring)."""
+
+    def __init__(self, plan: HostPlan, out: Path | None = None, give_up: float = 60.0, quiet: bool = False,
+                 cfg: str | None = None, log=None) -> None:
+        self.plan = plan
+        self.give_up = float(give_up)
+        self.quiet = quiet
+        self.cfg = cfg
+        self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+        self.out = (out or Path(f"runs/host-{plan.run}-{plan.ids[0]}")).resolve()
+        self.robots: dict[int, _Robot] = {}
+        self.status: dict[int, dict] = {}  # robot id -> its last status (heard through the router)
+        self.world_seen: float | None = None
+        self.stop_heard = False
+        self.signal_received: int | None = None
+        self._hurry = False
+        self.session = None
+        self._forker = None
+        self._subs: list = []
+        self.t0 = time.monotonic()
+        self.t_ready: float | None = None
+        self.error: str | None = None
+
+    def say(self, msg: str) -> None:
+        self._log(msg)
+
+    def log(self, msg: str) -> None:
+        if not self.quiet:
+            self._log(msg)
+
+    # -- the run's network ------------------------------------------------------------
+    def open(self) -> dict:
+        """The session (as the host's zenoh user) and the run's configuration; UsageError if refused."""
+        from pherocom.transport import credentials
+        from pherocom.transport.node import fetch_config
+        from pherocom.transport.zconf import zenoh_config, zenoh_message
+        import zenoh
+
+        p = self.plan
+        try:
+            conf = zenoh_config("client", list(p.connect), [], self.cfg, False)
+            if p.user:
+                credentials.apply_to_config(conf, credentials.Credential(p.user, p.password))
+            self.session = zenoh.open(conf)
+        except Exception as e:  # noqa: BLE001 - zenoh.ZError or a bad config: one line
+            why = "" if p.user else " (a secure run refuses a host without its join file: give --join FILE)"
+            raise UsageError(f"cannot open the zenoh session on {', '.join(p.connect)}: {zenoh_message(e)}{why}") from None
+        try:
+            cfg = fetch_config(self.session, p.run)
+        except ValueError as e:
+            raise UsageError(f"{e} (check --connect and --run)") from None
+        from pherocom.world.specs import SwarmSpec
+
+        remote = set(SwarmSpec.from_json(cfg).remote_ids)
+        if not set(p.ids) <= remote:
+            raise UsageError(f"run {p.run} does not wait for robots {id_ranges(set(p.ids) - remote)} from another "
+                             f"host (its --remote ids: {id_ranges(remote) or 'none'})")
+        taken = {int(r): t for r, t in (cfg.get("taken") or {}).items() if int(r) in p.ids}
+        if taken:
+            rid, t = min(taken.items())
+            raise UsageError(f"robot id {rid} of run {p.run} is taken by pid {t.get('pid')} on {t.get('host') or '?'}")
+        if cfg.get("vibit_keys") is not None and not p.robots and p.keys_dir is None:
+            raise UsageError(f"run {p.run} signs its ViBIT frames: give --keys DIR (a copy of the launcher's RUN_DIR/keys)")
+        from pherocom.transport.keys import Keys
+
+        k = Keys(p.run)
+        s = self.session
+        self._subs = [s.declare_subscriber(k.status(rid), self._on_status) for rid in p.ids]
+        self._subs += [s.declare_subscriber(k.world_status, self._on_world),
+                       s.declare_subscriber(k.cmd_robots, self._on_cmd)]
+        return cfg
+
+    def _on_status(self, sample) -> None:
+        from pherocom.transport.protocol import ProtocolError, RobotStatus
+
+        try:
+            d = RobotStatus.decode(sample.payload.to_bytes()).as_dict()
+        except ProtocolError:
+            return
+        r = self.robots.get(d["id"])
+        if r is not None and d.get("pid") == r.child.pid:  # this host's process of that id, not another's
+            self.status[d["id"]] = d
+
+    def _on_world(self, _sample) -> None:
+        self.world_seen = time.monotonic()
+
+    def _on_cmd(self, sample) -> None:
+        from pherocom.transport.protocol import Cmd, CmdStop, ProtocolError
+
+        try:
+            cmd = Cmd.decode(sample.payload.to_bytes())
+        except ProtocolError:
+            return
+        if isinstance(cmd, CmdStop) and cmd.nonce is None:
+            self.stop_heard = True
+
+    # -- the robots ---------------------------------------------------------------------
+    def _robot_argv(self, rid: int, auth_dir: Path) -> list[str]:
+        """``pherocom robot``'s arguments for ``rid``: its credential and key in a file of its own."""
+        from pherocom.transport import credentials
+
+        p = self.plan
+        argv = ["--run", p.run, "--id", str(rid), "--parent-pid", str(os.getpid()), "--give-up", str(self.give_up),
+                "--out", str(self.out)]
+        for ep in p.connect:
+            argv += ["--connect", ep]
+        if self.cfg:
+            argv += ["--cfg", self.cfg]
+        sec = p.robots.get(str(rid))
+        if sec is not None:
+            path = credentials.write_join(auth_dir, rid, sec["password"], p.run, list(p.connect), sec.get("key"))
+            argv += ["--auth", str(path)] + (["--key", str(path)] if sec.get("key") else [])
+        elif p.keys_dir is not None:
+            from pherocom.transport.auth import private_key_path
+
+            argv += ["--key", str(private_key_path(p.keys_dir, rid))]
+        return argv
+
+    def start(self) -> None:
+        """The warm fork server of this host, then one robot process per id forked from it."""
+        from .children import Child, Forker
+
+        t = time.monotonic()
+        self._forker = Forker()  # loads (or compiles) the kernels here first, then preloads them in the server
+        self.log(f"pherocom host: kernels ready in {time.monotonic() - t:.1f} s; starting {len(self.plan.ids)} robots")
+        from pherocom.tools.paths import make_out_dir
+
+        make_out_dir(self.out)
+        (self.out / "logs").mkdir(exist_ok=True)
+        auth_dir = self.out / "auth"
+        shutil.rmtree(auth_dir, ignore_errors=True)
+        auth_dir.mkdir(mode=0o700)
+        for rid in self.plan.ids:
+            if self.signal_received:
+                return
+            log = self.out / "logs" / f"robot_{rid}.log"
+            proc = self._forker.spawn("pherocom.deploy.robot", self._robot_argv(rid, auth_dir), log)
+            self.robots[rid] = _Robot(rid, Child(f"robot_{rid}", rid, proc, log))
+
+    def check(self) -> None:
+        """Say each robot that died since the last check, once."""
+        from .children import _tail
+
+        for r in self.robots.values():
+            c = r.child
+            if r.reported or c.alive():
+                continue
+            r.reported = True
+            code = c.proc.returncode
+            if code == 0:
+                continue
+            st = self.status.get(r.rid, {})
+            how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with status {code}"
+            self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {st.get('steps', 0)} steps"
+                     + ("" if code < 0 else f": {_tail(c.log, 2)}"))
+
+    def alive(self) -> list[_Robot]:
+        return [r for r in self.robots.values() if r.child.alive()]
+
+    def ready(self) -> bool:
+        return bool(self.robots) and all(self.status.get(r.rid, {}).get("state") in READY_STATES for r in self.alive())
+
+    def progress_line(self) -> str:
+        alive = self.alive()
+        steps = [self.status.get(r.rid, {}).get("steps", 0) for r in alive]
+        t = time.monotonic() - (self.t_ready or self.t0)
+        rate = sum(steps) / len(steps) / t if steps and t > 0 else 0.0
+        dead = [r.rid for r in self.robots.values() if not r.child.alive() and r.child.proc.returncode != 0]
+        return (f"pherocom host: t={t:5.1f}s robots alive={len(alive)}/{len(self.robots)} "
+                f"steps/s per robot={rate:.1f}" + (f" dead: {id_ranges(dead)}" if dead else ""))
+
+    # -- the host's life ------------------------------------------------------------------
+    def _on_signal(self, signum, _frame) -> None:
+        if self.signal_received:
+            self._hurry = True
+        self.signal_received = signum
+
+    def run(self) -> int:
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        from pherocom.transport import node
+
+        node.name_process(f"pherocom host {id_ranges(self.plan.ids)} (run {self.plan.run})")
+        try:
+            self.open()
+            self.start()
+            return self.loop()
+        finally:
+            self.shutdown()
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def loop(self) -> int:
+        p = self.plan
+        next_progress = None
+        gone_for = None
+        while not self.signal_received:
+            self.check()
+            now = time.monotonic()
+            if self.t_ready is None and self.ready():
+                self.t_ready = now
+                pids = [r.child.pid for r in self.robots.values()]
+                self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
+                         f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
+                         f"out {self.out}")
+                next_progress = now + PROGRESS_S
+            if next_progress is not None and now >= next_progress:
+                self.log(self.progress_line())
+                next_progress = now + PROGRESS_S
+            if not self.alive():
+                break
+            silent = now - (self.world_seen or self.t0)
+            if not self.stop_heard and self.give_up and silent > self.give_up:
+                gone_for = silent
+                self.say(f"pherocom host: no word from the world of run {p.run} for {silent:.0f} s: the run went "
+                         "away; stopping the block")
+                break
+            time.sleep(0.1)
+        self.check()
+        if self.signal_received:
+            return SIGNAL_EXIT.get(self.signal_received, 1)
+        died = [r for r in self.robots.values() if r.child.proc.returncode not in (0, None)]
+        if died:
+            return EXIT_DIED
+        return EXIT_RUN_GONE if gone_for is not None else EXIT_OK
+
+    def shutdown(self) -> None:
+        """Stop and reap every robot of the block (SIGTERM, then SIGKILL), end the fork server,
+        remove the credential files, write host.json."""
+        from .children import reap
+
+        procs = [r.child for r in self.alive()]
+        for c in procs:
+            c.signal(signal.SIGTERM)
+        history = [r.child for r in self.robots.values()]
+        reap(procs, history, 0.5 if self._hurry else 8.0)
+        self.check()
+        if self._forker is not None:
+            self._forker.stop()
+        shutil.rmtree(self.out / "auth", ignore_errors=True)
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def summary(self, code: int) -> dict:
+        per = []
+        for r in self.robots.values():
+            st = self.status.get(r.rid, {})
+            rc = r.child.proc.returncode
+            per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.get("steps", 0),
+                        "state": st.get("state"),
+                        "ended": "ok" if rc == 0 else (f"killed by {signal.Signals(-rc).name}" if rc and rc < 0
+                                                       else f"exit {rc}")})
+        return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
+                "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None
+                else round(self.t_ready - self.t0, 3), "out": str(self.out), "robots": per}
+
+
+def end_line(s: dict) -> str:
+    """The host's last line: how the run ended for this block."""
+    code = s["exit_status"]
+    ok = sum(r["exit_code"] == 0 for r in s["robots"])
+    died = [f"{r['id']} (pid {r['pid']}, {r['ended']})" for r in s["robots"] if r["exit_code"] not in (0, None)]
+    why = {EXIT_OK: "the run ended", EXIT_DIED: "the run ended" if s["stop_heard"] else "the block ended",
+           EXIT_RUN_GONE: "the run went away", 130: "interrupted (SIGINT)", 143: "terminated (SIGTERM)"}.get(code, "")
+    return (f"pherocom host: {why}: {ok} of {len(s['robots'])} robots ended cleanly"
+            + (f"; died: {', '.join(died)}" if died else "") + f"; exit status {code}; results in {s['out']}")
+
+
+def host_main(a: argparse.Namespace) -> int:
+    if not (a.give_up >= 0 and a.give_up < float("inf")):
+        raise UsageError(f"--give-up must be >= 0 seconds (0 = never), got {a.give_up}")
+    plan = plan_from_args(a)
+    host = Host(plan, Path(a.out) if a.out else None, a.give_up, a.quiet, a.cfg)
+    code = host.run()
+    s = host.summary(code)
+    try:
+        (host.out / "host.json").write_text(json.dumps(s, indent=1))
+    except OSError:
+        pass
+    if a.json:
+        json.dump(s, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    host.say(end_line(s))
+    return code
+
+
+def add_host_command(subparsers) -> None:
+    h = subparsers.add_parser(
+        "host", help="run a block of a swarm's remote robots on this host: one command per host",
+        description="Start and supervise a block of robot processes of a swarm whose launcher (pherocom swarm "
+                    "--remote K --remote-hosts H --listen ...) runs on another host. The robots are forked from this "
+                    "host's own warm fork server, join the run as its remote robots and end with it. Exit status: "
+                    "0 the run ended with every robot of the block; 1 a robot of the block died; 2 bad input or "
+                    "refused; 3 the run went away (no world for --give-up s); 130/143 after SIGINT/SIGTERM.")
+    h.add_argument("--join", default=None, metavar="FILE",
+                   help="a copy of the launcher's RUN_DIR/auth/join_host_<k>.json (mode 0600): run, endpoint, the "
+                        "block's ids, the host's and each robot's zenoh credential and ViBIT key")
+    h.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="the launcher's zenoh endpoint as this host reaches it, e.g. tcp/10.0.0.1:7447 (default: "
+                        "the join file's)")
+    h.add_argument("--run", default=None, help="the run id (default: the join file's)")
+    h.add_argument("--robots", default=None, metavar="IDS",
+                   help="robot ids to run here: A-B, A,B,C or a mix (default: the join file's whole block)")
+    h.add_argument("--keys", default=None, metavar="DIR",
+                   help="without --join: a copy of the launcher's RUN_DIR/keys (an --insecure run that signs frames)")
+    h.add_argument("--out", default=None, help="this host's folder: logs, final statuses, host.json "
+                                               "(default runs/host-RUN-FIRSTID)")
+    h.add_argument("--give-up", type=float, default=60.0,
+                   help="wall seconds without the world before the block ends (default 60; 0 = never)")
+    h.add_argument("--cfg", default=None, help="zenoh JSON5 config file")
+    h.add_argument("--json", action="store_true", help="print the block's summary as JSON on stdout")
+    h.add_argument("--quiet", action="store_true", help="only the ready line, deaths, errors and the last line")
+    h.set_defaults(func=host_main)
