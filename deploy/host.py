@@ -172,6 +172,7 @@ class Host:
         self.session = None
         self._forker = None
         self._subs: list = []
+        self.helpers: list[int] = []  # the fork server and resource tracker pids (they end with us)
         self.t0 = time.monotonic()
         self.t_ready: float | None = None
         self.error: str | None = None
@@ -291,6 +292,7 @@ class Host:
             log = self.out / "logs" / f"robot_{rid}.log"
             proc = self._forker.spawn("pherocom.deploy.robot", self._robot_argv(rid, auth_dir), log)
             self.robots[rid] = _Robot(rid, Child(f"robot_{rid}", rid, proc, log))
+            self.helpers = self.helpers or self._forker.helper_pids()
 
     def check(self) -> None:
         """Say each robot that died since the last check, once."""
@@ -409,7 +411,8 @@ class Host:
                                                        else f"exit {rc}")})
         return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None
-                else round(self.t_ready - self.t0, 3), "out": str(self.out), "robots": per}
+                else round(self.t_ready - self.t0, 3), "out": str(self.out), "host_pid": os.getpid(),
+                "helpers": self.helpers, "robots": per}
 
 
 def end_line(s: dict) -> str:

@@ -38,7 +38,9 @@ Robots on other hosts: ``--remote K`` does not start the last K robot ids; each 
 its zenoh credential, deploy/zenoh_auth.py; the launcher prints the line). Such a robot is a
 RemoteProc here: known by its status messages only, stopped with the run's stop command, *lost*
 after ``--remote-timeout`` seconds of silence (and back, *rejoined*, when the same process is
-heard again), never signalled.
+heard again), never signalled. ``--remote-hosts H`` splits those ids into H blocks with a join file
+each (RUN_DIR/auth/join_host_<k>.json) and prints one ``pherocom host --join FILE`` line per block:
+that command runs the whole block on its host (deploy/host.py).
 
 Key space of a run: everything lives under ``pherocom/<run>/``; the one table of its keys (who
 sends what to whom, and each payload's codec) is in transport/protocol.py, the key builders and

@@ -78,18 +78,19 @@ def test_from_args_maps_every_flag():
                    "--block", "3", "--pose-hz", "10", "--map-hz", "0", "--clock-jitter", "0.1", "--start-delay", "2",
                    "--robot-nice", "0", "--spawn", "exec", "--ready-timeout", "50", "--cell-size", "0.2",
                    "--robot-speed", "0.2", "--loss", "0.1", "--latency", "20ms", "--tile", "5", "--metric", "metres",
-                   "--range-from", "stated", "--qbits", "10", "--child-mode", "peer", "--remote", "1",
-                   "--remote-timeout", "7", "--kill", "0@2", "--add", "2@3", "--partition", "0/1@1:2", "--out", "x")
+                   "--range-from", "stated", "--qbits", "10", "--child-mode", "peer", "--remote", "2",
+                   "--remote-timeout", "7", "--remote-hosts", "2", "--kill", "0@2", "--add", "2@3", "--partition", "0/1@1:2", "--out", "x")
     s = SwarmSpec.from_args(a)
     assert s.scenario == Scenario(env="E2", robots=4, strategies="23", radius=Radius.UNLIMITED, seed=3, beta=0.01)
     assert s.emulation == Emulation(speedup=40.0, physics_hz=25.0, think=0.1, block=3.0, pose_hz=10.0, map_hz=0.0,
                                     clock_jitter=0.1, start_delay=2.0, robot_nice=0, spawn="exec", ready_timeout=50.0,
                                     cell_size=0.2, robot_speed=0.2)
     assert s.network == Network(loss="0.1", latency="20ms", tile=5, metric="metres", range_from="stated", qbits=10,
-                                child_mode="peer", remote=1, remote_timeout=7.0)
+                                child_mode="peer", remote=2, remote_timeout=7.0, remote_hosts=2)
     assert s.faults == (Fault(2.0, Command("kill", robot=0)), Fault(3.0, Command("add", n=2)),
                         Fault(1.0, Command("partition", spec="0/1", seconds=2.0)))
-    assert s.duration == 9.0 and s.out == "x" and s.robots_total == 6 and s.remote_ids == (3,)
+    assert s.duration == 9.0 and s.out == "x" and s.robots_total == 6 and s.remote_ids == (2, 3)
+    assert s.host_blocks == ((2,), (3,))
     assert s.emulation.step_timeout == 4 * 3.0 + 5.0
 
 
@@ -145,6 +146,8 @@ def test_no_dead_keys_in_the_run_config():
     (dict(network=Network(latency="fast")), UsageError, "--latency:"),
     (dict(network=Network(remote=4)), UsageError, "--remote must be in 0..--robots (3), got 4"),
     (dict(network=Network(remote_timeout=0.0)), UsageError, "--remote-timeout must be in 0.1..3600 wall seconds"),
+    (dict(network=Network(remote=2, remote_hosts=3)), UsageError, "--remote-hosts must be in 1..--remote (2), got 3"),
+    (dict(network=Network(remote_hosts=0)), UsageError, "--remote-hosts must be in 1..--remote (1), got 0"),
     (dict(faults=(Fault(1.0, Command("kill", robot=5)),)), UsageError,
      "--kill: robot 5 out of range: this run has robots 0..2"),
     (dict(faults=(Fault(1.0, Command("partition", spec="0,5/2")),)), UsageError,

@@ -7,16 +7,13 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, wait_for
 
@@ -238,41 +235,7 @@ def test_ctl_stop_while_waiting_for_a_remote_robot(tmp_path):
     assert_no_process_left(run_pids(out))
 
 
-# -- two hosts --------------------------------------------------------------------------------------
-def _ip(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20)
-
-
-@pytest.fixture
-def two_hosts():
-    """Network namespaces A (10.231.0.1) and B (10.231.0.2) joined by a veth pair, loopback up in each."""
-    if shutil.which("ip") is None or os.geteuid() != 0:
-        pytest.skip("needs root and iproute2 to make network namespaces")
-    tag = uuid.uuid4().hex[:6]
-    a, b = f"pca{tag}", f"pcb{tag}"
-    va, vb = f"va{tag}", f"vb{tag}"
-    made: list[str] = []
-    try:
-        for ns in (a, b):
-            r = _ip("netns", "add", ns)
-            if r.returncode != 0:
-                pytest.skip(f"cannot make a network namespace here: {r.stderr.strip()}")
-            made.append(ns)
-        steps = [("link", "add", va, "type", "veth", "peer", "name", vb), ("link", "set", va, "netns", a),
-                 ("link", "set", vb, "netns", b), ("-n", a, "addr", "add", "10.231.0.1/24", "dev", va),
-                 ("-n", b, "addr", "add", "10.231.0.2/24", "dev", vb), ("-n", a, "link", "set", va, "up"),
-                 ("-n", b, "link", "set", vb, "up"), ("-n", a, "link", "set", "lo", "up"),
-                 ("-n", b, "link", "set", "lo", "up")]
-        for st in steps:
-            r = _ip(*st)
-            if r.returncode != 0:
-                pytest.skip(f"cannot wire the namespaces: ip {' '.join(st)}: {r.stderr.strip()}")
-        yield ("ip", "netns", "exec", a), ("ip", "netns", "exec", b)
-    finally:
-        for ns in made:
-            _ip("netns", "del", ns)  # the veth pair goes with its namespaces
-
-
+# -- two hosts (the two_hosts fixture: conftest.py) -----------------------------------------
 def test_robot_on_another_host(tmp_path, two_hosts):
     """Launcher, world and robots 0-1 on host A; robot 2 on host B, which reaches A only over the veth
     (A's loopback is not B's). Robot 2 hears and aggregates A's robots; the run scores as usual."""

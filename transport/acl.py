@@ -26,6 +26,9 @@ tests/test_swarm_acl.py on real processes; the README has the threat model):
 (['put'], ['ingress'], ['pherocom/R/robot/0/status', 'pherocom/R/robot/0/target'])
 >>> robot_user(7), users_for([0, 1])
 ('robot-7', ['world', 'operator', 'viewer', 'robot-0', 'robot-1'])
+>>> h = next(r for r in policy("R", [0, 1, 2], [(1, 2)])["rules"] if r["id"] == "host-0-sub")
+>>> h["key_exprs"], users_for([1], hosts=1)[-1]
+(['pherocom/R/robot/1/status', 'pherocom/R/robot/2/status', 'pherocom/R/world/status', 'pherocom/R/cmd/robots'], 'host-0')
 """
 
 from __future__ import annotations
