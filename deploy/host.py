@@ -175,7 +175,7 @@ class Host:
         self.helpers: list[int] = []  # the fork server and resource tracker pids (they end with us)
         self.t0 = time.monotonic()
         self.t_ready: float | None = None
-        self.error: str | None = None
+        self._last_progress: tuple[float, dict[int, int]] = (self.t0, {})  # (when, steps by id) of the last line
 
     def say(self, msg: str) -> None:
         self._log(msg)
@@ -318,13 +318,17 @@ class Host:
         return bool(self.robots) and all(self.status.get(r.rid, {}).get("state") in READY_STATES for r in self.alive())
 
     def progress_line(self) -> str:
-        alive = self.alive()
-        steps = [self.status.get(r.rid, {}).get("steps", 0) for r in alive]
-        t = time.monotonic() - (self.t_ready or self.t0)
-        rate = sum(steps) / len(steps) / t if steps and t > 0 else 0.0
+        """Robots alive, their steps per second since the last line (mean and slowest), the dead ones."""
+        now = time.monotonic()
+        last_t, last = self._last_progress
+        rates = [(self.status.get(r.rid, {}).get("steps", 0) - last.get(r.rid, 0)) / (now - last_t)
+                 for r in self.alive()] if now > last_t else []
+        self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
         dead = [r.rid for r in self.robots.values() if not r.child.alive() and r.child.proc.returncode != 0]
-        return (f"pherocom host: t={t:5.1f}s robots alive={len(alive)}/{len(self.robots)} "
-                f"steps/s per robot={rate:.1f}" + (f" dead: {id_ranges(dead)}" if dead else ""))
+        rate = (f"steps/s per robot={sum(rates) / len(rates):.1f} (slowest {min(rates):.1f})" if rates
+                else "steps/s per robot=0.0")
+        return (f"pherocom host: t={now - (self.t_ready or self.t0):5.1f}s robots alive={len(self.alive())}/"
+                f"{len(self.robots)} {rate}" + (f" dead: {id_ranges(dead)}" if dead else ""))
 
     # -- the host's life ------------------------------------------------------------------
     def _on_signal(self, signum, _frame) -> None:
@@ -355,6 +359,7 @@ class Host:
             now = time.monotonic()
             if self.t_ready is None and self.ready():
                 self.t_ready = now
+                self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
                 pids = [r.child.pid for r in self.robots.values()]
                 self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
                          f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "

@@ -102,15 +102,17 @@ def write_joins(launcher) -> dict[int, Path]:
 
 def host_hint(launcher) -> list[str]:
     """One line per host block: the ``pherocom host`` command that runs it."""
+    from .host import id_ranges
+
     blocks = getattr(launcher, "_host_blocks", ())
-    head = [f"pherocom swarm: host {k} of {len(blocks)}: robots {b[0]}-{b[-1]}: on that host run " for k, b in
+    head = [f"pherocom swarm: host {k} of {len(blocks)}: robots {id_ranges(b)}: on that host run " for k, b in
             enumerate(blocks)]
     if getattr(launcher, "_zenoh_users", None):
         d = Path(launcher.config.zenoh_auth_dir)
         return [f"{h}`pherocom host --join FILE` with FILE a copy of {credentials.host_join_path(d, k)} (mode 0600: "
                 "it holds the block's zenoh passwords and ViBIT keys)" for k, h in enumerate(head)]
     keys = "" if launcher.config.vibit_key_dir is None else f" --keys DIR` with DIR a copy of {launcher.config.vibit_key_dir}"
-    return [f"{h}`pherocom host --connect {launcher.join_endpoint} --run {launcher.run_id} --robots {b[0]}-{b[-1]}"
+    return [f"{h}`pherocom host --connect {launcher.join_endpoint} --run {launcher.run_id} --robots {id_ranges(b)}"
             + (keys or "`") for h, b in zip(head, blocks)]
 
 

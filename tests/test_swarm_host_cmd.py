@@ -16,9 +16,10 @@ from pathlib import Path
 
 import pytest
 
+from pherocom.deploy.host import parse_robots
 from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, wait_for
 
-HOST_LINE = re.compile(r"pherocom swarm: host (\d+) of (\d+): robots (\d+)-(\d+): on that host run `pherocom host "
+HOST_LINE = re.compile(r"pherocom swarm: host (\d+) of (\d+): robots (\S+): on that host run `pherocom host "
                        r"--join FILE` with FILE a copy of (\S+/join_host_\d+\.json)")
 HOST_READY = re.compile(r"pherocom host: ready: robots (\S+) of run (\S+) \((\d+) processes")
 SWARM_READY = re.compile(r"pherocom swarm: ready:")
@@ -117,8 +118,8 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
     hp, sess = None, None
     try:
         m = sw.wait_line(HOST_LINE)
-        assert m.group(1, 2, 3, 4) == ("0", "1", "2", "3")
-        hp = host(copy_join(Path(m.group(5)), tmp_path / "far"), tmp_path / "far" / "out")
+        assert m.group(1, 2, 3) == ("0", "1", "2-3")
+        hp = host(copy_join(Path(m.group(4)), tmp_path / "far"), tmp_path / "far" / "out")
         hm = hp.wait_line(HOST_READY, 120)
         assert hm.group(1) == "2-3" and hm.group(3) == "2"
         sw.wait_line(SWARM_READY, 120)
@@ -167,30 +168,39 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
     assert_no_process_left(run_pids(out) + host_pids(hs))
 
 
-def test_a_host_ends_when_its_run_goes_away(tmp_path):
-    """SIGKILL on the launcher (its world and local robots end with it): no word from the world for
-    --give-up seconds, the host stops its block and exits 3, leaving no process."""
+@pytest.mark.slow
+def test_two_hosts_end_when_their_run_goes_away(tmp_path):
+    """--remote-hosts 2: a line and a join file per block, one `pherocom host` each. SIGKILL on the
+    launcher (its world and local robots end with it): no word from the world for --give-up
+    seconds, each host stops its block and exits 3, leaving no process."""
     out = tmp_path / "run"
-    sw = launcher(out, 3, 2)
-    hp = None
+    sw = launcher(out, 3, 2, "--remote-hosts", "2")
+    hosts: list[Proc] = []
     try:
-        m = sw.wait_line(HOST_LINE)
-        hp = host(Path(m.group(5)), tmp_path / "far", "--give-up", "3")
-        hp.wait_line(HOST_READY, 120)
+        sw.wait_line(re.compile(r"pherocom swarm: host 1 of 2: "))
+        lines = [m for m in map(HOST_LINE.search, sw.stderr) if m]
+        assert [m.group(1, 2, 3) for m in lines] == [("0", "2", "1"), ("1", "2", "2")]
+        hosts = [host(Path(m.group(4)), tmp_path / f"far{k}", "--give-up", "3") for k, m in enumerate(lines)]
+        for k, hp in enumerate(hosts):
+            assert hp.wait_line(HOST_READY, 120).group(1) == str(k + 1)
         sw.wait_line(SWARM_READY, 120)
         wait_for(out, lambda st: all(r["steps"] > 10 for r in st["robots"]), "10 steps per robot")
         pids = run_pids(out)
         os.kill(sw.p.pid, signal.SIGKILL)
-        hrc = hp.finish(60)
+        codes = [hp.finish(60) for hp in hosts]
     finally:
         sw.kill()
-        if hp is not None:
+        for hp in hosts:
             hp.kill()
-    assert hrc == 3, "".join(hp.stderr)[-2000:]
-    assert "no word from the world of run" in "".join(hp.stderr)
-    hs = json.loads("".join(hp.stdout))
-    assert hs["exit_status"] == 3 and not hs["stop_heard"] and all(r["steps"] > 10 for r in hs["robots"])
-    assert_no_process_left([p for p in pids if p != sw.p.pid] + host_pids(hs), 15)
+    assert codes == [3, 3], [("".join(hp.stderr))[-1000:] for hp in hosts]
+    left = [p for p in pids if p != sw.p.pid]
+    for k, hp in enumerate(hosts):
+        assert "no word from the world of run" in "".join(hp.stderr)
+        hs = json.loads("".join(hp.stdout))
+        assert hs["exit_status"] == 3 and not hs["stop_heard"] and hs["ids"] == [k + 1]
+        assert hs["robots"][0]["steps"] > 10 and hs["robots"][0]["ended"] == "ok"  # it gave up: a clean end
+        left += host_pids(hs)
+    assert_no_process_left(left, 15)
 
 
 # -- two hosts ----------------------------------------------------------------------------------------
@@ -206,12 +216,12 @@ def _block_on_host_b(tmp_path, two_hosts, local: int, remote: int, env: str, vic
     hp = None
     try:
         m = sw.wait_line(HOST_LINE, 120)
-        ids = list(range(int(m.group(3)), int(m.group(4)) + 1))
+        ids = list(parse_robots(m.group(3)))
         assert ids == list(range(local, local + remote))
         run = json.loads((out / "config.json").read_text())["run"]
         stranger = Proc([*host_b, *PHEROCOM, "host", "--connect", ep, "--run", run, "--robots", f"{ids[0]}-{ids[-1]}",
                          "--out", str(tmp_path / "stranger")])  # B with the run's address and ids, no join file
-        join = copy_join(Path(m.group(5)), tmp_path / "hostB")
+        join = copy_join(Path(m.group(4)), tmp_path / "hostB")
         hp = host(join, tmp_path / "hostB" / "out", "--give-up", "30", prefix=host_b)
         assert stranger.finish(60) == 2
         err = "".join(stranger.stderr)
