@@ -63,6 +63,23 @@ READY_STATES = ("ready", "running")
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 PROGRESS_S = 5.0
+STOP_GRACE_S = 15.0  # after the run's stop, wall seconds a robot gets to end by itself
+
+
+def how_ended(code: int | None) -> str:
+    """``ok``, ``killed by SIGKILL``, ``exit 3`` (a process's exit code, negative: its signal).
+
+    >>> how_ended(0), how_ended(-9), how_ended(2), how_ended(-99)
+    ('ok', 'killed by SIGKILL', 'exit 2', 'killed by signal 99')
+    """
+    if code == 0:
+        return "ok"
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit {code}"
 
 
 def parse_robots(text: str) -> tuple[int, ...]:
@@ -167,6 +184,7 @@ class Host:
         self.status: dict[int, dict] = {}  # robot id -> its last status (heard through the router)
         self.world_seen: float | None = None
         self.stop_heard = False
+        self._stop_at: float | None = None  # when the stop was first seen on the main thread
         self.signal_received: int | None = None
         self._hurry = False
         self.session = None
@@ -307,7 +325,7 @@ class Host:
             if code == 0:
                 continue
             st = self.status.get(r.rid, {})
-            how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with status {code}"
+            how = how_ended(code) if code < 0 else f"exited with status {code}"
             self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {st.get('steps', 0)} steps"
                      + ("" if code < 0 else f": {_tail(c.log, 2)}"))
 
@@ -370,6 +388,10 @@ class Host:
                 next_progress = now + PROGRESS_S
             if not self.alive():
                 break
+            if self.stop_heard and self._stop_at is None:
+                self._stop_at = now
+            if self._stop_at is not None and now - self._stop_at > STOP_GRACE_S:
+                break  # told to stop but not ended: shutdown() signals them
             silent = now - (self.world_seen or self.t0)
             if not self.stop_heard and self.give_up and silent > self.give_up:
                 gone_for = silent
@@ -412,8 +434,7 @@ class Host:
             rc = r.child.proc.returncode
             per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.get("steps", 0),
                         "state": st.get("state"),
-                        "ended": "ok" if rc == 0 else (f"killed by {signal.Signals(-rc).name}" if rc and rc < 0
-                                                       else f"exit {rc}")})
+                        "ended": how_ended(rc)})
         return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None
                 else round(self.t_ready - self.t0, 3), "out": str(self.out), "host_pid": os.getpid(),
