@@ -38,7 +38,9 @@ Robots on other hosts: ``--remote K`` does not start the last K robot ids; each 
 its zenoh credential, deploy/zenoh_auth.py; the launcher prints the line). Such a robot is a
 RemoteProc here: known by its status messages only, stopped with the run's stop command, *lost*
 after ``--remote-timeout`` seconds of silence (and back, *rejoined*, when the same process is
-heard again), never signalled.
+heard again), never signalled. ``--remote-hosts H`` splits those ids into H blocks with a join file
+each (RUN_DIR/auth/join_host_<k>.json) and prints one ``pherocom host --join FILE`` line per block:
+that command runs the whole block on its host (deploy/host.py).
 
 Key space of a run: everything lives under ``pherocom/<run>/``; the one table of its keys (who
 sends what to whom, and each payload's codec) is in transport/protocol.py, the key builders and
@@ -251,7 +253,7 @@ class Launcher:
         self.config = replace(spec, scenario=spec.scenario.resolved(), run=self.run_id, out=str(self.out),
                               network=replace(spec.network, partition=spec.start_partition),
                               **_vibit_keys_hook(self, spec),  # every robot id's ViBIT key (transport/auth.py)
-                              **zenoh_auth.provision(self, self.out, _run_robot_ids(spec)))  # zenoh users (0600)
+                              **zenoh_auth.provision(self, self.out, _run_robot_ids(spec), spec.host_blocks))  # users (0600)
 
     def set_network(self, **changes) -> None:
         """A live change (loss, partition): robots (re)started later begin with it (swarm_liveness resyncs)."""
@@ -419,6 +421,8 @@ class Launcher:
                     self.spawn_robot(rid)
             if self.remote_ids:
                 self.say(_remote_join_hint(self))
+                for line in zenoh_auth.host_hint(self):
+                    self.say(line)
             self.wait_ready(spec.emulation.ready_timeout
                             or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
