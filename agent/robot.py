@@ -23,6 +23,7 @@ import numpy as np
 
 from .cell import Cell
 from .decision import decide
+from .delta import NEVER, is_new_neighbour, mark_sent, wants_full
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
@@ -33,7 +34,9 @@ class RobotModel:
     """State of one robot: its pheromone grid, heading, cell, counters."""
 
     def __init__(self, robot_id: int, free: np.ndarray, rooms: np.ndarray, params: ModelParams,
-                 strategy: Strategy, radius: int | None, cell: Sequence[int], seed: int) -> None:
+                 strategy: Strategy, radius: int | None, cell: Sequence[int], seed: int,
+                 vibit: tuple[str, int, int] = ("full", 0, 0)) -> None:
+        """``vibit`` is (variant, period, gap): 'full' (the paper's) or 'delta' (agent.delta)."""
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.rooms = np.ascontiguousarray(rooms, dtype=np.int32)
@@ -50,6 +53,12 @@ class RobotModel:
         self.rng = make_state(seed, stream=robot_id + 1)
         self.aggregations = 0
         self.cells_received = 0
+        self.delta = vibit[0] == "delta"
+        self.period, self.gap = int(vibit[1]), int(vibit[2])
+        if self.delta:  # the stored values as last sent, the scale then, when each robot was heard
+            self.sent_S, self.sent_scale = self.S.copy(), self.scale[:1].copy()
+            self.heard: dict[int, int] = {}
+            self.met_new = False
 
     # -- FSM states -------------------------------------------------------
     def aggregate(self, messages: Iterable[Message]) -> dict[str, int]:
@@ -64,6 +73,9 @@ class RobotModel:
             if v != "accept":
                 continue
             self.filter.mark(m)
+            if self.delta:
+                self.met_new |= is_new_neighbour(self.heard.get(m.sender, NEVER), self.steps, self.gap)
+                self.heard[m.sender] = self.steps
             mh, mw = m.values.shape
             x0, y0 = max(0, m.x0), max(0, m.y0)
             hh, ww = min(h, m.y0 + mh) - y0, min(w, m.x0 + mw) - x0
@@ -100,7 +112,16 @@ class RobotModel:
         y0, x0, hh, ww = window(y, x, self.radius, *self.free.shape)
         vals = np.empty((hh, ww))
         snapshot(self.S, self.scale, y0, x0, hh, ww, self.params.psi_min, vals)
-        return Message(self.id, self.counter, self.cell, x0, y0, vals)
+        if not self.delta:
+            return Message(self.id, self.counter, self.cell, x0, y0, vals)
+        full = wants_full(self.counter, self.period, self.met_new)
+        self.met_new = False
+        present = np.empty((hh, ww), np.bool_)
+        n = mark_sent(self.S, self.sent_S, self.scale[0], self.sent_scale, y0, x0, hh, ww, full, present)
+        if n == hh * ww:
+            return Message(self.id, self.counter, self.cell, x0, y0, vals)
+        vals[~present] = self.params.psi_min  # cells not carried raise nothing
+        return Message(self.id, self.counter, self.cell, x0, y0, vals, present)
 
     def move(self, target: Sequence[int]) -> None:
         """State 5 done: the robot is now on ``target`` (x, y)."""

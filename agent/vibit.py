@@ -49,10 +49,14 @@ class Message:
     x0: int
     y0: int
     values: np.ndarray
+    # a delta frame's cells (bool (h, w)); None = the whole window. Cells not carried hold
+    # psi_min in ``values``, which raises nothing in a max-merge.
+    present: np.ndarray | None = None
 
     @property
     def n_cells(self) -> int:
-        return int(self.values.size)
+        """Cells the message carries (the paper's 'data'): the window, or a delta's cells."""
+        return int(self.values.size if self.present is None else np.count_nonzero(self.present))
 
 
 @dataclass

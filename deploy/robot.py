@@ -113,6 +113,7 @@ class RobotProcess:
         self.rx.partition = parse_partition(net.partition)  # a restarted robot starts inside it
         self._encode = encode
         self.qbits = net.qbits or qbits_for(self.params.beta)
+        self.vibit = net  # its variant (full | delta) and the delta's period and gap
         self.think_s = em.think
         self.step_timeout_s = em.step_timeout
         self.world_timeout = WORLD_TIMEOUT_S
@@ -290,7 +291,8 @@ class RobotProcess:
         if self.stop.is_set():
             return False
         self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy,
-                                radius=self.radius, cell=self.cell, seed=self.model_seed)
+                                radius=self.radius, cell=self.cell, seed=self.model_seed,
+                                vibit=(self.vibit.vibit, self.vibit.delta_period, self.vibit.delta_gap))
         self.model.counter = self.incarnation << COUNTER_EPOCH_BITS
         self.radio.subscribe(self.model.cell)
         self.state = "ready"

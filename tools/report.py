@@ -308,7 +308,11 @@ SwarmRunner = Callable[["SwarmSpec"], dict]
 def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
     """Rough wall seconds of the report after the sweep: swarm trails (if run) and figures."""
     swarm = trails != "mass" and swarm
+    from .study_bytes import estimate_seconds as bytes_seconds
+
     total = 40.0
+    if plan.mode in ("quick", "full"):
+        total += bytes_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30)
     for code in plan.trail_codes:
         reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
         total += plan.swarm_duration + 12.0 if swarm and not reuse else 2.0
@@ -813,6 +817,10 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     _fig9_section(d, maps)
     _fig10_section(d, maps)
     _trails_section(d, trails)
+    from .study_bytes import write_section as bytes_section  # issue 12: ViBIT variants
+
+    if plan.mode in ("quick", "full"):  # 'tiny' (tests) skips it
+        d.md += bytes_section(d.figs, quick=plan.mode == "quick", seeds=2 if plan.mode == "quick" else 30, log=d.log)
     d.md += ["## Where our numbers differ from the paper", ""]
     d.md += differences(d.gds, d.info)
     if d.problems:

@@ -228,7 +228,7 @@ class Receiver:
             if hd.freshness <= self._last_in.get(hd.sender, (0, 0)):
                 c.dropped_stale += 1
                 return
-            if self.loss.drop():
+            if self.loss.drop(hd.nbytes):
                 c.dropped_loss += 1
                 return
             if self.auth is not None:

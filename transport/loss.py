@@ -41,7 +41,7 @@ class NoLoss:
 
     mean_loss: float = field(default=0.0, init=False)
 
-    def drop(self) -> bool:
+    def drop(self, nbytes: int = 0) -> bool:
         return False
 
 
@@ -61,7 +61,7 @@ class Bernoulli:
     def mean_loss(self) -> float:
         return self.p
 
-    def drop(self) -> bool:
+    def drop(self, nbytes: int = 0) -> bool:
         return self.rng.random() < self.p
 
 
@@ -104,21 +104,52 @@ class GilbertElliott:
     def mean_loss(self) -> float:
         return (1 - self.p_bad) * self.loss_good + self.p_bad * self.loss_bad
 
-    def drop(self) -> bool:
+    def drop(self, nbytes: int = 0) -> bool:
         lost = self.rng.random() < (self.loss_bad if self.bad else self.loss_good)
         if self.rng.random() < (self.p_bg if self.bad else self.p_gb):
             self.bad = not self.bad
         return lost
 
 
-LossModel = NoLoss | Bernoulli | GilbertElliott
+@dataclass
+class PerFrame:
+    """Loss ``p`` per radio frame of FRAME_BYTES (IEEE 802.15.4 carries about 100 bytes): a message
+    of k frames is lost if any of them is, with probability 1 - (1 - p)**k ('frame:P').
+
+    >>> m = PerFrame(0.1, seed=3)
+    >>> round(sum(m.drop(550) for _ in range(20000)) / 20000, 2), round(1 - 0.9 ** 6, 2)
+    (0.47, 0.47)
+    """
+
+    p: float
+    seed: int | None = None
+    rng: random.Random = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.p = _prob(self.p, "loss probability per frame", str(self.p))
+        self.rng = random.Random(self.seed)
+
+    @property
+    def mean_loss(self) -> float:
+        return self.p
+
+    def drop(self, nbytes: int = 0) -> bool:
+        frames = max(1, -(-int(nbytes) // FRAME_BYTES))
+        return self.rng.random() >= (1.0 - self.p) ** frames
+
+
+FRAME_BYTES = 100
+LossModel = NoLoss | Bernoulli | GilbertElliott | PerFrame
 
 
 def parse_loss(spec: str | float | None, seed: int | None = None) -> LossModel:
-    """'0.1' (Bernoulli), 'ge:p_gb,p_bg[,loss_good,loss_bad]', or '', 'none', '0' (no loss)."""
+    """'0.1' (Bernoulli), 'frame:0.1' (per 100-byte frame), 'ge:p_gb,p_bg[,loss_good,loss_bad]',
+    or '', 'none', '0' (no loss)."""
     text = "" if spec is None else str(spec).strip().lower()
     if text in ("", "none", "off"):
         return NoLoss()
+    if text.startswith("frame:"):
+        return PerFrame(_prob(text[6:].strip(), "loss probability per frame", str(spec)), seed=seed)
     if text.startswith("ge:"):
         parts = [t.strip() for t in text[3:].split(",")]
         if len(parts) not in (2, 4) or not all(parts):

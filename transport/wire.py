@@ -4,7 +4,8 @@ A buffer is one msgpack array of 19 items::
 
     [0] magic     str  "PV"
     [1] version   int  WIRE_VERSION (2)
-    [2] codec     int  0 = CODEC_F32 (float32), 1 = CODEC_LOG (log-quantised)
+    [2] codec     int  0 = CODEC_F32 (float32), 1 = CODEC_LOG (log-quantised), 2 = CODEC_DELTA
+                       (log-quantised, some cells of the window: the frame kind of ViBIT 'delta')
     [3] qbits     int  CODEC_LOG: bits per code, QBITS_MIN..QBITS_MAX; CODEC_F32: 0
     [4] masked    bool true = wall cells are not sent (the receiver has the same map)
     [5] sender    int  robot id, 0 <= sender < 2**31
@@ -68,6 +69,18 @@ first, left to right), skipping walls when ``masked``; n = their number.
      W, N and W + N - NW (LOCO-I) when all three are known, else (W + N) // 2
      when both are, else W, N, NW, else the previous sent cell's code (0 at start).
 
+* CODEC_DELTA (the 'delta' variant, agent/delta.py): only some of the sent cells are
+  carried, the *carried cells*; the others raise nothing at the receiver (it decodes them
+  as psi_min, and a max-merge with the floor changes nothing). qbits as for CODEC_LOG.
+  The payload is two bit streams, each zero-padded to a byte:
+
+  1. positions: ``kp`` (3 bits), then the run lengths over the sent cells, alternating
+     runs of cells not carried and runs of carried cells, starting with a run not
+     carried (which may be empty); runs after the first are sent minus 1; each is
+     Exp-Golomb of order kp; they sum to n exactly (one run of n: nothing carried).
+  2. the CODEC_LOG stream above over the carried cells as its sent cells (prediction
+     from carried neighbours only), which follows in the next byte and ends the payload.
+
   Exp-Golomb of order k for z >= 0: with x = z + 2**k and b = bitlen(x) - 1,
   b - k zero bits, then x in b + 1 bits. kz and kv are chosen per message to
   minimise the size. The payload must end in the last byte the stream needs,
@@ -121,6 +134,8 @@ WIRE_MAGIC = "PV"
 WIRE_VERSION = 2
 CODEC_F32 = 0
 CODEC_LOG = 1
+CODEC_DELTA = 2
+CODECS = (CODEC_F32, CODEC_LOG, CODEC_DELTA)
 QBITS_MIN, QBITS_MAX = 8, 24
 DEFAULT_QBITS = 14  # max relative error 7.0e-4 (see qbits_for)
 MAX_MESSAGE_BYTES = 1 << 20  # a whole 80x120 map in float32 is ~38 KB
@@ -224,7 +239,11 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
             raise WireError("free mask must be 2-D")
         shape = free.shape
     H, W = (int(shape[0]), int(shape[1])) if shape is not None else (0, 0)
-    header = [WIRE_MAGIC, WIRE_VERSION, int(codec), int(qbits) if codec == CODEC_LOG else 0,
+    delta = msg.present is not None
+    if delta and codec != CODEC_LOG:
+        raise WireError("a delta message (some cells of a window) is log-quantised: codec must be CODEC_LOG")
+    codec = CODEC_DELTA if delta else codec
+    header = [WIRE_MAGIC, WIRE_VERSION, int(codec), int(qbits) if codec != CODEC_F32 else 0,
               free is not None, int(msg.sender), int(epoch), int(msg.counter), int(msg.cell[0]),
               int(msg.cell[1]), int(msg.x0), int(msg.y0), w, h, W, H, run]
     _check_header_fields(header)  # the sender's own bugs get the same reasons as a receiver's
@@ -241,9 +260,16 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
         f = np.where(f.astype(np.float64) > v[sent], np.nextafter(f, np.float32(0)), f)  # toward zero
         payload = f.astype("<f4").tobytes()
     else:
-        grid = np.where(sent, quantise(v, qbits), -1).astype(np.int64)
-        out = np.zeros(16 * grid.size + 16, np.uint8)  # > the 106-bit worst case per cell
-        payload = out[: _pack_log(grid, out)].tobytes()
+        carried = sent
+        if delta:
+            present = np.asarray(msg.present, dtype=np.bool_)
+            if present.shape != vals.shape:
+                raise WireError(f"present mask of shape {present.shape}, values {vals.shape}")
+            carried = sent & present
+        grid = np.where(carried, quantise(v, qbits), -1).astype(np.int64)
+        out = np.zeros(16 * grid.size + 32, np.uint8)  # > the 106-bit worst case per cell
+        used = _pack_delta(present[sent], grid, out) if delta else _pack_log(grid, out)
+        payload = out[:used].tobytes()
     buf = msgpack.packb(header + [payload, None], use_bin_type=True)
     if signer is not None:  # the trailing nil becomes the signature of everything before it
         body = buf[:-1]
@@ -256,6 +282,30 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
     return buf
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _int_bytes(v):
+    """Bytes of a non-negative int in msgpack's smallest form."""
+    if v < 128:
+        return 1
+    if v < 256:
+        return 2
+    if v < 65536:
+        return 3
+    return 5 if v < 4294967296 else 9
+
+
+@njit(cache=True, nogil=True)
+def frame_bytes(payload_len, sender, epoch, counter, cx, cy, x0, y0, w, h, W, H, signed):
+    """Length of the masked CODEC_LOG/CODEC_DELTA frame :func:`encode` writes for these fields
+    and a payload of ``payload_len`` bytes with no run id (the mass engine's byte count)."""
+    n = 3 + 3 + 4  # array16 header, "PV", version, codec, qbits (< 128), masked
+    for v in (sender, epoch, counter, cx, cy, x0, y0, w, h, W, H):
+        n += _int_bytes(v)
+    n += 1  # run id nil
+    n += payload_len + (2 if payload_len < 256 else 3 if payload_len < 65536 else 5)
+    return n + (1 + SIGNED_EXTRA_BYTES if signed else 1)
+
+
 def quantise(v: np.ndarray, qbits: int) -> np.ndarray:
     """Codes of concentrations in [PSI_MIN, PSI_MAX], rounded down (see module doc).
 
@@ -263,10 +313,27 @@ def quantise(v: np.ndarray, qbits: int) -> np.ndarray:
     >>> [int(c) for c in q], bool(np.all(dequantise(q, 16) <= [1e-5, 0.5, 1.0]))
     ([0, 61589, 65535], True)
     """
-    step = log_step(qbits)
-    v = np.clip(np.asarray(v, dtype=np.float64), PSI_MIN, PSI_MAX)
-    q = np.clip(np.floor(np.log(v / PSI_MIN) / step), 0, (1 << qbits) - 1).astype(np.int64)
-    return q - (dequantise(q, qbits) > v)  # undo float rounding that would round up
+    v = np.asarray(v, dtype=np.float64)
+    q = np.empty(v.shape, np.int64)
+    _quantise_into(v.reshape(-1), log_step(qbits), (1 << qbits) - 1, q.reshape(-1))
+    return q
+
+
+@njit(cache=True, nogil=True)
+def _quantise_into(v, step, qmax, q):
+    """The codes of ``v`` into ``q`` (1-D); one kernel for the encoder and the mass engine's
+    byte count, so both give the same codes to the last bit."""
+    for i in range(v.size):
+        q[i] = _code(v[i], step, qmax)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _code(v, step, qmax):
+    v = min(max(v, PSI_MIN), PSI_MAX)
+    q = int(min(max(math.floor(math.log(v / PSI_MIN) / step), 0.0), float(qmax)))
+    if min(PSI_MIN * math.exp(q * step), PSI_MAX) > v:  # undo float rounding that would round up
+        q -= 1
+    return q
 
 
 def dequantise(q: np.ndarray, qbits: int) -> np.ndarray:
@@ -339,15 +406,24 @@ def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = N
         v = np.clip(v, PSI_MIN, PSI_MAX)
     else:
         grid = np.full((hd.h, hd.w), -1, np.int64)
-        status = _unpack_log(payload, sent, (1 << hd.qbits) - 1, grid)
+        carried = sent
+        if hd.codec == CODEC_DELTA:
+            carried = np.zeros_like(sent)
+            status, off = _unpack_positions(payload, sent, carried)
+            if status:
+                raise WireError(_UNPACK_ERRORS.get(status, "bad payload"))
+            payload = payload[off:]
+        status = _unpack_log(payload, carried, (1 << hd.qbits) - 1, grid)
         if status:
             raise WireError(_UNPACK_ERRORS.get(status, "bad payload"))
-        v = dequantise(grid[sent], hd.qbits)
+        v = dequantise(grid[carried], hd.qbits)
+        sent = carried
     values = np.full((hd.h, hd.w), PSI_MIN)
     values[sent] = v
     if free is not None:  # walls stay at the floor whatever the sender had
         values[~free[hd.y0:hd.y0 + hd.h, hd.x0:hd.x0 + hd.w]] = PSI_MIN
-    return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values)
+    present = sent if hd.codec == CODEC_DELTA else None
+    return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values, present)
 
 
 def _view(buf: bytes) -> memoryview:
@@ -364,9 +440,9 @@ def _check_header_fields(f: list) -> None:
         raise WireError("header field of the wrong type")
     if version != WIRE_VERSION:
         raise WireError(f"unsupported wire version {version}")
-    if codec not in (CODEC_F32, CODEC_LOG):
+    if codec not in CODECS:
         raise WireError(f"unknown codec {codec}")
-    if codec == CODEC_LOG and not QBITS_MIN <= qbits <= QBITS_MAX:
+    if codec != CODEC_F32 and not QBITS_MIN <= qbits <= QBITS_MAX:
         raise WireError(f"qbits {qbits} outside {QBITS_MIN}..{QBITS_MAX}")
     if codec == CODEC_F32 and qbits != 0:
         raise WireError("qbits must be 0 for float32")
@@ -452,6 +528,8 @@ def _best_order(vals, n, k_max):
     """The Exp-Golomb order k < k_max that codes vals[:n] in the fewest bits (the smallest on ties)."""
     kb, best = 0, -1
     for k in range(k_max):
+        if best >= 0 and n * (k + 1) > best:
+            break  # every code of order k takes k + 1 bits or more: no larger k is better
         s = 0
         for i in range(n):
             s += _eg_len(vals[i], k)
@@ -488,17 +566,86 @@ def _pack_log(grid, out):
             prev = q
     if n == 0:
         nr = 0  # nothing sent (an all-wall window): the decoder reads no runs
-    for i in range(1, nr):
-        runs[i] -= 1
-    kz = _best_order(runs, nr, 8)
+    pos = _put_runs(out, 0, runs, nr)
     kv = _best_order(resid, nz, 32)
-    pos = _put(out, 0, kz, 3)
-    for i in range(nr):
-        pos = _put_eg(out, pos, runs[i], kz)
     pos = _put(out, pos, kv, 5)
     for i in range(nz):
         pos = _put_eg(out, pos, resid[i], kv)
     return (pos + 7) >> 3
+
+
+@njit(cache=True, nogil=True)
+def _put_runs(out, pos, runs, nr):
+    """An order (3 bits), then ``runs[:nr]`` (the first as is, the others minus 1: changed in place)."""
+    for i in range(1, nr):
+        runs[i] -= 1
+    k = _best_order(runs, nr, 8)
+    pos = _put(out, pos, k, 3)
+    for i in range(nr):
+        pos = _put_eg(out, pos, runs[i], k)
+    return pos
+
+
+@njit(cache=True, nogil=True)
+def _pack_delta(flags, grid, out):
+    """A CODEC_DELTA payload into zeroed ``out``: the runs of ``flags`` (carried or not, over
+    the sent cells in order), then the CODEC_LOG stream of ``grid`` (-1 = not carried)."""
+    n = flags.size
+    runs = np.zeros(n + 1, np.int64)
+    nr, cur = 1, False
+    for i in range(n):
+        if flags[i] != cur:
+            cur = not cur
+            nr += 1
+        runs[nr - 1] += 1
+    off = (_put_runs(out, 0, runs, nr if n else 0) + 7) >> 3
+    return off + _pack_log(grid, out[off:])
+
+
+@njit(cache=True, nogil=True)
+def _get_runs(data, pos, n, flags):
+    """Read an order and runs summing to ``n`` into ``flags`` (set on the odd runs); (status, pos)."""
+    k, pos = _get(data, pos, 3)
+    if k < 0:
+        return 1, pos
+    total, i, on = 0, 0, False
+    while total < n:
+        z, pos = _get_eg(data, pos, k)
+        if z < 0:
+            return (1 if z == -1 else 2), pos
+        run = z if i == 0 else z + 1
+        if run > n - total:
+            return 3, pos
+        if on:
+            flags[total:total + run] = True
+        total += run
+        on = not on
+        i += 1
+    return 0, pos
+
+
+@njit(cache=True, nogil=True)
+def _unpack_positions(data, sent, carried):
+    """The positions stream of a CODEC_DELTA payload into ``carried`` (zeroed, shape of ``sent``);
+    (status, byte offset of the value stream)."""
+    h, w = sent.shape
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            n += sent[y, x]
+    flags = np.zeros(n, np.bool_)
+    status, pos = _get_runs(data, 0, n, flags)
+    if status:
+        return status, 0
+    if pos & 7 and data[pos >> 3] & ((1 << (8 - (pos & 7))) - 1):
+        return 6, 0
+    j = 0
+    for y in range(h):
+        for x in range(w):
+            if sent[y, x]:
+                carried[y, x] = flags[j]
+                j += 1
+    return 0, (pos + 7) >> 3
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -542,23 +689,10 @@ def _unpack_log(data, sent, qmax, grid):
         for x in range(w):
             if sent[y, x]:
                 n += 1
-    zero = np.zeros(n, np.bool_)
-    kz, pos = _get(data, 0, 3)
-    if kz < 0:
-        return 1
-    total, i, is_zero = 0, 0, True
-    while total < n:
-        z, pos = _get_eg(data, pos, kz)
-        if z < 0:
-            return 1 if z == -1 else 2
-        run = z if i == 0 else z + 1
-        if run > n - total:
-            return 3
-        if is_zero:
-            zero[total:total + run] = True
-        total += run
-        is_zero = not is_zero
-        i += 1
+    nonzero = np.zeros(n, np.bool_)  # the odd runs: zero-runs come first
+    status, pos = _get_runs(data, 0, n, nonzero)
+    if status:
+        return status
     kv, pos = _get(data, pos, 5)
     if kv < 0:
         return 1
@@ -567,7 +701,7 @@ def _unpack_log(data, sent, qmax, grid):
         for x in range(w):
             if not sent[y, x]:
                 continue
-            if zero[j]:
+            if not nonzero[j]:
                 q = 0
             else:
                 z, pos = _get_eg(data, pos, kv)

@@ -41,6 +41,8 @@ from pherocom.agent.decision import decide
 from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
 
+from . import delta as vibit
+
 
 class LockstepState(NamedTuple):
     """Everything that carries from one step to the next (numba passes it as a tuple of arrays)."""
@@ -168,11 +170,13 @@ def _move_to_bucket(i, b, head, nxt, prv, bkt):
 @njit(cache=True, nogil=True)
 def advance(
     st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
-    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails,
+    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, dx=None,
 ):
     """Run steps ``st.scalars[2]`` .. ``t1 - 1`` of a run on its state ``st``. ``radius`` < 0 never
     happens here: unlimited range is passed as a radius covering the whole map. ``trails`` is
-    int16[steps, N, 2], each robot's cell (x, y) after each step, or int16[0, N, 2] when not recorded."""
+    int16[steps, N, 2], each robot's cell (x, y) after each step, or int16[0, N, 2] when not recorded.
+    ``dx`` (world.delta.DeltaState, opt-in) runs a ViBIT variant with bytes and per-frame loss;
+    None compiles the paper's path alone."""
     S, scales, pos, heading, msg_pos = st.S, st.scales, st.pos, st.heading, st.msg_pos
     counter, rank, prev_rank, order = st.counter, st.rank, st.prev_rank, st.order
     aggs, cells, diss, head, nxt, prv, bkt = st.aggs, st.cells, st.diss, st.head, st.nxt, st.prv, st.bkt
@@ -226,9 +230,15 @@ def advance(
                                 # so the last counter i accepted from j is j's current one if stale, else older
                                 if accepts(radius, my, mx, y, x, c, c if stale else c - 1):
                                     y0, x0, hh, ww = window(my, mx, radius, h, w)
-                                    merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
-                                    aggs[i] += 1
-                                    cells[i] += hh * ww
+                                    if dx is None:
+                                        merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
+                                        got = hh * ww
+                                    else:  # ViBIT variant (world/delta.py)
+                                        got = vibit.receive(dx, i, j, c, t, S[i], scales[i], S[j], scales[j, 0], free,
+                                                            my, mx, y0, x0, hh, ww, psi_min)
+                                    if got >= 0:
+                                        aggs[i] += 1
+                                        cells[i] += got
                             j = nxt[j] if use_buckets else j + 1
             # 2-3. detection and decision
             ny, nx = decide(S[g], scales[g], psi_min, free, claimed, y, x,
@@ -244,6 +254,9 @@ def advance(
                 msg_pos[i, 0] = y
                 msg_pos[i, 1] = x
                 diss[i] += 1
+                if dx is not None:  # ViBIT variant (world/delta.py)
+                    y0, x0, hh, ww = window(y, x, radius, h, w)
+                    vibit.send(dx, i, counter[i], t, S[i], scales[i], free, y, x, y0, x0, hh, ww)
                 if use_buckets:
                     _move_to_bucket(i, brow[y] * nbx + bcol[x], head, nxt, prv, bkt)
             # 7. movement

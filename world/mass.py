@@ -31,6 +31,10 @@ from pherocom.agent.rng import make_state
 from pherocom.agent.radius import Radius
 
 from . import replay
+from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, VIBIT_VARIANTS
+from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, SIGNED_EXTRA_BYTES, qbits_for
+
+from . import delta as vibit
 from .lockstep import advance, new_state, outputs, state_bytes
 from .maps import GridMap, load_env, load_map_file
 
@@ -62,6 +66,14 @@ class MassConfig:
     starts: tuple[Cell, ...] | None = None  # per robot
     replay: str | None = None  # 'authors': world.replay's seed-exact path instead of the lockstep engine
     rooms_path: str | None = None  # room labels of map_path (default: its .rooms.csv, else segmented)
+    # ViBIT variant and its accounting (world/delta.py; the defaults run the paper's path alone)
+    vibit: str = "full"  # 'full' (the paper's whole window) | 'delta' (agent/delta.py)
+    qbits: int | None = None  # wire precision of the byte count (None: transport.wire.qbits_for(beta))
+    delta_period: int = DEFAULT_PERIOD  # 'delta': a full window every this many disseminations (0: never)
+    delta_gap: int = DEFAULT_GAP  # 'delta': steps unheard before a robot counts as a new neighbour
+    bytes_every: int = 0  # count the bytes of 1 in k disseminations (hash-sampled; 0 = no count)
+    frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
+    unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
 
     def __post_init__(self) -> None:
         Radius(self.radius)  # 0..20 or None
@@ -73,6 +85,14 @@ class MassConfig:
             raise ModelError(f"seeds must be in 1..{MAX_SEED:,}, got {list(self.seeds)[:5]}")
         if self.beta is not None and (math.isnan(self.beta) or not 0 <= self.beta <= 1):
             raise ModelError(f"evaporation rate beta must be in [0, 1], got {self.beta}")
+        if self.vibit not in VIBIT_VARIANTS:
+            raise ModelError(f"vibit must be one of {', '.join(VIBIT_VARIANTS)}, got {self.vibit!r}")
+        if self.qbits is not None and not QBITS_MIN <= self.qbits <= QBITS_MAX:
+            raise ModelError(f"qbits must be in {QBITS_MIN}..{QBITS_MAX}, got {self.qbits}")
+        if min(self.delta_period, self.delta_gap, self.bytes_every) < 0:
+            raise ModelError("delta_period, delta_gap and bytes_every must be >= 0")
+        if math.isnan(self.frame_loss) or not 0 <= self.frame_loss < 1:
+            raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
         if self.replay is not None:
             replay.check(self)
 
@@ -124,6 +144,15 @@ class MassConfig:
         if need > TRAILS_MAX_BYTES:
             raise ModelError(f"trails of {self.n_robots} robots over {self.n_steps:,} steps need {need / 2**30:.1f} GiB "
                              f"per run (at most {TRAILS_MAX_BYTES / 2**30:g}); record fewer steps")
+
+    @property
+    def uses_vibit_state(self) -> bool:
+        """A variant, a byte count or a frame loss: the engine runs world/delta.py's path."""
+        return self.vibit != "full" or self.bytes_every > 0 or self.frame_loss > 0
+
+    @property
+    def wire_qbits(self) -> int:
+        return self.qbits or qbits_for(self.params.beta)
 
     @property
     def n_robots(self) -> int:
@@ -180,6 +209,7 @@ class RunResult:
     wall_seconds: float
     trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
     steps: int | None = None  # steps run (the config's unless a timing run was cut short)
+    vibit: dict | None = None  # world/delta.py's totals (vibit_totals), when the config asks for them
 
     def as_dict(self) -> dict:
         return {
@@ -189,6 +219,7 @@ class RunResult:
             "cells_received": int(self.cells_received.sum()),
             "disseminations": int(self.disseminations.sum()),
             "wall_seconds": round(self.wall_seconds, 4),
+            **({"vibit": self.vibit} if self.vibit else {}),
         }
 
 
@@ -230,6 +261,11 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             on_steps(steps)
     else:
         st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min)
+        dx = None
+        if cfg.uses_vibit_state and radius > 0 and not cfg.iaca:
+            dx = vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
+                                       cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
+                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min)
         rng = make_state(seed)
         gains = p.gains()
         done = 0
@@ -240,7 +276,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             c0 = time.perf_counter()
             t1 = min(steps, done + chunk)
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
-                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails)
+                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
@@ -253,8 +289,22 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     heat = np.empty(S.shape, np.float32)  # one grid at a time: no float64 copy of all of them
     for g in range(S.shape[0]):
         heat[g] = concentrations(S[g], scales[g], p.psi_min)
+    totals = vibit_totals(dx, int(diss.sum())) if not cfg.replay and dx is not None else None
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
-                     trails[:done] if cfg.record_trails else None, steps=done)
+                     trails[:done] if cfg.record_trails else None, steps=done, vibit=totals)
+
+
+def vibit_totals(dx, disseminations: int) -> dict:
+    """One run's ViBIT figures: bytes per dissemination (unsigned, and signed: +65 a frame) over
+    the counted disseminations, frames per message, full windows and receptions lost."""
+    t = dx.tot.sum(axis=0)
+    k = int(t[vibit.T_COUNTED])
+    bpd = float(t[vibit.T_BYTES]) / k if k else None
+    return {"counted": k, "bytes": int(t[vibit.T_BYTES]), "bytes_sq": int(t[vibit.T_SQ]), "bytes_per_dissemination_unsigned": bpd,
+            "bytes_per_dissemination": bpd + SIGNED_EXTRA_BYTES if k else None,
+            "frames_per_dissemination": float(t[vibit.T_FRAMES]) / k if k else None,
+            "full_fraction": float(t[vibit.T_FULL]) / disseminations if disseminations else None,
+            "lost_receptions": int(t[vibit.T_LOST])}
 
 
 def engine_bytes(cfg: MassConfig) -> dict[str, int]:
@@ -354,4 +404,20 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
     }
     if cfg.replay:
         summary.update(replay.summary_fields(cfg, results))
+    if cfg.uses_vibit_state:
+        summary["vibit"] = vibit_summary(cfg, results)
     return summary
+
+
+def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
+    """The variant and its mean figures over the runs that counted them."""
+    out: dict = {"variant": cfg.vibit, "qbits": cfg.wire_qbits, "frame_loss": cfg.frame_loss,
+                 "bytes_every": cfg.bytes_every}
+    if cfg.vibit == "delta":
+        out.update(period=cfg.delta_period, gap=cfg.delta_gap)
+    runs = [r.vibit for r in results if r.vibit]
+    for key in ("bytes_per_dissemination", "bytes_per_dissemination_unsigned", "frames_per_dissemination",
+                "full_fraction", "lost_receptions"):
+        vals = [v[key] for v in runs if v[key] is not None]
+        out[key] = _stats(vals) if vals else None
+    return out

@@ -116,6 +116,9 @@ class Network:
     remote: int = 0  # the last K robot ids join from other hosts (pherocom robot)
     remote_timeout: float = 5.0  # wall seconds without a status before a remote robot counts as lost
     unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
+    vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta (agent/delta.py)
+    delta_period: int = 20  # delta: a full window every this many disseminations (0 = never)
+    delta_gap: int = 50  # delta: steps unheard before a robot counts as a new neighbour
 
     def validate(self, robots: int, total: int | None = None) -> Network:
         """``robots`` at the start, ``total`` once every scheduled add happened."""
@@ -131,6 +134,12 @@ class Network:
 
             if not QBITS_MIN <= self.qbits <= QBITS_MAX:
                 raise UsageError(f"--qbits must be in {QBITS_MIN}..{QBITS_MAX}")
+        from pherocom.agent.delta import VIBIT_VARIANTS
+
+        if self.vibit not in VIBIT_VARIANTS:
+            raise UsageError(f"--vibit must be one of {', '.join(VIBIT_VARIANTS)}, got {self.vibit!r}")
+        if not 0 <= self.delta_period <= 1_000_000 or not 0 <= self.delta_gap <= 1_000_000:
+            raise UsageError("--delta-period and --delta-gap must be in 0..1000000")
         check_loss(self.loss)
         from pherocom.transport.loss import parse_latency
 
