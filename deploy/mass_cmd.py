@@ -46,6 +46,15 @@ def add_mass_commands(sub) -> None:
     p = sub.add_parser("mass", help="lockstep mass experiment over many seeds",
                        description="Run the lockstep engine over many seeds and summarise.")
     add_model_args(p)
+    v = p.add_argument_group("ViBIT variant and bytes (world/delta.py)")
+    v.add_argument("--vibit", choices=("full", "delta"), default="full",
+                   help="full = the paper's whole window (default); delta = the cells new since the last send")
+    v.add_argument("--delta-period", type=int, default=20, help="delta: full window every N messages (default %(default)s)")
+    v.add_argument("--delta-gap", type=int, default=50, help="delta: steps unheard before a robot is new (default %(default)s)")
+    v.add_argument("--bytes-every", type=int, default=0,
+                   help="count the wire bytes of 1 dissemination in K, hash-sampled (default 0 = no count)")
+    v.add_argument("--frame-loss", type=float, default=0.0, help="loss per 100-byte frame (default 0)")
+    v.add_argument("--qbits", type=int, default=None, help="wire precision of the byte count (default: from beta)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="DIR", help="write summary, per-seed arrays and PNGs to DIR")
     p.add_argument("--format", choices=("npz", "csv"), default="npz", help="array format in --out (default npz)")

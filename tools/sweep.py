@@ -147,6 +147,10 @@ class Setup:
     steps: int
     beta: float
     replay: str | None = None  # 'authors': world.replay's seed-exact path
+    # ViBIT variant (issue 12); the defaults keep every existing key and stored result
+    vibit: str = "full"  # full | delta (agent/delta.py)
+    qbits: int | None = None  # wire precision of the byte count (None: from beta)
+    frame_loss: float = 0.0  # loss per 100-byte frame (world/delta.py)
 
     @property
     def radius_tag(self) -> str:
@@ -162,6 +166,12 @@ class Setup:
             k += f"_b{self.beta:g}"
         if self.replay:
             k += f"_{self.replay}"
+        if self.vibit != "full":
+            k += f"_{self.vibit}"
+        if self.qbits is not None:
+            k += f"_q{self.qbits}"
+        if self.frame_loss:
+            k += f"_fl{self.frame_loss:g}"
         return k
 
     @property
@@ -171,13 +181,17 @@ class Setup:
 
     def as_dict(self) -> dict:
         return {"env": self.env, "robots": self.robots, "strategies": self.strategies,
-                "radius": self.radius, "steps": self.steps, "beta": self.beta}
+                "radius": self.radius, "steps": self.steps, "beta": self.beta,
+                **{k: v for k, v in (("vibit", self.vibit), ("qbits", self.qbits), ("frame_loss", self.frame_loss))
+                   if v != {"vibit": "full", "qbits": None, "frame_loss": 0.0}[k]}}
 
     def config(self, record_trails: bool = False) -> MassConfig:
         r = Radius.parse(self.radius)
         return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies,
                           radius=0 if r.iaca else r.cells, iaca=r.iaca, steps=self.steps, beta=self.beta,
-                          record_trails=record_trails, replay=self.replay)
+                          record_trails=record_trails, replay=self.replay, vibit=self.vibit, qbits=self.qbits,
+                          frame_loss=self.frame_loss,
+                          bytes_every=0 if (self.vibit, self.qbits, self.frame_loss) == ("full", None, 0.0) else 64)
 
 
 @lru_cache(maxsize=None)

@@ -111,7 +111,9 @@ class MassConfig:
         return cls(env=None if args.map else args.env, map_path=args.map, rooms_path=getattr(args, "rooms", None),
                    robots=args.robots, strategies=args.strategies, radius=radius,
                    iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
-                   record_trails=getattr(args, "trails", False), replay=args.replay).validate()
+                   record_trails=getattr(args, "trails", False), replay=args.replay,
+                   **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "bytes_every", "frame_loss",
+                                                    "qbits") if hasattr(args, k)}).validate()
 
     def validate(self) -> MassConfig:
         """Load (and check) the map now, before any work; then the strategy code and start cells."""
