@@ -113,7 +113,6 @@ class RobotProcess:
         self.rx.partition = parse_partition(net.partition)  # a restarted robot starts inside it
         self._encode = encode
         self.qbits = net.qbits or qbits_for(self.params.beta)
-        self.vibit = net  # its variant (full | delta) and the delta's period and gap
         self.think_s = em.think
         self.step_timeout_s = em.step_timeout
         self.world_timeout = WORLD_TIMEOUT_S
@@ -290,9 +289,8 @@ class RobotProcess:
                 self._status_pub.put(self.status().encode())
         if self.stop.is_set():
             return False
-        self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy,
-                                radius=self.radius, cell=self.cell, seed=self.model_seed,
-                                vibit=(self.vibit.vibit, self.vibit.delta_period, self.vibit.delta_gap))
+        self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy, radius=self.radius,
+                                cell=self.cell, seed=self.model_seed, vibit=self.spec.network.vibit_rule)
         self.model.counter = self.incarnation << COUNTER_EPOCH_BITS
         self.radio.subscribe(self.model.cell)
         self.state = "ready"

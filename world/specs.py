@@ -120,6 +120,11 @@ class Network:
     delta_period: int = 20  # delta: a full window every this many disseminations (0 = never)
     delta_gap: int = 50  # delta: steps unheard before a robot counts as a new neighbour
 
+    @property
+    def vibit_rule(self) -> tuple[str, int, int]:
+        """(variant, period, gap): what agent.robot.RobotModel takes."""
+        return self.vibit, self.delta_period, self.delta_gap
+
     def validate(self, robots: int, total: int | None = None) -> Network:
         """``robots`` at the start, ``total`` once every scheduled add happened."""
         _check_bounds(self, {"remote_timeout": (0.1, 3600.0, "wall seconds")})
