@@ -97,12 +97,14 @@ def test_json_round_trip_is_the_run_config(tmp_path):
     f = tmp_path / "two_rooms.txt"
     f.write_text("#######\n#..#..#\n#.....#\n#######\n")
     s = SwarmSpec(Scenario(env=None, map_path=str(f), robots=2, radius=Radius(3)), Emulation(speedup=30.0),
-                  Network(loss="ge:0.1,0.2"), (Command.from_flag("--pause", "1@2:3"),), duration=10.0).validate()
+                  Network(loss="ge:0.1,0.2", vibit="delta", delta_period=7), (Command.from_flag("--pause", "1@2:3"),),
+                  duration=10.0).validate()
     run = replace(s, scenario=s.scenario.resolved(), run="r-1", out=str(tmp_path), connect=("tcp/127.0.0.1:7447",))
     d = json.loads(json.dumps(run.to_json()))  # what config.json holds
     assert SwarmSpec.from_json(d) == run
     # the keys others read (ctl, the viewer, the tests), and a user's map travelling with it
     assert d["run"] == "r-1" and d["connect"] == ["tcp/127.0.0.1:7447"] and d["partition"] == ""
+    assert (d["vibit"], d["delta_period"], d["delta_gap"]) == ("delta", 7, 50)
     assert d["starts"] == [list(c) for c in s.scenario.gridmap.start_cells(2)] and d["map_text"].startswith("#######")
     f.unlink()  # a robot on another host has no copy of the file
     gm = SwarmSpec.from_json(d).scenario.gridmap
@@ -130,6 +132,7 @@ def test_no_dead_keys_in_the_run_config():
     (dict(scenario=Scenario(map_path="/nonexistent/map.txt", env=None)), MapError, "cannot read map file"),
     (dict(scenario=Scenario(starts=((0, 0), (2, 2), (27, 2)))), UsageError, "start cell of robot 0 (x=0, y=0)"),
     (dict(emulation=Emulation(speedup=0.0)), UsageError, "--speedup must be > 0, got 0.0"),
+    (dict(network=Network(vibit="sparse")), UsageError, "--vibit must be one of full, delta, got 'sparse'"),
     (dict(emulation=Emulation(cell_size=0.05)), UsageError, "--cell-size 0.05 m is too small for an e-puck (7.4 cm)"),
     (dict(emulation=Emulation(physics_hz=float("inf"))), UsageError, "--physics-hz must be in 1..10000"),
     (dict(emulation=Emulation(clock_jitter=5.0)), UsageError, "--clock-jitter must be in 0..0.5"),
