@@ -34,6 +34,7 @@ FIELDS = ("env", "robots", "strategies", "radius", "steps", "vibit", "delta_peri
           "frames_per_dissemination", "full_fraction", "lost_receptions", "cells_received", "aggregations")
 # seconds of one robot-step on the loaded 2-core box, measured: full window at r_t 13 / delta
 _ROBOT_STEP_S = {"full": 1.4e-5, "delta": 4.0e-5}
+_COMPILE_S = 300.0
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,9 @@ def estimate_seconds(quick: bool, seeds: int, workers: int = 2) -> float:
             c = p.config((1,))
             scale = (p.radius / 13) ** 2 if p.vibit == "full" else 1.0  # merges grow with the window
             total += c.n_steps * c.n_robots * _ROBOT_STEP_S[p.vibit] * max(0.1, scale) * seeds
-    return total / max(1, workers)
+    # plus compiling the variant's kernels on first use: measured 11 min for the whole quick section
+    # (36 runs) at load 10-20 on the shared 2-core box, most of it compilation
+    return total / max(1, workers) + _COMPILE_S
 
 
 def _row(p: Point, cfg: MassConfig, r) -> dict:
