@@ -289,8 +289,8 @@ class RobotProcess:
                 self._status_pub.put(self.status().encode())
         if self.stop.is_set():
             return False
-        self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy,
-                                radius=self.radius, cell=self.cell, seed=self.model_seed)
+        self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy, radius=self.radius,
+                                cell=self.cell, seed=self.model_seed, vibit=self.spec.network.vibit_rule)
         self.model.counter = self.incarnation << COUNTER_EPOCH_BITS
         self.radio.subscribe(self.model.cell)
         self.state = "ready"

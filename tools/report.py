@@ -41,7 +41,7 @@ from pherocom.world import reference, rundir
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
-from . import study_degradation
+from . import study_bytes, study_degradation
 from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
 from .progress import format_duration
 from .report_figures import fig_boxes, fig_cellsteps, fig_communication, fig_heatmaps, fig_task_points, fig_trails
@@ -312,6 +312,8 @@ def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None =
     """Rough wall seconds of the report after the sweep: swarm trails (if run) and figures."""
     swarm = trails != "mass" and swarm
     total = 40.0
+    if plan.mode in ("quick", "full"):
+        total += study_bytes.estimate_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30)
     for code in plan.trail_codes:
         reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
         total += plan.swarm_duration + 12.0 if swarm and not reuse else 2.0
@@ -819,6 +821,8 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     _fig10_section(d, maps)
     _trails_section(d, trails)
     study_degradation.write_section(d, swarm=trails != "mass")
+    if plan.mode in ("quick", "full"):  # issue 12's ViBIT variants; 'tiny' (tests) skips it
+        d.md += study_bytes.write_section(d.figs, quick=plan.mode == "quick", seeds=2 if plan.mode == "quick" else 30, log=d.log)
     d.md += ["## Where our numbers differ from the paper", ""]
     d.md += differences(d.gds, d.info)
     if d.problems:
