@@ -404,8 +404,14 @@ class RobotProcess:
         # 20 Hz pose broadcast is for viewers, so stop paying for decoding it.
         self._poses_sub.undeclare()
         self.stop.wait(self.clock.wall(self.start_delay))
-        while not self.stop.is_set():
+        budget = self.spec.network.steps
+        while not self.stop.is_set() and (budget is None or self.model.steps < budget):
             self.cycle()
+        if not self.stop.is_set():  # --steps reached: stand still (the disc stays), still heard, until stopped
+            self.state = "done"
+            self._report(force=True)
+            while not self.stop.is_set():
+                self._wait(self.stop, 1.0)
 
     def finish(self, out: Path | None) -> None:
         self.state = "stopped"

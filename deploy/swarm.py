@@ -458,6 +458,9 @@ class Launcher:
             now = self.now()
             if duration and now >= duration:
                 break
+            if self.spec.network.steps and self._all_done():
+                self.log(f"pherocom swarm: t={now:.1f}s every robot made its {self.spec.network.steps} steps")
+                break
             for done in self.events.fire_due(now, self.act):
                 self.events_done.append(done)
                 self.log(f"pherocom swarm: t={now:.1f}s {done['op']}: {done['result']}")
@@ -469,6 +472,11 @@ class Launcher:
                 self.progress(now)
                 next_progress = now + 5.0
             time.sleep(0.05)
+
+    def _all_done(self) -> bool:
+        """--steps: every live robot has said it made its steps (after its last step ended in the world)."""
+        live = [rid for rid, c in self.children.items() if c.alive()]
+        return bool(live) and all(self.status.get(rid, {}).get("state") == "done" for rid in live)
 
     def progress(self, now: float) -> None:
         self.log(progress_line(now, self.world_status, self.children, self.status))

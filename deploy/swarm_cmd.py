@@ -39,8 +39,12 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="strategy code, one digit per robot, cycling (default %(default)s)")
     g.add_argument("--radius", type=_radius, default=str(s.radius),
                    help="transmission radius r_t in cells, 0..20 or inf (default %(default)s)")
-    g.add_argument("--duration", type=float, default=SwarmSpec.duration,
-                   help="wall-clock seconds to run; 0 = until stopped (default %(default)g)")
+    g.add_argument("--duration", type=float, default=None,
+                   help=f"wall-clock seconds to run; 0 = until stopped (default {SwarmSpec.duration:g}; "
+                        "with --steps: until every robot is done)")
+    g.add_argument("--steps", type=int, default=n.steps, metavar="N",
+                   help="step budget: each robot stops after N FSM steps of its own count and the run ends when "
+                        "all have; the summary gives the task-points when the first and the last reached N")
     g.add_argument("--speedup", type=float, default=e.speedup,
                    help="simulated seconds per wall second (default %(default)g)")
     g.add_argument("--loss", default=n.loss, help="packet loss: P (Bernoulli) or ge:P_GB,P_BG[,LOSS_G,LOSS_B] (default none)")
@@ -115,6 +119,11 @@ def print_summary(s: dict, file=sys.stdout) -> None:
       f"r_t = {s['radius']}, loss {loss}")
     w(f"  {s['duration_s']:.1f} s wall, {s['sim_seconds']:.1f} s simulated; task-points: {s['task_points']}; "
       f"robot-steps: {s['robot_steps']}")
+    b = s.get("steps_budget")
+    if b:
+        w(f"  step budget {b['steps']} per robot, reached by {b['robots_reached']}/{s['robots_total']}: task-points "
+          f"{b['task_points_at_first']} when the first robot reached it (sim {b['sim_time_first'] or 0:.1f} s), "
+          f"{b['task_points_at_last']} when the last did (sim {b['sim_time_last'] or 0:.1f} s)")
     w(f"  {'id':>3} {'pid':>7} {'alive':>5} {'steps':>6} {'steps/s':>7} {'dissem':>7} {'aggreg':>7} {'bytes sent':>11} "
       f"{'bytes aggr':>11}")
     for p in s["per_robot"]:

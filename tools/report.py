@@ -46,7 +46,8 @@ from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
 from .progress import format_duration
 from .report_figures import fig_boxes, fig_cellsteps, fig_communication, fig_heatmaps, fig_task_points, fig_trails
 from .store import ResultStore
-from .sweep import Setup, estimate_seconds, make_setup, setup_stats
+from . import study_fidelity, study_homogeneity, study_scale  # noqa: E402 - the sections after the sweep
+from .sweep import CostModel, Setup, estimate_seconds, make_setup, setup_stats
 
 R_ALL = [str(r) for r in range(21)]
 CODES = ("222", "555", "552")
@@ -96,7 +97,11 @@ class Plan:
     def __post_init__(self) -> None:
         for g in self.groups:
             for s in g.setups:
-                self._seeds[s] = tuple(sorted(set(self._seeds.get(s, ())) | set(g.seeds)))
+                self.add(s, g.seeds)
+
+    def add(self, s: Setup, seeds: Sequence[int]) -> None:
+        """Run ``s`` with ``seeds`` too (a study section's mass runs; merged with a figure-6 setup's)."""
+        self._seeds[s] = tuple(sorted(set(self._seeds.get(s, ())) | set(seeds)))
 
     @property
     def setups(self) -> list[Setup]:
@@ -126,9 +131,19 @@ class Plan:
             return ("cellsteps",)
         return ("tp_steps",) if study_degradation.wants_tp_steps(s) else ()  # the degradation section's swarm points
 
-    def estimate(self, workers: int) -> float:
-        cost = sum(estimate_seconds(s) * len(self.seeds_for(s)) for s in self.setups)
-        return cost / max(1, workers)
+    def estimate(self, workers: int, cost: CostModel | None = None) -> float:
+        """Wall seconds of every mass run of the plan on ``workers`` threads."""
+        total = sum(estimate_seconds(s, cost) * len(self.seeds_for(s)) for s in self.setups)
+        return total / max(1, workers)
+
+    # the study sections (tools/study_*.py): their budgets in this mode
+    @property
+    def fidelity(self) -> study_fidelity.Budget:
+        return study_fidelity.MODES[self.mode if self.mode in study_fidelity.MODES else "quick"]
+
+    @property
+    def scale(self) -> study_scale.Budget:
+        return study_scale.MODES[self.mode if self.mode in study_scale.MODES else "quick"]
 
 
 def make_plan(mode: str = "quick", seeds: int | None = None, steps: int | None = None) -> Plan:
@@ -158,6 +173,10 @@ def make_plan(mode: str = "quick", seeds: int | None = None, steps: int | None =
     if mode == "tiny":
         plan.trail_steps = 300
         plan.swarm_duration = 5.0
+    for c in study_fidelity.CASES:  # the mass side of the cross-engine table
+        plan.add(c.mass_setup(plan.fidelity.steps), plan.fidelity.mass_seeds)
+    for s in study_scale.mass_setups(plan.scale):
+        plan.add(s, plan.scale.seeds)
     return plan
 
 
@@ -308,16 +327,42 @@ if TYPE_CHECKING:
 SwarmRunner = Callable[["SwarmSpec"], dict]
 
 
-def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
-    """Rough wall seconds of the report after the sweep: swarm trails (if run) and figures."""
+FIGURES_SECONDS = 40.0  # figures 6-10 and REPORT.md from the store (measured ~25-40 s on the loaded 2-core box)
+SWARM_START_S = 12.0  # a 3-robot swarm: fork server, zenoh, readiness and shutdown around its --duration
+
+
+def trails_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
+    """Wall seconds of figures 11-14: a swarm run per strategy (unless reused or --trails mass), else mass."""
     swarm = trails != "mass" and swarm
-    total = 40.0
+    total = 0.0
     for code in plan.trail_codes:
         reuse = out_dir is not None and (Path(out_dir) / "swarm" / f"swarm_E3x2_{code}" / rundir.SUMMARY).exists()
-        total += plan.swarm_duration + 12.0 if swarm and not reuse else 2.0
-    deg = study_degradation.budget_for(plan.mode, plan.steps)  # its mass runs are in the sweep's estimate
-    return total + study_degradation.estimate_seconds(deg, out_dir=Path(out_dir) / "degradation" if out_dir else None,
-                                                      swarm=swarm, mass=False)
+        total += plan.swarm_duration + SWARM_START_S if swarm and not reuse else 2.0
+    return total
+
+
+def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None,
+                      swarm: bool = True) -> list[tuple[str, float]]:
+    """(name, wall seconds) of everything after the sweep, one entry per section: the plan line
+    states each and their sum. A new section adds its own estimate function here."""
+    out = Path(out_dir) if out_dir is not None else None
+    n_configs = len({g.config for g in plan.groups})
+    return [
+        ("figures", FIGURES_SECONDS),
+        ("E3x2 trails", trails_seconds(plan, trails, out_dir, swarm)),
+        ("degradation", study_degradation.estimate_seconds(  # its mass runs are in the sweep's estimate
+            study_degradation.budget_for(plan.mode, plan.steps), out_dir=out / "degradation" if out else None,
+            swarm=swarm and trails != "mass", mass=False)),
+        ("swarm vs mass", study_fidelity.estimate_seconds(plan.fidelity, out / "fidelity" if out else None,
+                                                          swarm=swarm)),
+        ("team sizes", study_scale.estimate_seconds(plan.scale, out / "scale" if out else None, swarm=swarm)),
+        ("homogeneity", study_homogeneity.estimate_seconds(n_configs)),
+    ]
+
+
+def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
+    """Wall seconds of the report after the sweep (the sum of :func:`section_estimates`)."""
+    return sum(v for _, v in section_estimates(plan, trails, out_dir, swarm))
 
 
 def _load_swarm_dir(d: Path) -> rundir.SwarmRun | None:
@@ -819,6 +864,9 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     _fig10_section(d, maps)
     _trails_section(d, trails)
     study_degradation.write_section(d, swarm=trails != "mass")
+    study_fidelity.write_section(d, plan.fidelity)
+    study_scale.write_section(d, plan.scale)
+    study_homogeneity.write_section(d, [s.key for g in plan.groups for s in g.setups])  # figure 6's setups
     d.md += ["## Where our numbers differ from the paper", ""]
     d.md += differences(d.gds, d.info)
     if d.problems:

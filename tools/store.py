@@ -45,7 +45,7 @@ CREATE TABLE IF NOT EXISTS runs (
     key TEXT NOT NULL REFERENCES setups(key), seed INTEGER NOT NULL,
     task_points INTEGER NOT NULL, aggregations INTEGER, cells_received INTEGER,
     disseminations INTEGER, wall_seconds REAL, per_robot TEXT, finished_at REAL,
-    session INTEGER, PRIMARY KEY (key, seed));
+    session INTEGER, homogeneity REAL, PRIMARY KEY (key, seed));
 CREATE TABLE IF NOT EXISTS arrays (
     key TEXT NOT NULL, seed INTEGER NOT NULL, kind TEXT NOT NULL, data BLOB NOT NULL,
     PRIMARY KEY (key, seed, kind));
@@ -81,6 +81,9 @@ class ResultStore:
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")
             self.db.executescript(_SCHEMA)
+            if "homogeneity" not in {r[1] for r in self.db.execute("PRAGMA table_info(runs)")}:
+                with self.db:  # a store from before coverage homogeneity: its runs have none (NULL)
+                    self.db.execute("ALTER TABLE runs ADD COLUMN homogeneity REAL")
             row = self.db.execute("SELECT value FROM meta WHERE name='schema'").fetchone()
             if row is None:
                 self.db.execute("INSERT INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
@@ -95,8 +98,10 @@ class ResultStore:
     # -- writing ----------------------------------------------------------
     def add_run(self, key: str, setup: dict, seed: int, task_points: int, aggregations: Iterable[int],
                 cells_received: Iterable[int], disseminations: Iterable[int], wall_seconds: float,
-                session: int | None = None, arrays: dict[str, np.ndarray] | None = None) -> bool:
-        """Store one finished run (and its arrays) in one transaction; False if already stored."""
+                session: int | None = None, arrays: dict[str, np.ndarray] | None = None,
+                homogeneity: float | None = None) -> bool:
+        """Store one finished run (and its arrays) in one transaction; False if already stored.
+        ``homogeneity``: the coverage homogeneity of its cellsteps (tools/study_homogeneity.py)."""
         ag, ce, di = (list(map(int, v)) for v in (aggregations, cells_received, disseminations))
         per_robot = json.dumps({"aggregations": ag, "cells_received": ce, "disseminations": di},
                                separators=(",", ":"))
@@ -106,9 +111,10 @@ class ResultStore:
                 (key, setup["env"], int(setup["robots"]), setup["strategies"], str(setup["radius"]),
                  int(setup["steps"]), float(setup["beta"])))
             cur = self.db.execute(
-                "INSERT OR IGNORE INTO runs VALUES (?,?,?,?,?,?,?,?,?,?)",
+                "INSERT OR IGNORE INTO runs (key, seed, task_points, aggregations, cells_received, disseminations, "
+                "wall_seconds, per_robot, finished_at, session, homogeneity) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                 (key, int(seed), int(task_points), sum(ag), sum(ce), sum(di), float(wall_seconds),
-                 per_robot, time.time(), session))
+                 per_robot, time.time(), session, None if homogeneity is None else float(homogeneity)))
             if cur.rowcount == 0:
                 return False
             for kind, a in (arrays or {}).items():
@@ -158,7 +164,7 @@ class ResultStore:
     def runs(self, key: str | None = None) -> Iterator[dict]:
         """Runs as dicts (per-robot counters decoded), ordered by key then seed."""
         cols = ("key", "seed", "task_points", "aggregations", "cells_received", "disseminations",
-                "wall_seconds", "per_robot", "finished_at", "session")
+                "wall_seconds", "per_robot", "finished_at", "session", "homogeneity")
         sql = f"SELECT {', '.join(cols)} FROM runs"
         args: tuple = ()
         if key is not None:

@@ -41,7 +41,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -55,6 +55,7 @@ from pherocom.world.mass import MAX_SEED_COUNT, MassConfig, RunResult, default_w
 
 from .progress import Progress, format_duration
 from .store import ResultStore
+from .study_homogeneity import homogeneity
 
 RADIUS_ORDER = [str(r) for r in Radius.every()]
 
@@ -293,21 +294,65 @@ def _cells_per_message(env: str, radius: str) -> float:
     return float((inr * area).mean())
 
 
-def estimate_seconds(s: Setup) -> float:
-    """Estimated CPU seconds of one run of ``s`` on one core."""
-    if not s.fault_tag:
-        cells = ACCEPT * (s.robots - 1) * _cells_per_message(s.env, s.radius)
-        return s.steps * s.robots * (C0 + C1 * cells)
-    # faults: the robot-steps actually taken, and the merges the loss leaves
-    robot_steps = faults.active_robot_steps(*faults.schedule(s.robots, s.fail, s.join, s.steps), s.steps)
-    kept = 1.0 - faults.mean_loss(s.loss)
-    cells = kept * ACCEPT * (robot_steps / s.steps - 1) * _cells_per_message(s.env, s.radius)
-    return robot_steps * (C0 + C1 * max(0.0, cells))
+@dataclass(frozen=True)
+class CostModel:
+    """Seconds of one run: ``per_run + robot-steps * (c0 + c1 * cells merged per robot-step)``."""
+
+    c0: float = C0
+    c1: float = C1
+    per_run: float = 0.0
+    source: str = "constants fitted on the 2-core machine"
+
+    def seconds(self, s: Setup) -> float:
+        if not s.fault_tag:
+            cells = ACCEPT * (s.robots - 1) * _cells_per_message(s.env, s.radius)
+            return self.per_run + s.steps * s.robots * (self.c0 + self.c1 * cells)
+        # faults: the robot-steps actually taken, and the merges the loss leaves
+        robot_steps = faults.active_robot_steps(*faults.schedule(s.robots, s.fail, s.join, s.steps), s.steps)
+        kept = 1.0 - faults.mean_loss(s.loss)
+        cells = kept * ACCEPT * (robot_steps / s.steps - 1) * _cells_per_message(s.env, s.radius)
+        return self.per_run + robot_steps * (self.c0 + self.c1 * max(0.0, cells))
 
 
-def estimate_wall(jobs: Iterable[Job], workers: int) -> float:
+DEFAULT_COST = CostModel()
+# the calibration runs: own turns dominate; merging dominates; almost nothing (the per-run overhead)
+CALIBRATION = (("E1", 3, "552", "0", 20_000), ("E4", 12, "552", "13", 1_500), ("E1", 3, "552", "0", 10))
+STORE_SECONDS = 0.004  # committing one run (and its homogeneity) to the store, the main thread
+
+
+def calibrate(workers: int, cost: CostModel = DEFAULT_COST) -> CostModel:
+    """``cost`` scaled to this machine under its present load: the calibration runs (about a
+    second of work in all), each on ``workers`` threads at once as the sweep runs them, against
+    what ``cost`` predicts for them. One factor for both terms: on a shared machine two fitted
+    constants from sub-second runs are noise."""
+    a, b, c = (make_setup(e, n, code, r, steps) for e, n, code, r, steps in CALIBRATION)
+    for s in (a, b):  # compiled (or loaded from numba's cache) before any timing
+        run_one(make_setup(s.env, s.robots, s.strategies, s.radius, 2).config(), 1)
+
+    def timed(s: Setup) -> float:
+        out: list[float] = []
+        threads = [threading.Thread(target=lambda: out.append(run_one(s.config(), 1).wall_seconds))
+                   for _ in range(max(1, workers))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return float(np.mean(out))
+
+    per_run = timed(c) + STORE_SECONDS
+    base = replace(cost, per_run=0.0)
+    k = max(timed(a) + timed(b) - 2 * per_run, 1e-3) / (base.seconds(a) + base.seconds(b))
+    return CostModel(cost.c0 * k, cost.c1 * k, per_run, f"calibrated just now on {workers} thread(s): x{k:.2f}")
+
+
+def estimate_seconds(s: Setup, cost: CostModel | None = None) -> float:
+    """Estimated seconds of one run of ``s`` on one worker thread."""
+    return (cost or DEFAULT_COST).seconds(s)
+
+
+def estimate_wall(jobs: Iterable[Job], workers: int, cost: CostModel | None = None) -> float:
     """Wall seconds for ``jobs`` on ``workers`` threads (longest job bounds it below)."""
-    costs = [estimate_seconds(j.setup) for j in jobs]
+    costs = [estimate_seconds(j.setup, cost) for j in jobs]
     if not costs:
         return 0.0
     return max(sum(costs) / max(1, workers), max(costs))
@@ -414,7 +459,7 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
               label: str = "sweep", command: str = "", progress: bool | None = None,
               seeds_for: Callable[[Setup], Sequence[int]] | None = None,
               on_plan: Callable[[list[Job], int, float], None] | None = None,
-              executor=None) -> SweepOutcome:
+              executor=None, cost: CostModel | None = None) -> SweepOutcome:
     """Run every (setup, seed) not yet stored; store each as it finishes.
 
     ``on_plan(jobs, skipped, estimated_wall_seconds)`` is called before any
@@ -427,7 +472,7 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
     """
     workers = (executor.workers if executor is not None else None) or workers or default_workers()
     jobs, skipped = plan_jobs(setups, seeds, store, seeds_for)
-    est = estimate_wall(jobs, workers)
+    est = estimate_wall(jobs, workers, cost)
     if on_plan:  # may raise to run nothing (e.g. the user declined a long run)
         on_plan(jobs, skipped, est)
     planned = len(jobs) + skipped
@@ -439,7 +484,8 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
         return SweepOutcome(planned, skipped, 0, store.count(keys), False, 0.0, 0.0, session)
 
     ex = executor if executor is not None else ThreadExecutor(workers)
-    kinds_for = (lambda j: arrays_for(j.setup, j.seed)) if arrays_for else None
+    # every run brings its cellsteps back (for its coverage homogeneity); the store keeps arrays_for's
+    kinds_for = (lambda j: tuple(dict.fromkeys(("cellsteps", *(arrays_for(j.setup, j.seed) if arrays_for else ())))))
     results: queue.Queue = queue.Queue()
     stop = _Stop()
     old = {}
@@ -447,7 +493,7 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
         old[signal.SIGINT] = signal.signal(signal.SIGINT, stop.on_sigint)
         old[signal.SIGTERM] = signal.signal(signal.SIGTERM, stop.on_sigterm)
     executed, errors = 0, []
-    work_total = sum(estimate_seconds(j.setup) for j in jobs)
+    work_total = sum(estimate_seconds(j.setup, cost) for j in jobs)
     bar = Progress(len(jobs), label, work_total=work_total, enabled=progress)
     noted = 0
     try:
@@ -471,7 +517,7 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
                         break
                     continue
                 executed += _handle(store, job, res, err, session, arrays_for, errors)
-                bar.advance(1, work=estimate_seconds(job.setup))
+                bar.advance(1, work=estimate_seconds(job.setup, cost))
                 if err is not None:
                     stop.level = max(stop.level, 1)
             # store whatever finished in the meantime, even when abandoning
@@ -554,9 +600,10 @@ def _handle(store, job, res, err, session, arrays_for, errors) -> int:
         errors.append(f"{job.setup.key} seed {job.seed}: {type(err).__name__}: {err}")
         return 0
     kinds = tuple(arrays_for(job.setup, job.seed)) if arrays_for else ()
+    hom = homogeneity(res.cellsteps, load_env_cached(job.setup.env).free) if res.cellsteps.size else None
     ok = store.add_run(job.setup.key, job.setup.as_dict(), job.seed, res.task_points, res.aggregations,
                        res.cells_received, res.disseminations, res.wall_seconds, session=session,
-                       arrays=_arrays(res, kinds))
+                       arrays=_arrays(res, kinds), homogeneity=hom)
     return int(ok)
 
 
@@ -649,6 +696,7 @@ def export_long(store: ResultStore, path: str | Path, keys: Iterable[str] | None
     return n
 
 
-def plan_line(n_jobs: int, skipped: int, est: float, workers: int) -> str:
+def plan_line(n_jobs: int, skipped: int, est: float, workers: int, cost: CostModel | None = None) -> str:
+    how = f"cost model {cost.source}" if cost is not None else "longer if the CPU is shared"
     return (f"{n_jobs + skipped} runs planned, {skipped} already stored, {n_jobs} to run on {workers} "
-            f"worker(s); estimated {format_duration(est)} (longer if the CPU is shared)")
+            f"worker(s); estimated {format_duration(est)} ({how})")

@@ -261,13 +261,18 @@ def _cmd_reproduce(args, ex) -> int:
     store = _open_store(out_dir / "results.sqlite")
     try:
         if not args.report_only:
+            pending, _ = sw.plan_jobs(plan.setups, (), store, plan.seeds_for)
+            # the mass engine's speed now, under this machine's load (a cluster's workers: the constants)
+            cost = sw.calibrate(workers) if pending and ex is None else None
+
             def on_plan(jobs, skipped: int, est: float) -> None:
-                extra = report.extra_seconds(plan, args.trails, out_dir, swarm=run_swarm is not None)
+                parts = report.section_estimates(plan, args.trails, out_dir, swarm=run_swarm is not None)
                 _err(f"pherocom reproduce --{mode}: {len(plan.setups)} setups, "
-                     + sw.plan_line(len(jobs), skipped, est, workers)
+                     + sw.plan_line(len(jobs), skipped, est, workers, cost)
                      + (f" ({ex.describe()})" if ex is not None else "")
-                     + f"; then about {format_duration(extra)} for the E3x2 trails and the figures")
-                est += extra
+                     + "; then " + ", ".join(f"{name} {format_duration(v)}" for name, v in parts)
+                     + f"; in all about {format_duration(est + sum(v for _, v in parts))}")
+                est += sum(v for _, v in parts)
                 if est > 3600 and not args.yes and sys.stdin.isatty():
                     ans = input(f"This takes about {format_duration(est)}; it can be interrupted and resumed. "
                                 "Continue? [y/N] ")
@@ -278,7 +283,7 @@ def _cmd_reproduce(args, ex) -> int:
                 res = sw.run_sweep(plan.setups, (), store, workers=workers, arrays_for=plan.arrays_for,
                                    label=f"reproduce --{mode}", command=f"reproduce --{mode}",
                                    progress=False if args.no_progress else None, seeds_for=plan.seeds_for,
-                                   on_plan=on_plan, executor=ex)
+                                   on_plan=on_plan, executor=ex, cost=cost)
             except _Declined:
                 _err("pherocom reproduce: nothing run")
                 return 1

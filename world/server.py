@@ -66,7 +66,7 @@ from .maps import spread_starts
 
 from .physics import World
 from .specs import SwarmSpec
-from .truth import Truth
+from .truth import Truth, budget_summary
 
 
 MAX_CATCHUP = 8  # physics steps in one burst when late (then the lag is given up, not caught up)
@@ -81,7 +81,7 @@ class WorldServer:
         self.log = log
         self.map = spec.scenario.gridmap
         self.world = World(self.map.free, em.cell_size, em.robot_radius, em.robot_speed)
-        self.truth = Truth(self.map.rooms, self.map.n_rooms)
+        self.truth = Truth(self.map.rooms, self.map.n_rooms, budget=spec.network.steps)
         self.speedup = em.speedup
         self.dt = 1.0 / em.physics_hz
         self.block_s = em.block
@@ -247,6 +247,7 @@ class WorldServer:
             self.bad_targets += 1
             self.m_active[row] = False
             self.m_status[row] = INVALID
+            self._end_in_place(rid, row)
             self._send_arrival(rid, INVALID)
             return
         self.world.set_target(rid, Cell(x, y))
@@ -254,6 +255,17 @@ class WorldServer:
         self.m_active[row] = True
         self.m_best[row] = math.inf
         self.m_since[row] = self.sim_time
+
+    def _end_in_place(self, rid: int, row: int) -> None:
+        """A refused target still ends the robot's FSM step, where its disc stands (as a robot with no
+        free neighbour stays in the mass engine): the truth counts every step the robot counts (--steps)."""
+        cell = self.world.cell_of(rid)
+        self.truth.step_end(rid, cell, self.sim_time)
+        if self.journal is not None:
+            rec = np.zeros(1, rundir.JOURNAL_DTYPE)
+            rec[0] = (self.truth.steps, rid, INVALID, self.m_step[row], cell.x, cell.y, self.world.pos[row, 0],
+                      self.world.pos[row, 1], self.sim_time)
+            self.journal.append(rec)
 
     def _snap(self):
         if self._snapshot is None:
@@ -401,6 +413,8 @@ class WorldServer:
                             "mean_ms": 1000 * self.checkpoint_seconds / self.checkpoints if self.checkpoints else None},
             "restarts": len(self.recovery), "recovery": self.recovery,
         }
+        if tr.budget is not None:
+            info["steps_budget"] = budget_summary(tr.reached, tr.budget)
         t, pos = tr.trails(self.ids)
         rundir.write_world_results(out, info, tr.timeline, tr.cellsteps, t, pos, self.ids, self.world.c)
 

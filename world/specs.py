@@ -36,6 +36,7 @@ from .scenario import Scenario
 EPUCK_RADIUS = 0.037  # m: a 74 mm disc
 EPUCK_SPEED = 0.12  # m/s (top speed about 0.13)
 CELL_SIZE = 0.1  # m
+MAX_STEPS = 10_000_000  # --steps bound: below 2**24, where a restarted robot's counter epoch starts
 
 
 def _check_bounds(spec, bounds: dict[str, tuple[float, float, str]]) -> None:
@@ -117,10 +118,13 @@ class Network:
     remote_timeout: float = 5.0  # wall seconds without a status before a remote robot counts as lost
     remote_hosts: int = 1  # the remote ids split into this many blocks, one ``pherocom host`` each
     unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
+    steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
 
     def validate(self, robots: int, total: int | None = None) -> Network:
         """``robots`` at the start, ``total`` once every scheduled add happened."""
         _check_bounds(self, {"remote_timeout": (0.1, 3600.0, "wall seconds")})
+        if self.steps is not None and not (isinstance(self.steps, int) and 1 <= self.steps <= MAX_STEPS):
+            raise UsageError(f"--steps must be in 1..{MAX_STEPS:,} FSM steps per robot, got {self.steps}")
         if not 1 <= self.tile <= 10_000:
             raise UsageError(f"--tile must be in 1..10000 cells, got {self.tile}")
         for name, choices in (("metric", ("cells", "metres")), ("range_from", ("truth", "stated")),
@@ -179,7 +183,8 @@ class SwarmSpec:
             ("--loss-at", a.loss_at), ("--partition", a.partition)) for s in given)
         if a.out is not None and not a.out.strip():
             raise UsageError("--out is empty: give a folder (or leave it out for runs/swarm-ENV-TIME)")
-        return cls(scenario, emulation, network, faults, a.duration, out=a.out).validate()
+        duration = a.duration if a.duration is not None else (0.0 if network.steps else cls.duration)
+        return cls(scenario, emulation, network, faults, duration, out=a.out).validate()
 
     def validate(self) -> SwarmSpec:
         """UsageError (or the model's and the map's errors) with the command line's message; self if fine."""

@@ -13,6 +13,16 @@ scored at that simulated time and the marks are cleared (the next step starts ma
 (False, False, True)
 >>> t.task_points, t.tp_times, t.cellsteps.tolist(), t.steps
 (1, [3.0], [[1, 1, 1]], 3)
+
+With a step budget (``pherocom swarm --steps N``) it also notes, for every robot, the moment its
+N-th step ended and the task-points scored up to then (that step included):
+
+>>> t = Truth(rooms, n_rooms=2, budget=2)
+>>> for rid, x, time in ((0, 0, 1.0), (1, 2, 2.0), (0, 2, 3.0), (1, 0, 4.0), (1, 2, 5.0)):
+...     _ = t.step_end(rid, (x, 0), time)
+>>> b = budget_summary(t.reached, 2)
+>>> t.reached, b["task_points_at_first"], b["task_points_at_last"]
+({0: (3.0, 1, 3), 1: (4.0, 2, 4)}, 1, 2)
 """
 
 from __future__ import annotations
@@ -24,7 +34,7 @@ import numpy as np
 
 class Truth:
     def __init__(self, rooms: np.ndarray, n_rooms: int | None = None, trail_dt: float = 0.25,
-                 max_trail_samples: int = 20_000) -> None:
+                 max_trail_samples: int = 20_000, budget: int | None = None) -> None:
         self.rooms = np.asarray(rooms, np.int32)
         self.n_rooms = int(self.rooms.max()) if n_rooms is None else int(n_rooms)
         self.visited = np.zeros(self.n_rooms + 1, bool)
@@ -34,6 +44,8 @@ class Truth:
         self.cellsteps = np.zeros(self.rooms.shape, np.int64)
         self.steps = 0
         self.steps_by_robot: dict[int, int] = {}
+        self.budget = budget  # --steps N: note when each robot's N-th step ends
+        self.reached: dict[int, tuple[float, int, int]] = {}  # robot -> (sim time, task-points, robot-steps)
         self.trail_dt = float(trail_dt)
         self.max_trail_samples = int(max_trail_samples)
         self._trail_t: list[float] = []
@@ -63,6 +75,8 @@ class Truth:
                 self.visited[:] = False
                 self.n_visited = 0
                 scored = True
+        if self.budget is not None and self.steps_by_robot[rid] == self.budget:
+            self.reached[rid] = (float(sim_time), self.task_points, self.steps)
         return scored
 
     # -- trails ------------------------------------------------------------------------
@@ -107,7 +121,8 @@ class Truth:
         """
         counts, ids, xy = self._pack_trails()
         meta = {"n_visited": self.n_visited, "task_points": self.task_points, "steps": self.steps,
-                "trail_dt": self.trail_dt, "next_sample": self._next_sample}
+                "trail_dt": self.trail_dt, "next_sample": self._next_sample,
+                "reached": {str(k): list(v) for k, v in self.reached.items()}}
         arrays = {
             "truth_visited": self.visited.copy(), "truth_cellsteps": self.cellsteps.copy(),
             "truth_timeline": np.array(self.timeline, np.float64).reshape(-1, 3),
@@ -141,9 +156,23 @@ class Truth:
         self.cellsteps = a["truth_cellsteps"].astype(np.int64)
         self.timeline = [(float(t), int(k), int(p)) for t, k, p in a["truth_timeline"].tolist()]
         self.steps_by_robot = dict(zip(a["truth_robot_ids"].tolist(), a["truth_robot_steps"].tolist()))
+        self.reached = {int(k): (float(t), int(p), int(n)) for k, (t, p, n) in meta.get("reached", {}).items()}
         self.trail_dt = float(meta["trail_dt"])
         self._next_sample = float(meta["next_sample"])
         self._trail_t = a["trail_t"].tolist()
         ends = np.cumsum(a["trail_n"])
         starts = ends - a["trail_n"]
         self._trail = [(a["trail_ids"][s:e].tolist(), a["trail_xy"][s:e].copy()) for s, e in zip(starts, ends)]
+
+
+def budget_summary(reached: dict[int, tuple[float, int, int]], budget: int) -> dict:
+    """What a step-budget run reports: per robot the moment it reached the budget, and the
+    task-points scored up to the first and up to the last robot's moment. At the last one every
+    robot has made exactly ``budget`` steps (each stops there), the mass engine's equal work."""
+    per = {str(k): {"sim_time": t, "task_points": p, "robot_steps": n} for k, (t, p, n) in sorted(reached.items())}
+    first = min(reached.values(), default=None)
+    last = max(reached.values(), default=None)
+    return {"steps": budget, "reached": per, "robots_reached": len(reached),
+            "task_points_at_first": first[1] if first else None, "sim_time_first": first[0] if first else None,
+            "task_points_at_last": last[1] if last else None, "sim_time_last": last[0] if last else None,
+            "robot_steps_at_last": last[2] if last else None}

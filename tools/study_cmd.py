@@ -1,0 +1,95 @@
+"""``pherocom study``: one report section of ``reproduce`` as a command of its own.
+
+    pherocom study fidelity --env E1 --out runs/fidelity     # swarm vs mass on a perfect network
+    pherocom study scale --out runs/scale [--full] [--swarm]  # E4 with 12-200 robots (+ a 100-robot swarm)
+    pherocom study homogeneity --store reproduce/results.sqlite --out runs/hom   # rank a store's setups
+
+Each writes its figure (PNG + CSV) and a STUDY.md into ``--out``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def _err(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def add_study_commands(sub) -> None:
+    p = sub.add_parser("study", help="one study section of the report (fidelity, scale, homogeneity) on its own",
+                       description=__doc__.split("\n\n")[0])
+    ss = p.add_subparsers(dest="study", metavar="STUDY")
+    ss.required = True
+    f = ss.add_parser("fidelity", help="swarm emulation vs mass engine on a perfect network")
+    f.add_argument("--env", default="E1", help="environment of the cases (default %(default)s)")
+    f.add_argument("--seeds", type=int, default=10, help="swarm seeds per setup (default %(default)s)")
+    f.add_argument("--mass-seeds", type=int, default=100, help="mass seeds per setup (default %(default)s)")
+    f.add_argument("--steps", type=int, default=10_000, help="FSM steps per robot (default %(default)s)")
+    f.add_argument("--speedup", type=float, default=300.0, help="swarm speed-up (default %(default)g)")
+    f.add_argument("--out", default="runs/fidelity", help="folder; finished swarm runs in it are reused")
+    f.set_defaults(func=cmd_study)
+    s = ss.add_parser("scale", help="E4 with 12, 36, 100 and 200 robots (mass), a 100-robot swarm point")
+    s.add_argument("--full", action="store_true", help="the full mode's steps and seeds (hours)")
+    s.add_argument("--swarm", action="store_true", help="run the 100-robot swarm point (quick mode skips it)")
+    s.add_argument("--out", default="runs/scale", help="folder (results.sqlite, the swarm runs, the figure)")
+    s.set_defaults(func=cmd_study)
+    h = ss.add_parser("homogeneity", help="coverage homogeneity and the combined metric of a store's setups")
+    h.add_argument("--store", required=True, help="a results store (sweep --store or reproduce's results.sqlite)")
+    h.add_argument("--out", default="runs/homogeneity", help="folder for the figure, CSV and STUDY.md")
+    h.set_defaults(func=cmd_study)
+
+
+def _draft(out: Path, store, run_swarm):
+    from .report import _Draft
+
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    return _Draft(None, store, out, _err, [], run_swarm=run_swarm)
+
+
+def _finish(d) -> int:
+    path = d.out / "STUDY.md"
+    path.write_text("\n".join(d.md))
+    _err(f"pherocom study: wrote {path}")
+    for p in d.problems:
+        _err(f"pherocom study: {p}")
+    return 1 if d.problems else 0
+
+
+def cmd_study(args) -> int:
+    from pherocom.agent.errors import UsageError
+
+    from . import study_fidelity, study_homogeneity, study_scale
+    from .store import ResultStore, StoreError
+    from .sweep import run_sweep
+
+    out = Path(args.out)
+    if args.study == "fidelity":
+        return study_fidelity.run_command(args, _err)
+    if args.study == "homogeneity":
+        if not Path(args.store).exists():
+            raise UsageError(f"no results store at {args.store}")
+        try:
+            store = ResultStore(args.store)
+        except StoreError as e:
+            raise UsageError(str(e)) from None
+        with store:
+            d = _draft(out, store, None)
+            study_homogeneity.write_section(d, [s["key"] for s in store.setups()])
+            return _finish(d)
+    b = study_scale.MODES["full" if args.full else "quick"]
+    if args.swarm:
+        from dataclasses import replace
+
+        b = replace(b, swarm=True)
+    out.mkdir(parents=True, exist_ok=True)
+    with ResultStore(out / "results.sqlite") as store:
+        setups = study_scale.mass_setups(b)
+        res = run_sweep(setups, b.seeds, store, label="study scale", command="study scale")
+        if res.interrupted:
+            _err("pherocom study scale: interrupted; run the same command again to resume")
+            return 130
+        d = _draft(out, store, args.run_swarm)
+        study_scale.write_section(d, b)
+        return _finish(d)
