@@ -66,6 +66,15 @@ def test_the_command_lines_defaults_are_the_specs():
     assert s.scenario.radius == Radius(6) and s.network.child_mode == "client" and s.duration == 60.0
 
 
+def test_a_step_budget_runs_until_done_unless_a_duration_is_given():
+    """--steps without --duration: the run lasts until every robot made its steps (duration 0)."""
+    s = SwarmSpec.from_args(swarm_args("--steps", "300"))
+    assert s.network.steps == 300 and s.duration == 0.0
+    assert SwarmSpec.from_json(json.loads(json.dumps(s.to_json()))) == s and s.to_json()["steps"] == 300
+    assert SwarmSpec.from_args(swarm_args("--steps", "300", "--duration", "20")).duration == 20.0
+    assert SwarmSpec.from_json({}).network.steps is None
+
+
 def test_children_read_no_other_defaults():
     """A config that names nothing is the default spec: a child has no defaults of its own to fall back on."""
     assert SwarmSpec.from_json({}) == SwarmSpec()
@@ -79,14 +88,15 @@ def test_from_args_maps_every_flag():
                    "--robot-nice", "0", "--spawn", "exec", "--ready-timeout", "50", "--cell-size", "0.2",
                    "--robot-speed", "0.2", "--loss", "0.1", "--latency", "20ms", "--tile", "5", "--metric", "metres",
                    "--range-from", "stated", "--qbits", "10", "--child-mode", "peer", "--remote", "2",
-                   "--remote-timeout", "7", "--remote-hosts", "2", "--kill", "0@2", "--add", "2@3", "--partition", "0/1@1:2", "--out", "x")
+                   "--remote-timeout", "7", "--remote-hosts", "2", "--steps", "500", "--kill", "0@2", "--add", "2@3",
+                   "--partition", "0/1@1:2", "--out", "x")
     s = SwarmSpec.from_args(a)
     assert s.scenario == Scenario(env="E2", robots=4, strategies="23", radius=Radius.UNLIMITED, seed=3, beta=0.01)
     assert s.emulation == Emulation(speedup=40.0, physics_hz=25.0, think=0.1, block=3.0, pose_hz=10.0, map_hz=0.0,
                                     clock_jitter=0.1, start_delay=2.0, robot_nice=0, spawn="exec", ready_timeout=50.0,
                                     cell_size=0.2, robot_speed=0.2)
     assert s.network == Network(loss="0.1", latency="20ms", tile=5, metric="metres", range_from="stated", qbits=10,
-                                child_mode="peer", remote=2, remote_timeout=7.0, remote_hosts=2)
+                                child_mode="peer", remote=2, remote_timeout=7.0, remote_hosts=2, steps=500)
     assert s.faults == (Fault(2.0, Command("kill", robot=0)), Fault(3.0, Command("add", n=2)),
                         Fault(1.0, Command("partition", spec="0/1", seconds=2.0)))
     assert s.duration == 9.0 and s.out == "x" and s.robots_total == 6 and s.remote_ids == (2, 3)

@@ -64,6 +64,11 @@ def run_cli(capsys, argv):
     (["--partition", "0,5/2@2:10"], ["--partition", "robot 5 out of range", "0..2"]),
     (["--partition", "0/2@2:-1"], ["--partition", ">= 0"]),
     (["--remote", "1", "--kill", "2@3"], ["--kill", "robot 2 runs on another host"]),
+    (["--steps", "0"], ["--steps must be in 1..10,000,000 FSM steps per robot, got 0"]),
+    (["--steps", "-3"], ["--steps must be in 1..10,000,000", "got -3"]),
+    (["--steps", "20000000"], ["--steps must be in 1..10,000,000"]),
+    (["--steps", "ten"], ["--steps", "'ten'"]),
+    (["--steps", "1.5"], ["--steps", "'1.5'"]),
 ])
 def test_swarm_usage_errors(capsys, tmp_path, args, words):
     out = tmp_path / "never"

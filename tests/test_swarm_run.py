@@ -181,10 +181,9 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
     for p in per:
         assert p["steps"] > 60 and p["disseminations"] == p["steps"]
         check_counters(p)
-    # each robot may end inside a step; and a step whose target the world refused (a collision pushed
-    # the disc off the cell the robot decided from, seen on a loaded machine) ends at no cell
-    invalid = sum(p["invalid_targets"] for p in per)
-    assert 0 <= s["robot_steps"] - s["world_robot_steps"] - invalid <= 3, invalid
+    # each robot may end inside a step; a step whose target the world refused (a collision pushed the
+    # disc off the cell the robot decided from, seen on a loaded machine) ends where the disc stands
+    assert 0 <= s["robot_steps"] - s["world_robot_steps"] <= 3, sum(p["invalid_targets"] for p in per)
     # bytes are the encoded frames: between the smallest and largest frame of a window at r_t = 6
     lo, hi = wire_size_bounds(cfg["run"], 6, qbits_for(E1.defaults.beta))
     assert lo <= s["bytes_per_dissemination"] <= hi, (lo, s["bytes_per_dissemination"], hi)
@@ -607,3 +606,31 @@ def test_sigkill_of_the_world_server_mid_run(tmp_path):
     print(f"world restart: task-points {seen['task_points']} before the kill, {s['task_points']} at the end; "
           f"steps {seen_steps} before, {truth['robot_steps']} at the end; down {s['world_down_s']:.2f} s; "
           f"{resume['replayed_steps']} step ends replayed")
+
+def test_step_budget_ends_the_run_at_equal_work(tmp_path):
+    """--steps N: each robot stops at N steps of its own count, the run ends when all have, and the
+    summary gives the task-points at the first and the last robot's moment."""
+    n = 40
+    out = tmp_path / "run"
+    sw = Swarm(out, "--env", "E1", "--robots", "3", "--radius", "6", "--steps", str(n), "--speedup", "60",
+               "--quiet")
+    try:
+        sw.wait_ready()
+        rc, s = sw.finish(timeout=240)  # no --duration, no stop: it ends by itself
+    finally:
+        sw.kill()
+    assert rc == 0, "".join(sw.stderr)
+    assert_no_process_left(sw.pids())
+    assert json.loads((out / "config.json").read_text())["steps"] == n and s["complete"]
+    # every robot made exactly N steps, and the world counted each of them
+    assert [p["steps"] for p in s["per_robot"]] == [n] * 3
+    truth = json.loads((out / "world_truth.json").read_text())
+    assert truth["steps_by_robot"] == {"0": n, "1": n, "2": n} and s["world_robot_steps"] == 3 * n
+    assert np.load(out / "cellsteps.npy").sum() == 3 * n
+    b = s["steps_budget"]
+    assert b["steps"] == n and b["robots_reached"] == 3 and set(b["reached"]) == {"0", "1", "2"}
+    # at the last robot's moment every robot has made N steps: nothing scores after it
+    assert b["robot_steps_at_last"] == 3 * n and b["task_points_at_last"] == s["task_points"]
+    assert b["sim_time_first"] <= b["sim_time_last"] <= s["sim_seconds"]
+    assert b["task_points_at_first"] <= b["task_points_at_last"]
+    assert all(b["reached"][k]["robot_steps"] <= 3 * n for k in b["reached"])
