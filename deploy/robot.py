@@ -23,6 +23,8 @@ and resumes when the world is back; it never busy-loops. A world that came back 
 (its status names another pid: the launcher restarted it from its checkpoint) is sent the target
 again at once, even if the robot did not yet count it as silent. After ``Emulation.step_timeout`` of robot
 time with the world alive but no word on the step, it decides again from its last true cell.
+With a step budget (``--steps N``) it stops once its N-th step ended: state ``done``, its disc
+standing, still reporting, until the launcher (which ends the run when all are done) stops it.
 
 Every setting comes from the run's spec (world/specs.SwarmSpec, read from config.json or the
 launcher's config reply); the process has no defaults of its own.
@@ -404,14 +406,9 @@ class RobotProcess:
         # 20 Hz pose broadcast is for viewers, so stop paying for decoding it.
         self._poses_sub.undeclare()
         self.stop.wait(self.clock.wall(self.start_delay))
-        budget = self.spec.network.steps
-        while not self.stop.is_set() and (budget is None or self.model.steps < budget):
+        while not self.stop.is_set() and not _budget_spent(self.model.steps, self.spec.network.steps):
             self.cycle()
-        if not self.stop.is_set():  # --steps reached: stand still (the disc stays), still heard, until stopped
-            self.state = "done"
-            self._report(force=True)
-            while not self.stop.is_set():
-                self._wait(self.stop, 1.0)
+        _stand_done(self)
 
     def finish(self, out: Path | None) -> None:
         self.state = "stopped"
@@ -424,6 +421,20 @@ class RobotProcess:
             pass
         if out is not None:
             rundir.write_robot_final(out, self.id, st.as_dict(), self.model.psi() if self.model is not None else None)
+
+
+def _budget_spent(steps: int, budget: int | None) -> bool:
+    return budget is not None and steps >= budget
+
+
+def _stand_done(robot: RobotProcess) -> None:
+    """--steps reached (not stopped): stand still (the disc stays), still heard, until stopped."""
+    if robot.stop.is_set():
+        return
+    robot.state = "done"
+    robot._report(force=True)
+    while not robot.stop.is_set():
+        robot._wait(robot.stop, 1.0)
 
 
 def main(argv: list[str] | None = None) -> int:

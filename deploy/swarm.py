@@ -458,7 +458,7 @@ class Launcher:
             now = self.now()
             if duration and now >= duration:
                 break
-            if self.spec.network.steps and self._all_done():
+            if self.spec.network.steps and _all_done(self.children, self.status):
                 self.log(f"pherocom swarm: t={now:.1f}s every robot made its {self.spec.network.steps} steps")
                 break
             for done in self.events.fire_due(now, self.act):
@@ -472,11 +472,6 @@ class Launcher:
                 self.progress(now)
                 next_progress = now + 5.0
             time.sleep(0.05)
-
-    def _all_done(self) -> bool:
-        """--steps: every live robot has said it made its steps (after its last step ended in the world)."""
-        live = [rid for rid, c in self.children.items() if c.alive()]
-        return bool(live) and all(self.status.get(rid, {}).get("state") == "done" for rid in live)
 
     def progress(self, now: float) -> None:
         self.log(progress_line(now, self.world_status, self.children, self.status))
@@ -533,6 +528,12 @@ class Launcher:
         robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
         return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
                              self.gridmap, self.maps)
+
+
+def _all_done(children: dict, status: dict[int, dict]) -> bool:
+    """--steps: every live robot has said it made its steps (it says so once its last step ended in the world)."""
+    live = [rid for rid, c in children.items() if c.alive()]
+    return bool(live) and all(status.get(rid, {}).get("state") == "done" for rid in live)
 
 
 # -- hooks into transport/auth.py (ViBIT frames signed per robot id) --
