@@ -327,8 +327,35 @@ if TYPE_CHECKING:
 SwarmRunner = Callable[["SwarmSpec"], dict]
 
 
-FIGURES_SECONDS = 40.0  # figures 6-10 and REPORT.md from the store (measured ~25-40 s on the loaded 2-core box)
+# Figures 6-10 and REPORT.md from the store, in units of one reference figure (reference_figure_seconds),
+# so the estimate follows the machine's present load; fitted on `reproduce --quick` (see README)
+FIGURE_UNITS = 60.0
+REFERENCE_FIGURE_S = 0.5  # one reference figure when not measured
 SWARM_START_S = 12.0  # a 3-robot swarm: fork server, zenoh, readiness and shutdown around its --duration
+
+
+def reference_figure_seconds() -> float:
+    """Wall seconds of drawing one reference figure now (4 panels of 80 x 120 images and lines, a PNG
+    in memory); the second of two, the first pays for matplotlib's import and fonts."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(0)
+    took = 0.0
+    for _ in range(2):
+        t0 = time.perf_counter()
+        fig, axes = plt.subplots(2, 2, figsize=(8, 6))
+        for ax in axes.flat:
+            ax.imshow(rng.random((80, 120)))
+            ax.plot(rng.random(500))
+        fig.savefig(io.BytesIO(), dpi=110)
+        plt.close(fig)
+        took = time.perf_counter() - t0
+    return took
 
 
 def trails_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
@@ -342,13 +369,14 @@ def trails_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None 
 
 
 def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None,
-                      swarm: bool = True) -> list[tuple[str, float]]:
+                      swarm: bool = True, figure_s: float | None = None) -> list[tuple[str, float]]:
     """(name, wall seconds) of everything after the sweep, one entry per section: the plan line
-    states each and their sum. A new section adds its own estimate function here."""
+    states each and their sum. A new section adds its own estimate function here. ``figure_s``:
+    :func:`reference_figure_seconds` measured now."""
     out = Path(out_dir) if out_dir is not None else None
     n_configs = len({g.config for g in plan.groups})
     return [
-        ("figures", FIGURES_SECONDS),
+        ("figures", FIGURE_UNITS * (figure_s or REFERENCE_FIGURE_S)),
         ("E3x2 trails", trails_seconds(plan, trails, out_dir, swarm)),
         ("degradation", study_degradation.estimate_seconds(  # its mass runs are in the sweep's estimate
             study_degradation.budget_for(plan.mode, plan.steps), out_dir=out / "degradation" if out else None,

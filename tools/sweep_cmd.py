@@ -264,9 +264,11 @@ def _cmd_reproduce(args, ex) -> int:
             pending, _ = sw.plan_jobs(plan.setups, (), store, plan.seeds_for)
             # the mass engine's speed now, under this machine's load (a cluster's workers: the constants)
             cost = sw.calibrate(workers) if pending and ex is None else None
+            figure_s = report.reference_figure_seconds()  # and the figures' (they are drawn here)
 
             def on_plan(jobs, skipped: int, est: float) -> None:
-                parts = report.section_estimates(plan, args.trails, out_dir, swarm=run_swarm is not None)
+                parts = report.section_estimates(plan, args.trails, out_dir, swarm=run_swarm is not None,
+                                                 figure_s=figure_s)
                 _err(f"pherocom reproduce --{mode}: {len(plan.setups)} setups, "
                      + sw.plan_line(len(jobs), skipped, est, workers, cost)
                      + (f" ({ex.describe()})" if ex is not None else "")
