@@ -145,6 +145,7 @@ def write_csv(table: list[dict], path: Path) -> Path:
 
 def figure(table: list[dict], path: Path, steps: int) -> Path:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -165,6 +166,7 @@ def figure(table: list[dict], path: Path, steps: int) -> Path:
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xticks(list(TEAMS), [str(n) for n in TEAMS])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("robots")
         ax.set_ylabel(label)
         ax.legend(fontsize=7)
@@ -178,8 +180,9 @@ def figure(table: list[dict], path: Path, steps: int) -> Path:
 def write_section(d, b: Budget) -> None:
     d.md += ["## Teams of 12 to 200 robots on E4 (paper's future work iv)", "",
              f"Mass engine, E4, strategy code {CODE}, r_t = {RADIUS}, {b.steps} steps, {len(b.seeds)} seeds per "
-             "team. A task-point needs every one of the 40 rooms visited, so with many robots spread over the rooms "
-             "nearly every step completes one: task-points per step saturate at 1, and per robot-step they fall.", ""]
+             "team. A task-point is an event of the whole team (every one of the 40 rooms visited since the last), "
+             "so it grows faster than the team: per robot-step it rises with the team size, and with enough robots "
+             "spread over the rooms nearly every step completes one (task-points per step saturate at 1).", ""]
     table = rows(d.store, b)
     runs = swarm_point(b, d.out / "scale", d.run_swarm, d.log)
     sw = swarm_row(runs, b)
