@@ -30,8 +30,10 @@ from .sweep import Setup, make_setup, setup_stats, stats
 ENV, CODE, RADIUS = "E4", "552", "9"
 TEAMS = (12, 36, 100, 200)
 SWARM_ROBOTS = 100
-SWARM_START_S = 60.0  # a hundred processes to fork, connect and report ready on 2 cores
-SWARM_ROBOT_STEPS_PER_S = 60.0  # the whole swarm's robot-steps per wall second (2 loaded cores, speed-up 50)
+# measured: 100 robots on E4, --steps 20, speed-up 50, load 7 on the 2-core box: ready in ~30 s, 2,000
+# robot-steps in 6.7 s, 44 s in all; kept on the safe side (the load changes, a longer run warms less)
+SWARM_START_S = 40.0
+SWARM_ROBOT_STEPS_PER_S = 200.0  # the whole swarm's robot-steps per wall second
 
 
 @dataclass(frozen=True)
