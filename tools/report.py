@@ -41,12 +41,11 @@ from pherocom.world import reference, rundir
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
-from . import study_degradation
+from . import study_degradation, study_fidelity, study_homogeneity, study_scale
 from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
 from .progress import format_duration
 from .report_figures import fig_boxes, fig_cellsteps, fig_communication, fig_heatmaps, fig_task_points, fig_trails
 from .store import ResultStore
-from . import study_fidelity, study_homogeneity, study_scale  # noqa: E402 - the sections after the sweep
 from .sweep import CostModel, Setup, estimate_seconds, make_setup, setup_stats
 
 R_ALL = [str(r) for r in range(21)]
