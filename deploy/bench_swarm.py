@@ -10,7 +10,11 @@ Two real runs (processes, Zenoh, pymunk), one after the other:
 3. *auth*: in this process (timeit on CPU time, best of 5): Ed25519 sign and verify of one r_t = 13 frame,
    beside its encode and decode, with the load average (the machine may be shared).
 
-``--unsigned-vibit`` runs the swarms without signatures, for the comparison.
+``--unsigned-vibit`` runs the swarms without signatures, for the comparison. ``--profile`` runs
+the scale run's robots under cProfile and prints where a robot's CPU per step goes
+(deploy/bench_profile.py); its speed figures are then the profiled ones. For the issue's targets:
+``--robots 100 --radius 13 --speedup 50 --duration 60 --skip-bytes`` and ``--robots 250
+--duration 120 --skip-bytes``.
 
 It is a benchmark, not a test: it prints the figures (``--json`` for a document) and exits 0
 unless a run failed. Each run's directory is kept under ``--out``.
@@ -40,11 +44,23 @@ def _spec(args: argparse.Namespace, robots: int, radius: str, duration: float, o
                      duration=duration, out=str(out)).validate()
 
 
-def _run(spec: SwarmSpec, quiet: bool) -> dict:
+def _run(spec: SwarmSpec, quiet: bool, profile_dir: Path | None = None) -> dict:
+    """One swarm run; with ``profile_dir`` its children profile themselves into it (they inherit
+    the environment through the fork server the launcher starts)."""
+    if profile_dir is not None:
+        profile_dir.mkdir(parents=True, exist_ok=True)
+        for f in (*profile_dir.glob("*.prof"), *profile_dir.glob("*.threads.json")):
+            f.unlink()
+        os.environ["PHEROCOM_PROFILE_DIR"] = str(profile_dir)
+    load = os.getloadavg()[0]
     try:
-        return run_swarm(spec, LaunchOptions(quiet=quiet))
+        s = run_swarm(spec, LaunchOptions(quiet=quiet))
     except SwarmError as e:
         raise RuntimeError(f"bench run {Path(spec.out).name} failed: {e}") from None
+    finally:
+        os.environ.pop("PHEROCOM_PROFILE_DIR", None)
+    s["load_avg_1min"] = [round(load, 2), round(os.getloadavg()[0], 2)]
+    return s
 
 
 def _figures(s: dict) -> dict:
@@ -58,13 +74,14 @@ def _figures(s: dict) -> dict:
         "cpu_ms_per_robot_step": res["cpu_ms_per_robot_step"],
         "world_cpu_share": (res["world_cpu_run_s"] / s["duration_s"]) if res.get("world_cpu_run_s") and s["duration_s"] else None,
         "robot_rss_mb_mean": res["robot_rss_mb_mean"], "robot_rss_mb_max": res["robot_rss_mb_max"],
+        "robot_private_mb_mean": res.get("robot_uss_mb_mean"), "messages_heard": s["messages_heard"],
         "world_rss_mb": res["world_rss_mb"], "launcher_rss_mb": res["launcher_rss_mb"],
         "disseminations_per_s": r["disseminations_per_s"], "messages_heard_per_s": r["messages_heard_per_s"],
         "aggregations_per_s": r["aggregations_per_s"],
         "bytes_per_dissemination": s["bytes_per_dissemination"], "bytes_per_aggregation": s["bytes_per_aggregation"],
         "bytes_aggregated_per_cycle": s["bytes_aggregated_per_cycle"],
         "dropped": s["dropped"], "alive": sum(p["alive"] for p in s["per_robot"]),
-        "vibit_auth": s.get("vibit_auth"), "run_dir": s["run_dir"],
+        "vibit_auth": s.get("vibit_auth"), "run_dir": s["run_dir"], "load_avg_1min": s.get("load_avg_1min"),
     }
 
 
@@ -122,9 +139,15 @@ def bench_main(args: argparse.Namespace) -> int:
     if not args.skip_bytes:
         runs["bytes"] = _spec(args, args.bytes_robots, args.bytes_radius, args.bytes_duration, out / "bytes")
     results = {"auth": auth_costs()}
+    prof_dir = out / "profile" if args.profile else None
     try:
         for name, spec in runs.items():
-            results[name] = _figures(_run(spec, args.quiet))
+            results[name] = _figures(_run(spec, args.quiet, prof_dir if name == "scale" else None))
+        if prof_dir is not None and "scale" in results:
+            from .bench_profile import breakdown
+
+            r = results["scale"]
+            results["profile"] = breakdown(prof_dir, r["robot_steps"], r["messages_heard"])
     except RuntimeError as e:
         print(f"pherocom bench-swarm: error: {e}", file=sys.stderr)
         return 1
@@ -132,18 +155,20 @@ def bench_main(args: argparse.Namespace) -> int:
         print(json.dumps(results, indent=1))
         return 0
     f = lambda v, nd=1: "-" if v is None else f"{v:.{nd}f}"  # noqa: E731
-    a = results.pop("auth")
+    a, prof = results.pop("auth"), results.pop("profile", None)
     print(f"[auth] in-process CPU time, best of 5: Ed25519 sign {a['sign_us']:.0f} us, verify {a['verify_us']:.0f} us per "
           f"{a['frame_bytes']}-byte frame (encode {a['encode_unsigned_us']:.0f} us, decode {a['decode_us']:.0f} us); "
           f"load average {a['load_avg_1min'][0]:.1f} -> {a['load_avg_1min'][1]:.1f} on {a['cpu_count']} cores")
     for name, r in results.items():
         print(f"[{name}] {r['env']}, {r['robots']} robot processes + world, r_t = {r['radius']}, speedup {r['speedup']:g} "
               f"(effective {f(r['effective_speedup'])}), {r['duration_s']:.1f} s wall, {r['sim_seconds']:.0f} s sim, "
-              f"{r['alive']}/{r['robots']} alive, task-points {r['task_points']}")
+              f"{r['alive']}/{r['robots']} alive, task-points {r['task_points']}, load average "
+              f"{r['load_avg_1min'][0]:.1f} -> {r['load_avg_1min'][1]:.1f}{' (PROFILED)' if prof and name == 'scale' else ''}")
         print(f"  steps/s per robot: mean {f(r['steps_per_s_per_robot'])}, slowest {f(r['steps_per_s_per_robot_min'])}")
         print(f"  CPU per robot-step: {f(r['cpu_ms_per_robot_step'], 2)} ms; world CPU {f(r['world_cpu_share'], 2)} cores")
-        print(f"  RSS: robot mean {f(r['robot_rss_mb_mean'])} MB (max {f(r['robot_rss_mb_max'])}), "
-              f"world {f(r['world_rss_mb'])} MB, launcher+router {f(r['launcher_rss_mb'])} MB")
+        print(f"  memory per robot: private {f(r['robot_private_mb_mean'])} MB, RSS {f(r['robot_rss_mb_mean'])} MB "
+              f"(max {f(r['robot_rss_mb_max'])}); world RSS {f(r['world_rss_mb'])} MB, launcher+router "
+              f"{f(r['launcher_rss_mb'])} MB")
         print(f"  ViBIT messages/s: published {f(r['disseminations_per_s'])}, delivered {f(r['messages_heard_per_s'])}, "
               f"aggregated {f(r['aggregations_per_s'])}")
         print(f"  bytes per dissemination {f(r['bytes_per_dissemination'])} (paper ~644); per aggregation: "
@@ -153,6 +178,10 @@ def bench_main(args: argparse.Namespace) -> int:
         print("  ViBIT frames: " + (f"signed, +{va['bytes_per_frame']} bytes each = {100 * va['signature_share']:.1f}% "
                                     f"of a dissemination ({f(va['bytes_per_dissemination_unsigned'])} unsigned)"
                                     if va.get("signed") else "unsigned (--unsigned-vibit)"))
+    if prof is not None:
+        from .bench_profile import print_breakdown
+
+        print_breakdown(prof)
     return 0
 
 
@@ -172,6 +201,8 @@ def add_bench_command(subparsers) -> None:
     p.add_argument("--skip-scale", action="store_true")
     p.add_argument("--skip-bytes", action="store_true")
     p.add_argument("--unsigned-vibit", action="store_true", help="run the swarms without ViBIT signatures (INSECURE)")
+    p.add_argument("--profile", action="store_true",
+                   help="profile the scale run's robots (cProfile on thread CPU) and print where a step's CPU goes")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=bench_main)

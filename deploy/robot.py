@@ -64,6 +64,7 @@ from pherocom.world.specs import SwarmSpec
 
 from .robot_clock import RobotClock
 from .robot_radio import Radio
+from .robot_world import WorldView
 
 COUNTER_EPOCH_BITS = 24
 WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
@@ -123,8 +124,7 @@ class RobotProcess:
         self.map_period = 1.0 / em.map_hz if em.map_hz else None
         self.model = None
         self.cell: tuple[int, int] | None = None
-        self.truth: dict[int, tuple[int, int]] = {}
-        self.targets: dict[int, tuple[int, int]] = {}
+        self.world = WorldView()  # every robot's true cell and target, as the world last said
         self.world_running = False
         self.world_seen = time.monotonic()  # of the last message from the world (or of our start)
         self.world_pid: int | None = None
@@ -142,11 +142,12 @@ class RobotProcess:
         self.refused = False  # the launcher told this process its id belongs to another one
         self.world_waits = 0
         self.nonce = secrets.token_hex(6)  # who this process is, whatever its host's pid space
-        self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, lambda rid: self.truth.get(rid), lambda: self.cell,
+        self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, self.world.cell, lambda: self.cell,
                            radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
                            range_truth=self.range_truth)
         self._next_status = 0.0
         self._next_map = 0.0
+        self._map_steps = -1  # the step of the last map sent
 
     # -- zenoh -----------------------------------------------------------------------
     def attach(self) -> None:
@@ -169,8 +170,8 @@ class RobotProcess:
         self._agg_pub = s.declare_publisher(self.keys.agg(rid))
 
     def _take_world(self, w: Arrival | Poses) -> None:
-        """Every robot's true cell and motion target (robots without one left out)."""
-        self.truth, self.targets = w.cells_by_id(), w.targets_by_id()
+        """Every robot's true cell and motion target."""
+        self.world.take(w)
         self.world_seen = time.monotonic()
 
     def _on_poses(self, sample) -> None:
@@ -180,8 +181,8 @@ class RobotProcess:
             return
         self._take_world(p)
         self.world_running = p.running
-        if self.cell is None and self.id in self.truth:
-            self.cell = self.truth[self.id]
+        if self.cell is None and self.world.known(self.id):
+            self.cell = self.world.cell(self.id)
         self.pose_event.set()
 
     def _on_world_status(self, sample) -> None:
@@ -248,7 +249,9 @@ class RobotProcess:
             self._status_pub.put(self.status().encode())
             self._next_status = now + self.status_period
         if self.map_period and self.model is not None and now >= self._next_map:
-            self._map_pub.put(self._map())
+            if self.model.steps != self._map_steps:  # a robot waiting on the world does not send its map again
+                self._map_pub.put(self._map())
+                self._map_steps = self.model.steps
             self._next_map = now + self.map_period
 
     def request_stop(self) -> None:
@@ -305,14 +308,7 @@ class RobotProcess:
         msgs = self.rx.ready(self.clock.now())
         accepted: list[tuple[int, int]] = []
         self.rx.account(msgs, m.filter, cell, accepted)
-        occ = np.zeros(self.shape, np.bool_)
-        for rid, (x, y) in list(self.truth.items()):
-            if rid != self.id:
-                occ[y, x] = True
-        for rid, (x, y) in list(self.targets.items()):
-            if rid != self.id:
-                occ[y, x] = True
-        target, msg = m.cycle(msgs, occ)
+        target, msg = m.cycle(msgs, self.world.occupied(self.shape, self.id))
         if msg is not None:
             buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits, epoch=self.incarnation,
                                signer=self.signer)
@@ -382,7 +378,7 @@ class RobotProcess:
                 self.invalid += 1
             cell = a.cell
         else:
-            cell = self.truth.get(self.id, m.cell)
+            cell = self.world.cell(self.id) or m.cell
         old = m.cell
         m.move(cell)
         self.cell = m.cell

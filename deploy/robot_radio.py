@@ -7,7 +7,7 @@ from __future__ import annotations
 import random
 from collections.abc import Callable
 
-from pherocom.transport.keys import Keys, parse_vibit_key
+from pherocom.transport.keys import Keys, covered_tiles
 from pherocom.transport.protocol import CmdForget, CmdLoss, CmdPartition
 
 VIBIT_RING = 256  # ViBIT samples a subscription's ring channel holds between two drains
@@ -36,31 +36,38 @@ class Radio:
         self.bytes_heard = 0
         self.ring_full = 0  # drains that found a ring full (older samples may have been overwritten)
         self._zenoh = None
+        self._tiles: tuple | None = None  # the tiles the subscriptions cover now
 
     def attach(self, zenoh_module) -> None:
         self._zenoh = zenoh_module
+
+    def _sender_cell(self, sample):
+        """The true cell of the robot whose key the sample came on (the key, unlike the frame,
+        is the zenoh ACL's to vouch for). A sample matched our ``.../vibit/<region>/*``
+        subscriptions, so its key is ``.../<robot id>``."""
+        rid = str(sample.key_expr).rpartition("/")[2]
+        return self.true_cell(int(rid)) if rid.isdigit() else None
 
     def on_vibit(self, sample) -> None:
         buf = sample.payload.to_bytes()
         self.heard += 1
         self.bytes_heard += len(buf)
-        where = None
-        if self.range_truth:
-            try:
-                where = self.true_cell(parse_vibit_key(str(sample.key_expr))[2])
-            except ValueError:
-                where = None
-        self.rx.offer(buf, self.clock.now(), self.my_cell(), where)
+        self.rx.offer(buf, self.clock.now(), self.my_cell(), self._sender_cell(sample) if self.range_truth else None)
 
     def subscribe(self, cell: tuple[int, int]) -> None:
         """Hear only the regions that can hold a sender in range (one margin cell when the range
         check uses true poses, which can be a cell ahead of the stated one)."""
+        margin = 1 if self.range_truth else 0
+        tiles = None if self.k_radius <= 0 or self.radius is None else \
+            tuple(covered_tiles(cell, self.k_radius + margin, self.tile, self.shape))
+        if tiles == self._tiles and self.subs:
+            return  # the same regions: most steps stay within the tiles of the last one
+        self._tiles = tiles
         if self.k_radius <= 0:
             want = []
         elif self.radius is None:
             want = [self.keys.vibit_all]
         else:
-            margin = 1 if self.range_truth else 0
             want = self.keys.subscriptions(cell, self.k_radius + margin, self.tile, self.shape)
         want_set = set(want)
         for k in list(self.subs):
@@ -74,19 +81,29 @@ class Radio:
                 handler = self._zenoh.handlers.RingChannel(self.ring) if self.use_channels else self.on_vibit
                 self.subs[k] = self.session.declare_subscriber(k, handler, allowed_origin=self._zenoh.Locality.REMOTE)
 
-    def drain_one(self, sub) -> None:
-        n = 0
+    def drain_one(self, sub, now: float | None = None, me=None) -> None:
+        """Every sample of one ring into the Receiver, all stamped ``now`` (the drain's time: a
+        channel is used only without latency emulation, so every one is due at once)."""
+        if now is None:
+            now, me = self.clock.now(), self.my_cell()
+        offer, truth = self.rx.offer, self._sender_cell if self.range_truth else None
+        n = nbytes = 0
         while (sample := sub.try_recv()) is not None:
-            self.on_vibit(sample)
+            buf = sample.payload.to_bytes()
             n += 1
+            nbytes += len(buf)
+            offer(buf, now, me, truth(sample) if truth is not None else None)
+        self.heard += n
+        self.bytes_heard += nbytes
         if n >= self.ring:  # zenoh's ring overwrites its oldest samples silently: say that it may have
             self.ring_full += 1
 
     def drain(self) -> None:
         """Take every ViBIT sample the subscriptions' ring channels hold into the Receiver."""
         if self.use_channels:
+            now, me = self.clock.now(), self.my_cell()
             for sub in self.subs.values():
-                self.drain_one(sub)
+                self.drain_one(sub, now, me)
 
     def publisher(self, cell: tuple[int, int]):
         k = self.keys.vibit(cell, self.id, self.tile)

@@ -137,28 +137,34 @@ def fetch_config(session, run: str, timeout: float = 10.0) -> dict:
 
 
 def run_maybe_profiled(fn: Callable[[], None], name: str) -> None:
-    """Run ``fn``; with PHEROCOM_PROFILE_DIR set (a debugging aid), under cProfile,
-    and write the CPU seconds of every thread of this process beside the profile."""
+    """Run ``fn``; with PHEROCOM_PROFILE_DIR set (``bench-swarm --profile``, a debugging aid),
+    under cProfile timed by this thread's CPU clock (waits and other processes' load do not
+    count), and write the CPU seconds of every thread of this process beside the profile
+    (``main`` is the profiled thread; the others are zenoh's, running its callbacks)."""
     prof_dir = os.environ.get("PHEROCOM_PROFILE_DIR")
     if not prof_dir:
         fn()
         return
     import cProfile
 
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.thread_time)
     prof.runcall(fn)
     prof.dump_stats(os.path.join(prof_dir, f"{name}.prof"))
-    threads = {}
+    threads, main = {}, None
     for t in os.listdir("/proc/self/task"):
         try:
             with open(f"/proc/self/task/{t}/stat") as f:
                 parts = f.read().rsplit(")", 1)
             v = parts[1].split()
-            threads[f"{t}:{parts[0].split('(', 1)[1]}"] = (int(v[11]) + int(v[12])) / os.sysconf("SC_CLK_TCK")
+            cpu = (int(v[11]) + int(v[12])) / os.sysconf("SC_CLK_TCK")
         except (OSError, IndexError, ValueError):
-            pass
+            continue
+        if int(t) == threading.main_thread().native_id:
+            main = cpu
+        else:
+            threads[f"{t}:{parts[0].split('(', 1)[1]}"] = cpu
     with open(os.path.join(prof_dir, f"{name}.threads.json"), "w") as f:
-        json.dump(threads, f)
+        json.dump({"main": main, "threads": threads}, f)
 
 
 def close_and_exit(session, code: int) -> NoReturn:
@@ -184,11 +190,14 @@ def report_crash(label: str, e: BaseException) -> int:
 
 
 # -- what a process costs (Linux /proc) ---------------------------------------------
+_PAGE, _TICK = os.sysconf("SC_PAGE_SIZE"), os.sysconf("SC_CLK_TCK")
+
+
 def rss_bytes(pid: int | None = None) -> int | None:
     """Resident set size of a process (Linux /proc), None if unknown."""
     try:
         with open(f"/proc/{pid or 'self'}/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+            return int(f.read().split()[1]) * _PAGE
     except (OSError, ValueError, IndexError):
         return None
 
@@ -208,9 +217,12 @@ def uss_bytes(pid: int | None = None) -> int | None:
 
 def cpu_seconds(pid: int | None = None) -> float | None:
     """User + system CPU seconds of a process (Linux /proc), None if unknown."""
+    if pid is None:  # the same utime + stime of every thread, without reading /proc
+        t = os.times()
+        return t.user + t.system
     try:
-        with open(f"/proc/{pid or 'self'}/stat") as f:
+        with open(f"/proc/{pid}/stat") as f:
             parts = f.read().rsplit(")", 1)[1].split()
-        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
+        return (int(parts[11]) + int(parts[12])) / _TICK
     except (OSError, ValueError, IndexError):
         return None

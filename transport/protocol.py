@@ -64,7 +64,7 @@ import math
 import types
 import typing
 import zlib
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from typing import ClassVar
 
 import msgpack
@@ -102,7 +102,7 @@ class Counters:
     dropped_unauthenticated: int = 0  # ViBIT frame not signed by the robot it names (transport.auth)
 
     def as_dict(self) -> dict[str, int]:
-        return asdict(self)
+        return {k: getattr(self, k) for k in COUNTER_NAMES}  # asdict's deep copy cost ~0.1 ms per status
 
     def sent(self, nbytes: int) -> None:
         """One dissemination of ``nbytes`` bytes."""
@@ -110,6 +110,7 @@ class Counters:
         self.bytes_sent += int(nbytes)
 
 
+COUNTER_NAMES = tuple(f.name for f in fields(Counters))
 # the causes a receiver drops a message for (Counters.dropped_<cause>)
 DROP_CAUSES = tuple(f.name.removeprefix("dropped_") for f in fields(Counters) if f.name.startswith("dropped_"))
 
@@ -201,17 +202,23 @@ def _hints(cls) -> dict:
     return typing.get_type_hints(cls)
 
 
+@functools.cache
+def _shape(hint) -> tuple:
+    """(origin, args) of an annotation, once per annotation (typing's calls cost most of a status)."""
+    return typing.get_origin(hint), typing.get_args(hint)
+
+
 def _conforms(v, hint) -> bool:
     """Whether a value has the type of a field annotation, as msgpack carries it (a bool is no
     number, an int is a float, a tuple a list)."""
-    origin = typing.get_origin(hint)
+    origin, args = _shape(hint)
     if origin in (typing.Union, types.UnionType):
-        return any(_conforms(v, h) for h in typing.get_args(hint))
+        return any(_conforms(v, h) for h in args)
     if origin is list:
-        (item,) = typing.get_args(hint)
+        (item,) = args
         return isinstance(v, (list, tuple)) and all(_conforms(x, item) for x in v)
     if origin is dict:
-        key, val = typing.get_args(hint)
+        key, val = args
         return isinstance(v, dict) and all(isinstance(k, key) and _conforms(x, val) for k, x in v.items())
     if hint in (int, float):
         return isinstance(v, (int, float) if hint is float else int) and not isinstance(v, bool)
