@@ -40,7 +40,9 @@ from .swarm import LaunchOptions, SwarmError, run_swarm
 def _spec(args: argparse.Namespace, robots: int, radius: str, duration: float, out: Path) -> SwarmSpec:
     """One bench run: the swarm's defaults but for these (validated before any run starts)."""
     scenario = Scenario(env=args.env, robots=robots, radius=Radius.parse(radius, iaca=False), seed=args.seed)
-    return SwarmSpec(scenario, Emulation(speedup=args.speedup), Network(unsigned_vibit=args.unsigned_vibit),
+    em = Emulation(speedup=args.speedup) if args.robot_nice is None else Emulation(speedup=args.speedup,
+                                                                                   robot_nice=args.robot_nice)
+    return SwarmSpec(scenario, em, Network(unsigned_vibit=args.unsigned_vibit),
                      duration=duration, out=str(out)).validate()
 
 
@@ -197,6 +199,8 @@ def add_bench_command(subparsers) -> None:
     p.add_argument("--bytes-duration", type=float, default=30.0)
     p.add_argument("--speedup", type=float, default=30.0)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--robot-nice", type=int, default=None,
+                   help="nice value of the robot processes (default: the swarm's); higher leaves the world more CPU")
     p.add_argument("--out", default="runs/bench-swarm")
     p.add_argument("--skip-scale", action="store_true")
     p.add_argument("--skip-bytes", action="store_true")
