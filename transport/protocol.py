@@ -203,6 +203,11 @@ def _hints(cls) -> dict:
 
 
 @functools.cache
+def _field_names(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))
+
+
+@functools.cache
 def _shape(hint) -> tuple:
     """(origin, args) of an annotation, once per annotation (typing's calls cost most of a status)."""
     return typing.get_origin(hint), typing.get_args(hint)
@@ -234,7 +239,7 @@ class _Record(_Payload):
     OMIT_NONE: ClassVar[bool] = False
 
     def as_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {n: getattr(self, n) for n in _field_names(type(self))}
 
     def _out(self) -> dict:
         d = self.as_dict()
