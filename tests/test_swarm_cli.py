@@ -189,20 +189,33 @@ def test_a_full_receive_ring_is_reported():
     """zenoh's ring channel overwrites old samples silently; a drain that finds it full says so."""
     from pherocom.deploy.robot_radio import Radio
 
+    class Sample:
+        def __init__(self, i):
+            self.payload, self.i = self, i
+
+        def to_bytes(self):
+            return bytes([self.i])
+
     class Sub:
         def __init__(self, n):
-            self.items = list(range(n))
+            self.items = [Sample(i) for i in range(n)]
 
         def try_recv(self):
             return self.items.pop(0) if self.items else None
 
+    class Rx:
+        def __init__(self):
+            self.got = []
+
+        def offer(self, buf, now, my_cell, where):
+            self.got.append(buf[0])
+
     rp = Radio.__new__(Radio)  # only the drain's state: no session needed
-    rp.ring, rp.ring_full, got = 4, 0, []
-    rp.on_vibit = got.append
-    rp.drain_one(Sub(3))
-    assert (rp.ring_full, got) == (0, [0, 1, 2])
-    rp.drain_one(Sub(4))
-    assert rp.ring_full == 1 and len(got) == 7
+    rp.ring, rp.ring_full, rp.heard, rp.bytes_heard, rp.range_truth, rp.rx = 4, 0, 0, 0, False, Rx()
+    rp.drain_one(Sub(3), now=0.0, me=(0, 0))
+    assert (rp.ring_full, rp.rx.got, rp.heard) == (0, [0, 1, 2], 3)
+    rp.drain_one(Sub(4), now=0.0, me=(0, 0))
+    assert rp.ring_full == 1 and len(rp.rx.got) == 7 and (rp.heard, rp.bytes_heard) == (7, 7)
 
 
 def test_a_users_map_travels_in_the_configuration(tmp_path):
