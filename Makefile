@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench bench-swarm reproduce clean
+.PHONY: demo test test-slow test-study bench bench-swarm reproduce clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -21,7 +21,11 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -m "slow and not study"
+
+# The cross-engine check of issue 11 (20 swarm runs of 10,000 steps): its own command, not in CI.
+test-study: $(STAMP)
+	$(BIN)/python -m pytest -q -m study
 
 bench: $(STAMP)
 	$(BIN)/pherocom bench

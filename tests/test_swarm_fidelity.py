@@ -11,6 +11,7 @@ from pherocom.tools import study_fidelity as fid
 
 
 @pytest.mark.slow
+@pytest.mark.study  # 20-40 min: `make test-study`, not in CI's `make test-slow`
 @pytest.mark.parametrize("case", fid.CASES, ids=lambda c: c.slug)
 def test_swarm_lands_within_3_5_se_of_the_mass_engine(tmp_path, case):
     from pherocom.deploy.swarm_cmd import run_swarm_quietly
