@@ -389,11 +389,6 @@ def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | No
     ]
 
 
-def extra_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None, swarm: bool = True) -> float:
-    """Wall seconds of the report after the sweep (the sum of :func:`section_estimates`)."""
-    return sum(v for _, v in section_estimates(plan, trails, out_dir, swarm))
-
-
 def _load_swarm_dir(d: Path) -> rundir.SwarmRun | None:
     """A ``pherocom swarm --out DIR`` run with trails; None if it has none or is unreadable."""
     try:

@@ -152,22 +152,34 @@ def write_private_keys(directory: str | Path, signers: Mapping[int, Signer]) -> 
     The directory then holds these keys only (an earlier run's are removed). Each is written
     through a file opened 0600 from the start (never a moment readable by others), then renamed.
     """
+    d = private_dir(directory, "robot_*.key*")
+    paths = {}
+    for rid, s in signers.items():
+        paths[rid] = path = private_key_path(d, rid)
+        write_private_json(path, {"kind": _KEY_KIND, "id": rid, "seed": s.seed.hex()})
+    return paths
+
+
+def private_dir(directory: str | Path, stale: str) -> Path:
+    """``directory`` made (or reset to) mode 0700, emptied of an earlier run's files matching ``stale``."""
     d = Path(directory)
     d.mkdir(mode=0o700, parents=True, exist_ok=True)
     os.chmod(d, 0o700)
-    for old in d.glob("robot_*.key*"):
+    for old in d.glob(stale):
         old.unlink(missing_ok=True)
-    paths = {}
-    for rid, s in signers.items():
-        path = private_key_path(d, rid)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.unlink(missing_ok=True)
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        with os.fdopen(fd, "w") as f:
-            json.dump({"kind": _KEY_KIND, "id": rid, "seed": s.seed.hex()}, f)
-        os.replace(tmp, path)
-        paths[rid] = path
-    return paths
+    return d
+
+
+def write_private_json(path: str | Path, obj: Mapping) -> None:
+    """JSON through a file opened 0600 from the start (never a moment readable by others), then
+    renamed into place: the one writer of secret files (keys, credentials, join files)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f)
+    os.replace(tmp, path)
 
 
 def read_private_text(path: str | Path, what: str, error: type[Exception]) -> str:

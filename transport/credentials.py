@@ -25,6 +25,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .auth import private_dir, read_private_text, write_private_json
+
 _KIND = "pherocom-zenoh-user"
 
 
@@ -46,30 +48,16 @@ def join_path(directory: str | Path, robot_id: int) -> Path:
     return Path(directory) / f"join_robot_{int(robot_id)}.json"
 
 
-def _write_private(path: Path, obj: Mapping) -> None:
-    """JSON through a file opened 0600 from the start, then renamed into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.unlink(missing_ok=True)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f)
-    os.replace(tmp, path)
-
-
 def provision(directory: str | Path, users: Iterable[str]) -> dict[str, str]:
     """A fresh random password for each user, each in ``directory``/<user>.json (0600; the
     directory 0700 and emptied of an earlier run's files); returns {user: password}."""
-    d = Path(directory)
-    d.mkdir(mode=0o700, parents=True, exist_ok=True)
-    os.chmod(d, 0o700)
-    for old in d.glob("*.json*"):
-        old.unlink(missing_ok=True)
+    d = private_dir(directory, "*.json*")
     out = {}
     for u in users:
         if ":" in u or u != u.strip() or not u:
             raise CredentialError(f"bad zenoh user name {u!r}")
         out[u] = pw = secrets.token_urlsafe(24)  # no ':' and no white space (zenoh's dictionary format)
-        _write_private(user_path(d, u), {"kind": _KIND, "user": u, "password": pw})
+        write_private_json(user_path(d, u), {"kind": _KIND, "user": u, "password": pw})
     return out
 
 
@@ -81,7 +69,7 @@ def write_join(directory: str | Path, robot_id: int, password: str, run: str, co
     from pherocom.transport.acl import robot_user
 
     path = join_path(directory, robot_id)
-    _write_private(path, {**(vibit_key or {}), "id": int(robot_id), "join": _KIND, "user": robot_user(robot_id),
+    write_private_json(path, {**(vibit_key or {}), "id": int(robot_id), "join": _KIND, "user": robot_user(robot_id),
                           "password": password, "run": run, "connect": list(connect)})
     return path
 
@@ -101,14 +89,13 @@ def write_host_join(directory: str | Path, block: int, password: str, run: str, 
     from pherocom.transport.acl import host_user
 
     path = host_join_path(directory, block)
-    _write_private(path, {"join": HOST_KIND, "block": int(block), "user": host_user(block), "password": password,
+    write_private_json(path, {"join": HOST_KIND, "block": int(block), "user": host_user(block), "password": password,
                           "run": run, "connect": list(connect), "ids": sorted(int(r) for r in robots),
                           "robots": {str(int(r)): dict(v) for r, v in robots.items()}})
     return path
 
 
 def read_private(path: str | Path) -> dict:
-    from .auth import read_private_text
 
     p = Path(path)
     text = read_private_text(p, "the credential file", CredentialError)
