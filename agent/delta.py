@@ -5,30 +5,62 @@ Between two of them a window changes by evaporation, which every receiver comput
 and by a few cells: the sender's deposit and what it merged in. With lazy evaporation
 (agent.pheromone) the stored value ``S`` of a cell changes only by deposit and merge, never
 by evaporation, so a sender that keeps ``P``, the stored values as it last sent them, knows
-exactly which cells rose since then: ``S != P``. A delta message carries those cells of its
-window. A full window still goes out
+exactly which cells rose since then: ``S != P``; ``rose`` keeps the counter of the message
+that carried each cell's latest rise. A delta message carries the cells of its window
 
-* every ``period`` disseminations (``counter % period == 0``; 0 = never periodically),
-* when this turn's aggregation accepted a message from a robot not heard for ``gap`` steps
-  or more (or never): a new neighbour gets the whole picture at once, and so does the
-  sender, since the neighbour hears it too,
+* that rose in the last ``repeat`` messages (default 2). In range a receiver misses at most
+  one message of a sender in a row: it takes the sender's latest message once per turn, and
+  in the lockstep engine's random turn order one message in four is overwritten before a
+  given neighbour's turn (in the swarm, one the receiver's slower clock skips). Carried once,
+  a rise is lost to those receivers for good; carried twice, it reaches every one in range;
+* that rose further back on a catch-up: when this turn's aggregation accepts a robot last
+  heard 3 to ``gap`` - 1 steps ago, it was out of range (or its messages were lost) and most
+  likely missed mine as well, so the next ``repeat`` messages carry every cell that rose
+  since (the gap plus one messages);
+* that entered the window since the previous message (the sender moved): they hold what the
+  sender learnt before, which its neighbours may never have had (without them a delta only
+  refreshes old knowledge through full windows).
+
+A full window goes out
+
+* in ``repeat`` messages in a row when this turn's aggregation accepted a robot not heard for
+  ``gap`` steps or more (or never): a new neighbour gets the whole picture, and so does the
+  sender, since the neighbour hears it too (and sends its own);
+* every ``period`` disseminations (``counter % period == 0``; 0 = never periodically, the
+  default: the entering cells do the refresh, for fewer bytes);
 * after the grid was renormalised (its stored values all changed; it happens once in about
   345,000 steps at beta = 0.001).
 
-After a dissemination ``P = S`` on the window (the cells not sent were equal already).
-Receivers need nothing new: a delta is a max-merge of part of a window (the cells not
-carried raise nothing), and the newer-counter rule is unchanged. A receiver that missed
-messages only knows less, until the next full window.
+After a dissemination ``P = S`` on the window. Receivers need nothing new: a delta is a
+max-merge of part of a window (the cells not carried raise nothing), and the newer-counter
+rule is unchanged. A receiver that missed messages only knows less, until a catch-up or a
+full window. Why these three, measured (issue 12's diagnosis, world/delta.py ``diagnose``):
+after each merge of a delta, the cells a full window would still have raised, by why the
+receiver lacked them; the rule of before (``repeat`` 1, no catch-up, no entering cells, a
+full window every 20) left them to messages missed by turn order, to gaps, and to knowledge
+the sender had long before.
 
 >>> import numpy as np
->>> S = np.full((4, 4), 1e-5); P = S.copy(); ps = np.ones(1); out = np.zeros((3, 3), np.bool_)
+>>> S = np.full((4, 4), 1e-5); P = S.copy(); rose = np.zeros((4, 4), np.int64)
+>>> ps = np.ones(1); out = np.zeros((3, 3), np.bool_); none = np.zeros(4, np.int64)
 >>> S[1, 2] = 0.5
->>> mark_sent(S, P, 1.0, ps, 0, 1, 3, 3, False, out), np.argwhere(out).tolist()
+>>> mark_sent(S, P, rose, 1, since(1, 2, 0), 1.0, ps, 0, 1, 3, 3, False, out, none), np.argwhere(out).tolist()
 (1, [[1, 1]])
->>> mark_sent(S, P, 1.0, ps, 0, 1, 3, 3, False, out)    # nothing new since
+>>> mark_sent(S, P, rose, 2, since(2, 2, 0), 1.0, ps, 0, 1, 3, 3, False, out, none)  # repeated once
+1
+>>> mark_sent(S, P, rose, 3, since(3, 2, 0), 1.0, ps, 0, 1, 3, 3, False, out, none)  # nothing new since
 0
+>>> mark_sent(S, P, rose, 4, since(4, 2, catch_up(0, 3, 50)), 1.0, ps, 0, 1, 3, 3, False, out, none)  # catch-up
+1
+>>> prev = np.array([0, 1, 3, 3])  # the window moved one column left: its left column entered
+>>> mark_sent(S, P, rose, 5, since(5, 2, 0), 1.0, ps, 0, 0, 3, 3, False, out, prev), np.argwhere(out[:, 0]).ravel().tolist()
+(3, [0, 1, 2])
+>>> catch_up(9, 10, 50), catch_up(8, 10, 50), catch_up(5, 10, 50), catch_up(NEVER, 10, 50)
+(0, 0, 6, -1)
 >>> wants_full(40, 20, False), wants_full(41, 20, False), wants_full(41, 20, True)
 (True, False, True)
+>>> full_now(7, 0, True, 0, 2), full_now(8, 0, False, 1, 2), full_now(9, 0, False, 0, 2)  # a new neighbour
+((True, 1), (True, 0), (False, 0))
 """
 
 from __future__ import annotations
@@ -36,9 +68,11 @@ from __future__ import annotations
 from numba import njit
 
 VIBIT_VARIANTS = ("full", "delta")
-DEFAULT_PERIOD = 20  # disseminations between two periodic full windows
+DEFAULT_PERIOD = 0  # disseminations between two periodic full windows (0: none)
 DEFAULT_GAP = 50  # steps without hearing a robot before it counts as a new neighbour
+DEFAULT_REPEAT = 2  # messages in a row that carry a cell that rose
 NEVER = -(1 << 62)  # "last heard" of a robot never heard
+ALONE_AFTER = 3  # steps without accepting any message: nobody is in range (one in range is heard every 1-2 steps)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -48,27 +82,82 @@ def wants_full(counter, period, met_new):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def is_new_neighbour(last_heard, now, gap):
-    """A robot last heard at step ``last_heard`` (NEVER: not yet) is new at step ``now``."""
-    return now - last_heard >= gap
+def alone(last_any, now):
+    """Nobody in range: no message accepted for ALONE_AFTER steps (``last_any``: the latest step one was)."""
+    return now - last_any >= ALONE_AFTER
+
+
+@njit(cache=True, nogil=True, inline="always")
+def catch_up(last_heard, now, gap):
+    """Messages of mine a robot heard now (last heard at ``last_heard``) probably missed and my
+    next message should carry again: 0 when it was heard one or two steps ago (turn order
+    alone: a robot in range misses at most one message in a row, which ``repeat`` >= 2
+    covers), else the gap plus one (it was out of range or its messages were lost, so mine
+    most likely were too), and -1 when it is a new neighbour (``gap`` steps or more: a full
+    window)."""
+    g = now - last_heard
+    if g >= gap:
+        return -1
+    return g + 1 if g > 2 else 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def ask(look, left, k, repeat):
+    """(look, left) after a catch-up of ``k`` messages (catch_up) was asked for: it holds for the
+    next ``repeat`` messages, as a rise does, since the one that carries it can be missed too."""
+    return (max(look, k), repeat) if k > 0 else (look, left)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def after_send(look, left):
+    """(look, left) for the next message: the catch-up reaches one message further back."""
+    return (look + 1, left - 1) if left > 1 else (0, 0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def since(counter, repeat, look):
+    """The first of my dissemination counters whose new cells message ``counter`` carries again:
+    the last ``max(repeat, look)`` messages' (``repeat`` = 1: only the cells new now)."""
+    return max(1, counter - max(repeat, look, 1) + 1)
 
 
 @njit(cache=True, nogil=True)
-def mark_sent(S, P, scale0, pscale, y0, x0, hh, ww, full, present):
-    """Cells of the window (y0, x0, hh, ww) the message carries, into ``present[:hh, :ww]``;
-    returns their number. ``P`` (the stored values as last sent) becomes ``S`` on the window;
-    ``pscale[0]`` holds the grid's scale at the last send (a larger scale now = renormalised:
-    then the whole grid is copied and the window goes out in full)."""
+def full_now(counter, period, met_new, fulls_left, repeat):
+    """(full?, fulls still owed) for message ``counter``: a new neighbour gets ``repeat`` full windows
+    in a row (a neighbour misses at most one message in a row in range), the period one."""
+    full = wants_full(counter, period, met_new or fulls_left > 0)
+    return full, (repeat - 1 if met_new else max(0, fulls_left - 1))
+
+
+@njit(cache=True, nogil=True)
+def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, present, prev, quiet=False):
+    """Cells of the window (y0, x0, hh, ww) message ``c`` carries, into ``present[:hh, :ww]``;
+    returns their number. A cell is carried when the message is full, when it rose since it was
+    last carried (``S != P``: then ``rose`` = c), when it rose in a message numbered ``first``
+    or later (``rose``: the counter of the message that carried its latest rise, 0 = never), or
+    when it entered the window since the previous message (``prev``: that message's window
+    (y0, x0, hh, ww); hh = 0: none, or entering cells are not carried). ``quiet`` (the sender
+    is alone): a delta carries nothing, the rises are only noted (a catch-up or a full window
+    brings them to whoever comes; the caller keeps ``prev`` until it speaks again).
+    ``P`` (the stored values as last sent) becomes ``S`` on the window; ``pscale[0]`` holds the
+    grid's scale at the last send (a larger scale now = renormalised: then the whole grid is
+    copied and the window goes out in full)."""
     if scale0 > pscale[0]:
         P[:, :] = S
         full = True
     pscale[0] = scale0
+    py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]
     n = 0
     for i in range(hh):
+        yy = y0 + i
+        row_in = py0 <= yy < py0 + phh
         for j in range(ww):
-            s = S[y0 + i, x0 + j]
-            new = full or s != P[y0 + i, x0 + j]
+            xx = x0 + j
+            s = S[yy, xx]
+            if s != P[yy, xx]:
+                rose[yy, xx] = c
+                P[yy, xx] = s
+            new = full or not quiet and (rose[yy, xx] >= first or (phh > 0 and not (row_in and px0 <= xx < px0 + pww)))
             present[i, j] = new
-            P[y0 + i, x0 + j] = s
             n += new
     return n

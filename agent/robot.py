@@ -23,7 +23,7 @@ import numpy as np
 
 from .cell import Cell
 from .decision import decide
-from .delta import NEVER, is_new_neighbour, mark_sent, wants_full
+from .delta import DEFAULT_REPEAT, NEVER, after_send, alone, ask, catch_up, full_now, mark_sent, since
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
@@ -35,8 +35,9 @@ class RobotModel:
 
     def __init__(self, robot_id: int, free: np.ndarray, rooms: np.ndarray, params: ModelParams,
                  strategy: Strategy, radius: int | None, cell: Sequence[int], seed: int,
-                 vibit: tuple[str, int, int] = ("full", 0, 0)) -> None:
-        """``vibit`` is (variant, period, gap): 'full' (the paper's) or 'delta' (agent.delta)."""
+                 vibit: tuple = ("full", 0, 0)) -> None:
+        """``vibit`` is (variant, period, gap[, repeat[, catch_up, enter, quiet]]): 'full' (the
+        paper's) or 'delta' (agent.delta; catch_up, enter or quiet False are ablations)."""
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.rooms = np.ascontiguousarray(rooms, dtype=np.int32)
@@ -55,10 +56,17 @@ class RobotModel:
         self.cells_received = 0
         self.delta = vibit[0] == "delta"
         self.period, self.gap = int(vibit[1]), int(vibit[2])
-        if self.delta:  # the stored values as last sent, the scale then, when each robot was heard
+        self.repeat = int(vibit[3]) if len(vibit) > 3 else DEFAULT_REPEAT
+        self.catch, self.enter, self.quiet = (bool(v) for v in vibit[4:7]) if len(vibit) > 6 else (True, True, True)
+        if self.delta:  # the stored values as last sent, the scale then, when each cell rose, each robot was heard
             self.sent_S, self.sent_scale = self.S.copy(), self.scale[:1].copy()
+            self.rose = np.zeros(self.S.shape, np.int64)
             self.heard: dict[int, int] = {}
             self.met_new = False
+            self.look, self.left = 0, 0  # catch-up: messages back, for how many more messages
+            self.fulls_left = 0  # full windows still owed to a new neighbour
+            self.prev_window = np.zeros(4, np.int64)  # of the previous message not quiet (hh = 0: none)
+            self.last_any = NEVER  # the latest step at which a message was accepted
 
     # -- FSM states -------------------------------------------------------
     def aggregate(self, messages: Iterable[Message]) -> dict[str, int]:
@@ -74,8 +82,12 @@ class RobotModel:
                 continue
             self.filter.mark(m)
             if self.delta:
-                self.met_new |= is_new_neighbour(self.heard.get(m.sender, NEVER), self.steps, self.gap)
+                k = catch_up(self.heard.get(m.sender, NEVER), self.steps, self.gap)
+                k = k if self.catch else min(k, 0)
+                self.met_new |= k < 0
+                self.look, self.left = ask(self.look, self.left, k, self.repeat)
                 self.heard[m.sender] = self.steps
+                self.last_any = self.steps
             mh, mw = m.values.shape
             x0, y0 = max(0, m.x0), max(0, m.y0)
             hh, ww = min(h, m.y0 + mh) - y0, min(w, m.x0 + mw) - x0
@@ -114,10 +126,16 @@ class RobotModel:
         snapshot(self.S, self.scale, y0, x0, hh, ww, self.params.psi_min, vals)
         if not self.delta:
             return Message(self.id, self.counter, self.cell, x0, y0, vals)
-        full = wants_full(self.counter, self.period, self.met_new)
+        full, self.fulls_left = full_now(self.counter, self.period, self.met_new, self.fulls_left, self.repeat)
+        first = since(self.counter, self.repeat, self.look)
         self.met_new = False
+        self.look, self.left = after_send(self.look, self.left)
         present = np.empty((hh, ww), np.bool_)
-        n = mark_sent(self.S, self.sent_S, self.scale[0], self.sent_scale, y0, x0, hh, ww, full, present)
+        quiet = self.quiet and alone(self.last_any, self.steps)
+        n = mark_sent(self.S, self.sent_S, self.rose, self.counter, first, self.scale[0], self.sent_scale,
+                      y0, x0, hh, ww, full, present, self.prev_window, quiet)
+        if n == hh * ww or not quiet:
+            self.prev_window[:] = (y0, x0, hh, ww) if self.enter else 0
         if n == hh * ww:
             return Message(self.id, self.counter, self.cell, x0, y0, vals)
         vals[~present] = self.params.psi_min  # cells not carried raise nothing

@@ -17,6 +17,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
 from pherocom.agent.errors import UsageError
 from pherocom.tools.paths import make_out_dir
 from pherocom.world import rundir
@@ -62,8 +63,12 @@ def add_mass_commands(sub) -> None:
     v = p.add_argument_group("ViBIT variant and bytes (world/delta.py)")
     v.add_argument("--vibit", choices=("full", "delta"), default="full",
                    help="full = the paper's whole window (default); delta = the cells new since the last send")
-    v.add_argument("--delta-period", type=int, default=20, help="delta: full window every N messages (default %(default)s)")
-    v.add_argument("--delta-gap", type=int, default=50, help="delta: steps unheard before a robot is new (default %(default)s)")
+    v.add_argument("--delta-period", type=int, default=DEFAULT_PERIOD,
+                   help="delta: a full window every N messages besides (default %(default)s = never)")
+    v.add_argument("--delta-gap", type=int, default=DEFAULT_GAP,
+                   help="delta: steps unheard before a robot is new: full windows (default %(default)s)")
+    v.add_argument("--delta-repeat", type=int, default=DEFAULT_REPEAT,
+                   help="delta: messages in a row that carry a rise (default %(default)s)")
     v.add_argument("--bytes-every", type=int, default=0,
                    help="count the wire bytes of 1 dissemination in K, hash-sampled (default 0 = no count)")
     v.add_argument("--frame-loss", type=float, default=0.0, help="loss per 100-byte frame (default 0)")

@@ -85,12 +85,15 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="wire precision bits (default: from beta, <= 1 evaporation step)")
     m.add_argument("--vibit", choices=("full", "delta"), default=n.vibit,
                    help="ViBIT variant: full = the whole window every step (the paper's, default); delta = the "
-                        "cells new since the sender last sent them, a full window every --delta-period messages "
-                        "and on meeting a robot unheard for --delta-gap steps")
+                        "cells that rose in the last --delta-repeat messages (further back for a robot heard "
+                        "again after a gap) or entered the window, nothing while nobody is in range, and full "
+                        "windows on meeting a robot unheard for --delta-gap steps (agent/delta.py)")
     m.add_argument("--delta-period", type=int, default=n.delta_period,
-                   help="delta: disseminations between two full windows (default %(default)s; 0 = never)")
+                   help="delta: a full window every N disseminations besides (default %(default)s = never)")
     m.add_argument("--delta-gap", type=int, default=n.delta_gap,
                    help="delta: steps without hearing a robot before it counts as new (default %(default)s)")
+    m.add_argument("--delta-repeat", type=int, default=n.delta_repeat,
+                   help="delta: messages in a row that carry a rise (default %(default)s)")
     m.add_argument("--unsigned-vibit", action="store_true",
                    help="INSECURE: ViBIT frames unsigned and unchecked, so any process on the network can speak as "
                         "any robot (to measure the paper's bytes and the signatures' cost)")

@@ -119,6 +119,7 @@ def test_bad_map_files(tmp_path, case):
     (["--viewer", "rrd:"], "needs a path"),
     (["--env", ""], "--env is empty"),
     (["--rooms", "x.csv"], "--rooms labels the cells of a --map FILE"),
+    (["--vibit", "delta", "--delta-repeat", "0"], "delta_repeat >= 1"),
 ])
 def test_bad_arguments(args, words):
     _assert_usage_error(run("mass", *args, "--steps", "10"), words)

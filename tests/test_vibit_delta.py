@@ -6,7 +6,9 @@ import random
 import numpy as np
 import pytest
 
+from pherocom.agent.params import ModelParams, Strategy
 from pherocom.agent.pheromone import window
+from pherocom.agent.robot import RobotModel
 from pherocom.agent.vibit import Message
 from pherocom.transport import wire
 from pherocom.transport.auth import generate_keys
@@ -137,16 +139,22 @@ def test_engine_byte_count_is_the_encoders(windows):
         assert got == len(encode(msg, free)), k
 
 
-@pytest.mark.parametrize("period,gap", [(20, 50), (7, 3), (0, 1000)])
-def test_robot_model_and_kernel_run_the_same_delta(period, gap, monkeypatch):
+RULES = [(0, 50, 2, True, True, True), (7, 3, 1, True, True, True), (0, 1000, 3, True, False, True),
+         (20, 50, 1, False, False, False)]  # the last: the rule before catch-up, entering cells and quiet
+
+
+@pytest.mark.parametrize("rule", RULES, ids=[str(r) for r in RULES])
+def test_robot_model_and_kernel_run_the_same_delta(rule, monkeypatch):
     """The robot process's model (RobotModel) and the lockstep kernel send and merge the same cells."""
     import pherocom.agent.robot as ar
 
+    period, gap, repeat, catch, enter, quiet = rule
     cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True,
-                     vibit="delta", delta_period=period, delta_gap=gap)
+                     vibit="delta", delta_period=period, delta_gap=gap, delta_repeat=repeat, delta_catchup=catch,
+                     delta_enter=enter, delta_quiet=quiet)
     k = run_one(cfg, 11)
     orig = ar.RobotModel.__init__
-    monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=("delta", period, gap)))
+    monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=("delta", *rule)))
     trails, aggs, cells = python_lockstep(cfg, 11)
     np.testing.assert_array_equal(k.trails, trails)
     assert k.aggregations.sum() == aggs and k.cells_received.sum() == cells
@@ -199,3 +207,98 @@ def test_swarm_loss_per_frame():
     n = 20000
     assert abs(sum(m.drop(90) for _ in range(n)) / n - 0.3) < 0.02
     assert abs(sum(m.drop(560) for _ in range(n)) / n - (1 - 0.7 ** 6)) < 0.02
+
+
+def _delta_robot(i, cell, gap=50, rule=(2, True, True, True), radius=None):
+    m = load_env("E1")
+    return RobotModel(i, m.free, m.rooms, ModelParams(), Strategy.INERTIAL, radius=radius, cell=cell, seed=i + 1,
+                      vibit=("delta", 0, gap, *rule))
+
+
+def _carried(msg):
+    """The cells (y, x) a message carries."""
+    pres = np.ones(msg.values.shape, bool) if msg.present is None else msg.present
+    ys, xs = np.nonzero(pres)
+    return set(zip((ys + msg.y0).tolist(), (xs + msg.x0).tolist()))
+
+
+def _silence(a, b, gap):
+    """a meets b (two full windows), hears nothing for gap - 1 steps, then b again: (its first two
+    messages, the cells of its window that rose since b last heard it, its next message)."""
+    firsts = []
+    for _ in range(2):
+        target, m = a.cycle([b.disseminate()])
+        a.move(target)
+        firsts.append(m)
+    before = a.S.copy()
+    for _ in range(gap - 1):
+        a.move(a.cycle([])[0])
+    nxt = a.cycle([b.disseminate()])[1]
+    h, w = nxt.values.shape
+    ys, xs = np.nonzero(a.S[nxt.y0:nxt.y0 + h, nxt.x0:nxt.x0 + w] != before[nxt.y0:nxt.y0 + h, nxt.x0:nxt.x0 + w])
+    return firsts, set(zip((ys + nxt.y0).tolist(), (xs + nxt.x0).tolist())), nxt
+
+
+@pytest.mark.parametrize("gap", [1, 2, 3, 6, 15])
+def test_a_robot_heard_again_gets_every_cell_that_rose_meanwhile(gap):
+    """Out of range for a few steps (or one message overwritten by turn order), a neighbour gets, in
+    the sender's next message and the one after, every cell that rose since it last heard the
+    sender: the catch-up, not a full window."""
+    a, b = _delta_robot(0, (2, 2)), _delta_robot(1, (3, 2))
+    firsts, rose, nxt = _silence(a, b, gap)
+    assert all(m.present is None for m in firsts)  # a new neighbour: the whole window, twice
+    assert nxt.present is not None and nxt.n_cells < nxt.values.size  # not a full window
+    assert len(rose) > 1 and rose <= _carried(nxt)
+    if gap > 2:  # and in the message after it too, in case that one is missed (turn order)
+        assert rose <= _carried(a.cycle([b.disseminate()])[1])
+    if gap == 2:  # the rule of before (only the cells new now) loses some
+        _, rose1, nxt1 = _silence(*(_delta_robot(k, c, rule=(1, False, False, False)) for k, c in ((0, (2, 2)), (1, (3, 2)))), 2)
+        assert rose1 - _carried(nxt1)
+
+
+def test_a_robot_alone_sends_no_cells_and_a_new_neighbour_gets_two_full_windows():
+    a = _delta_robot(0, (2, 2), gap=10)
+    msgs = []
+    for _ in range(12):
+        target, m = a.cycle([])
+        a.move(target)
+        msgs.append(m)
+    assert all(m.present is not None and m.n_cells == 0 for m in msgs)  # nobody heard: nothing carried
+    b = _delta_robot(1, (3, 2), gap=10)
+    met = [a.cycle([b.disseminate()])[1] for _ in range(3)]
+    assert [m.present is None for m in met] == [True, True, False]
+
+
+def test_a_robot_unheard_for_gap_steps_gets_a_full_window():
+    a, b = _delta_robot(0, (2, 2), gap=10), _delta_robot(1, (3, 2), gap=10)
+    assert _silence(a, b, 9)[2].present is not None
+    a, b = _delta_robot(0, (2, 2), gap=10), _delta_robot(1, (3, 2), gap=10)
+    assert _silence(a, b, 10)[2].present is None
+
+
+def test_cells_entering_the_window_are_carried():
+    """The sender moved: the cells its window gained (what it knew before) go out with the rises
+    (here a robot that speaks even alone: the ablation quiet = False)."""
+    a = _delta_robot(0, (2, 2), rule=(2, True, True, False), radius=3)
+    prev = None
+    for _ in range(30):
+        target, m = a.cycle([])
+        if prev is not None:
+            h, w = m.values.shape
+            ph, pw = prev.values.shape
+            new = {(y, x) for y in range(m.y0, m.y0 + h) for x in range(m.x0, m.x0 + w)
+                   if not (prev.y0 <= y < prev.y0 + ph and prev.x0 <= x < prev.x0 + pw)}
+            if new:
+                assert new <= _carried(m) and m.present is not None  # a delta, not a full window
+                return
+        prev = m
+        a.move(target)
+    pytest.fail("the window never gained a cell")
+
+
+def test_a_delta_of_full_windows_is_the_full_window():
+    """With a full window every message ('delta', period 1) the run is the paper's, step for step."""
+    kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=3000, record_trails=True)
+    full, every = run_one(MassConfig(**kw), 5), run_one(MassConfig(**kw, vibit="delta", delta_period=1), 5)
+    np.testing.assert_array_equal(full.trails, every.trails)
+    assert full.task_points == every.task_points and np.array_equal(full.cells_received, every.cells_received)

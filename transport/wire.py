@@ -81,6 +81,11 @@ first, left to right), skipping walls when ``masked``; n = their number.
   2. the CODEC_LOG stream above over the carried cells as its sent cells (prediction
      from carried neighbours only), which follows in the next byte and ends the payload.
 
+  Which cells a sender carries is the sender's rule (agent/delta.py: the cells that rose in
+  its last 2 messages or entered its window; none while nobody is in range, and then the
+  frame is its header and a payload of 3 bytes: 32 bytes unsigned at E4); the format is the
+  same for every rule.
+
   Exp-Golomb of order k for z >= 0: with x = z + 2**k and b = bitlen(x) - 1,
   b - k zero bits, then x in b + 1 bits. kz and kv are chosen per message to
   minimise the size. The payload must end in the last byte the stream needs,

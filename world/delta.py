@@ -3,10 +3,10 @@
 Without ``dx`` the engine runs the paper's path unchanged. With a :class:`DeltaState` it also
 
 * runs the sender's rule of the chosen variant (agent.delta): 'full' sends the whole window
-  as today; 'delta' sends the cells that are new (``stamp[j]`` holds the counter of the
-  message that last carried each cell, so a receiver merges exactly the cells of ``j``'s
-  latest message: ``stamp == counter``; the sender's grid does not change between its turns,
-  so the values are the message's);
+  as today; 'delta' sends the cells that are new (``carried[j]`` lists the cells of ``j``'s
+  latest message, which a receiver merges; ``stamp[j]`` holds the counter of the message that
+  last carried each cell, for the byte count; the sender's grid does not change between its
+  turns, so the values are the message's);
 * counts the bytes of messages with the wire's own encoder kernels (transport.wire: the
   same codes, bit streams and header sizes as ``encode``, with the map's walls masked and no
   run id), on every dissemination or on those whose hash of (seed, sender, counter) is 0
@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import NEVER, is_new_neighbour, mark_sent, wants_full
+from pherocom.agent.delta import DEFAULT_REPEAT, NEVER, after_send, alone, ask, catch_up, full_now, mark_sent, since
 from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta, _pack_log, frame_bytes, log_step
 
@@ -37,13 +37,27 @@ FRAME_BYTES = 100  # payload of one IEEE 802.15.4 frame, about
 MODE_FULL, MODE_DELTA = 0, 1
 T_BYTES, T_COUNTED, T_FULL, T_LOST, T_FRAMES, T_SQ = range(6)
 # opt: the integer options
-O_MODE, O_PERIOD, O_GAP, O_QBITS, O_EVERY, O_SEED, O_SIGNED = range(7)
+O_MODE, O_PERIOD, O_GAP, O_QBITS, O_EVERY, O_SEED, O_SIGNED, O_REPEAT, O_DIAG, O_CATCH, O_ENTER, O_QUIET = range(12)
+# dg (diagnosis, opt-in): per receiver, cells a full window would have raised after a delta's merge, by why
+# the receiver lacked them (the message that last carried the cell: D_ORDER one missed message, D_GAP several,
+# D_TAKEN one it accepted, D_OLD 64 or more messages before its latest), and their sums of ln(v_j / v_i)
+# D_NEW: i had not heard j in the last 64 messages (a new contact: j's message is a delta when j has heard i)
+D_RX, D_ORDER, D_GAP, D_TAKEN, D_OLD, D_NEW = range(6)
+D_LOG, D_FULL = 6, 11  # D_LOG + k - 1: the log sums of category k; D_FULL: carried last by a full window
 
 
 class DeltaState(NamedTuple):
     P: np.ndarray  # (N, H, W) stored values as last sent ('delta'; else (0, 0, 0))
     pscale: np.ndarray  # (N, 1) each grid's scale at its last send
     stamp: np.ndarray  # (N, H, W) counter of the message that last carried each cell ('delta')
+    rose: np.ndarray  # (N, H, W) counter of the message that carried each cell's latest rise ('delta')
+    look: np.ndarray  # (N, 2) messages back the next one carries again, and for how many (agent.delta.ask)
+    lastfull: np.ndarray  # (N,) counter of the latest full window ('delta')
+    prevwin: np.ndarray  # (N, 4) window of each robot's previous message that was not quiet
+    lastany: np.ndarray  # (N,) latest step at which each robot accepted a message
+    fleft: np.ndarray  # (N,) full windows still to send for a new neighbour
+    carried: np.ndarray  # (N, window) flat grid index of the cells each latest delta carries ('delta')
+    ncarried: np.ndarray  # (N,) their number
     full: np.ndarray  # (N,) the latest message is a whole window
     heard: np.ndarray  # (N, N) step at which i last accepted j ('delta'; NEVER = not yet)
     met: np.ndarray  # (N,) this turn's aggregation accepted a new neighbour
@@ -54,30 +68,43 @@ class DeltaState(NamedTuple):
     present: np.ndarray  # scratch (window,)
     grid: np.ndarray  # scratch codes
     out: np.ndarray  # scratch bytes
+    dg_last: np.ndarray  # (N, N) diagnosis: last counter of j that i accepted ((0, 0) when off)
+    dg_hist: np.ndarray  # (N, N) uint64: bit k = i accepted j's counter dg_last - k
+    dg: np.ndarray  # (N, 12) float64 diagnosis totals (D_*)
 
 
 def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, period: int, gap: int,
                     qbits: int, bytes_every: int, loss: float, seed: int, signed: bool = True,
-                    psi_min: float = PSI_MIN) -> DeltaState:
-    """The variant's state before the first step (P: the grids' initial psi_min, as new_state's)."""
+                    psi_min: float = PSI_MIN, repeat: int = DEFAULT_REPEAT, diagnose: bool = False,
+                    catch: bool = True, enter: bool = True, quiet: bool = True) -> DeltaState:
+    """The variant's state before the first step (P: the grids' initial psi_min, as new_state's);
+    ``diagnose`` also counts, per receiver, what a full window would have added to a delta;
+    ``catch`` / ``enter`` / ``quiet`` = False turn the catch-up / the entering cells / the
+    silence of a robot alone off (ablations: agent.delta; with repeat 1, period 20 and all
+    three off, the rule of before them)."""
     h, w = shape
     side = min(2 * radius + 1, max(h, w))
     d = variant == "delta"
     g = (n, h, w) if d else (0, 0, 0)
-    opt = np.array([MODE_DELTA if d else MODE_FULL, period, gap, qbits, max(1, bytes_every), seed, int(signed)],
-                   np.int64)
+    dn = (n, n) if d and diagnose else (0, 0)
+    opt = np.array([MODE_DELTA if d else MODE_FULL, period, gap, qbits, max(1, bytes_every), seed, int(signed),
+                    repeat, int(d and diagnose), int(catch), int(enter), int(quiet)], np.int64)
     return DeltaState(
-        P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, np.int64), full=np.ones(n, np.bool_),
+        P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, np.int64), rose=np.zeros(g, np.int64),
+        look=np.zeros((n, 2), np.int64), lastfull=np.zeros(n, np.int64),
+        prevwin=np.zeros((n, 4), np.int64), lastany=np.full(n, NEVER, np.int64), fleft=np.zeros(n, np.int64),
+        carried=np.zeros((n, side * side) if d else (0, 0), np.int64), ncarried=np.zeros(n, np.int64), full=np.ones(n, np.bool_),
         heard=np.full((n, n) if d else (0, 0), NEVER, np.int64), met=np.zeros(n, np.bool_),
         nbytes=np.full(n, -1, np.int64), opt=opt, fopt=np.array([log_step(qbits), float(loss)]),
         tot=np.zeros((n, 6), np.int64), present=np.zeros((side, side), np.bool_),
-        grid=np.zeros((side, side), np.int64), out=np.zeros(16 * side * side + 64, np.uint8))
+        grid=np.zeros((side, side), np.int64), out=np.zeros(16 * side * side + 64, np.uint8),
+        dg_last=np.zeros(dn, np.int64), dg_hist=np.zeros(dn, np.uint64), dg=np.zeros((n, 12)))
 
 
 def delta_bytes(n: int, shape: tuple[int, int], variant: str) -> int:
-    """Bytes the variant's state adds to a run (grids P and stamp, the n x n 'heard' table)."""
+    """Bytes the variant's state adds to a run (grids P, stamp and rose, the n x n 'heard' table)."""
     h, w = shape
-    return (n * h * w * 16 + n * n * 8) if variant == "delta" else 0
+    return (n * h * w * 24 + n * n * 8) if variant == "delta" else 0
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -145,17 +172,30 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
     """Dissemination number ``c`` of robot i at step t (after its counter moved on)."""
     full = True
     if dx.opt[O_MODE] == MODE_DELTA:
-        full = wants_full(c, dx.opt[O_PERIOD], dx.met[i])
+        full, dx.fleft[i] = full_now(c, dx.opt[O_PERIOD], dx.met[i], dx.fleft[i], dx.opt[O_REPEAT])
+        first = since(c, dx.opt[O_REPEAT], dx.look[i, 0])
         dx.met[i] = False
+        dx.look[i, 0], dx.look[i, 1] = after_send(dx.look[i, 0], dx.look[i, 1])
         pres = dx.present[:hh, :ww]
-        n = mark_sent(S, dx.P[i], scale[0], dx.pscale[i], y0, x0, hh, ww, full, pres)
+        pw = dx.prevwin[i]
+        if not dx.opt[O_ENTER]:
+            pw[2] = 0
+        quiet = dx.opt[O_QUIET] and alone(dx.lastany[i], t)
+        n = mark_sent(S, dx.P[i], dx.rose[i], c, first, scale[0], dx.pscale[i], y0, x0, hh, ww, full, pres, pw, quiet)
         full = n == hh * ww
-        if not full:
-            st = dx.stamp[i]
-            for a in range(hh):
-                for b in range(ww):
-                    if pres[a, b]:
-                        st[y0 + a, x0 + b] = c
+        if full or not quiet:
+            pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
+        st, car, w = dx.stamp[i], dx.carried[i], S.shape[1]
+        k = 0
+        for a in range(hh):
+            for b in range(ww):
+                if pres[a, b]:
+                    st[y0 + a, x0 + b] = c
+                    car[k] = (y0 + a) * w + x0 + b
+                    k += 1
+        dx.ncarried[i] = k
+        if full:
+            dx.lastfull[i] = c
     dx.full[i] = full
     dx.tot[i, T_FULL] += full
     dx.nbytes[i] = -1
@@ -182,23 +222,74 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
     if dx.opt[O_MODE] != MODE_DELTA:
         merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
         return hh * ww
-    dx.met[i] |= is_new_neighbour(dx.heard[i, j], t, dx.opt[O_GAP])
+    k = catch_up(dx.heard[i, j], t, dx.opt[O_GAP])
+    if not dx.opt[O_CATCH]:
+        k = min(k, 0)
+    if k < 0:
+        dx.met[i] = True
+    dx.look[i, 0], dx.look[i, 1] = ask(dx.look[i, 0], dx.look[i, 1], k, dx.opt[O_REPEAT])
     dx.heard[i, j] = t
-    return _merge(S, scale, Sj, scale_j, dx.stamp, j, c, dx.full[j], y0, x0, hh, ww, psi_min)
+    dx.lastany[i] = t
+    if dx.full[j]:
+        merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
+        got = hh * ww
+    else:
+        got = _merge_cells(S, scale, Sj, scale_j, dx.carried[j, :dx.ncarried[j]], psi_min)
+    if dx.opt[O_DIAG]:
+        _diagnose(dx, i, j, c, S, scale, Sj, scale_j, free, y0, x0, hh, ww, psi_min)
+    return got
 
 
 @njit(cache=True, nogil=True)
-def _merge(S, scale, Sj, scale_j, stamp, j, c, full, y0, x0, hh, ww, psi_min):
-    """Max-merge of j's window cells (all, or those stamped with counter c), as merge_window does."""
-    inv = scale[1]
-    n = 0
+def _diagnose(dx, i, j, c, S, scale, Sj, scale_j, free, y0, x0, hh, ww, psi_min):
+    """After i merged j's message c: the cells of j's window a full window would still raise at i,
+    by the message of j that last carried them (missed by turn order / out of range, accepted, old)."""
+    last, hist = dx.dg_last[i, j], dx.dg_hist[i, j]
+    dg = dx.dg[i]
+    dg[D_RX] += 1
+    f = scale[0]
     for a in range(hh):
         for b in range(ww):
             yy, xx = y0 + a, x0 + b
-            if full or stamp[j, yy, xx] == c:
-                v = Sj[yy, xx] * scale_j
-                nv = v * inv if v > psi_min else 0.0
-                if nv > S[yy, xx]:
-                    S[yy, xx] = nv
-                n += 1
-    return n
+            if not free[yy, xx]:
+                continue
+            v = Sj[yy, xx] * scale_j
+            u = S[yy, xx] * f
+            if v <= psi_min or v <= u * 1.005:  # more than a few evaporation steps (turn timing)
+                continue
+            cp = dx.stamp[j, yy, xx]  # the last message of j that carried the cell
+            if cp == c:  # carried now (a rounding difference)
+                continue
+            if last == 0 or c - last > 64:
+                k = D_NEW
+            elif cp > last:
+                k = D_ORDER if c - last == 2 else D_GAP
+            elif last - cp < 64 and (hist >> np.uint64(last - cp)) & np.uint64(1):
+                k = D_TAKEN
+            elif last - cp < 64:  # missed earlier: alone (turn order) or among several
+                o = np.uint64(last - cp)
+                alone = (hist >> (o - np.uint64(1))) & np.uint64(1) and o < np.uint64(63) and \
+                    (hist >> (o + np.uint64(1))) & np.uint64(1)
+                k = D_ORDER if alone else D_GAP
+            else:
+                k = D_OLD
+            dg[k] += 1
+            dg[D_LOG + k - 1] += np.log(v / max(u, psi_min))
+            dg[D_FULL] += cp == dx.lastfull[j]
+    d = c - last
+    dx.dg_hist[i, j] = ((hist << np.uint64(d)) if d < 64 else np.uint64(0)) | np.uint64(1)
+    dx.dg_last[i, j] = c
+
+
+@njit(cache=True, nogil=True)
+def _merge_cells(S, scale, Sj, scale_j, cells, psi_min):
+    """Max-merge of the cells (flat indices) of j's latest delta, as merge_window does on them."""
+    inv = scale[1]
+    w = S.shape[1]
+    for k in range(cells.size):
+        yy, xx = cells[k] // w, cells[k] % w
+        v = Sj[yy, xx] * scale_j
+        nv = v * inv if v > psi_min else 0.0
+        if nv > S[yy, xx]:
+            S[yy, xx] = nv
+    return cells.size

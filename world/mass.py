@@ -34,7 +34,7 @@ from pherocom.agent.rng import make_state
 from pherocom.agent.radius import Radius
 
 from . import faults, replay
-from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, VIBIT_VARIANTS
+from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
 from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, SIGNED_EXTRA_BYTES, qbits_for
 
 from . import delta as vibit
@@ -79,6 +79,11 @@ class MassConfig:
     qbits: int | None = None  # wire precision of the byte count (None: transport.wire.qbits_for(beta))
     delta_period: int = DEFAULT_PERIOD  # 'delta': a full window every this many disseminations (0: never)
     delta_gap: int = DEFAULT_GAP  # 'delta': steps unheard before a robot counts as a new neighbour
+    delta_repeat: int = DEFAULT_REPEAT  # 'delta': messages in a row that carry a cell that rose
+    diagnose: bool = False  # 'delta': count what a full window would have added (world/delta.py dg)
+    delta_catchup: bool = True  # 'delta' ablations (agent/delta.py): False = no catch-up,
+    delta_enter: bool = True  # False = cells entering the window are not carried,
+    delta_quiet: bool = True  # False = a robot alone sends its rises all the same
     bytes_every: int = 0  # count the bytes of 1 in k disseminations (hash-sampled; 0 = no count)
     frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
     unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
@@ -102,8 +107,8 @@ class MassConfig:
             raise ModelError(f"vibit must be one of {', '.join(VIBIT_VARIANTS)}, got {self.vibit!r}")
         if self.qbits is not None and not QBITS_MIN <= self.qbits <= QBITS_MAX:
             raise ModelError(f"qbits must be in {QBITS_MIN}..{QBITS_MAX}, got {self.qbits}")
-        if min(self.delta_period, self.delta_gap, self.bytes_every) < 0:
-            raise ModelError("delta_period, delta_gap and bytes_every must be >= 0")
+        if min(self.delta_period, self.delta_gap, self.bytes_every) < 0 or self.delta_repeat < 1:
+            raise ModelError("delta_period, delta_gap and bytes_every must be >= 0, delta_repeat >= 1")
         if math.isnan(self.frame_loss) or not 0 <= self.frame_loss < 1:
             raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
         if self.latency and self.uses_vibit_state:
@@ -131,7 +136,7 @@ class MassConfig:
                    iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
                    record_trails=getattr(args, "trails", False), replay=args.replay,
                    loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
-                   **events, **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "bytes_every",
+                   **events, **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "delta_repeat", "bytes_every",
                                                                "frame_loss", "qbits") if hasattr(args, k)}).validate()
 
     def validate(self) -> MassConfig:
@@ -321,7 +326,9 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
         if cfg.uses_vibit_state and radius > 0 and not cfg.iaca:
             dx = vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
                                        cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
-                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min)
+                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
+                                       diagnose=cfg.diagnose, catch=cfg.delta_catchup,
+                                       enter=cfg.delta_enter, quiet=cfg.delta_quiet)
         rng = make_state(seed)
         gains = p.gains()
         done = 0
@@ -361,7 +368,8 @@ def vibit_totals(dx, disseminations: int) -> dict:
             "bytes_per_dissemination": bpd + SIGNED_EXTRA_BYTES if k else None,
             "frames_per_dissemination": float(t[vibit.T_FRAMES]) / k if k else None,
             "full_fraction": float(t[vibit.T_FULL]) / disseminations if disseminations else None,
-            "lost_receptions": int(t[vibit.T_LOST])}
+            "lost_receptions": int(t[vibit.T_LOST]),
+            **({"diagnosis": dx.dg.sum(axis=0).tolist()} if dx.opt[vibit.O_DIAG] else {})}
 
 
 def engine_bytes(cfg: MassConfig) -> dict[str, int]:
@@ -478,7 +486,7 @@ def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
     out: dict = {"variant": cfg.vibit, "qbits": cfg.wire_qbits, "frame_loss": cfg.frame_loss,
                  "bytes_every": cfg.bytes_every}
     if cfg.vibit == "delta":
-        out.update(period=cfg.delta_period, gap=cfg.delta_gap)
+        out.update(period=cfg.delta_period, gap=cfg.delta_gap, repeat=cfg.delta_repeat)
     runs = [r.vibit for r in results if r.vibit]
     for key in ("bytes_per_dissemination", "bytes_per_dissemination_unsigned", "frames_per_dissemination",
                 "full_fraction", "lost_receptions"):

@@ -120,13 +120,14 @@ class Network:
     unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
     steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
     vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta (agent/delta.py)
-    delta_period: int = 20  # delta: a full window every this many disseminations (0 = never)
+    delta_period: int = 0  # delta: a full window every this many disseminations (0 = never; agent/delta.py)
     delta_gap: int = 50  # delta: steps unheard before a robot counts as a new neighbour
+    delta_repeat: int = 2  # delta: messages in a row that carry a rise (and full windows for a new neighbour)
 
     @property
-    def vibit_rule(self) -> tuple[str, int, int]:
-        """(variant, period, gap): what agent.robot.RobotModel takes."""
-        return self.vibit, self.delta_period, self.delta_gap
+    def vibit_rule(self) -> tuple[str, int, int, int]:
+        """(variant, period, gap, repeat): what agent.robot.RobotModel takes."""
+        return self.vibit, self.delta_period, self.delta_gap, self.delta_repeat
 
     def validate(self, robots: int, total: int | None = None) -> Network:
         """``robots`` at the start, ``total`` once every scheduled add happened."""
@@ -150,6 +151,8 @@ class Network:
             raise UsageError(f"--vibit must be one of {', '.join(VIBIT_VARIANTS)}, got {self.vibit!r}")
         if not 0 <= self.delta_period <= 1_000_000 or not 0 <= self.delta_gap <= 1_000_000:
             raise UsageError("--delta-period and --delta-gap must be in 0..1000000")
+        if not 1 <= self.delta_repeat <= 1000:
+            raise UsageError(f"--delta-repeat must be in 1..1000, got {self.delta_repeat}")
         check_loss(self.loss)
         from pherocom.transport.loss import parse_latency
 
