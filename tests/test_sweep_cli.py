@@ -63,6 +63,24 @@ def test_sweep_stores_every_run_and_exports_paper_layout(tmp_path, capsys):
         assert s.count() == 18 and len(s.sessions()) == 2
 
 
+def test_sweep_over_vibit_variants_counts_bytes(tmp_path, capsys):
+    """--vibit full,delta x --frame-loss: one setup each, bytes per dissemination in the long CSV."""
+    store, long_ = tmp_path / "s.sqlite", tmp_path / "long.csv"
+    assert main(["sweep", "--env", "E1", "--radii", "6", "--seeds", "2", "--steps", "1500", "--vibit", "full,delta",
+                 "--frame-loss", "0,0.3", "--delta-period", "20", "--store", str(store), "--long-csv", str(long_),
+                 "--no-progress"]) == 0
+    rows = list(csv.DictReader(long_.open()))
+    keys = {r["key"] for r in rows}
+    assert keys == {"E1_3_552_r6_T1500", "E1_3_552_r6_T1500_fl0.3", "E1_3_552_r6_T1500_delta_K20",
+                    "E1_3_552_r6_T1500_delta_K20_fl0.3"}
+    signed = {k: [float(r["bytes_per_dissemination"]) for r in rows if r["key"] == k] for k in keys}
+    unsigned = {k: [float(r["bytes_per_dissemination_unsigned"]) for r in rows if r["key"] == k] for k in keys}
+    assert all(len(v) == 2 for v in signed.values())
+    assert all(abs(s - u - 65) < 0.01 for k in keys for s, u in zip(signed[k], unsigned[k]))  # 6 digits in the CSV
+    assert max(signed["E1_3_552_r6_T1500_delta_K20"]) < min(signed["E1_3_552_r6_T1500"])  # delta sends less
+    assert all(int(r["lost_receptions"]) > 0 for r in rows if r["key"].endswith("fl0.3"))
+
+
 def test_steps_override_is_part_of_the_key(tmp_path, capsys):
     store = tmp_path / "s.sqlite"
     assert main(["sweep", "--env", "E4", "--radii", "3", "--seeds", "1-2", "--steps", "200", "--store", str(store),
@@ -83,6 +101,11 @@ BAD = [
     (["--env", "E1", "--robots", "0"], "robots must be >= 1"),
     (["--env", "E1", "--workers", "0"], "--workers"),
     (["--radii", "6"], "--env is required"),
+    (["--env", "E1", "--vibit", "full,sparse"], "--vibit: 'sparse' is not a variant"),
+    (["--env", "E1", "--vibit", "delta", "--qbits", "30"], "qbits must be in 8..24"),
+    (["--env", "E1", "--frame-loss", "0.1,1.5"], "--frame-loss: each loss must be in [0, 1)"),
+    (["--env", "E1", "--frame-loss", "x"], "--frame-loss: 'x' is not a list"),
+    (["--env", "E1", "--vibit", "delta", "--delta-repeat", "0"], "delta_repeat >= 1"),
 ]
 
 

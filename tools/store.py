@@ -99,11 +99,12 @@ class ResultStore:
     def add_run(self, key: str, setup: dict, seed: int, task_points: int, aggregations: Iterable[int],
                 cells_received: Iterable[int], disseminations: Iterable[int], wall_seconds: float,
                 session: int | None = None, arrays: dict[str, np.ndarray] | None = None,
-                homogeneity: float | None = None) -> bool:
+                homogeneity: float | None = None, extra: dict | None = None) -> bool:
         """Store one finished run (and its arrays) in one transaction; False if already stored.
-        ``homogeneity``: the coverage homogeneity of its cellsteps (tools/study_homogeneity.py)."""
+        ``homogeneity``: the coverage homogeneity of its cellsteps (tools/study_homogeneity.py);
+        ``extra``: more per-run figures (JSON), kept beside the per-robot counters."""
         ag, ce, di = (list(map(int, v)) for v in (aggregations, cells_received, disseminations))
-        per_robot = json.dumps({"aggregations": ag, "cells_received": ce, "disseminations": di},
+        per_robot = json.dumps({"aggregations": ag, "cells_received": ce, "disseminations": di, **(extra or {})},
                                separators=(",", ":"))
         with self.db:
             self.db.execute(

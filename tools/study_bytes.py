@@ -3,8 +3,10 @@
 Points of the Pareto figure, per environment (E1/3/552, E4/12/552):
 
 * the paper's full window at r_t = 0..20 (bytes grow with the square of r_t);
-* the 'delta' variant (agent/delta.py) at the headline radius, for a few full-window periods;
-* the full window at a few precisions (qbits);
+* the 'delta' variant (agent/delta.py) at the headline radius: its default rule (no periodic
+  full window) and, for comparison, a full window every K disseminations besides;
+* the full window at a few precisions (qbits; the mass engine merges exact values, so there
+  qbits moves the bytes only, not the task-points);
 * the full window and 'delta' under 10 % and 30 % loss per 100-byte frame.
 
 Every point is a mass run of the lockstep engine with world/delta.py's byte count (the wire's
@@ -26,14 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
 from pherocom.world.mass import MassConfig, run_many
 
 BYTES_EVERY = 64  # count the bytes of 1 dissemination in 64 (hash-sampled, unbiased)
 FIELDS = ("env", "robots", "strategies", "radius", "steps", "vibit", "delta_period", "delta_gap", "qbits",
           "frame_loss", "seed", "task_points", "bytes_per_dissemination", "bytes_per_dissemination_unsigned",
-          "frames_per_dissemination", "full_fraction", "lost_receptions", "cells_received", "aggregations")
+          "frames_per_dissemination", "full_fraction", "lost_receptions", "cells_received", "aggregations",
+          "delta_repeat")
 # seconds of one robot-step on the loaded 2-core box, measured: full window at r_t 13 / delta
-_ROBOT_STEP_S = {"full": 1.4e-5, "delta": 4.0e-5}
+_ROBOT_STEP_S = {"full": 1.4e-5, "delta": 1.2e-5}
 _COMPILE_S = 300.0
 
 
@@ -43,8 +47,9 @@ class Point:
     robots: int
     radius: int
     vibit: str = "full"
-    delta_period: int = 20
-    delta_gap: int = 50
+    delta_period: int = DEFAULT_PERIOD
+    delta_gap: int = DEFAULT_GAP
+    delta_repeat: int = DEFAULT_REPEAT
     qbits: int | None = None
     frame_loss: float = 0.0
     strategies: str = "552"
@@ -53,14 +58,15 @@ class Point:
     def config(self, seeds: tuple[int, ...]) -> MassConfig:
         return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies, radius=self.radius,
                           steps=self.steps, seeds=seeds, vibit=self.vibit, delta_period=self.delta_period,
-                          delta_gap=self.delta_gap, qbits=self.qbits, frame_loss=self.frame_loss,
+                          delta_gap=self.delta_gap, delta_repeat=self.delta_repeat, qbits=self.qbits,
+                          frame_loss=self.frame_loss,
                           bytes_every=BYTES_EVERY)
 
     def key(self) -> tuple:
         c = self.config((1,))
         return (c.gridmap.name, c.n_robots, self.strategies, self.radius, c.n_steps, self.vibit,
                 self.delta_period if self.vibit == "delta" else 0, self.delta_gap if self.vibit == "delta" else 0,
-                c.wire_qbits, self.frame_loss)
+                c.wire_qbits, self.frame_loss, self.delta_repeat if self.vibit == "delta" else 0)
 
 
 SETUPS = {"E1": (3, 6), "E4": (12, 13)}  # env -> (robots, headline radius)
@@ -72,7 +78,7 @@ def points(env: str, quick: bool) -> list[Point]:
     base = Point(env, robots, r, steps=steps)
     radii = (0, 2, 6, 13, 20) if quick else tuple(range(0, 21))
     out = [replace(base, radius=k) for k in radii]
-    out += [replace(base, vibit="delta", delta_period=p) for p in ((20,) if quick else (10, 20, 40, 80))]
+    out += [replace(base, vibit="delta", delta_period=p) for p in ((DEFAULT_PERIOD,) if quick else (DEFAULT_PERIOD, 20))]
     out += [replace(base, qbits=q) for q in ((10,) if quick else (8, 10, 12, 16))]
     losses = (0.3,) if quick else (0.1, 0.3)
     out += [replace(base, frame_loss=p) for p in losses]
@@ -100,12 +106,14 @@ def _row(p: Point, cfg: MassConfig, r) -> dict:
             "qbits": cfg.wire_qbits, "frame_loss": p.frame_loss, "seed": r.seed, "task_points": r.task_points,
             **{k: v.get(k) for k in ("bytes_per_dissemination", "bytes_per_dissemination_unsigned",
                                      "frames_per_dissemination", "full_fraction", "lost_receptions")},
-            "cells_received": int(r.cells_received.sum()), "aggregations": int(r.aggregations.sum())}
+            "cells_received": int(r.cells_received.sum()), "aggregations": int(r.aggregations.sum()),
+            "delta_repeat": p.key()[10]}
 
 
 def _rkey(row: dict) -> tuple:
     return (row["env"], int(row["robots"]), row["strategies"], int(row["radius"]), int(row["steps"]), row["vibit"],
-            int(row["delta_period"]), int(row["delta_gap"]), int(row["qbits"]), float(row["frame_loss"]))
+            int(row["delta_period"]), int(row["delta_gap"]), int(row["qbits"]), float(row["frame_loss"]),
+            int(row.get("delta_repeat") or (1 if row["vibit"] == "delta" else 0)))  # rows before it: the rule of repeat 1
 
 
 def load_rows(path: Path) -> list[dict]:
@@ -118,6 +126,8 @@ def load_rows(path: Path) -> list[dict]:
 def measure(pts: list[Point], seeds: tuple[int, ...], csv_path: Path, workers: int | None = None,
             log: Callable[[str], None] = print) -> list[dict]:
     """Run every point over ``seeds`` not yet in the CSV (appending as runs finish); all rows."""
+    if csv_path.exists() and csv_path.open().readline().strip().split(",") != list(FIELDS):
+        csv_path.rename(csv_path.with_suffix(".before.csv"))  # another layout (an older rule): kept aside
     rows = load_rows(csv_path)
     have = {(_rkey(r), int(r["seed"])) for r in rows}
     new = not csv_path.exists()
@@ -168,7 +178,7 @@ def figure(env_rows: dict[tuple, dict], path: Path, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(7.2, 4.6))
     series: dict[str, list] = {}
     for key, a in sorted(env_rows.items(), key=lambda kv: (kv[0][3], kv[0][6])):
-        _, _, _, radius, _, vibit, period, _, qbits, loss = key
+        _, _, _, radius, _, vibit, period, _, qbits, loss, _ = key
         if loss:
             name = f"{vibit}, {loss:.0%} loss per frame"
         elif vibit == "delta":
@@ -215,8 +225,11 @@ def write_section(out: Path, quick: bool, seeds: int, workers: int | None = None
     md = ["## Bytes against task-points: ViBIT variants (issue 12)", "",
           "Each point: mean task-points (± SE) over the seeds against the mean bytes per dissemination, "
           f"counted with the wire's encoder on 1 dissemination in {BYTES_EVERY} (hash-sampled). "
-          "'delta' sends the cells that rose since the sender last sent them, and a full window every K "
-          "disseminations or on meeting a robot unheard for 50 steps (agent/delta.py). Per-point rows: "
+          "'delta' (agent/delta.py) sends the cells that rose in its last 2 messages (further back on "
+          "meeting a robot again after a gap), the cells that entered its window, nothing while nobody is "
+          "in range, and two full windows on meeting a robot unheard for 50 steps; K = a full window every "
+          "K disseminations besides (0: none, the default). qbits moves only the bytes here: the mass "
+          "engine merges exact values. Per-point rows: "
           f"[{csv_path.name}]({csv_path.name}).", ""]
     for env in SETUPS:
         sub = {k: v for k, v in agg.items() if k[0] == env}

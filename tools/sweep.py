@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
 from pherocom.agent.params import RADIUS_MAX, ModelError, is_count, parse_strategy_code
 from pherocom.agent.radius import Radius
 from pherocom.world import faults
@@ -172,6 +173,10 @@ class Setup:
     vibit: str = "full"  # full | delta (agent/delta.py)
     qbits: int | None = None  # wire precision of the byte count (None: from beta)
     frame_loss: float = 0.0  # loss per 100-byte frame (world/delta.py)
+    delta_period: int = DEFAULT_PERIOD  # 'delta' only (agent/delta.py); other values add _K/_G/_R to the key
+    delta_gap: int = DEFAULT_GAP
+    delta_repeat: int = DEFAULT_REPEAT
+    count_bytes: bool = False  # count bytes per dissemination (hash-sampled; the run is the same, the key too)
 
     @property
     def fault_tag(self) -> str:
@@ -195,6 +200,9 @@ class Setup:
             k += f"_{self.fault_tag}"
         if self.vibit != "full":
             k += f"_{self.vibit}"
+            for tag, v, d in (("K", self.delta_period, DEFAULT_PERIOD), ("G", self.delta_gap, DEFAULT_GAP),
+                              ("R", self.delta_repeat, DEFAULT_REPEAT)):
+                k += f"_{tag}{v}" if v != d else ""
         if self.qbits is not None:
             k += f"_q{self.qbits}"
         if self.frame_loss:
@@ -218,8 +226,10 @@ class Setup:
                           radius=0 if r.iaca else r.cells, iaca=r.iaca, steps=self.steps, beta=self.beta,
                           record_trails=record_trails, replay=self.replay, loss=self.loss, latency=self.latency,
                           fail=self.fail, join=self.join, vibit=self.vibit, qbits=self.qbits,
-                          frame_loss=self.frame_loss,
-                          bytes_every=0 if (self.vibit, self.qbits, self.frame_loss) == ("full", None, 0.0) else 64)
+                          frame_loss=self.frame_loss, delta_period=self.delta_period, delta_gap=self.delta_gap,
+                          delta_repeat=self.delta_repeat,
+                          bytes_every=64 if self.count_bytes or (self.vibit, self.qbits, self.frame_loss) != ("full", None, 0.0)
+                          else 0)
 
 
 @lru_cache(maxsize=None)
@@ -229,17 +239,23 @@ def load_env_cached(env: str):
 
 def make_setup(env: str, robots: int | None, strategies: str, radius: str,
                steps: int | None = None, beta: float | None = None, replay: str | None = None,
-               loss: str = "", latency: int = 0, fail: tuple = (), join: tuple = ()) -> Setup:
+               loss: str = "", latency: int = 0, fail: tuple = (), join: tuple = (),
+               vibit: Vibit | None = None) -> Setup:
     d = load_env_cached(env).defaults
     parse_strategy_code(strategies, robots or d.robots)
     if radius not in RADIUS_ORDER:
         raise ModelError(f"radius {radius!r} must be 0..{RADIUS_MAX}, 'inf' or 'iaca'")
+    v = vibit or Vibit()
     s = Setup(env, int(robots or d.robots), str(strategies), radius, int(steps or d.steps),
               float(d.beta if beta is None else beta), replay, faults.loss_tag(loss), int(latency),
-              tuple((int(n), int(k)) for n, k in fail), tuple((int(n), int(k)) for n, k in join))
+              tuple((int(n), int(k)) for n, k in fail), tuple((int(n), int(k)) for n, k in join),
+              v.variant, v.qbits, float(v.frame_loss),
+              *((v.period, v.gap, v.repeat) if v.variant == "delta" else (DEFAULT_PERIOD, DEFAULT_GAP, DEFAULT_REPEAT)),
+              v.count_bytes)
     MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta,
                iaca=radius == "iaca", replay=replay, loss=s.loss, latency=s.latency, fail=s.fail,
-               join=s.join)  # validates
+               join=s.join, vibit=s.vibit, qbits=s.qbits, frame_loss=s.frame_loss, delta_period=s.delta_period,
+               delta_gap=s.delta_gap, delta_repeat=s.delta_repeat)  # validates
     if s.fault_tag:
         faults.check(s.loss, s.latency, s.fail, s.join, s.steps, s.robots)
     n_free = int(load_env_cached(env).free.sum())
@@ -248,12 +264,25 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
     return s
 
 
+@dataclass(frozen=True)
+class Vibit:
+    """One ViBIT variant point of a sweep (world/delta.py): the variant, its precision and frame loss."""
+
+    variant: str = "full"
+    qbits: int | None = None
+    frame_loss: float = 0.0
+    period: int = DEFAULT_PERIOD
+    gap: int = DEFAULT_GAP
+    repeat: int = DEFAULT_REPEAT
+    count_bytes: bool = False
+
+
 def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str], radii: Sequence[str],
          steps: int | None = None, beta: float | None = None, replay: str | None = None,
          losses: Sequence[str] = ("",), latencies: Sequence[int] = (0,), fail: tuple = (),
-         join: tuple = ()) -> list[Setup]:
-    """The cross product, in a stable order (env, robots, code, radius, loss, latency); ``fail`` and
-    ``join`` (one schedule) apply to every setup."""
+         join: tuple = (), vibits: Sequence[Vibit] = (Vibit(),)) -> list[Setup]:
+    """The cross product, in a stable order (env, robots, code, radius, loss, latency, variant);
+    ``fail`` and ``join`` (one schedule) apply to every setup."""
     out = []
     for e in envs:
         for n in robots or [None]:
@@ -261,7 +290,8 @@ def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str]
                 for r in radii:
                     for lo in losses:
                         for la in latencies:
-                            out.append(make_setup(e, n, c, r, steps, beta, replay, lo, la, fail, join))
+                            for v in vibits:
+                                out.append(make_setup(e, n, c, r, steps, beta, replay, lo, la, fail, join, v))
     return list(dict.fromkeys(out))
 
 
@@ -617,7 +647,8 @@ def _handle(store, job, res, err, session, arrays_for, errors) -> int:
     hom = homogeneity(res.cellsteps, load_env_cached(job.setup.env).free) if res.cellsteps.size else None
     ok = store.add_run(job.setup.key, job.setup.as_dict(), job.seed, res.task_points, res.aggregations,
                        res.cells_received, res.disseminations, res.wall_seconds, session=session,
-                       arrays=_arrays(res, kinds), homogeneity=hom)
+                       arrays=_arrays(res, kinds), homogeneity=hom,
+                       extra={"vibit": {k: res.vibit[k] for k in VIBIT_COLUMNS}} if res.vibit else None)
     return int(ok)
 
 
@@ -688,8 +719,16 @@ def export_wide(store: ResultStore, path: str | Path, keys: Iterable[str] | None
     return len(table)
 
 
+# a run's ViBIT figures (world/mass.vibit_totals), stored with its per-robot counters when counted
+VIBIT_COLUMNS = ("bytes_per_dissemination", "bytes_per_dissemination_unsigned", "frames_per_dissemination",
+                 "full_fraction", "lost_receptions")
 LONG_COLUMNS = ("key", "env", "robots", "strategies", "radius", "steps", "beta", "seed", "task_points",
-                "aggregations", "cells_received", "disseminations", "wall_seconds")
+                "aggregations", "cells_received", "disseminations", "wall_seconds", *VIBIT_COLUMNS)
+
+
+def _cell(v) -> str:
+    """A ViBIT figure in the long CSV ('' when the run did not count it)."""
+    return "" if v is None else f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
 def export_long(store: ResultStore, path: str | Path, keys: Iterable[str] | None = None) -> int:
@@ -705,7 +744,8 @@ def export_long(store: ResultStore, path: str | Path, keys: Iterable[str] | None
             for r in store.runs(s["key"]):
                 w.writerow([s["key"], s["env"], s["robots"], s["strategies"], s["radius"], s["steps"], s["beta"],
                             r["seed"], r["task_points"], r["aggregations"], r["cells_received"],
-                            r["disseminations"], round(r["wall_seconds"], 4)])
+                            r["disseminations"], round(r["wall_seconds"], 4),
+                            *(_cell(r["per_robot"].get("vibit", {}).get(k)) for k in VIBIT_COLUMNS)])
                 n += 1
     return n
 

@@ -51,6 +51,15 @@ def add_sweep_commands(subparsers) -> None:
                    help="in every setup the N highest-numbered robots present stop at global step STEP (repeatable)")
     f.add_argument("--join", action="append", default=[], metavar="N@STEP",
                    help="in every setup N more robots join at global step STEP (repeatable)")
+    v = p.add_argument_group("ViBIT variant and bytes (agent/delta.py, world/delta.py); any of these counts the "
+                             "bytes per dissemination (hash-sampled, --long-csv columns)")
+    v.add_argument("--vibit", metavar="full,delta", help="ViBIT variants, one setup each (default full)")
+    v.add_argument("--qbits", metavar="Q,Q,...", help="wire precisions (bits), one setup each (default: from beta)")
+    v.add_argument("--frame-loss", metavar="P,P,...", help="loss per 100-byte frame, one setup each (e.g. 0,0.1,0.3)")
+    for flag, what in (("period", "disseminations between two full windows (0 = never)"),
+                       ("gap", "steps unheard before a robot is a new neighbour (a full window)"),
+                       ("repeat", "messages in a row that carry a cell that rose")):
+        v.add_argument(f"--delta-{flag}", type=int, help=f"delta: {what} (default {sw.Vibit.__dataclass_fields__[flag].default})")
     p.add_argument("--store", default="sweep.sqlite", help="results store (SQLite; default sweep.sqlite)")
     p.add_argument("--workers", type=int, help="worker threads (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:8786", help=SCHEDULER_HELP)
@@ -140,7 +149,30 @@ def _sweep_setups(args) -> tuple[list[sw.Setup], tuple[int, ...]]:
     latencies = sw.parse_ints(str(getattr(args, "latency", "0")), "latency", lo=0)
     fail = tuple(parse_event(e, "--fail") for e in getattr(args, "fail", ()))
     join = tuple(parse_event(e, "--join") for e in getattr(args, "join", ()))
-    return sw.grid(envs, robots, codes, radii, args.steps, args.beta, args.replay, losses, latencies, fail, join), seeds
+    return sw.grid(envs, robots, codes, radii, args.steps, args.beta, args.replay, losses, latencies, fail, join,
+                   _vibits(args)), seeds
+
+
+def _vibits(args) -> list[sw.Vibit]:
+    """The --vibit x --qbits x --frame-loss points (bytes counted when any ViBIT flag is given)."""
+    names = ("vibit", "qbits", "frame_loss", "delta_period", "delta_gap", "delta_repeat")
+    if all(getattr(args, k, None) is None for k in names):
+        return [sw.Vibit()]
+    variants = [v.strip() for v in (args.vibit or "full").split(",")]
+    for v in variants:
+        if v not in ("full", "delta"):
+            raise UsageError(f"--vibit: {v!r} is not a variant (full, delta)")
+    qbits = [None] if args.qbits is None else sw.parse_ints(args.qbits, "qbits", lo=1)
+    try:
+        losses = [float(x) for x in (args.frame_loss or "0").split(",")]
+    except ValueError:
+        raise UsageError(f"--frame-loss: {args.frame_loss!r} is not a list of probabilities") from None
+    if any(not 0 <= p < 1 for p in losses):
+        raise UsageError(f"--frame-loss: each loss must be in [0, 1), got {args.frame_loss}")
+    d = sw.Vibit()
+    rule = {k: getattr(args, f"delta_{k}") if getattr(args, f"delta_{k}") is not None else getattr(d, k)
+            for k in ("period", "gap", "repeat")}
+    return [sw.Vibit(v, q, p, **rule, count_bytes=True) for v in variants for q in qbits for p in losses]
 
 
 def _export(store: ResultStore, args, keys) -> None:
