@@ -40,6 +40,9 @@ def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int |
     g.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     g.add_argument("--replay", choices=("authors",), help="authors: replay the authors' published runs seed for "
                    "seed (their generator and arithmetic; E1 with 3 robots only; seed j = their run j)")
+    g.add_argument("--exclusive-cells", action="store_true",
+                   help="robots also avoid the cells other robots stand on, as the swarm's discs do (the paper's "
+                   "rule excludes only cells claimed earlier in the step, so robots may swap or pass through)")
     add_fault_args(p)
 
 

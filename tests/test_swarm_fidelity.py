@@ -1,6 +1,8 @@
 """Cross-engine fidelity (issue 11 item 2): on a perfect network, swarm runs of E1/3/552/r_t 6 and
 E1/3/222/r_t 0 to 10,000 FSM steps per robot, over 10 seeds each, land within 3.5 standard errors
 of the mass engine's mean over 100 seeds; each SE from the spread of its own seeds, combined.
+The robots think for no time (``Budget.think`` 0): a target goes out as the robot decides, as a
+claim does in the model; the swarm's default think time is measured apart (README).
 About 20 swarm runs of ~1-3 min each (speed-up 300; longer on a loaded machine)."""
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ def test_swarm_lands_within_3_5_se_of_the_mass_engine(tmp_path, case):
     b = fid.MODES["full"]
     assert b.steps == 10_000 and len(b.swarm_seeds) >= 10 and len(b.mass_seeds) >= 100
     row = fid.compare(case, b, tmp_path, run_swarm_quietly, log=lambda m: None)
+    print(fid.HEADER, row.line() if row else "no run", sep="\n")  # pytest -rP shows the row of a pass too
     assert row is not None and row.swarm["n"] == len(b.swarm_seeds), "a swarm run did not reach its step budget"
     assert row.mass["n"] == len(b.mass_seeds) and row.swarm["se"] > 0 and row.mass["se"] > 0
     assert abs(row.z) <= fid.Z_MAX, row.line()

@@ -28,6 +28,9 @@ def add_study_commands(sub) -> None:
     f.add_argument("--mass-seeds", type=int, default=100, help="mass seeds per setup (default %(default)s)")
     f.add_argument("--steps", type=int, default=10_000, help="FSM steps per robot (default %(default)s)")
     f.add_argument("--speedup", type=float, default=300.0, help="swarm speed-up (default %(default)g)")
+    f.add_argument("--think", type=float, default=0.0,
+                   help="the robots' think time in simulated seconds (default 0: a target goes out as the robot "
+                   "decides, as a claim does in the lockstep model; the swarm's own default is 0.05)")
     f.add_argument("--out", default="runs/fidelity", help="folder; finished swarm runs in it are reused")
     f.set_defaults(func=cmd_study)
     s = ss.add_parser("scale", help="E4 with 12, 36, 100 and 200 robots (mass), a 100-robot swarm point")

@@ -75,12 +75,14 @@ CASES = (Case("E1", 3, "552", 6), Case("E1", 3, "222", 0))
 
 @dataclass(frozen=True)
 class Budget:
-    """How much of it to run: FSM steps per robot, swarm and mass seeds, the swarm's speed-up."""
+    """How much of it to run: FSM steps per robot, swarm and mass seeds, the swarm's speed-up, and
+    the robots' think time (0: a robot's target goes out as it decides, as a claim does in the model)."""
 
     steps: int = 10_000
     swarm_seeds: tuple[int, ...] = tuple(range(1, 11))
     mass_seeds: tuple[int, ...] = tuple(range(1, 101))
     speedup: float = 300.0
+    think: float = 0.0
 
 
 MODES = {"full": Budget(), "quick": Budget(2_000, (1, 2, 3), tuple(range(1, 41))),
@@ -88,13 +90,19 @@ MODES = {"full": Budget(), "quick": Budget(2_000, (1, 2, 3), tuple(range(1, 41))
 
 
 def swarm_spec(case: Case, seed: int, b: Budget, out: Path):
-    """A perfect network (no loss, no latency), the emulation's defaults otherwise, a step budget."""
+    """A perfect network (no loss, no latency), the budget's think time, the emulation's defaults
+    otherwise (clock rates +/- 5 %, start delays), a step budget."""
     from pherocom.agent.radius import Radius
     from pherocom.world.specs import Emulation, Network, Scenario, SwarmSpec
 
     return SwarmSpec(Scenario(env=case.env, robots=case.robots, strategies=case.code, radius=Radius(case.radius),
-                              seed=seed), Emulation(speedup=b.speedup), Network(steps=b.steps),
+                              seed=seed), Emulation(speedup=b.speedup, think=b.think), Network(steps=b.steps),
                      duration=0.0, out=str(out)).validate()
+
+
+def run_dir(work: Path, case: Case, seed: int, b: Budget) -> Path:
+    """One swarm run's folder (the think time is in the name only when it is not the check's 0)."""
+    return work / (f"swarm_{case.slug}_T{b.steps}_s{seed}" + (f"_think{b.think:g}" if b.think else ""))
 
 
 def budget_task_points(summary: dict, steps: int) -> int | None:
@@ -115,10 +123,12 @@ def budget_task_points(summary: dict, steps: int) -> int | None:
 def _cached(d: Path, case: Case, seed: int, b: Budget) -> dict | None:
     try:
         s = json.loads((d / "summary.json").read_text())
-    except (OSError, ValueError):
+        think = json.loads((d / "config.json").read_text()).get("think")
+    except (OSError, ValueError, AttributeError):
         return None
     same = (s.get("env") == case.env and str(s.get("strategies")) == case.code and s.get("seed") == seed
-            and str(s.get("radius")) == str(case.radius) and s.get("robots_total") == case.robots)
+            and str(s.get("radius")) == str(case.radius) and s.get("robots_total") == case.robots
+            and think == b.think)
     return s if same and budget_task_points(s, b.steps) is not None else None
 
 
@@ -130,12 +140,12 @@ def swarm_runs(case: Case, b: Budget, work: Path, run_swarm: SwarmRunner | None,
     """The summaries of the swarm seeds (finished runs in ``work`` are reused, the rest run now)."""
     out = []
     for seed in b.swarm_seeds:
-        d = work / f"swarm_{case.slug}_T{b.steps}_s{seed}"
+        d = run_dir(work, case, seed, b)
         s = _cached(d, case, seed, b)
         if s is None and run_swarm is not None:
             shutil.rmtree(d, ignore_errors=True)
             log(f"pherocom study fidelity: swarm {case.label}, {b.steps} steps per robot, seed {seed} "
-                f"(speed-up {b.speedup:g})")
+                f"(speed-up {b.speedup:g}, think {b.think:g} s)")
             try:
                 run_swarm(swarm_spec(case, seed, b, d))
             except Exception as e:  # noqa: BLE001 - one failed run is reported, the others still count
@@ -154,37 +164,51 @@ class Row:
     swarm: dict
     blocked_share: float  # blocked steps / robot-steps in the swarm runs
     speedup_kept: float  # mean effective speed-up of the world
+    think: float = 0.0  # the swarm robots' think time, simulated seconds
+    mass_x: dict | None = None  # the mass engine with --exclusive-cells (robots keep off others' cells)
+
+    @staticmethod
+    def _z(a: dict, b: dict) -> float:
+        se = math.hypot(a["se"], b["se"])
+        d = b["mean"] - a["mean"]
+        return d / se if se > 0 else (0.0 if d == 0 else math.copysign(math.inf, d))
 
     @property
     def z(self) -> float:
-        se = math.hypot(self.mass["se"], self.swarm["se"])
-        d = self.swarm["mean"] - self.mass["mean"]
-        return d / se if se > 0 else (0.0 if d == 0 else math.copysign(math.inf, d))
+        """The check: the swarm against the paper's lockstep rule."""
+        return self._z(self.mass, self.swarm)
+
+    @property
+    def z_x(self) -> float | None:
+        """The swarm against the lockstep engine with exclusive cells (the swarm's physical rule)."""
+        return None if self.mass_x is None else self._z(self.mass_x, self.swarm)
 
     def ok(self, z_max: float = Z_MAX) -> bool:
         return self.swarm["n"] >= 2 and abs(self.z) <= z_max
 
     def line(self) -> str:
-        m, s = self.mass, self.swarm
-        return (f"{self.case.label:18s} {self.steps:6d}  {m['mean']:7.2f} ± {m['se']:4.2f} ({m['n']:3d})  "
-                f"{s['mean']:7.2f} ± {s['se']:4.2f} ({s['n']:2d})  {self.z:+5.2f}  "
+        m, s, x = self.mass, self.swarm, self.mass_x
+        xs = f"{x['mean']:7.2f} ± {x['se']:4.2f}" if x else f"{'-':>14s}"
+        return (f"{self.case.label:18s} {self.steps:6d} {self.think:5g}  {m['mean']:7.2f} ± {m['se']:4.2f} ({m['n']:3d})  "
+                f"{xs}  {s['mean']:7.2f} ± {s['se']:4.2f} ({s['n']:2d})  {self.z:+5.2f}  "
                 f"{100 * self.blocked_share:5.2f}%  {'ok' if self.ok() else 'DIFFERS'}")
 
 
-HEADER = (f"{'setup':18s} {'steps':>6s}  {'mass mean ± SE (n)':>20s}  {'swarm mean ± SE (n)':>19s}  {'z':>5s}  "
-          f"{'blocked':>6s}")
+HEADER = (f"{'setup':18s} {'steps':>6s} {'think':>5s}  {'mass mean ± SE (n)':>20s}  {'exclusive cells':>14s}  "
+          f"{'swarm mean ± SE (n)':>19s}  {'z':>5s}  {'blocked':>6s}")
 
 
-def mass_values(case: Case, b: Budget, store=None) -> list[int]:
-    """The mass engine's task-points over the budget's seeds (from ``store`` when it has them all)."""
+def mass_values(case: Case, b: Budget, store=None, exclusive: bool = False) -> list[int]:
+    """The mass engine's task-points over the budget's seeds (from ``store`` when it has them all);
+    ``exclusive``: with the swarm's physical rule (robots keep off the cells others stand on)."""
     s = case.mass_setup(b.steps)
-    if store is not None:
+    if store is not None and not exclusive:
         got = {r["seed"]: r["task_points"] for r in store.runs(s.key)}
         if all(seed in got for seed in b.mass_seeds):
             return [got[seed] for seed in b.mass_seeds]
     from pherocom.world.mass import run_many
 
-    return [r.task_points for r in run_many(replace(s.config(), seeds=b.mass_seeds))]
+    return [r.task_points for r in run_many(replace(s.config(), seeds=b.mass_seeds, exclusive=exclusive))]
 
 
 def compare(case: Case, b: Budget, work: Path, run_swarm: SwarmRunner | None, log: Callable[[str], None],
@@ -198,7 +222,7 @@ def compare(case: Case, b: Budget, work: Path, run_swarm: SwarmRunner | None, lo
     steps = sum(p.get("steps", 0) for s in runs for p in s["per_robot"])
     kept = [s["world"].get("effective_speedup") or 0.0 for s in runs]
     return Row(case, b.steps, stats(mass_values(case, b, store)), stats(tps), blocked / max(1, steps),
-               float(np.mean(kept)))
+               float(np.mean(kept)), b.think, stats(mass_values(case, b, exclusive=True)))
 
 
 def swarm_seconds(b: Budget) -> float:
@@ -211,19 +235,23 @@ def estimate_seconds(b: Budget, work: Path | None, cases=CASES, swarm: bool = Tr
     if not swarm:
         return 1.0
     todo = sum(1 for c in cases for seed in b.swarm_seeds
-               if work is None or _cached(work / f"swarm_{c.slug}_T{b.steps}_s{seed}", c, seed, b) is None)
+               if work is None or _cached(run_dir(work, c, seed, b), c, seed, b) is None)
     return 2.0 + todo * swarm_seconds(b)
 
 
 def write_csv(rows: list[Row], path: Path) -> Path:
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["setup", "steps", "mass_n", "mass_mean", "mass_sd", "mass_se", "swarm_n", "swarm_mean",
-                    "swarm_sd", "swarm_se", "z", "blocked_share", "world_speedup_kept"])
+        w.writerow(["setup", "steps", "think_s", "mass_n", "mass_mean", "mass_sd", "mass_se", "mass_exclusive_mean",
+                    "mass_exclusive_se", "swarm_n", "swarm_mean", "swarm_sd", "swarm_se", "z", "z_exclusive",
+                    "blocked_share", "world_speedup_kept"])
         for r in rows:
-            w.writerow([r.case.label, r.steps, r.mass["n"], f"{r.mass['mean']:.3f}", f"{r.mass['sd']:.3f}",
-                        f"{r.mass['se']:.3f}", r.swarm["n"], f"{r.swarm['mean']:.3f}", f"{r.swarm['sd']:.3f}",
-                        f"{r.swarm['se']:.3f}", f"{r.z:.3f}", f"{r.blocked_share:.5f}", f"{r.speedup_kept:.1f}"])
+            x = r.mass_x or {"mean": math.nan, "se": math.nan}
+            w.writerow([r.case.label, r.steps, f"{r.think:g}", r.mass["n"], f"{r.mass['mean']:.3f}",
+                        f"{r.mass['sd']:.3f}", f"{r.mass['se']:.3f}", f"{x['mean']:.3f}", f"{x['se']:.3f}",
+                        r.swarm["n"], f"{r.swarm['mean']:.3f}", f"{r.swarm['sd']:.3f}", f"{r.swarm['se']:.3f}",
+                        f"{r.z:.3f}", f"{r.z_x if r.z_x is not None else math.nan:.3f}", f"{r.blocked_share:.5f}",
+                        f"{r.speedup_kept:.1f}"])
     return path
 
 
@@ -235,12 +263,16 @@ def figure(rows: list[Row], path: Path) -> Path:
 
     fig, ax = plt.subplots(figsize=(1.8 + 2.2 * len(rows), 3.6))
     x = np.arange(len(rows))
-    for dx, key, color, name in ((-0.12, "mass", "tab:blue", "mass engine"), (0.12, "swarm", "tab:orange",
-                                                                              "swarm (pymunk + zenoh)")):
-        m = [getattr(r, key)["mean"] for r in rows]
-        e = [getattr(r, key)["se"] for r in rows]
-        ax.errorbar(x + dx, m, yerr=[3.5 * v for v in e], fmt="o", color=color, capsize=4, label=f"{name}, ±3.5 SE")
-    ax.set_xticks(x, [f"{r.case.label}\n{r.steps} steps, z={r.z:+.2f}" for r in rows], fontsize=8)
+    for dx, key, color, name in ((-0.18, "mass", "tab:blue", "mass engine (paper's rule)"),
+                                 (0.0, "mass_x", "tab:green", "mass engine, exclusive cells"),
+                                 (0.18, "swarm", "tab:orange", "swarm (pymunk + zenoh)")):
+        have = [i for i, r in enumerate(rows) if getattr(r, key)]
+        m = [getattr(rows[i], key)["mean"] for i in have]
+        e = [getattr(rows[i], key)["se"] for i in have]
+        ax.errorbar(x[have] + dx, m, yerr=[3.5 * v for v in e], fmt="o", color=color, capsize=4,
+                    label=f"{name}, ±3.5 SE")
+    ax.set_xticks(x, [f"{r.case.label}\n{r.steps} steps, think {r.think:g} s, z={r.z:+.2f}" for r in rows],
+                  fontsize=8)
     ax.set_ylabel("task-points")
     ax.set_xlim(-0.6, len(rows) - 0.4)
     ax.legend(fontsize=7)
@@ -252,12 +284,15 @@ def figure(rows: list[Row], path: Path) -> Path:
 
 
 def table(rows: list[Row]) -> list[str]:
-    out = ["| setup | steps per robot | mass mean ± SE (runs) | swarm mean ± SE (runs) | z | blocked steps | "
-           "world speed-up kept |", "|---|---:|---:|---:|---:|---:|---:|"]
+    out = ["| setup | steps per robot | think (s) | mass mean ± SE (runs) | mass, exclusive cells | "
+           "swarm mean ± SE (runs) | z | z vs exclusive | blocked steps | world speed-up kept |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        out.append(f"| {r.case.label} | {r.steps} | {r.mass['mean']:.2f} ± {r.mass['se']:.2f} ({r.mass['n']}) "
-                   f"| {r.swarm['mean']:.2f} ± {r.swarm['se']:.2f} ({r.swarm['n']}) | {r.z:+.2f} "
-                   f"| {100 * r.blocked_share:.2f}% | {r.speedup_kept:.0f} |")
+        x = f"{r.mass_x['mean']:.2f} ± {r.mass_x['se']:.2f}" if r.mass_x else "-"
+        zx = f"{r.z_x:+.2f}" if r.z_x is not None else "-"
+        out.append(f"| {r.case.label} | {r.steps} | {r.think:g} | {r.mass['mean']:.2f} ± {r.mass['se']:.2f} "
+                   f"({r.mass['n']}) | {x} | {r.swarm['mean']:.2f} ± {r.swarm['se']:.2f} ({r.swarm['n']}) "
+                   f"| {r.z:+.2f} | {zx} | {100 * r.blocked_share:.2f}% | {r.speedup_kept:.0f} |")
     return out
 
 
@@ -297,7 +332,11 @@ def run_command(args, log: Callable[[str], None]) -> int:
         raise UsageError(f"--steps must be in 1..1000000, got {args.steps}")
     if not (args.speedup > 0 and math.isfinite(args.speedup)):
         raise UsageError(f"--speedup must be > 0, got {args.speedup}")
-    b = Budget(args.steps, tuple(range(1, args.seeds + 1)), tuple(range(1, args.mass_seeds + 1)), args.speedup)
+    think = getattr(args, "think", 0.0)
+    if not (math.isfinite(think) and 0 <= think <= 3600):
+        raise UsageError(f"--think must be in 0..3600 simulated seconds, got {think}")
+    b = Budget(args.steps, tuple(range(1, args.seeds + 1)), tuple(range(1, args.mass_seeds + 1)), args.speedup,
+               think)
     work = Path(args.out)
     work.mkdir(parents=True, exist_ok=True)
     log(f"pherocom study fidelity: {len(cases)} setups x {args.seeds} swarm seeds; estimated "

@@ -202,16 +202,43 @@ def _end_step(t, pos, active, claimed, cellsteps, trails, rooms, n_rooms, visite
     return n_visited, tp
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _new_order(order, rank, prev_rank, rng, communicate):
+    """A fresh uniformly random turn order (Fisher-Yates); with communication, each robot's rank in it
+    and in the previous step's (the freshness rule needs both)."""
+    n = order.shape[0]
+    for i in range(n - 1, 0, -1):
+        k = randint(rng, i + 1)
+        tmp = order[i]
+        order[i] = order[k]
+        order[k] = tmp
+    if communicate:
+        for i in range(n):
+            prev_rank[i] = rank[i]
+        for idx in range(n):
+            rank[order[idx]] = idx
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hold_cells(claimed, pos, active):
+    """``exclusive``: the cells the present robots stand on count as claimed at the start of a step."""
+    for j in range(pos.shape[0]):
+        if active[j]:
+            claimed[pos[j, 0], pos[j, 1]] = True
+
+
 @njit(cache=True, nogil=True)
 def advance(
     st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
-    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, dx=None,
+    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, dx=None, exclusive=False,
 ):
     """Run steps ``st.scalars[2]`` .. ``t1 - 1`` of a run on its state ``st``. ``radius`` < 0 never
     happens here: unlimited range is passed as a radius covering the whole map. ``trails`` is
     int16[steps, N, 2], each robot's cell (x, y) after each step, or int16[0, N, 2] when not recorded.
     ``dx`` (world.delta.DeltaState, opt-in) runs a ViBIT variant with bytes and per-frame loss;
-    None compiles the paper's path alone."""
+    None compiles the paper's path alone. ``exclusive`` (opt-in) also keeps robots off the cells
+    other robots stand on, as physical robots: the paper's rule excludes only the cells claimed
+    earlier in the step, so robots may swap cells or step onto one about to be left."""
     S, scales, pos, heading, msg_pos = st.S, st.scales, st.pos, st.heading, st.msg_pos
     counter, rank, prev_rank, order = st.counter, st.rank, st.prev_rank, st.order
     aggs, cells, diss, head, nxt, prv, bkt = st.aggs, st.cells, st.diss, st.head, st.nxt, st.prv, st.bkt
@@ -229,16 +256,9 @@ def advance(
     communicate = radius > 0 and not iaca
     for t in range(sc[2], t1):
         faults.apply_events(fx, t, counter)
-        for i in range(n - 1, 0, -1):  # fresh random order (Fisher-Yates)
-            k = randint(rng, i + 1)
-            tmp = order[i]
-            order[i] = order[k]
-            order[k] = tmp
-        if communicate:
-            for i in range(n):
-                prev_rank[i] = rank[i]
-            for idx in range(n):
-                rank[order[idx]] = idx
+        _new_order(order, rank, prev_rank, rng, communicate)
+        if exclusive:  # every robot holds its cell until its turn moves it (the swarm's discs)
+            _hold_cells(claimed, pos, active)
         for idx in range(n):
             i = order[idx]
             if not active[i]:  # faults: failed or not joined yet
@@ -288,6 +308,8 @@ def advance(
                                         cells[i] += got
                             j = nxt[j] if use_buckets else j + 1
             # 2-3. detection and decision
+            if exclusive:
+                claimed[y, x] = False  # released for others once i leaves it (claimed again below if i stays)
             ny, nx = decide(S[g], scales[g], psi_min, free, claimed, y, x,
                             heading[i, 0], heading[i, 1], strategies[i], rng, mu, nu, inertial_force)
             # 4. deposition around the current cell

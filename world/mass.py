@@ -82,6 +82,7 @@ class MassConfig:
     bytes_every: int = 0  # count the bytes of 1 in k disseminations (hash-sampled; 0 = no count)
     frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
     unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
+    exclusive: bool = False  # robots also avoid the cells others stand on, as the swarm's discs (not the paper's rule)
 
     def __post_init__(self) -> None:
         Radius(self.radius)  # 0..20 or None
@@ -108,6 +109,8 @@ class MassConfig:
             raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
         if self.latency and self.uses_vibit_state:
             raise ModelError("a ViBIT variant, byte count or frame loss cannot be combined with latency (not modelled together)")
+        if self.replay is not None and self.exclusive:
+            raise ModelError("--exclusive-cells cannot replay the authors' runs (their engine lets robots share cells)")
         if self.replay is not None:
             replay.check(self)
             if self.fault_tag:
@@ -131,6 +134,7 @@ class MassConfig:
                    iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
                    record_trails=getattr(args, "trails", False), replay=args.replay,
                    loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
+                   exclusive=getattr(args, "exclusive_cells", False),
                    **events, **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "bytes_every",
                                                                "frame_loss", "qbits") if hasattr(args, k)}).validate()
 
@@ -332,7 +336,8 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             c0 = time.perf_counter()
             t1 = min(steps, done + chunk)
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
-                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx)
+                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
+                    cfg.exclusive)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
