@@ -3,6 +3,7 @@ ranking by the combined metric, the cross-engine z, and the plan's estimate per 
 
 from __future__ import annotations
 
+import json
 import math
 import sqlite3
 
@@ -70,6 +71,10 @@ def test_the_cross_engine_z_combines_both_standard_errors():
     assert row.z == pytest.approx(1.0 / math.hypot(0.3, 0.4)) and row.ok()
     far = fid.Row(fid.CASES[0], 100, row.mass, {**row.swarm, "mean": 13.0}, 0.0, 300.0)
     assert far.z == pytest.approx(6.0) and not far.ok()
+    # with the exclusive-cells mass mean the check is against it; z against the paper's rule stays reported
+    near_x = fid.Row(fid.CASES[0], 100, row.mass, far.swarm, 0.0, 300.0, 0.0, {**row.mass, "mean": 12.8})
+    assert near_x.ok() and near_x.z == pytest.approx(6.0) and near_x.z_x == pytest.approx(0.2 / 0.5)
+    assert not fid.Row(fid.CASES[0], 100, far.mass, row.swarm, 0.0, 300.0, 0.0, {**row.mass, "mean": 13.0}).ok()
 
 
 def test_budget_task_points_only_when_every_robot_made_its_steps():
@@ -95,3 +100,20 @@ def test_the_plan_line_names_every_section_and_sums_them(tmp_path):
     keys = {s.key for s in plan.setups}
     assert {c.mass_setup(b.steps).key for c in fid.CASES} <= keys and "E4_200_552_r9_T12000" in keys
     assert np.all([len(plan.seeds_for(s)) > 0 for s in plan.setups])
+
+
+def test_a_finished_swarm_run_is_reused_only_at_the_same_think_time(tmp_path):
+    case, b = fid.CASES[1], fid.Budget(50, (1,), (1, 2))
+    summary = {"env": case.env, "strategies": case.code, "seed": 1, "radius": case.radius, "robots_total": 3,
+               "task_points": 4, "per_robot": [{"steps": 50}] * 3,
+               "steps_budget": {"steps": 50, "robots_reached": 3, "task_points_at_last": 4}}
+    for think in (0.0, 0.05):
+        d = fid.run_dir(tmp_path, case, 1, fid.Budget(50, (1,), (1, 2), think=think))
+        d.mkdir()
+        (d / "summary.json").write_text(json.dumps(summary))
+        (d / "config.json").write_text(json.dumps({"think": 0.05}))  # both say 0.05: only one folder matches
+    assert fid.run_dir(tmp_path, case, 1, b).name == "swarm_E1_3_222_r0_T50_s1"
+    assert fid._cached(fid.run_dir(tmp_path, case, 1, b), case, 1, b) is None  # a 0.05 run is no think-0 run
+    slow = fid.Budget(50, (1,), (1, 2), think=0.05)
+    assert fid._cached(fid.run_dir(tmp_path, case, 1, slow), case, 1, slow)["task_points"] == 4
+    assert fid.estimate_seconds(b, tmp_path, (case,)) > fid.estimate_seconds(slow, tmp_path, (case,))

@@ -1,6 +1,7 @@
 """Cross-engine fidelity (issue 11 item 2): on a perfect network, swarm runs of E1/3/552/r_t 6 and
 E1/3/222/r_t 0 to 10,000 FSM steps per robot, over 10 seeds each, land within 3.5 standard errors
-of the mass engine's mean over 100 seeds; each SE from the spread of its own seeds, combined.
+of the mass engine's mean over 100 seeds run under the swarm's physical rule (``--exclusive-cells``:
+discs cannot share or swap cells); each SE from the spread of its own seeds, combined.
 The robots think for no time (``Budget.think`` 0): a target goes out as the robot decides, as a
 claim does in the model; the swarm's default think time is measured apart (README).
 About 20 swarm runs of ~1-3 min each (speed-up 300; longer on a loaded machine)."""
@@ -24,4 +25,7 @@ def test_swarm_lands_within_3_5_se_of_the_mass_engine(tmp_path, case):
     print(fid.HEADER, row.line() if row else "no run", sep="\n")  # pytest -rP shows the row of a pass too
     assert row is not None and row.swarm["n"] == len(b.swarm_seeds), "a swarm run did not reach its step budget"
     assert row.mass["n"] == len(b.mass_seeds) and row.swarm["se"] > 0 and row.mass["se"] > 0
-    assert abs(row.z) <= fid.Z_MAX, row.line()
+    # like for like: the lockstep engine under the swarm's physical rule (no two robots on one cell);
+    # against the paper's rule the table reports z as well (222/r_t 0 sits near -3.6 there, README)
+    assert row.mass_x is not None and row.mass_x["n"] == len(b.mass_seeds)
+    assert row.ok() and abs(row.z_x) <= fid.Z_MAX, row.line()

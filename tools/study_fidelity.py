@@ -12,9 +12,13 @@ exactly N steps, N x robots robot-steps, the mass engine's work in N global step
 first robot's moment the others have made fewer: less work, fewer task-points.)
 
 What differs by design, and is reported beside the table: robots move continuously and block
-each other (a blocked step ends where the disc stands; the lockstep engine never blocks), they
-are not synchronised (clock rates +/- 5 %, a think time, random start delays), so which messages
-a robot has when it decides differs from the lockstep order.
+each other (a blocked step ends where the disc stands; the lockstep engine never blocks), a disc
+cannot step onto a cell another disc stands on (the paper's rule lets robots swap cells: the
+``exclusive cells`` column runs the lockstep engine with the swarm's rule), and robots are not
+synchronised (clock rates +/- 5 %, random start delays), so which messages a robot has when it
+decides differs from the lockstep order. The check runs robots with no think time (a target goes
+out as the robot decides, as a claim does in the model); the swarm's default of 0.05 simulated s
+made no measurable difference (``--think 0.05``; README).
 
     pherocom study fidelity --env E1 --out runs/fidelity          # 2 setups x 10 seeds, ~40 min on 2 cores
     pherocom study fidelity --env E1 --seeds 3 --steps 2000 --out runs/fid-quick   # ~3 min
@@ -42,12 +46,13 @@ import numpy as np
 
 from .sweep import Setup, make_setup, stats
 
-# a swarm run's wall seconds: start-up (fork server, zenoh, readiness) + steps of ~2.1 simulated
-# seconds each (E1: a cell of 0.1 m at 0.12 m/s, diagonals, think time; measured 2.0-2.2), at the
-# speed-up the world keeps (on the loaded 2-core box it kept ~190 of 300 with two runs at once)
+# a swarm run's wall seconds: start-up (fork server, zenoh, readiness) + steps of SIM_S_PER_STEP
+# simulated seconds plus the think time each (E1: a cell of 0.1 m at 0.12 m/s, diagonals, blocked
+# steps; measured 1.26-1.82 with think 0 over 13 runs, 2.0-2.2 with 0.05), at the speed-up the world
+# keeps (277-289 of 300 at load 2-4, about 190 with two runs at once on the loaded box)
 SWARM_START_S = 12.0
-SIM_S_PER_STEP = 2.15
-KEPT_SPEEDUP = 150.0
+SIM_S_PER_STEP = 1.6
+KEPT_SPEEDUP = 220.0
 Z_MAX = 3.5
 
 
@@ -175,7 +180,7 @@ class Row:
 
     @property
     def z(self) -> float:
-        """The check: the swarm against the paper's lockstep rule."""
+        """The swarm against the paper's lockstep rule."""
         return self._z(self.mass, self.swarm)
 
     @property
@@ -184,18 +189,22 @@ class Row:
         return None if self.mass_x is None else self._z(self.mass_x, self.swarm)
 
     def ok(self, z_max: float = Z_MAX) -> bool:
-        return self.swarm["n"] >= 2 and abs(self.z) <= z_max
+        """The check: within ``z_max`` of the lockstep engine run under the swarm's physical rule
+        (exclusive cells) when it is there, else of the paper's rule."""
+        z = self.z if self.z_x is None else self.z_x
+        return self.swarm["n"] >= 2 and abs(z) <= z_max
 
     def line(self) -> str:
         m, s, x = self.mass, self.swarm, self.mass_x
         xs = f"{x['mean']:7.2f} ± {x['se']:4.2f}" if x else f"{'-':>14s}"
         return (f"{self.case.label:18s} {self.steps:6d} {self.think:5g}  {m['mean']:7.2f} ± {m['se']:4.2f} ({m['n']:3d})  "
                 f"{xs}  {s['mean']:7.2f} ± {s['se']:4.2f} ({s['n']:2d})  {self.z:+5.2f}  "
-                f"{100 * self.blocked_share:5.2f}%  {'ok' if self.ok() else 'DIFFERS'}")
+                f"{self.z_x if self.z_x is not None else math.nan:+5.2f}  {100 * self.blocked_share:5.2f}%  "
+                f"{'ok' if self.ok() else 'DIFFERS'}")
 
 
 HEADER = (f"{'setup':18s} {'steps':>6s} {'think':>5s}  {'mass mean ± SE (n)':>20s}  {'exclusive cells':>14s}  "
-          f"{'swarm mean ± SE (n)':>19s}  {'z':>5s}  {'blocked':>6s}")
+          f"{'swarm mean ± SE (n)':>19s}  {'z':>5s}  {'z_x':>5s}  {'blocked':>6s}")
 
 
 def mass_values(case: Case, b: Budget, store=None, exclusive: bool = False) -> list[int]:
@@ -227,7 +236,7 @@ def compare(case: Case, b: Budget, work: Path, run_swarm: SwarmRunner | None, lo
 
 def swarm_seconds(b: Budget) -> float:
     """Estimated wall seconds of one swarm run of the budget."""
-    return SWARM_START_S + b.steps * SIM_S_PER_STEP / min(b.speedup, KEPT_SPEEDUP)
+    return SWARM_START_S + b.steps * (SIM_S_PER_STEP + b.think) / min(b.speedup, KEPT_SPEEDUP)
 
 
 def estimate_seconds(b: Budget, work: Path | None, cases=CASES, swarm: bool = True) -> float:
@@ -303,7 +312,7 @@ def write_section(d, b: Budget) -> None:
              f"no loss, no latency, speed-up {b.speedup:g}) against the lockstep engine at {b.steps} steps. "
              "Swarm task-points: those scored when the last robot made its last step (then every robot has made "
              f"exactly {b.steps}, the mass engine's work). z = (swarm − mass) / √(SE_swarm² + SE_mass²); "
-             f"agreement: |z| ≤ {Z_MAX}.", ""]
+             f"agreement: |z| ≤ {Z_MAX} against the mass engine under the swarm's physical rule.", ""]
     rows = [r for r in (compare(c, b, d.out / "fidelity", d.run_swarm, d.log, d.store) for c in CASES) if r]
     if not rows:
         d.md += ["No swarm run finished (the launcher is not available here, or every run failed).", ""]
@@ -311,9 +320,14 @@ def write_section(d, b: Budget) -> None:
     d.md += table(rows) + [""]
     write_csv(rows, d.figs / "fig_fidelity_swarm_vs_mass.csv")
     d.image("cross-engine fidelity", d.figure(figure, rows, d.figs / "fig_fidelity_swarm_vs_mass.png"))
-    d.md += ["By design the swarm differs: its robots block each other (a blocked step ends where the disc "
-             "stands; the lockstep engine never blocks), they are not synchronised (clock rates ±5 %, think time, "
-             "random start delays) and they decide on the messages that have arrived, not on a lockstep order. "
+    d.md += ["By design the swarm differs, and the table measures two of the ways: its discs cannot share or swap "
+             "cells, which the paper's rule allows (the *exclusive cells* column runs the lockstep engine with the "
+             "swarm's rule, `pherocom mass --exclusive-cells`), and a blocked step ends where the disc stands "
+             "(*blocked steps*). Its robots are also not synchronised (clock rates ±5 %, random start delays) and "
+             "decide on the messages that have arrived. Agreement is checked against the exclusive-cells column. "
+             "The robots think for no time here (a target goes out as the robot decides, as a claim does in the "
+             "model); the swarm's default think time of 0.05 simulated s made no measurable difference "
+             "(`pherocom study fidelity --think 0.05`). "
              "`pherocom study fidelity --env E1` runs this comparison alone.", ""]
     d.info["fidelity"] = [{"setup": r.case.label, "steps": r.steps, "mass": r.mass, "swarm": r.swarm, "z": r.z,
                            "blocked_share": r.blocked_share} for r in rows]
