@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -38,7 +39,7 @@ FIELDS = ("env", "robots", "strategies", "radius", "steps", "vibit", "delta_peri
           "delta_repeat")
 # seconds of one robot-step on the loaded 2-core box, measured: full window at r_t 13 / delta
 _ROBOT_STEP_S = {"full": 1.4e-5, "delta": 1.2e-5}
-_COMPILE_S = 300.0
+_COMPILE_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,15 @@ def estimate_seconds(quick: bool, seeds: int, workers: int = 2) -> float:
             c = p.config((1,))
             scale = (p.radius / 13) ** 2 if p.vibit == "full" else 1.0  # merges grow with the window
             total += c.n_steps * c.n_robots * _ROBOT_STEP_S[p.vibit] * max(0.1, scale) * seeds
-    # plus compiling the variant's kernels on first use: measured 11 min for the whole quick section
-    # (36 runs) at load 10-20 on the shared 2-core box, most of it compilation
-    return total / max(1, workers) + _COMPILE_S
+    # plus compiling the variant's kernels when numba's cache (one folder per source, see
+    # pherocom/__init__.py) has none yet: 21 s measured at load 0.6, 0 once cached
+    return total / max(1, workers) + (0.0 if _kernels_cached() else _COMPILE_S)
+
+
+def _kernels_cached() -> bool:
+    """Whether numba's on-disk cache already holds world/delta.py's kernels for this source."""
+    d = os.environ.get("NUMBA_CACHE_DIR")
+    return bool(d) and any(Path(d).glob("world_*/delta.*.nbi"))
 
 
 def _row(p: Point, cfg: MassConfig, r) -> dict:

@@ -48,7 +48,7 @@ CODE = "552"
 SWARM_CASE = ("E1", 3, "6")  # env, robots, r_t of the swarm points
 SWARM_LOSSES = ("0", "0.5", "0.9")
 SWARM_SIM_SECONDS_PER_STEP = 2.2  # one E1 FSM step of an e-puck (think + move + settle), measured
-SWARM_OVERHEAD = 45.0  # wall seconds to start and stop a 3-robot swarm (measured 50-100 at load 16-20)
+SWARM_OVERHEAD = 12.0  # wall seconds to start and stop a 3-robot swarm (measured 4 at load 2-3, 50-100 at 16-20)
 
 
 @dataclass(frozen=True)

@@ -48,11 +48,12 @@ from .sweep import Setup, make_setup, stats
 
 # a swarm run's wall seconds: start-up (fork server, zenoh, readiness) + steps of SIM_S_PER_STEP
 # simulated seconds plus the think time each (E1: a cell of 0.1 m at 0.12 m/s, diagonals, blocked
-# steps; measured 1.26-1.82 with think 0 over 13 runs, 2.0-2.2 with 0.05), at the speed-up the world
-# keeps (277-289 of 300 at load 2-4, about 190 with two runs at once on the loaded box)
-SWARM_START_S = 12.0
+# steps; measured 1.26-1.82 with think 0 over 20 runs, 2.0-2.2 with 0.05), at the speed-up the world
+# keeps (249-289 of 300 at load 2-4, about 190 with two runs at once on the loaded box); reproduce
+# --quick's 2,000-step runs took 13-24 s each at load 2-3
+SWARM_START_S = 6.0
 SIM_S_PER_STEP = 1.6
-KEPT_SPEEDUP = 220.0
+KEPT_SPEEDUP = 250.0
 Z_MAX = 3.5
 
 

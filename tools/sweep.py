@@ -362,6 +362,10 @@ DEFAULT_COST = CostModel()
 # the calibration runs: own turns dominate; merging dominates; almost nothing (the per-run overhead)
 CALIBRATION = (("E1", 3, "552", "0", 20_000), ("E4", 12, "552", "13", 1_500), ("E1", 3, "552", "0", 10))
 STORE_SECONDS = 0.004  # committing one run (and its homogeneity) to the store, the main thread
+# the sweep's long runs cost less per robot-step than the sub-second calibration runs predict: the
+# measured whole-sweep ratio was 0.885 (reproduce --quick --seeds 2, 2 threads, load 9-22) and
+# 0.81 (reproduce --quick, 1 thread, load 2-3; 3,899 runs, 22m58s against 28m18s)
+CALIBRATION_BIAS = 0.85
 
 
 def calibrate(workers: int, cost: CostModel = DEFAULT_COST) -> CostModel:
@@ -385,7 +389,7 @@ def calibrate(workers: int, cost: CostModel = DEFAULT_COST) -> CostModel:
 
     per_run = timed(c) + STORE_SECONDS
     base = replace(cost, per_run=0.0)
-    k = max(timed(a) + timed(b) - 2 * per_run, 1e-3) / (base.seconds(a) + base.seconds(b))
+    k = CALIBRATION_BIAS * max(timed(a) + timed(b) - 2 * per_run, 1e-3) / (base.seconds(a) + base.seconds(b))
     return CostModel(cost.c0 * k, cost.c1 * k, per_run, f"calibrated just now on {workers} thread(s): x{k:.2f}")
 
 
