@@ -319,6 +319,10 @@ def write_section(d, b: Budget) -> None:
         d.md += ["No swarm run finished (the launcher is not available here, or every run failed).", ""]
         return
     d.md += table(rows) + [""]
+    if len(b.swarm_seeds) < 10:
+        d.md += [f"With {len(b.swarm_seeds)} swarm runs per setup the swarm's standard error is itself rough (its "
+                 "sample spread from so few runs is off by tens of per cent), so a z here is indicative; the check "
+                 "with 10 runs of 10,000 steps is `make test-study` (README, Tests).", ""]
     write_csv(rows, d.figs / "fig_fidelity_swarm_vs_mass.csv")
     d.image("cross-engine fidelity", d.figure(figure, rows, d.figs / "fig_fidelity_swarm_vs_mass.png"))
     d.md += ["By design the swarm differs, and the table measures two of the ways: its discs cannot share or swap "
