@@ -351,11 +351,11 @@ def run_command(args, log: Callable[[str], None]) -> int:
         raise UsageError(f"--steps must be in 1..1000000, got {args.steps}")
     if not (args.speedup > 0 and math.isfinite(args.speedup)):
         raise UsageError(f"--speedup must be > 0, got {args.speedup}")
-    think = getattr(args, "think", 0.0)
-    if not (math.isfinite(think) and 0 <= think <= 3600):
-        raise UsageError(f"--think must be in 0..3600 simulated seconds, got {think}")
+    from pherocom.world.specs import Emulation
+
+    Emulation(speedup=args.speedup, think=args.think).validate()  # the swarm's own bounds, before any run
     b = Budget(args.steps, tuple(range(1, args.seeds + 1)), tuple(range(1, args.mass_seeds + 1)), args.speedup,
-               think)
+               args.think)
     work = Path(args.out)
     work.mkdir(parents=True, exist_ok=True)
     log(f"pherocom study fidelity: {len(cases)} setups x {args.seeds} swarm seeds; estimated "
