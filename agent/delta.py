@@ -67,7 +67,7 @@ from __future__ import annotations
 
 from numba import njit
 
-VIBIT_VARIANTS = ("full", "delta")
+VIBIT_VARIANTS = ("full", "delta", "sync")
 DEFAULT_PERIOD = 0  # disseminations between two periodic full windows (0: none)
 DEFAULT_GAP = 50  # steps without hearing a robot before it counts as a new neighbour
 DEFAULT_REPEAT = 2  # messages in a row that carry a cell that rose
@@ -158,6 +158,75 @@ def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, presen
                 rose[yy, xx] = c
                 P[yy, xx] = s
             new = full or not quiet and (rose[yy, xx] >= first or (phh > 0 and not (row_in and px0 <= xx < px0 + pww)))
+            present[i, j] = new
+            n += new
+    return n
+
+
+# -- ViBIT 'sync': a delta kept exact by acknowledgements riding on the broadcasts -----------------
+# A receiver i is *in step* with sender j at j's counter s when, for every cell of j's window of
+# message s, i's value is at least j's (both evaporate alike, merges only raise: it stays so until
+# j's value rises or the cell enters j's window). A message of j with *base* a carries every cell
+# of its window that rose since message a, or has not been in j's window in every message since
+# a, so a receiver in step at s >= a is in step at the new counter after merging it, exactly as
+# after a full window. Every message also carries the sender's acknowledgements: for each robot
+# it accepted in the last SYNC_NEAR steps, the latest counter it accepted and the counter it is
+# in step at. A sender takes as base the oldest step counter among the neighbours that hear it
+# (their acks say they took one of its last SYNC_HEARS messages), or a full window when one of
+# them was never in step. Nobody to keep in step: the message carries nothing.
+
+SYNC_NEAR = 3  # a robot accepted in the last 3 steps is a neighbour, and has an entry in my acks
+SYNC_HEARS = 6  # a neighbour whose acks name one of my last 6 messages hears me (turn order, staleness)
+SYNC_FULL_SHARE = 0.5  # a delta carrying more of the window than this goes out as a full window
+
+
+@njit(cache=True, nogil=True)
+def sync_base(c, peer_heard, peer_step):
+    """Base of my message ``c`` from my neighbours' acks (``peer_heard[k]``: my latest counter
+    neighbour k took, 0 = none; ``peer_step[k]``: my counter it is in step at, 0 = never): 0 = a
+    full window, ``c`` = nobody hears me (the message carries nothing)."""
+    a = c
+    for k in range(peer_heard.size):
+        if peer_heard[k] <= 0 or peer_heard[k] < c - SYNC_HEARS:
+            continue  # it does not hear me: nothing to keep in step
+        if peer_step[k] <= 0:
+            return 0
+        a = min(a, peer_step[k])
+    return a
+
+
+@njit(cache=True, nogil=True, inline="always")
+def in_step_after(base, full, step):
+    """A receiver in step at ``step`` (0 = never) that merged a message of base ``base``: is it in step now?"""
+    return full or (0 < base <= step)
+
+
+@njit(cache=True, nogil=True)
+def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, present, prev):
+    """Cells of the window (y0, x0, hh, ww) message ``c`` of base ``base`` carries, into
+    ``present[:hh, :ww]``; returns their number (base 0: all). ``rose`` as mark_sent's; ``inwin``:
+    the counter of the message from which each cell has been in every window (``prev``: the
+    previous message's window, hh = 0 none). A renormalised grid sends the whole window."""
+    full = base <= 0
+    if scale0 > pscale[0]:
+        P[:, :] = S
+        full = True
+    pscale[0] = scale0
+    py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]
+    first = base + 1
+    n = 0
+    for i in range(hh):
+        yy = y0 + i
+        row_in = py0 <= yy < py0 + phh
+        for j in range(ww):
+            xx = x0 + j
+            s = S[yy, xx]
+            if s != P[yy, xx]:
+                rose[yy, xx] = c
+                P[yy, xx] = s
+            if not (row_in and px0 <= xx < px0 + pww):
+                inwin[yy, xx] = c
+            new = full or rose[yy, xx] >= first or inwin[yy, xx] >= first
             present[i, j] = new
             n += new
     return n

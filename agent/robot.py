@@ -23,7 +23,8 @@ import numpy as np
 
 from .cell import Cell
 from .decision import decide
-from .delta import DEFAULT_REPEAT, NEVER, after_send, alone, ask, catch_up, full_now, mark_sent, since
+from .delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
+                    in_step_after, mark_sent, mark_sync, since, sync_base)
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
@@ -37,7 +38,8 @@ class RobotModel:
                  strategy: Strategy, radius: int | None, cell: Sequence[int], seed: int,
                  vibit: tuple = ("full", 0, 0)) -> None:
         """``vibit`` is (variant, period, gap[, repeat[, catch_up, enter, quiet]]): 'full' (the
-        paper's) or 'delta' (agent.delta; catch_up, enter or quiet False are ablations)."""
+        paper's), 'delta' (agent.delta; catch_up, enter or quiet False are ablations) or 'sync'
+        (agent.delta's acknowledged delta; the other items do not apply)."""
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.rooms = np.ascontiguousarray(rooms, dtype=np.int32)
@@ -58,6 +60,16 @@ class RobotModel:
         self.period, self.gap = int(vibit[1]), int(vibit[2])
         self.repeat = int(vibit[3]) if len(vibit) > 3 else DEFAULT_REPEAT
         self.catch, self.enter, self.quiet = (bool(v) for v in vibit[4:7]) if len(vibit) > 6 else (True, True, True)
+        self.sync = vibit[0] == "sync"
+        if self.sync:  # as the kernel's world/delta.py: the stored values as last sent, rises, window stretches
+            self.sent_S, self.sent_scale = self.S.copy(), self.scale[:1].copy()
+            self.rose = np.zeros(self.S.shape, np.int64)
+            self.inwin = np.zeros(self.S.shape, np.int64)
+            self.prev_window = np.zeros(4, np.int64)
+            self.heard = {}  # robot -> step at which it was last accepted
+            self.took: dict[int, int] = {}  # robot -> its latest counter accepted
+            self.in_step: dict[int, int] = {}  # robot -> its counter this robot is in step at
+            self.peer: dict[int, tuple[int, int]] = {}  # robot -> (my latest counter it took, my counter it is in step at)
         if self.delta:  # the stored values as last sent, the scale then, when each cell rose, each robot was heard
             self.sent_S, self.sent_scale = self.S.copy(), self.scale[:1].copy()
             self.rose = np.zeros(self.S.shape, np.int64)
@@ -81,6 +93,8 @@ class RobotModel:
             if v != "accept":
                 continue
             self.filter.mark(m)
+            if self.sync:
+                self._took(m)
             if self.delta:
                 k = catch_up(self.heard.get(m.sender, NEVER), self.steps, self.gap)
                 k = k if self.catch else min(k, 0)
@@ -97,6 +111,31 @@ class RobotModel:
             self.aggregations += 1
             self.cells_received += m.n_cells
         return out
+
+    def _took(self, m: Message) -> None:
+        """'sync': in step with m's sender after merging m? and what m's acks say of this robot."""
+        j = m.sender
+        self.heard[j] = self.steps
+        if in_step_after(m.base, m.present is None, self.in_step.get(j, 0)):
+            self.in_step[j] = m.counter
+        self.took[j] = m.counter
+        self.peer[j] = next(((t, s) for r, t, s in (m.acks or ()) if r == self.id), (0, 0))
+
+    def _sync_message(self, vals: np.ndarray, y0: int, x0: int, hh: int, ww: int) -> Message:
+        """'sync': message self.counter with acks for the robots accepted lately and their base."""
+        c = self.counter
+        near = sorted(k for k, s in self.heard.items() if self.steps - s <= SYNC_NEAR)
+        peer = np.array([self.peer.get(k, (0, 0)) for k in near], np.int64).reshape(-1, 2)
+        base = sync_base(c, peer[:, 0].copy(), peer[:, 1].copy())
+        present = np.empty((hh, ww), np.bool_)
+        n = mark_sync(self.S, self.sent_S, self.rose, self.inwin, c, base, self.scale[0], self.sent_scale,
+                      y0, x0, hh, ww, present, self.prev_window)
+        self.prev_window[:] = (y0, x0, hh, ww)
+        acks = tuple((k, self.took[k], self.in_step.get(k, 0)) for k in near)
+        if n == hh * ww or n > SYNC_FULL_SHARE * hh * ww:
+            return Message(self.id, c, self.cell, x0, y0, vals, None, acks, 0)
+        vals[~present] = self.params.psi_min
+        return Message(self.id, c, self.cell, x0, y0, vals, present, acks, base)
 
     def decide(self, occupied: np.ndarray | None = None) -> Cell:
         """States 1-2: the next cell (x, y); ``occupied`` marks cells other robots hold."""
@@ -124,6 +163,8 @@ class RobotModel:
         y0, x0, hh, ww = window(y, x, self.radius, *self.free.shape)
         vals = np.empty((hh, ww))
         snapshot(self.S, self.scale, y0, x0, hh, ww, self.params.psi_min, vals)
+        if self.sync:
+            return self._sync_message(vals, y0, x0, hh, ww)
         if not self.delta:
             return Message(self.id, self.counter, self.cell, x0, y0, vals)
         full, self.fulls_left = full_now(self.counter, self.period, self.met_new, self.fulls_left, self.repeat)

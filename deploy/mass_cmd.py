@@ -17,7 +17,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
+from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
 from pherocom.agent.errors import UsageError
 from pherocom.tools.paths import make_out_dir
 from pherocom.world import rundir
@@ -64,7 +64,7 @@ def add_mass_commands(sub) -> None:
                        description="Run the lockstep engine over many seeds and summarise.")
     add_model_args(p)
     v = p.add_argument_group("ViBIT variant and bytes (world/delta.py)")
-    v.add_argument("--vibit", choices=("full", "delta"), default="full",
+    v.add_argument("--vibit", choices=VIBIT_VARIANTS, default="full",
                    help="full = the paper's whole window (default); delta = the cells new since the last send")
     v.add_argument("--delta-period", type=int, default=DEFAULT_PERIOD,
                    help="delta: a full window every N messages besides (default %(default)s = never)")

@@ -10,6 +10,7 @@ import math
 import sys
 
 from pherocom.agent.errors import UsageError
+from pherocom.agent.delta import VIBIT_VARIANTS
 from pherocom.transport.control import FLAGS, OPS
 from .swarm import SIGNAL_EXIT, LaunchOptions, Launcher
 
@@ -83,11 +84,11 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="judge range on the sender's true pose (default) or on the cell it states")
     m.add_argument("--qbits", type=int, default=n.qbits,
                    help="wire precision bits (default: from beta, <= 1 evaporation step)")
-    m.add_argument("--vibit", choices=("full", "delta"), default=n.vibit,
+    m.add_argument("--vibit", choices=VIBIT_VARIANTS, default=n.vibit,
                    help="ViBIT variant: full = the whole window every step (the paper's, default); delta = the "
                         "cells that rose in the last --delta-repeat messages (further back for a robot heard "
                         "again after a gap) or entered the window, nothing while nobody is in range, and full "
-                        "windows on meeting a robot unheard for --delta-gap steps (agent/delta.py)")
+                        "windows on meeting a robot unheard for --delta-gap steps; sync = a delta kept exact by acknowledgements riding on the broadcasts: the cells new since the oldest message a neighbour in range is in step with (agent/delta.py)")
     m.add_argument("--delta-period", type=int, default=n.delta_period,
                    help="delta: a full window every N disseminations besides (default %(default)s = never)")
     m.add_argument("--delta-gap", type=int, default=n.delta_gap,

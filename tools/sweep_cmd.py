@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from pherocom.agent.errors import UsageError
+from pherocom.agent.delta import VIBIT_VARIANTS
 
 from .paths import check_writable_file, make_out_dir
 
@@ -160,8 +161,8 @@ def _vibits(args) -> list[sw.Vibit]:
         return [sw.Vibit()]
     variants = [v.strip() for v in (args.vibit or "full").split(",")]
     for v in variants:
-        if v not in ("full", "delta"):
-            raise UsageError(f"--vibit: {v!r} is not a variant (full, delta)")
+        if v not in VIBIT_VARIANTS:
+            raise UsageError(f"--vibit: {v!r} is not a variant ({', '.join(VIBIT_VARIANTS)})")
     qbits = [None] if args.qbits is None else sw.parse_ints(args.qbits, "qbits", lo=1)
     try:
         losses = [float(x) for x in (args.frame_loss or "0").split(",")]

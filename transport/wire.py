@@ -140,7 +140,9 @@ WIRE_VERSION = 2
 CODEC_F32 = 0
 CODEC_LOG = 1
 CODEC_DELTA = 2
-CODECS = (CODEC_F32, CODEC_LOG, CODEC_DELTA)
+CODEC_SYNC = 3
+CODECS = (CODEC_F32, CODEC_LOG, CODEC_DELTA, CODEC_SYNC)
+MAX_ACKS = 1024  # acknowledgements in one CODEC_SYNC frame
 QBITS_MIN, QBITS_MAX = 8, 24
 DEFAULT_QBITS = 14  # max relative error 7.0e-4 (see qbits_for)
 MAX_MESSAGE_BYTES = 1 << 20  # a whole 80x120 map in float32 is ~38 KB
@@ -245,9 +247,10 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
         shape = free.shape
     H, W = (int(shape[0]), int(shape[1])) if shape is not None else (0, 0)
     delta = msg.present is not None
-    if delta and codec != CODEC_LOG:
-        raise WireError("a delta message (some cells of a window) is log-quantised: codec must be CODEC_LOG")
-    codec = CODEC_DELTA if delta else codec
+    if (delta or msg.acks is not None) and codec != CODEC_LOG:
+        raise WireError("a delta or sync message is log-quantised: codec must be CODEC_LOG")
+    acks = b"" if msg.acks is None else _pack_acks(msg)
+    codec = CODEC_SYNC if msg.acks is not None else CODEC_DELTA if delta else codec
     header = [WIRE_MAGIC, WIRE_VERSION, int(codec), int(qbits) if codec != CODEC_F32 else 0,
               free is not None, int(msg.sender), int(epoch), int(msg.counter), int(msg.cell[0]),
               int(msg.cell[1]), int(msg.x0), int(msg.y0), w, h, W, H, run]
@@ -274,7 +277,7 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
         grid = np.where(carried, quantise(v, qbits), -1).astype(np.int64)
         out = np.zeros(16 * grid.size + 32, np.uint8)  # > the 106-bit worst case per cell
         used = _pack_delta(present[sent], grid, out) if delta else _pack_log(grid, out)
-        payload = out[:used].tobytes()
+        payload = acks + out[:used].tobytes()
     buf = msgpack.packb(header + [payload, None], use_bin_type=True)
     if signer is not None:  # the trailing nil becomes the signature of everything before it
         body = buf[:-1]
@@ -380,6 +383,74 @@ def decode_header(buf: bytes, max_bytes: int = MAX_MESSAGE_BYTES) -> Header:
                   len(data), len(payload), epoch, sig, signed_len)
 
 
+def _uvar(out: bytearray, v: int) -> None:
+    while v >= 0x80:
+        out.append((v & 0x7F) | 0x80)
+        v >>= 7
+    out.append(v)
+
+
+def _get_uvar(data, pos: int) -> tuple[int, int]:
+    """An unsigned LEB128 varint at ``pos`` (at most 9 bytes, no redundant zero byte); (value, next pos)."""
+    v = shift = 0
+    for k in range(9):
+        if pos + k >= len(data):
+            raise WireError("acks truncated")
+        b = int(data[pos + k])
+        v |= (b & 0x7F) << shift
+        shift += 7
+        if b < 0x80:
+            if b == 0 and k > 0:
+                raise WireError("acks: varint not in its shortest form")
+            return v, pos + k + 1
+    raise WireError("acks: varint too long")
+
+
+def _pack_acks(msg: Message) -> bytes:
+    """The CODEC_SYNC block before the values: base, then the acknowledgements (module doc)."""
+    c, base = int(msg.counter), int(msg.base)
+    if (base == 0) != (msg.present is None) or not 0 <= base <= c:
+        raise WireError(f"sync base {base}: 0 with a whole window, else 1..counter with some cells")
+    if len(msg.acks) > MAX_ACKS:
+        raise WireError(f"more than {MAX_ACKS} acks")
+    out = bytearray()
+    _uvar(out, c - base + 1 if base else 0)
+    _uvar(out, len(msg.acks))
+    last = -1
+    for rid, took, step in msg.acks:
+        rid, took, step = int(rid), int(took), int(step)
+        if not (last < rid < 1 << 31) or not 1 <= took < 1 << 63 or not 0 <= step <= took:
+            raise WireError(f"bad ack ({rid}, {took}, {step}): ids ascending, 1 <= took, 0 <= step <= took")
+        last = rid
+        d = took - c
+        _uvar(out, rid)
+        _uvar(out, 2 * d if d >= 0 else -2 * d - 1)
+        _uvar(out, took - step + 1 if step else 0)
+    return bytes(out)
+
+
+def _unpack_acks(data, counter: int) -> tuple[int, tuple[tuple[int, int, int], ...], int]:
+    """(base, acks, payload offset after them) of a CODEC_SYNC payload."""
+    code, pos = _get_uvar(data, 0)
+    if code > counter:
+        raise WireError("sync base before the sender's first message")
+    base = counter - code + 1 if code else 0
+    m, pos = _get_uvar(data, pos)
+    if m > MAX_ACKS:
+        raise WireError(f"more than {MAX_ACKS} acks")
+    acks, last = [], -1
+    for _ in range(m):
+        rid, pos = _get_uvar(data, pos)
+        z, pos = _get_uvar(data, pos)
+        s, pos = _get_uvar(data, pos)
+        took = counter + (z >> 1 if not z & 1 else -((z + 1) >> 1))
+        if not last < rid < 1 << 31 or not 1 <= took < 1 << 63 or s > took:
+            raise WireError("bad ack (ids ascending, counters in range)")
+        last = rid
+        acks.append((rid, took, took - s + 1 if s else 0))
+    return base, tuple(acks), pos
+
+
 def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = None) -> Message:
     """The message with float64 (h, w) true concentrations; walls are psi_min.
 
@@ -412,7 +483,10 @@ def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = N
     else:
         grid = np.full((hd.h, hd.w), -1, np.int64)
         carried = sent
-        if hd.codec == CODEC_DELTA:
+        if hd.codec == CODEC_SYNC:
+            base, acks, off = _unpack_acks(payload, hd.counter)
+            payload = payload[off:]
+        if hd.codec == CODEC_DELTA or hd.codec == CODEC_SYNC and base:
             carried = np.zeros_like(sent)
             status, off = _unpack_positions(payload, sent, carried)
             if status:
@@ -427,6 +501,8 @@ def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = N
     values[sent] = v
     if free is not None:  # walls stay at the floor whatever the sender had
         values[~free[hd.y0:hd.y0 + hd.h, hd.x0:hd.x0 + hd.w]] = PSI_MIN
+    if hd.codec == CODEC_SYNC:
+        return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values, sent if base else None, acks, base)
     present = sent if hd.codec == CODEC_DELTA else None
     return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values, present)
 

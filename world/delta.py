@@ -29,19 +29,21 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import DEFAULT_REPEAT, NEVER, after_send, alone, ask, catch_up, full_now, mark_sent, since
+from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up,
+                                  full_now, in_step_after, mark_sent, mark_sync, since, sync_base)
 from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta, _pack_log, frame_bytes, log_step
 
 FRAME_BYTES = 100  # payload of one IEEE 802.15.4 frame, about
-MODE_FULL, MODE_DELTA = 0, 1
+MODE_FULL, MODE_DELTA, MODE_SYNC = 0, 1, 2
 T_BYTES, T_COUNTED, T_FULL, T_LOST, T_FRAMES, T_SQ = range(6)
 # opt: the integer options
 O_MODE, O_PERIOD, O_GAP, O_QBITS, O_EVERY, O_SEED, O_SIGNED, O_REPEAT, O_DIAG, O_CATCH, O_ENTER, O_QUIET = range(12)
 # dg (diagnosis, opt-in): per receiver, cells a full window would have raised after a delta's merge, by why
 # the receiver lacked them (the message that last carried the cell: D_ORDER one missed message, D_GAP several,
 # D_TAKEN one it accepted, D_OLD 64 or more messages before its latest), and their sums of ln(v_j / v_i)
-# D_NEW: i had not heard j in the last 64 messages (a new contact: j's message is a delta when j has heard i)
+# D_NEW: i had not heard j in the last 64 messages (a new contact: j's message is a delta when j has heard i).
+# 'sync' counts D_TAKEN: i is in step with j after the merge (the rule's invariant: never), else D_GAP
 D_RX, D_ORDER, D_GAP, D_TAKEN, D_OLD, D_NEW = range(6)
 D_LOG, D_FULL = 6, 11  # D_LOG + k - 1: the log sums of category k; D_FULL: carried last by a full window
 
@@ -71,6 +73,16 @@ class DeltaState(NamedTuple):
     dg_last: np.ndarray  # (N, N) diagnosis: last counter of j that i accepted ((0, 0) when off)
     dg_hist: np.ndarray  # (N, N) uint64: bit k = i accepted j's counter dg_last - k
     dg: np.ndarray  # (N, 12) float64 diagnosis totals (D_*)
+    # 'sync' (agent/delta.py's second rule; (0, ...) shapes otherwise)
+    inwin: np.ndarray  # (N, H, W) counter of the message from which each cell has been in every window
+    step: np.ndarray  # (N, N) j's counter i is in step at (0 = never)
+    took: np.ndarray  # (N, N) j's latest counter i accepted (0 = none)
+    peer_heard: np.ndarray  # (N, N) i's latest counter j took, as j's latest message i accepted says (0 = none)
+    peer_step: np.ndarray  # (N, N) i's counter j is in step at, as that message says
+    ack_took: np.ndarray  # (N, N) the acks in each robot's latest message: took (0 = no entry)
+    ack_step: np.ndarray  # (N, N) and in step at
+    base: np.ndarray  # (N,) the base of each latest message (0 = full)
+    ackbytes: np.ndarray  # (N,) bytes of the latest message's base and acks
 
 
 def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, period: int, gap: int,
@@ -84,10 +96,12 @@ def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, p
     three off, the rule of before them)."""
     h, w = shape
     side = min(2 * radius + 1, max(h, w))
-    d = variant == "delta"
+    d = variant in ("delta", "sync")
+    sy = variant == "sync"
     g = (n, h, w) if d else (0, 0, 0)
+    nn = (n, n) if sy else (0, 0)
     dn = (n, n) if d and diagnose else (0, 0)
-    opt = np.array([MODE_DELTA if d else MODE_FULL, period, gap, qbits, max(1, bytes_every), seed, int(signed),
+    opt = np.array([MODE_SYNC if sy else MODE_DELTA if d else MODE_FULL, period, gap, qbits, max(1, bytes_every), seed, int(signed),
                     repeat, int(d and diagnose), int(catch), int(enter), int(quiet)], np.int64)
     return DeltaState(
         P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, np.int64), rose=np.zeros(g, np.int64),
@@ -98,12 +112,17 @@ def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, p
         nbytes=np.full(n, -1, np.int64), opt=opt, fopt=np.array([log_step(qbits), float(loss)]),
         tot=np.zeros((n, 6), np.int64), present=np.zeros((side, side), np.bool_),
         grid=np.zeros((side, side), np.int64), out=np.zeros(16 * side * side + 64, np.uint8),
-        dg_last=np.zeros(dn, np.int64), dg_hist=np.zeros(dn, np.uint64), dg=np.zeros((n, 12)))
+        dg_last=np.zeros(dn, np.int64), dg_hist=np.zeros(dn, np.uint64), dg=np.zeros((n, 12)),
+        inwin=np.zeros(g if sy else (0, 0, 0), np.int64), step=np.zeros(nn, np.int64), took=np.zeros(nn, np.int64),
+        peer_heard=np.zeros(nn, np.int64), peer_step=np.zeros(nn, np.int64), ack_took=np.zeros(nn, np.int64),
+        ack_step=np.zeros(nn, np.int64), base=np.zeros(n, np.int64), ackbytes=np.zeros(n, np.int64))
 
 
 def delta_bytes(n: int, shape: tuple[int, int], variant: str) -> int:
     """Bytes the variant's state adds to a run (grids P, stamp and rose, the n x n 'heard' table)."""
     h, w = shape
+    if variant == "sync":
+        return n * h * w * 32 + n * n * 56
     return (n * h * w * 24 + n * n * 8) if variant == "delta" else 0
 
 
@@ -157,6 +176,8 @@ def message_bytes(dx, j, c, S, scale0, free, my, mx, y0, x0, hh, ww):
     out = dx.out
     out[:] = 0
     used = _pack_log(grid, out) if full else _pack_delta(flags[:nf], grid, out)
+    if dx.opt[O_MODE] == MODE_SYNC:
+        used += dx.ackbytes[j]
     h, w = free.shape
     return frame_bytes(used, j, 0, c, mx, my, x0, y0, ww, hh, w, h, False)
 
@@ -171,7 +192,9 @@ def _frames(dx, nbytes):
 def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
     """Dissemination number ``c`` of robot i at step t (after its counter moved on)."""
     full = True
-    if dx.opt[O_MODE] == MODE_DELTA:
+    if dx.opt[O_MODE] == MODE_SYNC:
+        full = _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww)
+    elif dx.opt[O_MODE] == MODE_DELTA:
         full, dx.fleft[i] = full_now(c, dx.opt[O_PERIOD], dx.met[i], dx.fleft[i], dx.opt[O_REPEAT])
         first = since(c, dx.opt[O_REPEAT], dx.look[i, 0])
         dx.met[i] = False
@@ -208,6 +231,76 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
         dx.tot[i, T_SQ] += nb * nb
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _uvar(v):
+    """Bytes of an unsigned LEB128 varint (transport.wire's CODEC_SYNC acks)."""
+    n = 1
+    while v >= 128:
+        v >>= 7
+        n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
+    """'sync': the acks of robot i's message c (its neighbours: accepted in the last SYNC_NEAR
+    steps), its base from theirs (agent.delta.sync_base), the cells it carries. Returns full?"""
+    n = dx.step.shape[0]
+    ph = np.zeros(n, np.int64)
+    ps = np.zeros(n, np.int64)
+    m, ab = 0, 0
+    for k in range(n):
+        if k != i and t - dx.heard[i, k] <= SYNC_NEAR:
+            ph[k], ps[k] = dx.peer_heard[i, k], dx.peer_step[i, k]
+            tk, sk = dx.took[i, k], dx.step[i, k]
+            dx.ack_took[i, k], dx.ack_step[i, k] = tk, sk
+            m += 1
+            d = tk - c
+            ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar(tk - sk + 1 if sk > 0 else 0)
+        else:
+            dx.ack_took[i, k] = 0
+    a = sync_base(c, ph, ps)
+    pres = dx.present[:hh, :ww]
+    pw = dx.prevwin[i]
+    nc = mark_sync(S, dx.P[i], dx.rose[i], dx.inwin[i], c, a, scale[0], dx.pscale[i], y0, x0, hh, ww, pres, pw)
+    full = nc == hh * ww or nc > SYNC_FULL_SHARE * hh * ww
+    if full:
+        pres[:, :] = True
+        a = 0
+    pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
+    st, car, w = dx.stamp[i], dx.carried[i], S.shape[1]
+    k = 0
+    for r in range(hh):
+        for q in range(ww):
+            if pres[r, q]:
+                st[y0 + r, x0 + q] = c
+                car[k] = (y0 + r) * w + x0 + q
+                k += 1
+    dx.ncarried[i] = k
+    dx.base[i] = a
+    dx.ackbytes[i] = _uvar(0 if full else c - a + 1) + _uvar(m) + ab
+    if full:
+        dx.lastfull[i] = c
+    return full
+
+
+@njit(cache=True, nogil=True)
+def _receive_sync(dx, i, j, c, t, S, scale, Sj, scale_j, y0, x0, hh, ww, psi_min):
+    """'sync': receiver i merges j's message c, is in step after it or not, reads j's ack of i."""
+    dx.heard[i, j] = t
+    dx.lastany[i] = t
+    if dx.full[j]:
+        merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
+        got = hh * ww
+    else:
+        got = _merge_cells(S, scale, Sj, scale_j, dx.carried[j, :dx.ncarried[j]], psi_min)
+    if in_step_after(dx.base[j], dx.full[j], dx.step[i, j]):
+        dx.step[i, j] = c
+    dx.took[i, j] = c
+    dx.peer_heard[i, j], dx.peer_step[i, j] = dx.ack_took[j, i], dx.ack_step[j, i]
+    return got
+
+
 @njit(cache=True, nogil=True)
 def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww, psi_min):
     """Receiver i takes sender j's latest message (counter c) that the aggregation rule accepted:
@@ -219,9 +312,14 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
         if lost(dx.opt[O_SEED], j, c, i, _frames(dx, dx.nbytes[j]), dx.fopt[1]):
             dx.tot[i, T_LOST] += 1
             return -1
-    if dx.opt[O_MODE] != MODE_DELTA:
+    if dx.opt[O_MODE] == MODE_FULL:
         merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
         return hh * ww
+    if dx.opt[O_MODE] == MODE_SYNC:
+        got = _receive_sync(dx, i, j, c, t, S, scale, Sj, scale_j, y0, x0, hh, ww, psi_min)
+        if dx.opt[O_DIAG]:
+            _diagnose(dx, i, j, c, S, scale, Sj, scale_j, free, y0, x0, hh, ww, psi_min)
+        return got
     k = catch_up(dx.heard[i, j], t, dx.opt[O_GAP])
     if not dx.opt[O_CATCH]:
         k = min(k, 0)
@@ -260,7 +358,9 @@ def _diagnose(dx, i, j, c, S, scale, Sj, scale_j, free, y0, x0, hh, ww, psi_min)
             cp = dx.stamp[j, yy, xx]  # the last message of j that carried the cell
             if cp == c:  # carried now (a rounding difference)
                 continue
-            if last == 0 or c - last > 64:
+            if dx.opt[O_MODE] == MODE_SYNC:  # in step (must not happen: the rule's invariant) or not yet
+                k = D_TAKEN if dx.step[i, j] == c else D_GAP
+            elif last == 0 or c - last > 64:
                 k = D_NEW
             elif cp > last:
                 k = D_ORDER if c - last == 2 else D_GAP

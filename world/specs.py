@@ -119,7 +119,7 @@ class Network:
     remote_hosts: int = 1  # the remote ids split into this many blocks, one ``pherocom host`` each
     unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
     steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
-    vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta (agent/delta.py)
+    vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta | sync (agent/delta.py)
     delta_period: int = 0  # delta: a full window every this many disseminations (0 = never; agent/delta.py)
     delta_gap: int = 50  # delta: steps unheard before a robot counts as a new neighbour
     delta_repeat: int = 2  # delta: messages in a row that carry a rise (and full windows for a new neighbour)
