@@ -65,7 +65,8 @@ def add_mass_commands(sub) -> None:
     add_model_args(p)
     v = p.add_argument_group("ViBIT variant and bytes (world/delta.py)")
     v.add_argument("--vibit", choices=VIBIT_VARIANTS, default="full",
-                   help="full = the paper's whole window (default); delta = the cells new since the last send")
+                   help="full = the paper's whole window (default); delta = the cells new since the last send; "
+                        "sync = a delta kept exact by acknowledgements riding on the broadcasts")
     v.add_argument("--delta-period", type=int, default=DEFAULT_PERIOD,
                    help="delta: a full window every N messages besides (default %(default)s = never)")
     v.add_argument("--delta-gap", type=int, default=DEFAULT_GAP,

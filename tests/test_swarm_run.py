@@ -634,3 +634,18 @@ def test_step_budget_ends_the_run_at_equal_work(tmp_path):
     assert b["sim_time_first"] <= b["sim_time_last"] <= s["sim_seconds"]
     assert b["task_points_at_first"] <= b["task_points_at_last"]
     assert all(b["reached"][k]["robot_steps"] <= 3 * n for k in b["reached"])
+
+
+def test_sync_vibit_on_the_wire(tmp_path):
+    """--vibit sync (issue 12) between real robot processes: every frame is a CODEC_SYNC frame that
+    the others decode and verify (none malformed or unauthenticated), robots keep accepting each
+    other, and a dissemination costs well under the whole window it replaces (here the whole map:
+    unlimited range), bytes counted on the wire."""
+    s = _short_run(tmp_path / "sync", "--vibit", "sync")
+    assert s["dropped"]["malformed"] == 0 and s["dropped"]["unauthenticated"] == 0
+    assert all(p["aggregations"] > 50 for p in s["per_robot"])  # 150 steps each, everyone in range
+    hm = np.load(tmp_path / "sync" / "heatmaps.npz")["heatmaps"]
+    whole = np.mean([len(encode(Message(0, 150, (1, 1), 0, 0, np.maximum(g.astype(float), 1e-5)), E1.free,
+                                qbits=qbits_for(0.005))) for g in hm])
+    unsigned = s["vibit_auth"]["bytes_per_dissemination_unsigned"]
+    assert unsigned < 0.4 * whole, (unsigned, whole)

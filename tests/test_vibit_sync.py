@@ -109,8 +109,9 @@ def test_alone_nothing_then_a_full_window_then_deltas():
         a.move(target)
         assert m.present is not None and m.n_cells == 0 and m.acks == ()
     kinds = []
+    mb = b.disseminate()
     for _ in range(6):
-        ta, ma = a.cycle([b.disseminate()] if not kinds else [mb])
+        ta, ma = a.cycle([mb])
         tb, mb = b.cycle([ma])
         a.move(ta), b.move(tb)
         kinds.append("full" if ma.present is None else "delta")

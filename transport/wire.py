@@ -5,7 +5,9 @@ A buffer is one msgpack array of 19 items::
     [0] magic     str  "PV"
     [1] version   int  WIRE_VERSION (2)
     [2] codec     int  0 = CODEC_F32 (float32), 1 = CODEC_LOG (log-quantised), 2 = CODEC_DELTA
-                       (log-quantised, some cells of the window: the frame kind of ViBIT 'delta')
+                       (log-quantised, some cells of the window: the frame kind of ViBIT 'delta'),
+                       3 = CODEC_SYNC (ViBIT 'sync': acknowledgements, then a CODEC_LOG or
+                       CODEC_DELTA payload)
     [3] qbits     int  CODEC_LOG: bits per code, QBITS_MIN..QBITS_MAX; CODEC_F32: 0
     [4] masked    bool true = wall cells are not sent (the receiver has the same map)
     [5] sender    int  robot id, 0 <= sender < 2**31
@@ -85,6 +87,21 @@ first, left to right), skipping walls when ``masked``; n = their number.
   its last 2 messages or entered its window; none while nobody is in range, and then the
   frame is its header and a payload of 3 bytes: 32 bytes unsigned at E4); the format is the
   same for every rule.
+
+* CODEC_SYNC (the 'sync' variant, agent/delta.py): a block of unsigned LEB128 varints
+  (7 bits a byte, low bits first, each in its shortest form), then the values:
+
+  1. ``base code``: 0 = the whole window (a CODEC_LOG stream follows); else the message's
+     base is counter - (code - 1), 1 <= base <= counter, and CODEC_DELTA's two streams follow
+     (a receiver in step with the sender at a counter >= base is in step after merging it);
+  2. ``m`` (<= MAX_ACKS), then m acknowledgements in ascending robot id, each three varints:
+     the robot id; its latest counter the sender accepted, as zigzag(took - counter) (counters
+     of robots that started together stay close: one byte); and its counter the sender is in
+     step at, as took - step + 1 (0 = never in step).
+
+  Each ack costs 3 bytes at E4 (ids < 128, counters within 63 of each other, in step with the
+  latest); with nobody in range the block is 2 bytes (base code 1, m = 0) and the frame 32
+  bytes unsigned at E4. The mass engine counts the same bytes (world/delta.py).
 
   Exp-Golomb of order k for z >= 0: with x = z + 2**k and b = bitlen(x) - 1,
   b - k zero bits, then x in b + 1 bits. kz and kv are chosen per message to
