@@ -108,7 +108,7 @@ def test_alone_nothing_then_a_full_window_then_deltas():
         target, m = a.cycle([])
         a.move(target)
         assert m.present is not None and m.n_cells == 0 and m.acks == ()
-    kinds = []
+    kinds, mb = [], None  # mb: b's last message, from the second round on
     for _ in range(6):
         ta, ma = a.cycle([b.disseminate()] if not kinds else [mb])
         tb, mb = b.cycle([ma])
