@@ -5,9 +5,12 @@ Points of the Pareto figure, per environment (E1/3/552, E4/12/552):
 * the paper's full window at r_t = 0..20 (bytes grow with the square of r_t);
 * the 'delta' variant (agent/delta.py) at the headline radius: its default rule (no periodic
   full window) and, for comparison, a full window every K disseminations besides;
+* the 'sync' variant (agent/delta.py, a delta kept exact by acknowledgements on the broadcasts)
+  at a few radii (``SYNC_RADII``, the headline one among them): its own curve next to the full
+  window's;
 * the full window at a few precisions (qbits; the mass engine merges exact values, so there
   qbits moves the bytes only, not the task-points);
-* the full window and 'delta' under 10 % and 30 % loss per 100-byte frame.
+* the full window, 'delta' and 'sync' under 10 % and 30 % loss per 100-byte frame.
 
 Every point is a mass run of the lockstep engine with world/delta.py's byte count (the wire's
 encoder kernels, hash-sampled: ``BYTES_EVERY``) over several seeds. Bytes are shown signed (as
@@ -37,8 +40,18 @@ FIELDS = ("env", "robots", "strategies", "radius", "steps", "vibit", "delta_peri
           "frame_loss", "seed", "task_points", "bytes_per_dissemination", "bytes_per_dissemination_unsigned",
           "frames_per_dissemination", "full_fraction", "lost_receptions", "cells_received", "aggregations",
           "delta_repeat")
-# seconds of one robot-step on the loaded 2-core box, measured: full window at r_t 13 / delta
-_ROBOT_STEP_S = {"full": 1.4e-5, "delta": 1.2e-5}
+# seconds of one robot-step on the loaded 2-core box, measured: full window at r_t 13 / delta /
+# sync at r_t 13. Sync's kernel alone is 1.0-1.3x delta's (quick E4 points side by side, 1 thread);
+# end to end the quick section's sync points took 23.6 s more (48 s against 25 without them, load
+# 2.7-3.5), and 2.2e-5 puts that increment at the same estimate/wall ratio as the rest (16 s / 25 s)
+_ROBOT_STEP_S = {"full": 1.4e-5, "delta": 1.2e-5, "sync": 2.2e-5}
+# 'sync' at radius r costs about _SYNC_FIXED + (1 - _SYNC_FIXED) * (r / 13)**2 of its r_t-13 cost
+# (timed at E4 r_t 2/6/13/20: 0.31, 0.47, 1, 2.1): its acks and base are per message, not per cell
+_SYNC_FIXED = 0.25
+# radii of the sync curve, the headline radius added (quick / full)
+SYNC_RADII = {True: (2, 6, 13, 20), False: (2, 4, 6, 9, 13, 16, 20)}
+# variants with delta_period / delta_gap / delta_repeat; the others store them as 0
+_DELTA_PARAMS = ("delta",)
 _COMPILE_S = 30.0
 
 
@@ -66,8 +79,9 @@ class Point:
     def key(self) -> tuple:
         c = self.config((1,))
         return (c.gridmap.name, c.n_robots, self.strategies, self.radius, c.n_steps, self.vibit,
-                self.delta_period if self.vibit == "delta" else 0, self.delta_gap if self.vibit == "delta" else 0,
-                c.wire_qbits, self.frame_loss, self.delta_repeat if self.vibit == "delta" else 0)
+                self.delta_period if self.vibit in _DELTA_PARAMS else 0,
+                self.delta_gap if self.vibit in _DELTA_PARAMS else 0,
+                c.wire_qbits, self.frame_loss, self.delta_repeat if self.vibit in _DELTA_PARAMS else 0)
 
 
 SETUPS = {"E1": (3, 6), "E4": (12, 13)}  # env -> (robots, headline radius)
@@ -80,11 +94,16 @@ def points(env: str, quick: bool) -> list[Point]:
     radii = (0, 2, 6, 13, 20) if quick else tuple(range(0, 21))
     out = [replace(base, radius=k) for k in radii]
     out += [replace(base, vibit="delta", delta_period=p) for p in ((DEFAULT_PERIOD,) if quick else (DEFAULT_PERIOD, 20))]
+    out += [replace(base, vibit="sync", radius=k) for k in sorted(set(SYNC_RADII[quick]) | {r})]
     out += [replace(base, qbits=q) for q in ((10,) if quick else (8, 10, 12, 16))]
     losses = (0.3,) if quick else (0.1, 0.3)
     out += [replace(base, frame_loss=p) for p in losses]
-    out += [replace(base, vibit="delta", frame_loss=p) for p in losses]
-    return out
+    out += [replace(base, vibit=v, frame_loss=p) for v in ("delta", "sync") for p in losses]
+    # once each: measure() would run a repeated point twice (E1's qbits 12 is its sweep's precision)
+    once: dict[tuple, Point] = {}
+    for p in out:
+        once.setdefault(p.key(), p)
+    return list(once.values())
 
 
 def estimate_seconds(quick: bool, seeds: int, workers: int = 2) -> float:
@@ -93,7 +112,8 @@ def estimate_seconds(quick: bool, seeds: int, workers: int = 2) -> float:
     for env in SETUPS:
         for p in points(env, quick):
             c = p.config((1,))
-            scale = (p.radius / 13) ** 2 if p.vibit == "full" else 1.0  # merges grow with the window
+            scale = ((p.radius / 13) ** 2 if p.vibit == "full"  # merges grow with the window
+                     else _SYNC_FIXED + (1 - _SYNC_FIXED) * (p.radius / 13) ** 2 if p.vibit == "sync" else 1.0)
             total += c.n_steps * c.n_robots * _ROBOT_STEP_S[p.vibit] * max(0.1, scale) * seeds
     # plus compiling the variant's kernels when numba's cache (one folder per source, see
     # pherocom/__init__.py) has none yet: 21 s measured at load 0.6, 0 once cached
@@ -118,6 +138,7 @@ def _row(p: Point, cfg: MassConfig, r) -> dict:
 
 
 def _rkey(row: dict) -> tuple:
+    # 'sync' rows store period, gap and repeat as 0, as 'full' ones do (Point.key)
     return (row["env"], int(row["robots"]), row["strategies"], int(row["radius"]), int(row["steps"]), row["vibit"],
             int(row["delta_period"]), int(row["delta_gap"]), int(row["qbits"]), float(row["frame_loss"]),
             int(row.get("delta_repeat") or (1 if row["vibit"] == "delta" else 0)))  # rows before it: the rule of repeat 1
@@ -190,22 +211,33 @@ def figure(env_rows: dict[tuple, dict], path: Path, title: str) -> Path:
             name = f"{vibit}, {loss:.0%} loss per frame"
         elif vibit == "delta":
             name = "delta (periods of full windows)"
+        elif vibit == "sync":
+            name = "sync, r_t " + _radii_label(env_rows, "sync")
         elif key[8] != _default_qbits(env_rows, key):
             name = "full window, other qbits"
         else:
-            name = "full window, r_t 0..20"
-        series.setdefault(name, []).append((a["bytes"], a["tp"], a["se"], radius, period, qbits))
-    marks = {"full window, r_t 0..20": "o-", "delta (periods of full windows)": "s-",
-             "full window, other qbits": "^-"}
-    for name, pts in series.items():
-        pts.sort()
+            name = "full window, r_t " + _radii_label(env_rows, "full")
+        series.setdefault(name, []).append((a["bytes"], a["tp"], a["se"], radius, period, qbits, vibit, loss))
+    for name in sorted(series, key=lambda n: _series_rank(n, series[n][0])):
+        sweep = name.startswith(("full window, r", "sync, r"))
+        pts = sorted(series[name], key=(lambda p: p[3]) if sweep else None)  # a radius sweep: in radius order
         x, y, e = (np.array([p[i] for p in pts]) for i in range(3))
-        ax.errorbar(x, y, yerr=e, fmt=marks.get(name, "d"), ms=4, capsize=2, lw=1.2, label=name)
+        _, _, _, _, _, _, vibit, loss = pts[0]
+        other_q = name.startswith("full window, other")
+        if other_q:
+            mark = "^-"
+        elif loss:
+            mark = "v" if loss < 0.2 else "X"  # the variant's colour, one marker per loss rate
+        else:
+            mark = {"full": "o-", "delta": "s-", "sync": "D-"}.get(vibit, "d-")
+        colour = "tab:green" if other_q else _COLOURS.get(vibit)
+        ax.errorbar(x, y, yerr=e, fmt=mark, color=colour, ms=4 if loss == 0 else 6, capsize=2, lw=1.2, label=name)
         for p in pts:
-            tag = (f"r{p[3]}" if name.startswith("full window, r") else f"K{p[4]}" if name.startswith("delta (")
+            tag = (f"r{p[3]}" if sweep else f"K{p[4]}" if name.startswith("delta (")
                    else f"q{p[5]}" if "qbits" in name else "")
-            if tag:
-                ax.annotate(tag, (p[0], p[1]), fontsize=6, xytext=(3, -8), textcoords="offset points")
+            if tag:  # sync's tags above its points, the full window's below: the two curves cross
+                ax.annotate(tag, (p[0], p[1]), fontsize=6, color=colour, textcoords="offset points",
+                            xytext=(3, 4) if vibit == "sync" else (3, -8))
     ax.set_xscale("symlog", linthresh=100)
     ax.set_xlabel("bytes per dissemination (signed frames; unsigned = 65 fewer)")
     ax.set_ylabel("task-points per run")
@@ -213,6 +245,22 @@ def figure(env_rows: dict[tuple, dict], path: Path, title: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return _finish(fig, path, dpi=110)
+
+
+_COLOURS = {"full": "tab:blue", "delta": "tab:orange", "sync": "tab:red"}  # a variant's colour, lossy points too
+
+
+def _series_rank(name: str, p: tuple) -> tuple:
+    """Legend order: the lossless curves (full, delta, sync, other qbits), then the lossy points."""
+    vibit, loss = p[6], p[7]
+    known = vibit in _COLOURS and not name.startswith("full window, other")
+    return (loss > 0, loss, ("full", "delta", "sync").index(vibit) if known else 3)
+
+
+def _radii_label(env_rows: dict, vibit: str) -> str:
+    """'0..20' (the lossless radius sweep of ``vibit`` at the sweep's precision), or one radius."""
+    r = sorted({k[3] for k in env_rows if k[5] == vibit and k[9] == 0 and (vibit != "full" or k[8] == _default_qbits(env_rows, k))})
+    return f"{r[0]}..{r[-1]}" if len(r) > 1 else f"{r[0]}" if r else ""
 
 
 def _default_qbits(env_rows: dict, key: tuple) -> int:
@@ -235,7 +283,10 @@ def write_section(out: Path, quick: bool, seeds: int, workers: int | None = None
           "'delta' (agent/delta.py) sends the cells that rose in its last 2 messages (further back on "
           "meeting a robot again after a gap), the cells that entered its window, nothing while nobody is "
           "in range, and two full windows on meeting a robot unheard for 50 steps; K = a full window every "
-          "K disseminations besides (0: none, the default). qbits moves only the bytes here: the mass "
+          "K disseminations besides (0: none, the default). 'sync' (agent/delta.py) is a delta kept exact "
+          "by acknowledgements on the broadcasts: each message names, for the robots its sender heard in "
+          "the last 3 steps, the latest counter taken and the one each is in step at, and carries every "
+          "cell that rose since the oldest in-step counter of its hearers (no K, no gap). qbits moves only the bytes here: the mass "
           "engine merges exact values. Per-point rows: "
           f"[{csv_path.name}]({csv_path.name}).", ""]
     for env in SETUPS:
@@ -263,7 +314,7 @@ def table(sub: dict) -> list[str]:
     lines = ["| r_t | variant | qbits | frame loss | runs | task-points | bytes signed | unsigned | full windows |",
              "|---|---|---|---|---|---|---|---|---|"]
     for k, a in sorted(sub.items(), key=lambda kv: (kv[0][9], kv[0][5], kv[0][3], kv[0][6], kv[0][8])):
-        var = f"delta K={k[6]}" if k[5] == "delta" else "full"
+        var = f"delta K={k[6]}" if k[5] == "delta" else "sync" if k[5] == "sync" else "full"
         lines.append(f"| {k[3]} | {var} | {k[8]} | {k[9]:.0%} | {a['n']} | {a['tp']:.2f} ± {a['se']:.2f} | "
                      f"{a['bytes']:.0f} | {a['unsigned']:.0f} | {a['full_fraction']:.1%} |")
     return lines
