@@ -180,6 +180,12 @@ SYNC_HEARS = 6  # a neighbour whose acks name one of my last 6 messages hears me
 SYNC_FULL_SHARE = 0.5  # a delta carrying more of the window than this goes out as a full window
 
 
+@njit(cache=True, nogil=True, inline="always")
+def hears(c, heard):
+    """Does a neighbour whose acks say it took my counter ``heard`` (0 = none) hear my message ``c``?"""
+    return heard > 0 and heard >= c - SYNC_HEARS
+
+
 @njit(cache=True, nogil=True)
 def sync_base(c, peer_heard, peer_step):
     """Base of my message ``c`` from my neighbours' acks (``peer_heard[k]``: my latest counter
@@ -187,7 +193,7 @@ def sync_base(c, peer_heard, peer_step):
     full window, ``c`` = nobody hears me (the message carries nothing)."""
     a = c
     for k in range(peer_heard.size):
-        if peer_heard[k] <= 0 or peer_heard[k] < c - SYNC_HEARS:
+        if not hears(c, peer_heard[k]):
             continue  # it does not hear me: nothing to keep in step
         if peer_step[k] <= 0:
             return 0
@@ -195,26 +201,78 @@ def sync_base(c, peer_heard, peer_step):
     return a
 
 
-@njit(cache=True, nogil=True, inline="always")
-def in_step_after(base, full, step):
-    """A receiver in step at ``step`` (0 = never) that merged a message of base ``base``: is it in step now?"""
-    return full or (0 < base <= step)
+@njit(cache=True, nogil=True)
+def sync_excl(c, peer_heard, peer_step, out):
+    """``out[k]``: the base my message ``c`` would have without neighbour k (``c``: nobody else
+    needs anything). A cell whose value came from k in a merge (and has not changed since) needs
+    this base only: k has it already (it told me), so it is not sent back to k. Such a message
+    is complete only for the neighbours it serves (those that hear me, marked in its acks): it
+    says so (``echo``), and a receiver it does not serve is not in step after it."""
+    for k in range(peer_heard.size):
+        a = c
+        for q in range(peer_heard.size):
+            if q == k or not hears(c, peer_heard[q]):
+                continue
+            a = min(a, peer_step[q])
+        out[k] = a
 
 
 @njit(cache=True, nogil=True)
-def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, present, prev):
+def merge_noting(S, scale, V, v_scale, y0, x0, vy0, vx0, hh, ww, psi_min, src, srcval, j):
+    """agent.pheromone.merge_window's max-merge, bit for bit, that also notes the cells it raised:
+    ``src`` = sender j, ``srcval`` = the stored value it set (the cell's value came from j while
+    the two stay equal)."""
+    inv = scale[1]
+    for i in range(hh):
+        for q in range(ww):
+            v = V[vy0 + i, vx0 + q] * v_scale
+            nv = v * inv if v > psi_min else 0.0
+            if nv > S[y0 + i, x0 + q]:
+                S[y0 + i, x0 + q] = nv
+                src[y0 + i, x0 + q] = j
+                srcval[y0 + i, x0 + q] = nv
+
+
+@njit(cache=True, nogil=True)
+def merge_cells_noting(S, scale, V, v_scale, cells, psi_min, src, srcval, j):
+    """merge_noting on the cells (flat indices of the grid) of a delta read from the sender's grid ``V``."""
+    inv = scale[1]
+    w = S.shape[1]
+    for k in range(cells.size):
+        yy, xx = cells[k] // w, cells[k] % w
+        v = V[yy, xx] * v_scale
+        nv = v * inv if v > psi_min else 0.0
+        if nv > S[yy, xx]:
+            S[yy, xx] = nv
+            src[yy, xx] = j
+            srcval[yy, xx] = nv
+
+
+@njit(cache=True, nogil=True, inline="always")
+def in_step_after(base, full, step, echo, served):
+    """A receiver in step at ``step`` (0 = never) that merged a message of base ``base`` (``echo``:
+    it left out cells that came from a neighbour; ``served``: its acks mark this receiver as one
+    that hears the sender): is it in step now?"""
+    return full or (0 < base <= step and (served or not echo))
+
+
+@njit(cache=True, nogil=True)
+def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, present, prev, src, srcval, ids, excl,
+              echo):
     """Cells of the window (y0, x0, hh, ww) message ``c`` of base ``base`` carries, into
     ``present[:hh, :ww]``; returns their number (base 0: all). ``rose`` as mark_sent's; ``inwin``:
     the counter of the message from which each cell has been in every window (``prev``: the
-    previous message's window, hh = 0 none). A renormalised grid sends the whole window."""
+    previous message's window, hh = 0 none). A cell whose value came from neighbour ``ids[q]``
+    (``src``/``srcval``, merge_noting) needs only base ``excl[q]`` (sync_excl): no echo;
+    ``echo[0]`` counts the cells left out so. A renormalised grid sends the whole window."""
     full = base <= 0
     if scale0 > pscale[0]:
         P[:, :] = S
         full = True
     pscale[0] = scale0
     py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]
-    first = base + 1
     n = 0
+    echo[0] = 0
     for i in range(hh):
         yy = y0 + i
         row_in = py0 <= yy < py0 + phh
@@ -226,7 +284,14 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
                 P[yy, xx] = s
             if not (row_in and px0 <= xx < px0 + pww):
                 inwin[yy, xx] = c
-            new = full or rose[yy, xx] >= first or inwin[yy, xx] >= first
+            r, e = rose[yy, xx], inwin[yy, xx]
+            new = full or r > base or e > base
+            k = src[yy, xx]
+            if new and not full and k >= 0 and srcval[yy, xx] == s:
+                for q in range(ids.size):
+                    if ids[q] == k and r <= excl[q] and e <= excl[q]:
+                        new = False
+                        echo[0] += 1
             present[i, j] = new
             n += new
     return n

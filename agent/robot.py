@@ -24,7 +24,7 @@ import numpy as np
 from .cell import Cell
 from .decision import decide
 from .delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
-                    in_step_after, mark_sent, mark_sync, since, sync_base)
+                    hears, in_step_after, mark_sent, mark_sync, merge_noting, since, sync_base, sync_excl)
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
@@ -66,6 +66,8 @@ class RobotModel:
             self.rose = np.zeros(self.S.shape, np.int64)
             self.inwin = np.zeros(self.S.shape, np.int64)
             self.prev_window = np.zeros(4, np.int64)
+            self.src = np.full(self.S.shape, -1, np.int64)  # whose merge set each cell (agent.delta.merge_noting)
+            self.srcval = np.zeros(self.S.shape)
             self.heard = {}  # robot -> step at which it was last accepted
             self.took: dict[int, int] = {}  # robot -> its latest counter accepted
             self.in_step: dict[int, int] = {}  # robot -> its counter this robot is in step at
@@ -107,7 +109,11 @@ class RobotModel:
             hh, ww = min(h, m.y0 + mh) - y0, min(w, m.x0 + mw) - x0
             if hh > 0 and ww > 0:
                 vals = np.ascontiguousarray(m.values, dtype=np.float64)
-                merge_window(self.S, self.scale, vals, 1.0, y0, x0, y0 - m.y0, x0 - m.x0, hh, ww, self.params.psi_min)
+                if self.sync:
+                    merge_noting(self.S, self.scale, vals, 1.0, y0, x0, y0 - m.y0, x0 - m.x0, hh, ww, self.params.psi_min,
+                                 self.src, self.srcval, m.sender)
+                else:
+                    merge_window(self.S, self.scale, vals, 1.0, y0, x0, y0 - m.y0, x0 - m.x0, hh, ww, self.params.psi_min)
             self.aggregations += 1
             self.cells_received += m.n_cells
         return out
@@ -116,26 +122,32 @@ class RobotModel:
         """'sync': in step with m's sender after merging m? and what m's acks say of this robot."""
         j = m.sender
         self.heard[j] = self.steps
-        if in_step_after(m.base, m.present is None, self.in_step.get(j, 0)):
+        took, step, served = next(((t, s, v) for r, t, s, v in (m.acks or ()) if r == self.id), (0, 0, False))
+        if in_step_after(m.base, m.present is None, self.in_step.get(j, 0), m.echo, served):
             self.in_step[j] = m.counter
         self.took[j] = m.counter
-        self.peer[j] = next(((t, s) for r, t, s in (m.acks or ()) if r == self.id), (0, 0))
+        self.peer[j] = (took, step)
 
     def _sync_message(self, vals: np.ndarray, y0: int, x0: int, hh: int, ww: int) -> Message:
         """'sync': message self.counter with acks for the robots accepted lately and their base."""
         c = self.counter
         near = sorted(k for k, s in self.heard.items() if self.steps - s <= SYNC_NEAR)
         peer = np.array([self.peer.get(k, (0, 0)) for k in near], np.int64).reshape(-1, 2)
-        base = sync_base(c, peer[:, 0].copy(), peer[:, 1].copy())
+        ph, ps = peer[:, 0].copy(), peer[:, 1].copy()
+        base = sync_base(c, ph, ps)
+        excl = np.empty(len(near), np.int64)
+        sync_excl(c, ph, ps, excl)
         present = np.empty((hh, ww), np.bool_)
+        echo = np.zeros(1, np.int64)
         n = mark_sync(self.S, self.sent_S, self.rose, self.inwin, c, base, self.scale[0], self.sent_scale,
-                      y0, x0, hh, ww, present, self.prev_window)
+                      y0, x0, hh, ww, present, self.prev_window, self.src, self.srcval, np.array(near, np.int64), excl,
+                      echo)
         self.prev_window[:] = (y0, x0, hh, ww)
-        acks = tuple((k, self.took[k], self.in_step.get(k, 0)) for k in near)
+        acks = tuple((k, self.took[k], self.in_step.get(k, 0), bool(hears(c, p))) for k, p in zip(near, ph))
         if n == hh * ww or n > SYNC_FULL_SHARE * hh * ww:
             return Message(self.id, c, self.cell, x0, y0, vals, None, acks, 0)
         vals[~present] = self.params.psi_min
-        return Message(self.id, c, self.cell, x0, y0, vals, present, acks, base)
+        return Message(self.id, c, self.cell, x0, y0, vals, present, acks, base, bool(echo[0]))
 
     def decide(self, occupied: np.ndarray | None = None) -> Cell:
         """States 1-2: the next cell (x, y); ``occupied`` marks cells other robots hold."""

@@ -53,11 +53,14 @@ class Message:
     # psi_min in ``values``, which raises nothing in a max-merge.
     present: np.ndarray | None = None
     # ViBIT 'sync' (agent/delta.py): the sender's acknowledgements, (robot id, that robot's latest
-    # counter the sender accepted, its counter the sender is in step at, 0 = never), one per robot
-    # accepted lately, ids ascending; None = not a 'sync' frame. ``base``: a receiver in step at a
-    # counter >= base is in step after merging this message (0 = a full window, in step whatever).
-    acks: tuple[tuple[int, int, int], ...] | None = None
+    # counter the sender accepted, its counter the sender is in step at (0 = never), served: the
+    # sender counts it as hearing it), one per robot accepted lately, ids ascending; None = not a
+    # 'sync' frame. ``base``: a receiver in step at a counter >= base is in step after merging this
+    # message (0 = a full window, in step whatever), unless ``echo`` (cells that came from a
+    # neighbour were left out) and the receiver is not served.
+    acks: tuple[tuple[int, int, int, bool], ...] | None = None
     base: int = 0
+    echo: bool = False
 
     @property
     def n_cells(self) -> int:

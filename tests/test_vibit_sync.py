@@ -125,14 +125,15 @@ def test_sync_frames_round_trip_and_sign():
     rng = np.random.default_rng(1)
     vals = rng.uniform(PSI_MIN, 1.0, (27, 27))
     present = rng.random((27, 27)) < 0.1
-    acks = ((2, 1000, 998), (7, 1003, 0), (300, 5, 5))
-    for base, pres in ((0, None), (990, present), (1001, np.zeros((27, 27), bool))):
+    acks = ((2, 1000, 998, True), (7, 1003, 0, False), (300, 5, 5, True))
+    for base, pres, echo in ((0, None, False), (990, present, True), (990, present, False),
+                             (1001, np.zeros((27, 27), bool), False)):
         v = vals if pres is None else np.where(pres, vals, PSI_MIN)
-        msg = Message(3, 1001, (20, 20), 7, 7, v, pres, acks, base)
+        msg = Message(3, 1001, (20, 20), 7, 7, v, pres, acks, base, echo)
         buf = encode(msg, m.free)
         hd = decode_header(buf)
         got = decode(buf, m.free, hd)
-        assert hd.codec == CODEC_SYNC and got.acks == acks and got.base == base
+        assert hd.codec == CODEC_SYNC and got.acks == acks and got.base == base and got.echo == echo
         assert (got.present is None) == (pres is None)
         sent = m.free[7:34, 7:34] if pres is None else m.free[7:34, 7:34] & pres
         assert np.allclose(got.values[sent], v[sent], rtol=wire.max_rel_error(wire.DEFAULT_QBITS), atol=0)
@@ -142,8 +143,8 @@ def test_sync_frames_round_trip_and_sign():
 
 @pytest.mark.parametrize("bad,why", [
     (dict(base=0, present=np.ones((3, 3), bool)), "sync base"), (dict(base=8), "sync base"),
-    (dict(acks=((2, 5, 1), (1, 5, 1))), "bad ack"), (dict(acks=((1, 5, 6),)), "bad ack"),
-    (dict(acks=((1, 0, 0),)), "bad ack")])
+    (dict(acks=((2, 5, 1, True), (1, 5, 1, True))), "bad ack"), (dict(acks=((1, 5, 6, False),)), "bad ack"),
+    (dict(acks=((1, 0, 0, False),)), "bad ack")])
 def test_encode_refuses_a_bad_sync_message(bad, why):
     kw = dict(sender=3, counter=7, cell=(1, 1), x0=0, y0=0, values=np.full((3, 3), 0.5), present=np.ones((3, 3), bool),
               acks=(), base=3) | bad
@@ -153,7 +154,7 @@ def test_encode_refuses_a_bad_sync_message(bad, why):
 
 def test_fuzzed_sync_frames_raise_only_wire_errors():
     free = load_env("E1").free
-    msg = Message(1, 400, (3, 3), 0, 0, np.full((7, 7), 0.3), np.eye(7, dtype=bool), ((0, 399, 398), (2, 401, 0)), 395)
+    msg = Message(1, 400, (3, 3), 0, 0, np.full((7, 7), 0.3), np.eye(7, dtype=bool), ((0, 399, 398, True), (2, 401, 0, False)), 395, True)
     buf = bytearray(encode(msg, free))
     rnd = random.Random(3)
     kinds = set()

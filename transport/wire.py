@@ -92,12 +92,15 @@ first, left to right), skipping walls when ``masked``; n = their number.
   (7 bits a byte, low bits first, each in its shortest form), then the values:
 
   1. ``base code``: 0 = the whole window (a CODEC_LOG stream follows); else the message's
-     base is counter - (code - 1), 1 <= base <= counter, and CODEC_DELTA's two streams follow
-     (a receiver in step with the sender at a counter >= base is in step after merging it);
+     base is counter - (code >> 1) + 1, 1 <= base <= counter, the low bit is ``echo`` (cells
+     that came from a neighbour were left out), and CODEC_DELTA's two streams follow (a
+     receiver in step with the sender at a counter >= base is in step after merging it, if
+     the message is not an echo one or its ack marks the receiver served);
   2. ``m`` (<= MAX_ACKS), then m acknowledgements in ascending robot id, each three varints:
      the robot id; its latest counter the sender accepted, as zigzag(took - counter) (counters
-     of robots that started together stay close: one byte); and its counter the sender is in
-     step at, as took - step + 1 (0 = never in step).
+     of robots that started together stay close: one byte); and (s << 1) | served, where s is
+     took - step + 1 for the counter the sender is in step at (0 = never in step) and
+     ``served`` says the sender counts that robot as hearing it.
 
   Each ack costs 3 bytes at E4 (ids < 128, counters within 63 of each other, in step with the
   latest); with nobody in range the block is 2 bytes (base code 1, m = 0) and the frame 32
@@ -431,10 +434,10 @@ def _pack_acks(msg: Message) -> bytes:
     if len(msg.acks) > MAX_ACKS:
         raise WireError(f"more than {MAX_ACKS} acks")
     out = bytearray()
-    _uvar(out, c - base + 1 if base else 0)
+    _uvar(out, ((c - base + 1) << 1 | bool(msg.echo)) if base else 0)
     _uvar(out, len(msg.acks))
     last = -1
-    for rid, took, step in msg.acks:
+    for rid, took, step, served in msg.acks:
         rid, took, step = int(rid), int(took), int(step)
         if not (last < rid < 1 << 31) or not 1 <= took < 1 << 63 or not 0 <= step <= took:
             raise WireError(f"bad ack ({rid}, {took}, {step}): ids ascending, 1 <= took, 0 <= step <= took")
@@ -442,16 +445,16 @@ def _pack_acks(msg: Message) -> bytes:
         d = took - c
         _uvar(out, rid)
         _uvar(out, 2 * d if d >= 0 else -2 * d - 1)
-        _uvar(out, took - step + 1 if step else 0)
+        _uvar(out, (took - step + 1 if step else 0) << 1 | bool(served))
     return bytes(out)
 
 
-def _unpack_acks(data, counter: int) -> tuple[int, tuple[tuple[int, int, int], ...], int]:
-    """(base, acks, payload offset after them) of a CODEC_SYNC payload."""
+def _unpack_acks(data, counter: int) -> tuple[int, bool, tuple[tuple[int, int, int, bool], ...], int]:
+    """(base, echo, acks, payload offset after them) of a CODEC_SYNC payload."""
     code, pos = _get_uvar(data, 0)
-    if code > counter:
-        raise WireError("sync base before the sender's first message")
-    base = counter - code + 1 if code else 0
+    if code and not 1 <= code >> 1 <= counter:
+        raise WireError("sync base outside 1..counter")
+    base, echo = (counter - (code >> 1) + 1, bool(code & 1)) if code else (0, False)
     m, pos = _get_uvar(data, pos)
     if m > MAX_ACKS:
         raise WireError(f"more than {MAX_ACKS} acks")
@@ -461,11 +464,11 @@ def _unpack_acks(data, counter: int) -> tuple[int, tuple[tuple[int, int, int], .
         z, pos = _get_uvar(data, pos)
         s, pos = _get_uvar(data, pos)
         took = counter + (z >> 1 if not z & 1 else -((z + 1) >> 1))
-        if not last < rid < 1 << 31 or not 1 <= took < 1 << 63 or s > took:
+        if not last < rid < 1 << 31 or not 1 <= took < 1 << 63 or s >> 1 > took:
             raise WireError("bad ack (ids ascending, counters in range)")
         last = rid
-        acks.append((rid, took, took - s + 1 if s else 0))
-    return base, tuple(acks), pos
+        acks.append((rid, took, took - (s >> 1) + 1 if s >> 1 else 0, bool(s & 1)))
+    return base, echo, tuple(acks), pos
 
 
 def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = None) -> Message:
@@ -501,7 +504,7 @@ def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = N
         grid = np.full((hd.h, hd.w), -1, np.int64)
         carried = sent
         if hd.codec == CODEC_SYNC:
-            base, acks, off = _unpack_acks(payload, hd.counter)
+            base, echo, acks, off = _unpack_acks(payload, hd.counter)
             payload = payload[off:]
         if hd.codec == CODEC_DELTA or hd.codec == CODEC_SYNC and base:
             carried = np.zeros_like(sent)
@@ -519,7 +522,7 @@ def decode(buf: bytes, free: np.ndarray | None = None, header: Header | None = N
     if free is not None:  # walls stay at the floor whatever the sender had
         values[~free[hd.y0:hd.y0 + hd.h, hd.x0:hd.x0 + hd.w]] = PSI_MIN
     if hd.codec == CODEC_SYNC:
-        return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values, sent if base else None, acks, base)
+        return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values, sent if base else None, acks, base, echo)
     present = sent if hd.codec == CODEC_DELTA else None
     return Message(hd.sender, hd.counter, hd.cell, hd.x0, hd.y0, values, present)
 

@@ -30,7 +30,8 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up,
-                                  full_now, in_step_after, mark_sent, mark_sync, since, sync_base)
+                                  full_now, in_step_after, mark_sent, mark_sync, merge_cells_noting, merge_noting, since,
+                                  hears, sync_base, sync_excl)
 from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta, _pack_log, frame_bytes, log_step
 
@@ -82,7 +83,11 @@ class DeltaState(NamedTuple):
     ack_took: np.ndarray  # (N, N) the acks in each robot's latest message: took (0 = no entry)
     ack_step: np.ndarray  # (N, N) and in step at
     base: np.ndarray  # (N,) the base of each latest message (0 = full)
+    echo: np.ndarray  # (N,) cells that came from a neighbour were left out of it (agent.delta.sync_excl)
+    ack_served: np.ndarray  # (N, N) its acks mark the robot served (hearing the sender)
     ackbytes: np.ndarray  # (N,) bytes of the latest message's base and acks
+    src: np.ndarray  # (N, H, W) the robot whose merge set each cell's stored value (-1 none; agent.delta.merge_noting)
+    srcval: np.ndarray  # (N, H, W) the stored value it set
 
 
 def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, period: int, gap: int,
@@ -115,14 +120,16 @@ def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, p
         dg_last=np.zeros(dn, np.int64), dg_hist=np.zeros(dn, np.uint64), dg=np.zeros((n, 12)),
         inwin=np.zeros(g if sy else (0, 0, 0), np.int64), step=np.zeros(nn, np.int64), took=np.zeros(nn, np.int64),
         peer_heard=np.zeros(nn, np.int64), peer_step=np.zeros(nn, np.int64), ack_took=np.zeros(nn, np.int64),
-        ack_step=np.zeros(nn, np.int64), base=np.zeros(n, np.int64), ackbytes=np.zeros(n, np.int64))
+        ack_step=np.zeros(nn, np.int64), base=np.zeros(n, np.int64), ackbytes=np.zeros(n, np.int64),
+        echo=np.zeros(n, np.bool_), ack_served=np.zeros(nn, np.bool_),
+        src=np.full(g if sy else (0, 0, 0), -1, np.int64), srcval=np.zeros(g if sy else (0, 0, 0)))
 
 
 def delta_bytes(n: int, shape: tuple[int, int], variant: str) -> int:
     """Bytes the variant's state adds to a run (grids P, stamp and rose, the n x n 'heard' table)."""
     h, w = shape
     if variant == "sync":
-        return n * h * w * 32 + n * n * 56
+        return n * h * w * 48 + n * n * 56
     return (n * h * w * 24 + n * n * 8) if variant == "delta" else 0
 
 
@@ -253,16 +260,21 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
         if k != i and t - dx.heard[i, k] <= SYNC_NEAR:
             ph[k], ps[k] = dx.peer_heard[i, k], dx.peer_step[i, k]
             tk, sk = dx.took[i, k], dx.step[i, k]
-            dx.ack_took[i, k], dx.ack_step[i, k] = tk, sk
+            served = hears(c, ph[k])
+            dx.ack_took[i, k], dx.ack_step[i, k], dx.ack_served[i, k] = tk, sk, served
             m += 1
             d = tk - c
-            ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar(tk - sk + 1 if sk > 0 else 0)
+            ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar((tk - sk + 1 if sk > 0 else 0) * 2 + served)
         else:
             dx.ack_took[i, k] = 0
     a = sync_base(c, ph, ps)
+    excl = np.empty(n, np.int64)
+    sync_excl(c, ph, ps, excl)
     pres = dx.present[:hh, :ww]
     pw = dx.prevwin[i]
-    nc = mark_sync(S, dx.P[i], dx.rose[i], dx.inwin[i], c, a, scale[0], dx.pscale[i], y0, x0, hh, ww, pres, pw)
+    echo = np.zeros(1, np.int64)
+    nc = mark_sync(S, dx.P[i], dx.rose[i], dx.inwin[i], c, a, scale[0], dx.pscale[i], y0, x0, hh, ww, pres, pw,
+                   dx.src[i], dx.srcval[i], np.arange(n), excl, echo)
     full = nc == hh * ww or nc > SYNC_FULL_SHARE * hh * ww
     if full:
         pres[:, :] = True
@@ -278,7 +290,8 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
                 k += 1
     dx.ncarried[i] = k
     dx.base[i] = a
-    dx.ackbytes[i] = _uvar(0 if full else c - a + 1) + _uvar(m) + ab
+    dx.echo[i] = not full and echo[0] > 0
+    dx.ackbytes[i] = _uvar(0 if full else (c - a + 1) * 2 + dx.echo[i]) + _uvar(m) + ab
     if full:
         dx.lastfull[i] = c
     return full
@@ -290,11 +303,13 @@ def _receive_sync(dx, i, j, c, t, S, scale, Sj, scale_j, y0, x0, hh, ww, psi_min
     dx.heard[i, j] = t
     dx.lastany[i] = t
     if dx.full[j]:
-        merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
+        merge_noting(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min, dx.src[i], dx.srcval[i], j)
         got = hh * ww
     else:
-        got = _merge_cells(S, scale, Sj, scale_j, dx.carried[j, :dx.ncarried[j]], psi_min)
-    if in_step_after(dx.base[j], dx.full[j], dx.step[i, j]):
+        got = dx.ncarried[j]
+        merge_cells_noting(S, scale, Sj, scale_j, dx.carried[j, :got], psi_min, dx.src[i], dx.srcval[i], j)
+    served = dx.ack_took[j, i] > 0 and dx.ack_served[j, i]
+    if in_step_after(dx.base[j], dx.full[j], dx.step[i, j], dx.echo[j], served):
         dx.step[i, j] = c
     dx.took[i, j] = c
     dx.peer_heard[i, j], dx.peer_step[i, j] = dx.ack_took[j, i], dx.ack_step[j, i]
