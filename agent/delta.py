@@ -177,7 +177,7 @@ def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, presen
 
 SYNC_NEAR = 3  # a robot accepted in the last 3 steps is a neighbour, and has an entry in my acks
 SYNC_HEARS = 6  # a neighbour whose acks name one of my last 6 messages hears me (turn order, staleness)
-SYNC_FULL_SHARE = 0.5  # a delta carrying more of the window than this goes out as a full window
+SYNC_FULL_SHARE = 0.9  # a delta carrying more of the window than this goes out whole (about as many bytes, and it brings anyone in step)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -186,15 +186,26 @@ def hears(c, heard):
     return heard > 0 and heard >= c - SYNC_HEARS
 
 
+@njit(cache=True, nogil=True, inline="always")
+def served(c, heard, step, lastfull):
+    """Does my message ``c`` serve a neighbour (its acks: it took my counter ``heard``, it is in
+    step at my ``step``)? Only if it hears me, and not while my latest full window (counter
+    ``lastfull``) is on its way to a neighbour never in step: its ack is older than that window
+    (a second full window would only repeat the first; if it missed it, its next ack says so)."""
+    return hears(c, heard) and not (step <= 0 and heard < lastfull)
+
+
 @njit(cache=True, nogil=True)
-def sync_base(c, peer_heard, peer_step):
+def sync_base(c, peer_heard, peer_step, lastfull):
     """Base of my message ``c`` from my neighbours' acks (``peer_heard[k]``: my latest counter
-    neighbour k took, 0 = none; ``peer_step[k]``: my counter it is in step at, 0 = never): 0 = a
-    full window, ``c`` = nobody hears me (the message carries nothing)."""
+    neighbour k took, 0 = none; ``peer_step[k]``: my counter it is in step at, 0 = never) among
+    those it serves (``served``; ``lastfull``: the counter of my latest full window, -1 = always
+    send one to a neighbour never in step): 0 = a full window, ``c`` = nobody to serve (the
+    message carries nothing)."""
     a = c
     for k in range(peer_heard.size):
-        if not hears(c, peer_heard[k]):
-            continue  # it does not hear me: nothing to keep in step
+        if not served(c, peer_heard[k], peer_step[k], lastfull):
+            continue  # it does not hear me (or my full window is on its way): nothing to keep in step
         if peer_step[k] <= 0:
             return 0
         a = min(a, peer_step[k])
@@ -202,7 +213,7 @@ def sync_base(c, peer_heard, peer_step):
 
 
 @njit(cache=True, nogil=True)
-def sync_excl(c, peer_heard, peer_step, out):
+def sync_excl(c, peer_heard, peer_step, lastfull, out):
     """``out[k]``: the base my message ``c`` would have without neighbour k (``c``: nobody else
     needs anything). A cell whose value came from k in a merge (and has not changed since) needs
     this base only: k has it already (it told me), so it is not sent back to k. Such a message
@@ -211,7 +222,7 @@ def sync_excl(c, peer_heard, peer_step, out):
     for k in range(peer_heard.size):
         a = c
         for q in range(peer_heard.size):
-            if q == k or not hears(c, peer_heard[q]):
+            if q == k or not served(c, peer_heard[q], peer_step[q], lastfull):
                 continue
             a = min(a, peer_step[q])
         out[k] = a

@@ -24,7 +24,7 @@ import numpy as np
 from .cell import Cell
 from .decision import decide
 from .delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
-                    hears, in_step_after, mark_sent, mark_sync, merge_noting, since, sync_base, sync_excl)
+                    in_step_after, served, mark_sent, mark_sync, merge_noting, since, sync_base, sync_excl)
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
@@ -66,6 +66,7 @@ class RobotModel:
             self.rose = np.zeros(self.S.shape, np.int64)
             self.inwin = np.zeros(self.S.shape, np.int64)
             self.prev_window = np.zeros(4, np.int64)
+            self.lastfull = 0  # the counter of my latest full window
             self.src = np.full(self.S.shape, -1, np.int64)  # whose merge set each cell (agent.delta.merge_noting)
             self.srcval = np.zeros(self.S.shape)
             self.heard = {}  # robot -> step at which it was last accepted
@@ -134,17 +135,19 @@ class RobotModel:
         near = sorted(k for k, s in self.heard.items() if self.steps - s <= SYNC_NEAR)
         peer = np.array([self.peer.get(k, (0, 0)) for k in near], np.int64).reshape(-1, 2)
         ph, ps = peer[:, 0].copy(), peer[:, 1].copy()
-        base = sync_base(c, ph, ps)
+        base = sync_base(c, ph, ps, self.lastfull)
         excl = np.empty(len(near), np.int64)
-        sync_excl(c, ph, ps, excl)
+        sync_excl(c, ph, ps, self.lastfull, excl)
         present = np.empty((hh, ww), np.bool_)
         echo = np.zeros(1, np.int64)
         n = mark_sync(self.S, self.sent_S, self.rose, self.inwin, c, base, self.scale[0], self.sent_scale,
                       y0, x0, hh, ww, present, self.prev_window, self.src, self.srcval, np.array(near, np.int64), excl,
                       echo)
         self.prev_window[:] = (y0, x0, hh, ww)
-        acks = tuple((k, self.took[k], self.in_step.get(k, 0), bool(hears(c, p))) for k, p in zip(near, ph))
+        acks = tuple((k, self.took[k], self.in_step.get(k, 0), bool(served(c, h, s, self.lastfull)))
+                     for k, h, s in zip(near, ph, ps))
         if n == hh * ww or n > SYNC_FULL_SHARE * hh * ww:
+            self.lastfull = c
             return Message(self.id, c, self.cell, x0, y0, vals, None, acks, 0)
         vals[~present] = self.params.psi_min
         return Message(self.id, c, self.cell, x0, y0, vals, present, acks, base, bool(echo[0]))

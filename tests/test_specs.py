@@ -143,7 +143,7 @@ def test_no_dead_keys_in_the_run_config():
     (dict(scenario=Scenario(map_path="/nonexistent/map.txt", env=None)), MapError, "cannot read map file"),
     (dict(scenario=Scenario(starts=((0, 0), (2, 2), (27, 2)))), UsageError, "start cell of robot 0 (x=0, y=0)"),
     (dict(emulation=Emulation(speedup=0.0)), UsageError, "--speedup must be > 0, got 0.0"),
-    (dict(network=Network(vibit="sparse")), UsageError, "--vibit must be one of full, delta, got 'sparse'"),
+    (dict(network=Network(vibit="sparse")), UsageError, "--vibit must be one of full, delta, sync, got 'sparse'"),
     (dict(network=Network(vibit="delta", delta_repeat=0)), UsageError, "--delta-repeat must be in 1..1000, got 0"),
     (dict(emulation=Emulation(cell_size=0.05)), UsageError, "--cell-size 0.05 m is too small for an e-puck (7.4 cm)"),
     (dict(emulation=Emulation(physics_hz=float("inf"))), UsageError, "--physics-hz must be in 1..10000"),

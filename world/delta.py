@@ -31,7 +31,7 @@ from numba import njit
 
 from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up,
                                   full_now, in_step_after, mark_sent, mark_sync, merge_cells_noting, merge_noting, since,
-                                  hears, sync_base, sync_excl)
+                                  served, sync_base, sync_excl)
 from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta, _pack_log, frame_bytes, log_step
 
@@ -260,16 +260,16 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
         if k != i and t - dx.heard[i, k] <= SYNC_NEAR:
             ph[k], ps[k] = dx.peer_heard[i, k], dx.peer_step[i, k]
             tk, sk = dx.took[i, k], dx.step[i, k]
-            served = hears(c, ph[k])
-            dx.ack_took[i, k], dx.ack_step[i, k], dx.ack_served[i, k] = tk, sk, served
+            sv = served(c, ph[k], ps[k], dx.lastfull[i])
+            dx.ack_took[i, k], dx.ack_step[i, k], dx.ack_served[i, k] = tk, sk, sv
             m += 1
             d = tk - c
-            ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar((tk - sk + 1 if sk > 0 else 0) * 2 + served)
+            ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar((tk - sk + 1 if sk > 0 else 0) * 2 + sv)
         else:
             dx.ack_took[i, k] = 0
-    a = sync_base(c, ph, ps)
+    a = sync_base(c, ph, ps, dx.lastfull[i])
     excl = np.empty(n, np.int64)
-    sync_excl(c, ph, ps, excl)
+    sync_excl(c, ph, ps, dx.lastfull[i], excl)
     pres = dx.present[:hh, :ww]
     pw = dx.prevwin[i]
     echo = np.zeros(1, np.int64)
