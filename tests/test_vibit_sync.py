@@ -195,3 +195,36 @@ def test_engine_byte_count_is_the_encoders_for_sync():
     finally:
         mp.undo()
     assert k.vibit["counted"] == len(sizes) and k.vibit["bytes"] == sum(sizes)
+
+
+def _paired(env, robots, radius, seeds, steps=None, every=16):
+    kw = dict(env=env, robots=robots, strategies="552", radius=radius, seeds=tuple(range(1, seeds + 1)),
+              bytes_every=every, **({"steps": steps} if steps else {}))
+    from pherocom.world.mass import run_many
+    out = {}
+    for v in ("full", "sync"):
+        rs = list(run_many(MassConfig(**kw, vibit=v), workers=2))
+        tp = np.array([r.task_points for r in rs], float)
+        b = sum(r.vibit["bytes"] for r in rs) / sum(r.vibit["counted"] for r in rs)
+        out[v] = (tp.mean(), tp.std(ddof=1) / np.sqrt(len(tp)), b)
+    return out
+
+
+def _check_same_task_points_fewer_bytes(out, share):
+    (mf, sf, bf), (ms, ss, bs) = out["full"], out["sync"]
+    z = (ms - mf) / np.hypot(sf, ss)
+    assert abs(z) < 3.5, out  # statistically indistinguishable (3.5 standard errors of the difference)
+    assert bs < share * bf, out
+
+
+def test_sync_keeps_the_task_points_for_a_fraction_of_the_bytes_on_e1():
+    """E1/3/552/r_t 6, 60 seeds of 10,000 steps each way: the same task-points within the spread
+    of the seeds, for under half the bytes of the full window (unsigned frames, counted 1 in 16)."""
+    _check_same_task_points_fewer_bytes(_paired("E1", 3, 6, 60), 0.5)
+
+
+@pytest.mark.slow
+def test_sync_keeps_the_task_points_for_a_fraction_of_the_bytes_on_e4():
+    """Issue 12's setup, E4/12/552/r_t 13, 30 seeds of 120,000 steps each way (about 5 minutes):
+    the same task-points within the spread of the seeds, at under a fifth of the full window's bytes."""
+    _check_same_task_points_fewer_bytes(_paired("E4", 12, 13, 30, every=64), 0.2)
