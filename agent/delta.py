@@ -129,6 +129,17 @@ def full_now(counter, period, met_new, fulls_left, repeat):
     return full, (repeat - 1 if met_new else max(0, fulls_left - 1))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _renormalised(S, P, scale0, pscale):
+    """Was the grid renormalised since the last send (its scale grew: every stored value changed)?
+    Then P becomes S everywhere and the window goes out whole."""
+    grew = scale0 > pscale[0]
+    if grew:
+        P[:, :] = S
+    pscale[0] = scale0
+    return grew
+
+
 @njit(cache=True, nogil=True)
 def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, present, prev, quiet=False):
     """Cells of the window (y0, x0, hh, ww) message ``c`` carries, into ``present[:hh, :ww]``;
@@ -142,10 +153,7 @@ def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, presen
     ``P`` (the stored values as last sent) becomes ``S`` on the window; ``pscale[0]`` holds the
     grid's scale at the last send (a larger scale now = renormalised: then the whole grid is
     copied and the window goes out in full)."""
-    if scale0 > pscale[0]:
-        P[:, :] = S
-        full = True
-    pscale[0] = scale0
+    full = _renormalised(S, P, scale0, pscale) or full
     py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]
     n = 0
     for i in range(hh):
@@ -277,10 +285,7 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
     (``src``/``srcval``, merge_noting) needs only base ``excl[q]`` (sync_excl): no echo;
     ``echo[0]`` counts the cells left out so. A renormalised grid sends the whole window."""
     full = base <= 0
-    if scale0 > pscale[0]:
-        P[:, :] = S
-        full = True
-    pscale[0] = scale0
+    full = _renormalised(S, P, scale0, pscale) or full
     py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]
     n = 0
     echo[0] = 0

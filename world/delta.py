@@ -196,6 +196,20 @@ def _frames(dx, nbytes):
 
 
 @njit(cache=True, nogil=True)
+def _note_carried(dx, i, c, pres, y0, x0, hh, ww, w):
+    """Robot i's message c carries the cells ``pres`` of its window: their stamps and flat indices."""
+    st, car = dx.stamp[i], dx.carried[i]
+    k = 0
+    for a in range(hh):
+        for b in range(ww):
+            if pres[a, b]:
+                st[y0 + a, x0 + b] = c
+                car[k] = (y0 + a) * w + x0 + b
+                k += 1
+    dx.ncarried[i] = k
+
+
+@njit(cache=True, nogil=True)
 def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
     """Dissemination number ``c`` of robot i at step t (after its counter moved on)."""
     full = True
@@ -215,15 +229,7 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
         full = n == hh * ww
         if full or not quiet:
             pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
-        st, car, w = dx.stamp[i], dx.carried[i], S.shape[1]
-        k = 0
-        for a in range(hh):
-            for b in range(ww):
-                if pres[a, b]:
-                    st[y0 + a, x0 + b] = c
-                    car[k] = (y0 + a) * w + x0 + b
-                    k += 1
-        dx.ncarried[i] = k
+        _note_carried(dx, i, c, pres, y0, x0, hh, ww, S.shape[1])
         if full:
             dx.lastfull[i] = c
     dx.full[i] = full
@@ -280,15 +286,7 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
         pres[:, :] = True
         a = 0
     pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
-    st, car, w = dx.stamp[i], dx.carried[i], S.shape[1]
-    k = 0
-    for r in range(hh):
-        for q in range(ww):
-            if pres[r, q]:
-                st[y0 + r, x0 + q] = c
-                car[k] = (y0 + r) * w + x0 + q
-                k += 1
-    dx.ncarried[i] = k
+    _note_carried(dx, i, c, pres, y0, x0, hh, ww, S.shape[1])
     dx.base[i] = a
     dx.echo[i] = not full and echo[0] > 0
     dx.ackbytes[i] = _uvar(0 if full else (c - a + 1) * 2 + dx.echo[i]) + _uvar(m) + ab
