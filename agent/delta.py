@@ -1,4 +1,8 @@
-"""ViBIT 'delta': a sender sends what is new (the sender's rule; both engines call it).
+"""ViBIT variants that send what is new (the sender's rules; both engines call them).
+
+Two rules live here: 'sync' (the second half of this module: a delta kept exact by
+acknowledgements riding on the broadcasts, the one to use) and 'delta' (below: open loop,
+the sender guesses what its neighbours missed; kept as the baseline sync is measured against).
 
 The paper's ViBIT ('full') sends the whole window around the sender at every dissemination.
 Between two of them a window changes by evaporation, which every receiver computes alike,
@@ -181,7 +185,11 @@ def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, presen
 # it accepted in the last SYNC_NEAR steps, the latest counter it accepted and the counter it is
 # in step at. A sender takes as base the oldest step counter among the neighbours that hear it
 # (their acks say they took one of its last SYNC_HEARS messages), or a full window when one of
-# them was never in step. Nobody to keep in step: the message carries nothing.
+# them was never in step (once: not while that window is on its way, ``served``). Nobody to keep
+# in step: the message carries nothing. No echo: a cell whose value came from neighbour k is not
+# sent back to k (``sync_excl``); a message that leaves such cells out says so, and only the
+# receivers it marks served count themselves in step after it. Measured at E4/12/552/r_t 13
+# (README): the full window's task-points over 60 + 60 seeds for 159 bytes signed, 94 unsigned.
 
 SYNC_NEAR = 3  # a robot accepted in the last 3 steps is a neighbour, and has an entry in my acks
 SYNC_HEARS = 6  # a neighbour whose acks name one of my last 6 messages hears me (turn order, staleness)

@@ -81,7 +81,8 @@ def test_web_page_and_data_stream_are_served(web_swarm, tmp_path):
     assert wasm[:4] == b"\0asm" and len(wasm) > 1_000_000
     # the stream the page connects to: download it like a viewer would, for a few seconds
     url = grpc_url(addr)
-    assert url.startswith("rerun+http://127.0.0.1:") and url.endswith("/proxy")
+    # rerun names the endpoint /proxy up to 0.46 and /relay from 0.47 (same gRPC service)
+    assert url.startswith("rerun+http://127.0.0.1:") and url.rsplit("/", 1)[1] in ("proxy", "relay")
     rerun_exe = Path(sys.executable).parent / "rerun"
     import warnings
 
