@@ -286,8 +286,10 @@ def write_section(out: Path, quick: bool, seeds: int, workers: int | None = None
           "K disseminations besides (0: none, the default). 'sync' (agent/delta.py) is a delta kept exact "
           "by acknowledgements on the broadcasts: each message names, for the robots its sender heard in "
           "the last 3 steps, the latest counter taken and the one each is in step at, and carries every "
-          "cell that rose since the oldest in-step counter of its hearers (no K, no gap). qbits moves only the bytes here: the mass "
-          "engine merges exact values. Per-point rows: "
+          "cell that rose (or entered its window) since the oldest in-step counter of its hearers, except "
+          "those a neighbour told it (no echo), or the whole window to a hearer never in step (no K, no "
+          "gap; README: at E4/12/r_t 13 the full window's task-points for 159 bytes signed over 60 + 60 "
+          "seeds). qbits moves only the bytes here: the mass engine merges exact values. Per-point rows: "
           f"[{csv_path.name}]({csv_path.name}).", ""]
     for env in SETUPS:
         sub = {k: v for k, v in agg.items() if k[0] == env}
