@@ -636,6 +636,7 @@ def test_step_budget_ends_the_run_at_equal_work(tmp_path):
     assert all(b["reached"][k]["robot_steps"] <= 3 * n for k in b["reached"])
 
 
+@pytest.mark.slow  # 40-80 s of real processes; the default run keeps the rule's and the wire's own tests
 def test_sync_vibit_on_the_wire(tmp_path):
     """--vibit sync (issue 12) between real robot processes: every frame is a CODEC_SYNC frame that
     the others decode and verify (none malformed or unauthenticated), robots keep accepting each
