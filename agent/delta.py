@@ -134,6 +134,16 @@ def full_now(counter, period, met_new, fulls_left, repeat):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _note_rise(S, P, rose, yy, xx, c):
+    """The stored value of a cell of message c's window; one that changed since it was last sent rose now."""
+    s = S[yy, xx]
+    if s != P[yy, xx]:
+        rose[yy, xx] = c
+        P[yy, xx] = s
+    return s
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _renormalised(S, P, scale0, pscale):
     """Was the grid renormalised since the last send (its scale grew: every stored value changed)?
     Then P becomes S everywhere and the window goes out whole."""
@@ -165,10 +175,7 @@ def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, presen
         row_in = py0 <= yy < py0 + phh
         for j in range(ww):
             xx = x0 + j
-            s = S[yy, xx]
-            if s != P[yy, xx]:
-                rose[yy, xx] = c
-                P[yy, xx] = s
+            _note_rise(S, P, rose, yy, xx, c)
             new = full or not quiet and (rose[yy, xx] >= first or (phh > 0 and not (row_in and px0 <= xx < px0 + pww)))
             present[i, j] = new
             n += new
@@ -194,6 +201,12 @@ def mark_sent(S, P, rose, c, first, scale0, pscale, y0, x0, hh, ww, full, presen
 SYNC_NEAR = 3  # a robot accepted in the last 3 steps is a neighbour, and has an entry in my acks
 SYNC_HEARS = 6  # a neighbour whose acks name one of my last 6 messages hears me (turn order, staleness)
 SYNC_FULL_SHARE = 0.9  # a delta carrying more of the window than this goes out whole (about as many bytes, and it brings anyone in step)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def whole(n, cells):
+    """Does a 'sync' message that would carry ``n`` of its window's ``cells`` go out whole?"""
+    return n == cells or n > SYNC_FULL_SHARE * cells
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -302,10 +315,7 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
         row_in = py0 <= yy < py0 + phh
         for j in range(ww):
             xx = x0 + j
-            s = S[yy, xx]
-            if s != P[yy, xx]:
-                rose[yy, xx] = c
-                P[yy, xx] = s
+            s = _note_rise(S, P, rose, yy, xx, c)
             if not (row_in and px0 <= xx < px0 + pww):
                 inwin[yy, xx] = c
             r, e = rose[yy, xx], inwin[yy, xx]

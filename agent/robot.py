@@ -23,8 +23,8 @@ import numpy as np
 
 from .cell import Cell
 from .decision import decide
-from .delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
-                    in_step_after, served, mark_sent, mark_sync, merge_noting, since, sync_base, sync_excl)
+from .delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
+                    in_step_after, served, mark_sent, mark_sync, merge_noting, since, sync_base, sync_excl, whole)
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
@@ -146,7 +146,7 @@ class RobotModel:
         self.prev_window[:] = (y0, x0, hh, ww)
         acks = tuple((k, self.took[k], self.in_step.get(k, 0), bool(served(c, h, s, self.lastfull)))
                      for k, h, s in zip(near, ph, ps))
-        if n == hh * ww or n > SYNC_FULL_SHARE * hh * ww:
+        if whole(n, hh * ww):
             self.lastfull = c
             return Message(self.id, c, self.cell, x0, y0, vals, None, acks, 0)
         vals[~present] = self.params.psi_min

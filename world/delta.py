@@ -29,9 +29,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_FULL_SHARE, SYNC_NEAR, after_send, alone, ask, catch_up,
+from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, after_send, alone, ask, catch_up,
                                   full_now, in_step_after, mark_sent, mark_sync, merge_cells_noting, merge_noting, since,
-                                  served, sync_base, sync_excl)
+                                  served, sync_base, sync_excl, whole)
 from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta, _pack_log, frame_bytes, log_step
 
@@ -88,6 +88,8 @@ class DeltaState(NamedTuple):
     ackbytes: np.ndarray  # (N,) bytes of the latest message's base and acks
     src: np.ndarray  # (N, H, W) the robot whose merge set each cell's stored value (-1 none; agent.delta.merge_noting)
     srcval: np.ndarray  # (N, H, W) the stored value it set
+    sbuf: np.ndarray  # scratch (4, N): neighbours' peer_heard, peer_step, the bases without each, robot ids
+    echo1: np.ndarray  # scratch (1,): cells a message left out as echoes
 
 
 def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, period: int, gap: int,
@@ -122,7 +124,8 @@ def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, p
         peer_heard=np.zeros(nn, np.int64), peer_step=np.zeros(nn, np.int64), ack_took=np.zeros(nn, np.int64),
         ack_step=np.zeros(nn, np.int64), base=np.zeros(n, np.int64), ackbytes=np.zeros(n, np.int64),
         echo=np.zeros(n, np.bool_), ack_served=np.zeros(nn, np.bool_),
-        src=np.full(g if sy else (0, 0, 0), -1, np.int64), srcval=np.zeros(g if sy else (0, 0, 0)))
+        src=np.full(g if sy else (0, 0, 0), -1, np.int64), srcval=np.zeros(g if sy else (0, 0, 0)),
+        sbuf=np.zeros((4, n) if sy else (4, 0), np.int64), echo1=np.zeros(1, np.int64))
 
 
 def delta_bytes(n: int, shape: tuple[int, int], variant: str) -> int:
@@ -259,8 +262,7 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
     """'sync': the acks of robot i's message c (its neighbours: accepted in the last SYNC_NEAR
     steps), its base from theirs (agent.delta.sync_base), the cells it carries. Returns full?"""
     n = dx.step.shape[0]
-    ph = np.zeros(n, np.int64)
-    ps = np.zeros(n, np.int64)
+    ph, ps, excl, ids = dx.sbuf[0], dx.sbuf[1], dx.sbuf[2], dx.sbuf[3]
     m, ab = 0, 0
     for k in range(n):
         if k != i and t - dx.heard[i, k] <= SYNC_NEAR:
@@ -272,16 +274,17 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
             d = tk - c
             ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar((tk - sk + 1 if sk > 0 else 0) * 2 + sv)
         else:
+            ph[k] = ps[k] = 0
             dx.ack_took[i, k] = 0
+        ids[k] = k
     a = sync_base(c, ph, ps, dx.lastfull[i])
-    excl = np.empty(n, np.int64)
     sync_excl(c, ph, ps, dx.lastfull[i], excl)
     pres = dx.present[:hh, :ww]
     pw = dx.prevwin[i]
-    echo = np.zeros(1, np.int64)
+    echo = dx.echo1
     nc = mark_sync(S, dx.P[i], dx.rose[i], dx.inwin[i], c, a, scale[0], dx.pscale[i], y0, x0, hh, ww, pres, pw,
-                   dx.src[i], dx.srcval[i], np.arange(n), excl, echo)
-    full = nc == hh * ww or nc > SYNC_FULL_SHARE * hh * ww
+                   dx.src[i], dx.srcval[i], ids, excl, echo)
+    full = whole(nc, hh * ww)
     if full:
         pres[:, :] = True
         a = 0
