@@ -21,9 +21,12 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 from pherocom.agent.errors import UsageError
 from pherocom.transport.control import OPS, Command
+
+CTL_CONNECT_TIMEOUT_MS = 4000  # ctl waits this long for a router that is shedding idle sockets
 
 
 def _query(session, key: str, payload: dict, timeout: float) -> list[dict]:
@@ -41,7 +44,7 @@ def ctl_main(args: argparse.Namespace) -> int:
     import zenoh
 
     from pherocom.transport.keys import check_run, ctl_key
-    from pherocom.transport.zconf import zenoh_config
+    from pherocom.transport.zconf import patient_client, zenoh_config
 
     connect, run, auth = list(args.connect), args.run, getattr(args, "auth", None)
     if not (math.isfinite(args.timeout) and args.timeout > 0):
@@ -59,6 +62,9 @@ def ctl_main(args: argparse.Namespace) -> int:
             from pherocom.transport.credentials import user_path
 
             auth = str(user_path(cfg["zenoh_auth_dir"], "operator"))
+            if not Path(auth).exists() and (Path(args.out) / rundir.SUMMARY).exists():
+                raise UsageError(f"run {run} in {args.out} has ended: its credentials were removed with it "
+                                 "(--keep-secrets keeps them)")
     if not connect and os.environ.get("PHEROCOM_CONNECT"):
         connect = [os.environ["PHEROCOM_CONNECT"]]
     if not connect:
@@ -73,6 +79,8 @@ def ctl_main(args: argparse.Namespace) -> int:
     cmd, payload = command.op, command.payload()  # heal is a partition with no groups
     try:
         conf = zenoh_config(args.mode or "client", connect, args.listen, args.cfg, False)
+        if (args.mode or "client") == "client":
+            patient_client(conf, CTL_CONNECT_TIMEOUT_MS)
         if auth:
             from pherocom.transport import credentials
 

@@ -182,6 +182,7 @@ class Host:
         self.out = (out or Path(f"runs/host-{plan.run}-{plan.ids[0]}")).resolve()
         self.robots: dict[int, _Robot] = {}
         self.status: dict[int, dict] = {}  # robot id -> its last status (heard through the router)
+        self.bad_statuses = 0  # unreadable, or naming another robot than their key's: dropped
         self.world_seen: float | None = None
         self.stop_heard = False
         self._stop_at: float | None = None  # when the stop was first seen on the main thread
@@ -245,11 +246,14 @@ class Host:
         return cfg
 
     def _on_status(self, sample) -> None:
-        from pherocom.transport.protocol import ProtocolError, RobotStatus
+        from pherocom.transport.keys import parse_robot_key
+        from pherocom.transport.protocol import RobotStatus, owned
 
         try:
-            d = RobotStatus.decode(sample.payload.to_bytes()).as_dict()
-        except ProtocolError:
+            rid = parse_robot_key(str(sample.key_expr)).robot_id
+            d = owned(RobotStatus.decode(sample.payload.to_bytes()), rid).as_dict()
+        except ValueError:  # a bad key, an unreadable status, or one naming another robot than its key's
+            self.bad_statuses += 1
             return
         r = self.robots.get(d["id"])
         if r is not None and d.get("pid") == r.child.pid:  # this host's process of that id, not another's

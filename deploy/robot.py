@@ -133,6 +133,10 @@ class RobotProcess:
         self.world_restarted = threading.Event()  # a new world process: re-send the current target
         self.world_restarts_seen = 0
         self.pending_step = -1
+        # the last step number the world answered for this process; the next target is this + 1
+        # (after a step time-out the robot asks again under the same number: the world refuses a
+        # number that is not the next, world/targets.py)
+        self.world_step = 0
         self.arrival: Arrival | None = None
         self.arrived = threading.Event()
         self.pose_event = threading.Event()
@@ -324,10 +328,10 @@ class RobotProcess:
 
     def _move(self, target: tuple[int, int]) -> None:
         m = self.model
-        self.pending_step = m.steps
+        self.pending_step = self.world_step + 1
         self.arrival = None
         self.arrived.clear()
-        order = Target(m.steps, target[0], target[1]).encode()
+        order = Target(self.pending_step, target[0], target[1], self.incarnation).encode()
         self.world_restarted.clear()
         self._target_pub.put(order)
         sent_at, sent_wall = self.clock.now(), time.monotonic()
@@ -374,6 +378,7 @@ class RobotProcess:
         self.state = "running"
         a = self.arrival
         if a is not None:
+            self.world_step = a.step
             if a.status == BLOCKED:
                 self.blocked += 1
             elif a.status == INVALID:

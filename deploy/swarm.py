@@ -130,7 +130,7 @@ from . import zenoh_auth
 from .children import Child, Forker, RemoteProc, exec_child, pids_record, reap
 from .swarm_control import Control, live_status
 from .swarm_inbox import Inbox
-from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line
+from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line, world_steps
 from .swarm_resources import ResourceMeter
 from .swarm_results import RunEnd, robot_ends, write_results
 from .swarm_schedule import EventSchedule
@@ -156,6 +156,7 @@ class LaunchOptions:
     zenoh_cfg: str | None = None
     multicast_scouting: bool = False
     insecure: bool = False  # --insecure: no zenoh authentication nor access control (deploy/zenoh_auth.py)
+    keep_secrets: bool = False  # --keep-secrets: auth/ and keys/ stay after the run (else removed)
 
     @classmethod
     def from_args(cls, a) -> LaunchOptions:
@@ -165,7 +166,8 @@ class LaunchOptions:
             check_usable(a.viewer)
         return cls(quiet=a.quiet, viewer=a.viewer, plots=not a.no_plots, mode=a.mode or "router",
                    connect=tuple(a.connect), listen=tuple(a.listen), zenoh_cfg=a.cfg,
-                   multicast_scouting=a.multicast_scouting, insecure=getattr(a, "insecure", False))
+                   multicast_scouting=a.multicast_scouting, insecure=getattr(a, "insecure", False),
+                   keep_secrets=getattr(a, "keep_secrets", False))
 
 
 def run_swarm(spec: SwarmSpec, launch: LaunchOptions | None = None, log=None) -> dict:
@@ -281,6 +283,10 @@ class Launcher:
 
         listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
         conf = _zenoh_config(self.launch, listen)
+        if self.launch.mode == "router":
+            from pherocom.transport.zconf import harden_router
+
+            harden_router(conf)  # idle sockets of a stranger cannot lock the members out
         users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
         try:
             self.session = zenoh.open(conf)
@@ -458,7 +464,8 @@ class Launcher:
             now = self.now()
             if duration and now >= duration:
                 break
-            if self.spec.network.steps and _all_done(self.children, self.status):
+            if self.spec.network.steps and _all_done(self.children, self.status, self.world_status,
+                                                     self.spec.network.steps):
                 self.log(f"pherocom swarm: t={now:.1f}s every robot made its {self.spec.network.steps} steps")
                 break
             for done in self.events.fire_due(now, self.act):
@@ -502,6 +509,7 @@ class Launcher:
         reap(procs, self.history, 0.5 if hurry else 8.0)
         _viewer_hook_stop(self)
         summary = self.write_results(world_alive)
+        self._end_secrets()
         if self._forker is not None:
             self._forker.stop()
         _pictures_hook(self)
@@ -511,6 +519,18 @@ class Launcher:
             except Exception:  # noqa: BLE001
                 pass
         return summary
+
+    def _end_secrets(self) -> None:
+        """Every process of the run is reaped: its credentials and keys go with it (--keep-secrets keeps them)."""
+        if self.out is None:
+            return
+        if self.launch.keep_secrets:
+            kept = [d for d in rundir.SECRET_DIRS if (self.out / d).is_dir()]
+            if kept:
+                self.say(f"pherocom swarm: WARNING: --keep-secrets: {', '.join(kept)} stay in {self.out} (the run's "
+                         "zenoh passwords and ViBIT private keys: delete them when done)")
+            return
+        rundir.remove_secrets(self.out)
 
     def final_status(self, rid: int, c: Child) -> dict | None:
         """The last status of process ``c``: its final file in robots/, else the last one heard."""
@@ -524,16 +544,21 @@ class Launcher:
         run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out, duration, truth,
                      self.world_status, self.world.pid if self.world else None, world_alive, self.events_done,
                      self.endpoint, self.signal_received, self.error,
-                     extra=_world_keeper_summary_hook(self, truth))  # world_restarts... (deploy/world_keeper.py)
+                     extra={**_world_keeper_summary_hook(self, truth),  # world_restarts... (deploy/world_keeper.py)
+                            "control_dropped": dict(sorted(self.inbox.dropped.items()))})
         robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
         return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
                              self.gridmap, self.maps)
 
 
-def _all_done(children: dict, status: dict[int, dict]) -> bool:
-    """--steps: every live robot has said it made its steps (it says so once its last step ended in the world)."""
+def _all_done(children: dict, status: dict[int, dict], world_status: dict, budget: int) -> bool:
+    """--steps: every live robot has said it made its steps (it says so once its last step ended in
+    the world) and the world's ground truth counted as many step ends for it: a robot's word about
+    itself is no proof (a compromised member could say ``done`` at once)."""
     live = [rid for rid, c in children.items() if c.alive()]
-    return bool(live) and all(status.get(rid, {}).get("state") == "done" for rid in live)
+    truth = world_steps(world_status)
+    return bool(live) and all(status.get(rid, {}).get("state") == "done" and truth.get(rid, 0) >= budget
+                              for rid in live)
 
 
 # -- hooks into transport/auth.py (ViBIT frames signed per robot id) --

@@ -103,6 +103,9 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--insecure", action="store_true",
                    help="INSECURE: the zenoh router asks no credentials and checks no access, so any process that "
                         "reaches its endpoint can command the run (ViBIT frames stay signed unless --unsigned-vibit)")
+    m.add_argument("--keep-secrets", action="store_true",
+                   help="keep the run's auth/ and keys/ (zenoh passwords, ViBIT private keys) after it ends "
+                        "(default: removed when the run ends)")
     m.add_argument("--robot-nice", type=int, default=e.robot_nice, help="nice value of robot processes, so the world "
                    "and the router are never starved (default %(default)s; 0 = same priority)")
     m.add_argument("--spawn", choices=("fork", "exec"), default=e.spawn,

@@ -8,14 +8,18 @@ published map, and the ctl queries, answered later on the main thread (swarm_con
 >>> box.on_world_status(NS(payload=NS(to_bytes=lambda: b"junk")))  # undecodable: ignored
 >>> box.world_status
 {}
+>>> box.on_map(NS(key_expr="pherocom/R/robot/2/map", payload=NS(to_bytes=lambda: b"junk")))
+>>> dict(box.dropped)
+{'map_malformed': 1}
 """
 
 from __future__ import annotations
 
+import collections
 import queue
 
 from pherocom.transport.keys import parse_robot_key
-from pherocom.transport.protocol import ProtocolError, RobotStatus, WorldStatus
+from pherocom.transport.protocol import NotOwned, PheromoneMap, ProtocolError, RobotStatus, WorldStatus, owned
 
 from .children import Child
 from .swarm_liveness import Liveness
@@ -29,14 +33,31 @@ class Inbox:
         self.world_status: dict = {}
         self.maps: dict[int, bytes] = {}  # robot id -> its last published map (PheromoneMap payload)
         self.ctl: queue.Queue = queue.Queue()  # zenoh queries on ctl/<op>
+        # payloads dropped, by kind and cause: '<status|map>_<malformed|forged>' (a payload on
+        # robot/<k>/... naming another robot is forged: the key is the ACL's vouched identity)
+        self.dropped: collections.Counter = collections.Counter()
+
+    def _key_id(self, sample, kind: str) -> int | None:
+        try:
+            return parse_robot_key(str(sample.key_expr)).robot_id
+        except ValueError:
+            self.dropped[f"{kind}_malformed"] += 1
+            return None
 
     def on_status(self, sample) -> None:
-        try:
-            d = RobotStatus.decode(sample.payload.to_bytes()).as_dict()
-        except ProtocolError:
+        rid = self._key_id(sample, "status")
+        if rid is None:
             return
-        if self.liveness.take_status(self.children.get(d["id"]), d):
-            self.status[d["id"]] = d
+        try:
+            d = owned(RobotStatus.decode(sample.payload.to_bytes()), rid).as_dict()
+        except NotOwned:
+            self.dropped["status_forged"] += 1
+            return
+        except ProtocolError:
+            self.dropped["status_malformed"] += 1
+            return
+        if self.liveness.take_status(self.children.get(rid), d):
+            self.status[rid] = d
 
     def on_world_status(self, sample) -> None:
         try:
@@ -45,11 +66,19 @@ class Inbox:
             pass
 
     def on_map(self, sample) -> None:
-        try:
-            rid = parse_robot_key(str(sample.key_expr)).robot_id
-        except ValueError:
+        rid = self._key_id(sample, "map")
+        if rid is None:
             return
-        self.maps[rid] = sample.payload.to_bytes()
+        buf = sample.payload.to_bytes()
+        try:
+            named = PheromoneMap.robot_id_of(buf)
+        except ProtocolError:
+            self.dropped["map_malformed"] += 1
+            return
+        if named != rid:
+            self.dropped["map_forged"] += 1
+            return
+        self.maps[rid] = buf
 
     def on_ctl(self, query) -> None:
         self.ctl.put(query)

@@ -121,10 +121,23 @@ def not_ready_message(timeout: float, world_ok: bool, waiting: list[int], out) -
     return f"not ready after {timeout:g} s: {', '.join(who)}{more} (see {out / 'logs'})"
 
 
+def world_steps(world_status: dict) -> dict[int, int]:
+    """The ground truth's step ends per robot id, from the world's status ({} before it says).
+
+    >>> world_steps({"robots": [0, 2], "robot_steps": [5, 7]}), world_steps({})
+    ({0: 5, 2: 7}, {})
+    """
+    ids, steps = world_status.get("robots"), world_status.get("robot_steps")
+    return dict(zip(ids, steps)) if ids and steps and len(ids) == len(steps) else {}
+
+
 def progress_line(now: float, world_status: dict, children: dict[int, Child], status: dict[int, dict]) -> str:
-    """The launcher's line every 5 s: simulated time, task points, robots alive, their step rate."""
+    """The launcher's line every 5 s: simulated time, task points, robots alive, their step rate
+    (a robot's own count, but never more than the steps the world saw it end)."""
     ws = world_status
-    steps = [status.get(r, {}).get("steps", 0) for r, c in children.items() if c.alive()]
+    truth = world_steps(ws)
+    steps = [min(status.get(r, {}).get("steps", 0), truth.get(r, 0)) if truth else status.get(r, {}).get("steps", 0)
+             for r, c in children.items() if c.alive()]
     alive = sum(c.alive() for c in children.values())
     rate = (sum(steps) / len(steps) / now) if steps and now > 0 else 0.0
     return (f"pherocom swarm: t={now:5.1f}s sim={ws.get('sim_time', 0):7.1f}s task-points={ws.get('task_points', 0)} "

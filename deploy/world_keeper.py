@@ -4,9 +4,12 @@ The world keeps a checkpoint of its ground truth and a journal of every step end
 (world/server.py, files in world/rundir.py); a world started with ``--resume`` takes them back,
 so nothing it counted is lost. The launcher calls :meth:`WorldKeeper.check` once per loop turn:
 
-* the world is dead: restart it (``world.<n>`` in logs/ and pids.json) unless it already was
-  ``max_restarts`` times, in which case :meth:`check` returns the error that ends the run (as a
-  dead world always did before);
+* the world is dead: restart it (``world.<n>`` in logs/ and pids.json), at once the first time,
+  then after a backoff that doubles from ``BACKOFF_S`` up to ``BACKOFF_MAX_S`` while each new
+  process dies too; once the world has been down for ``window_s`` (restarts failing all along:
+  a bad config, or a network held by a stranger for longer than that), :meth:`check` returns the
+  error that ends the run. A burst of restarts would be over before a hold of the router ended;
+  this outlasts any plausible one and is still a bounded wait for a world that cannot start;
 * a restarted world says it runs (its status names the new pid): it is back, the down time ends.
 
 Down time is wall seconds from the launcher seeing the world dead (it looks every 50 ms) to the
@@ -19,25 +22,35 @@ each world process is a Child in its history, reaped at the end like every other
 >>> class L:  # the launcher's few fields the keeper reads, without processes
 ...     world = None; world_status = {}; events_done = []; t_end = None
 ...     def now(self): return 1.0
->>> k = WorldKeeper(L(), max_restarts=0)
+>>> k = WorldKeeper(L(), window_s=0)
 >>> k.summary({})["world_restarts"], k.summary({})["world_down_s"]
 (0, 0.0)
+>>> [backoff(n) for n in range(1, 9)]  # seconds before restart n (n = 1 is at once)
+[0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 5.0, 5.0]
 """
 
 from __future__ import annotations
 
 import time
 
-MAX_WORLD_RESTARTS = 3  # then a dead world ends the run with an error, as it did before
+RESTART_WINDOW_S = 60.0  # a world down this long, restarts failing all along, ends the run
+BACKOFF_S, BACKOFF_MAX_S = 0.25, 5.0
+
+
+def backoff(n: int) -> float:
+    """Wall seconds between the world's death (or restart n - 1's) and restart ``n`` of one down time."""
+    return 0.0 if n <= 1 else min(BACKOFF_MAX_S, BACKOFF_S * 2 ** (n - 2))
 
 
 class WorldKeeper:
-    def __init__(self, launcher, max_restarts: int = MAX_WORLD_RESTARTS) -> None:
+    def __init__(self, launcher, window_s: float = RESTART_WINDOW_S) -> None:
         self.launcher = launcher
-        self.max_restarts = max_restarts
+        self.window_s = window_s
         self.restarts = 0
         self.downtimes: list[dict] = []
         self._down_since: float | None = None
+        self._tries = 0  # restarts in the current down time
+        self._next_try = 0.0
 
     @property
     def down(self) -> bool:
@@ -53,20 +66,27 @@ class WorldKeeper:
                 d = self.downtimes[-1]
                 d["down_s"] = round(time.monotonic() - self._down_since, 3)
                 self._down_since = None
+                self._tries = 0
                 la.say(f"pherocom swarm: the world is back (pid {w.pid}) after {d['down_s']:.2f} s; "
                        f"task-points {ws.get('task_points')}, sim {ws.get('sim_time', 0):.1f} s")
             return None
         if w.alive():
             return None
         code = w.proc.returncode
-        if self.restarts >= self.max_restarts:
+        now = time.monotonic()
+        if self._down_since is None:
+            self._down_since, self._tries = now, 0
+            self._next_try = now
+        if now - self._down_since >= self.window_s:
             from .children import _tail
 
-            more = f" (after {self.restarts} restarts)" if self.restarts else ""
+            more = (f" (after {self._tries} restarts in {now - self._down_since:.1f} s)" if self._tries else "")
             return f"the world server exited with status {code}{more}: {_tail(w.log)}"
+        if now < self._next_try:
+            return None
         self.restarts += 1
-        if self._down_since is None:
-            self._down_since = time.monotonic()
+        self._tries += 1
+        self._next_try = now + backoff(self._tries + 1)
         n = la._spawn(f"world.{self.restarts}", "pherocom.world.server", ["--resume"], None, self.restarts)
         la.world = n
         msg = f"world (pid {w.pid}) exited with status {code}; restarted from its checkpoint as pid {n.pid}"
@@ -74,7 +94,8 @@ class WorldKeeper:
                                "down_s": None})
         la.events_done.append({"t": round(la.now(), 3), "op": "world-restart", "arg": None, "via": "launcher",
                                "result": msg})
-        la.say(f"pherocom swarm: {msg} ({self.restarts} of at most {self.max_restarts})")
+        la.say(f"pherocom swarm: {msg} (restart {self._tries} of this down time; the run ends if the world is "
+               f"not back within {self.window_s:g} s)")
         return None
 
     def summary(self, truth: dict) -> dict:

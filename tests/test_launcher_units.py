@@ -278,7 +278,8 @@ def test_the_summary_sums_a_restarted_robots_lives_and_counts_a_lost_remote_robo
     assert (r["robot_rss_mb_mean"], r["robot_rss_mb_max"], r["robot_uss_mb_mean"]) == (25.0, 30.0, 11.0)
     assert (r["world_rss_mb"], r["world_uss_mb"], r["world_cpu_run_s"]) == (100.0, 80.0, 7.0)
     assert (r["launcher_rss_mb"], r["launcher_cpu_run_s"]) == (60.0, 3.0)
-    assert s["world"] == {"pid": 42, "alive": True, "effective_speedup": None, "physics": None, "bad_targets": None}
+    assert s["world"] == {"pid": 42, "alive": True, "effective_speedup": None, "physics": None, "bad_targets": None,
+                          "refused_targets": None}
     assert (s["run"], s["run_dir"], s["connect"], s["cell_size"]) == ("r-abc", str(tmp_path), "tcp/127.0.0.1:7447", 0.1)
     assert (s["interrupted"], s["error"], s["complete"]) == (None, None, True)
 
@@ -517,11 +518,27 @@ def test_the_inbox_keeps_statuses_that_liveness_lets_through_and_the_last_maps()
     kids = {0: local(0, 500)}
     box = Inbox(Liveness(), kids)
     sample = lambda payload, key="": NS(payload=NS(to_bytes=lambda: payload), key_expr=key)  # noqa: E731
-    box.on_status(sample(b"\x00not msgpack"))
+    import numpy as np
+
+    from pherocom.transport.protocol import PheromoneMap, RobotStatus
+
+    box.on_status(sample(b"\x00not msgpack", Keys("r-1").status(0)))
     assert box.status == {}
-    box.on_map(sample(b"map0", Keys("r-1").map(0)))
-    box.on_map(sample(b"map?", "pherocom/r-1/robot/x/map"))
-    assert box.maps == {0: b"map0"}
+    map0 = PheromoneMap(0, 5, np.full((2, 3), 0.5)).encode()
+    box.on_map(sample(map0, Keys("r-1").map(0)))
+    box.on_map(sample(map0, "pherocom/r-1/robot/x/map"))
+    box.on_map(sample(map0, Keys("r-1").map(1)))  # robot 1's credentials speaking for robot 0
+    assert box.maps == {0: map0}
+    # a status is its key's robot's: robot 1's key naming robot 0 (with robot 0's pid) is dropped
+    forged = RobotStatus(id=0, pid=500, incarnation=0, state="done", final=False, steps=999_999, cell=[1, 1],
+                         strategy=2, counters={}, heard=0, bytes_heard=0, pending=0, blocked=0, invalid=0,
+                         step_timeouts=0, world_waits=0, clock=0.0, clock_rate=1.0, subscriptions=0, qbits=8,
+                         ring_full=0, cpu_s=None, rss=None, time=0.0, host="h", nonce="n").encode()
+    box.on_status(sample(forged, Keys("r-1").status(1)))
+    assert box.status == {}
+    box.on_status(sample(forged, Keys("r-1").status(0)))  # on its own key it is robot 0's word
+    assert box.status[0]["steps"] == 999_999
+    assert dict(box.dropped) == {"status_malformed": 1, "status_forged": 1, "map_malformed": 1, "map_forged": 1}
     far, _ = remote(3)
     kids[3] = far
     assert box.taken() == {}

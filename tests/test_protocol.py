@@ -33,7 +33,8 @@ ROBOT_STATUS = dict(
     blocked=1, invalid=0, step_timeouts=0, world_waits=0, clock=512.25, clock_rate=1.01, subscriptions=4,
     qbits=8, ring_full=0, cpu_s=0.75, rss=12_000_000, time=1.7e9, host="h1", nonce="a1b2c3")
 WORLD_STATUS = dict(state="running", pid=42, sim_time=3.5, task_points=2, steps=40, robots=[0, 1], physics_steps=105,
-                    lag_dropped_s=0.0, wall_s=1.25, effective_speedup=2.8, cpu_s=0.5, rss=1000)
+                    lag_dropped_s=0.0, wall_s=1.25, effective_speedup=2.8, cpu_s=0.5, rss=1000,
+                    robot_steps=[25, 15], refused={"wall": 2})  # the last two since issue 20
 CELLS, TARGETS = [[2, 3], [5, 5]], [[-1, -1], [5, 6]]
 XY = np.array([[0.25, 0.35], [1.05, 0.15]], np.float32)  # float32 on the wire: exact round trip
 
@@ -60,6 +61,7 @@ WIRE = [
     (CmdLoss(""), {"op": "loss", "spec": ""}),
     (CmdPartition("0,1/2"), {"op": "partition", "spec": "0,1/2"}),
     (CmdForget(2), {"op": "forget", "sender": 2}),
+    (Target(1, 3, 4, inc=2), [1, 3, 4, 2]),  # a restarted robot's first step (issue 20)
 ]
 PSI = 10 ** np.random.default_rng(1).uniform(-5, 0, size=(8, 12))
 MAP = PheromoneMap(5, 100, PSI, final=True)
@@ -115,8 +117,9 @@ def test_decoded_world_views():
 
 # -- garbage ------------------------------------------------------------------------------------------
 NOT_PAYLOADS = [b"", b"\xc1", b"\xff\x00", b"garbage", b"\x93\x01", _packb(None), _packb(7), _packb("x"), _packb([]),
-                _packb({}), _packb([1, 2, 3, 4]), msgpack.packb(msgpack.ExtType(1, b"xx"))]
+                _packb({}), _packb([1, 2, 3, 4, 5]), msgpack.packb(msgpack.ExtType(1, b"xx"))]
 OPTIONAL = {Poses: {"tp", "k"}, PheromoneMap: {"final"}, CmdStop: {"nonce", "why"}, CmdLoss: {"spec"},
+            WorldStatus: {"robot_steps", "refused"},
             CmdPartition: {"spec"}}
 
 
@@ -130,7 +133,8 @@ def _mutants(value):
     field of the wrong type or shape."""
     doc = msgpack.unpackb(value.encode())
     if isinstance(doc, list):
-        yield from ([*doc[:2]], [*doc, 5], [doc[0], "x", doc[2]], [doc[0], 1.5, doc[2]], [True, doc[1], doc[2]])
+        yield from ([*doc[:2]], [*doc, 5, 6], [doc[0], "x", doc[2]], [doc[0], 1.5, doc[2]], [True, doc[1], doc[2]],
+                    [*doc[:3], "x"])
         return
     for k, v in doc.items():
         if k not in OPTIONAL.get(type(value), ()):

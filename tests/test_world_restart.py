@@ -75,7 +75,7 @@ class Driver:
                 if not w.m_active[row]:
                     self.step[rid] += 1
                     t = self.target(rid)
-                    w._set_target(rid, t.step, t.x, t.y)
+                    w._set_target(rid, t)
             w._physics_step()
 
 
@@ -154,14 +154,14 @@ def test_a_resumed_world_keeps_every_counted_step(tmp_path):
     row = r.world.row[done]
     before = r.truth.steps
     r.session.sent.clear()
-    r._set_target(done, int(r.m_step[row]), 0, 0)
+    r._set_target(done, Target(int(r.m_step[row]), 0, 0))
     a = Arrival.decode(r.session.sent[-1][1])
     assert a.step == r.m_step[row] and a.status in (ARRIVED, 1, 2) and r.truth.steps == before
     # ... and its next step is accepted from where the disc is
     here = r.world.cell_of(done)
     nxt = next((here.x + dx, here.y + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
                if (dx, dy) != (0, 0) and r.map.free[here.y + dy, here.x + dx])
-    r._set_target(done, int(r.m_step[row]) + 1, *nxt)
+    r._set_target(done, Target(int(r.m_step[row]) + 1, *nxt))
     assert r.m_active[row] and r.bad_targets == w.bad_targets
     # it runs on, and its own checkpoint holds the recovery record
     r.open_recovery()

@@ -54,7 +54,8 @@ import numpy as np
 
 from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.protocol import (
-    DROP_CAUSES, INVALID, AggEvent, Arrival, PheromoneMap, Poses, ProtocolError, RobotStatus, WorldStatus,
+    DROP_CAUSES, INVALID, AggEvent, Arrival, NotOwned, PheromoneMap, Poses, ProtocolError, RobotStatus, WorldStatus,
+    owned,
 )
 
 from . import rerun_log as rl
@@ -144,6 +145,7 @@ class Bridge:
         self._lines_shown = 0
         self.errors = 0
         self.bad_payloads = 0  # undecodable messages on the run's key space: dropped
+        self.forged_payloads = 0  # a status, map or aggregation on robot k's key naming another robot: dropped
 
     # -- Zenoh side: store bytes only ------------------------------------------------------
     def _on_poses(self, sample) -> None:
@@ -170,10 +172,13 @@ class Bridge:
             self._maps.put(rid, sample.payload.to_bytes())
 
     def _on_agg(self, sample) -> None:
+        rid = self._rid(sample)
+        if rid is None:
+            return
         self.events_received += 1
         if len(self._events) == self._events.maxlen:
             self.events_dropped += 1
-        self._events.append(sample.payload.to_bytes())
+        self._events.append((rid, sample.payload.to_bytes()))
 
     def _on_arrival(self, sample) -> None:
         if len(self._arrivals) == self._arrivals.maxlen:
@@ -264,7 +269,7 @@ class Bridge:
             self._next_trail = now + self.trail_period
             self._log_trails()
         for rid, buf in sorted(self._status.take().items()):
-            st = self._decode(RobotStatus, buf)
+            st = self._decode(RobotStatus, buf, rid)
             if st is not None:
                 self.status[rid] = st
                 self._log_clock(rid, st)
@@ -277,7 +282,7 @@ class Bridge:
             if self.task_points >= 0:  # keep the series going between task-points
                 rl.log_scalar(self.rec, rl.TASK_POINTS, self.task_points)
         for rid, buf in self._maps.take().items():  # newer replaces older: decimation
-            m = self._decode(PheromoneMap, buf)  # decoded once, as it arrives
+            m = self._decode(PheromoneMap, buf, rid)  # decoded once, as it arrives
             if m is not None:
                 self._pending_maps[rid] = m
         for rid in sorted(self._pending_maps):
@@ -291,10 +296,15 @@ class Bridge:
             self._at(m.step)
             rl.log_pheromone(self.rec, rid, m.psi)
 
-    def _decode(self, codec, buf: bytes):
-        """``codec.decode(buf)``, or None (counted in ``bad_payloads``) for a payload it cannot read."""
+    def _decode(self, codec, buf: bytes, key_id: int | None = None):
+        """``codec.decode(buf)``, or None (counted in ``bad_payloads``) for a payload it cannot read
+        and (``forged_payloads``) for one on robot ``key_id``'s key that names another robot."""
         try:
-            return codec.decode(buf)
+            got = codec.decode(buf)
+            return got if key_id is None else owned(got, key_id)
+        except NotOwned:
+            self.forged_payloads += 1
+            return None
         except ProtocolError:
             self.bad_payloads += 1
             return None
@@ -346,7 +356,7 @@ class Bridge:
     def _log_events(self, now: float) -> None:
         fresh = 0
         while self._events:
-            e = self._decode(AggEvent, self._events.popleft())
+            e = self._decode(AggEvent, *self._events.popleft()[::-1])
             if e is None:
                 continue
             r = e.receiver
@@ -386,6 +396,8 @@ class Bridge:
         return (f"viewer: logged {self.poses_logged} pose updates, {sum(self.maps_logged.values())} maps, "
                 f"{self.events_received} aggregation events up to sim time {self.sim_time:.1f} s; "
                 f"skipped {skipped}; " + (f"dropped {self.bad_payloads} undecodable payloads; " if self.bad_payloads else "")
+                + (f"dropped {self.forged_payloads} payloads naming another robot than their key's; "
+                   if self.forged_payloads else "")
                 + f"cpu {cpu.ru_utime + cpu.ru_stime:.1f} s")
 
     def totals(self) -> dict[str, float]:

@@ -116,6 +116,10 @@ def session_for(args, connect: Sequence[str] = (), mode: str = "client", auth: s
     mode = args.mode or mode
     listen = args.listen or (["tcp/127.0.0.1:0"] if mode == "peer" else [])
     conf = zenoh_config(mode, connect, listen, args.cfg, False)
+    if mode == "client" and getattr(args, "config", None):  # the launcher's own child: its router is there
+        from pherocom.transport.zconf import patient_client
+
+        patient_client(conf)  # a router busy shedding a stranger's sockets is waited for, not a crash
     if auth:
         from pherocom.transport import credentials
 

@@ -49,7 +49,7 @@ key                         from -> to              payload
 ==========================  ======================  ================================================
 
 >>> Target.decode(Target(12, 3, 4).encode())
-Target(step=12, x=3, y=4)
+Target(step=12, x=3, y=4, inc=0)
 >>> Cmd.decode(CmdStop(nonce="a1").encode())
 CmdStop(nonce='a1', why=None)
 >>> Arrival.decode(b"garbage")
@@ -267,20 +267,28 @@ class _Record(_Payload):
 # -- target (robot -> world) ------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)
 class Target(_Payload):
-    """The cell ``(x, y)`` a robot drives to in its step ``step`` (wire: ``[step, x, y]``)."""
+    """The cell ``(x, y)`` a robot drives to in its step ``step`` of its process ``inc`` (the
+    incarnation: a restarted robot numbers its steps from 1 again). Wire: ``[step, x, y]``, or
+    ``[step, x, y, inc]`` when ``inc`` is not 0.
+
+    >>> Target.decode(Target(3, 1, 2, inc=1).encode()), Target(3, 1, 2).encode() == _pack([3, 1, 2])
+    (Target(step=3, x=1, y=2, inc=1), True)
+    """
 
     step: int
     x: int
     y: int
+    inc: int = 0
     WHAT: ClassVar[str] = "target"
 
     def _out(self) -> list[int]:
-        return [int(self.step), int(self.x), int(self.y)]
+        out = [int(self.step), int(self.x), int(self.y)]
+        return out + [int(self.inc)] if self.inc else out
 
     @classmethod
     def _read(cls, doc) -> Target:
-        if type(doc) is not list or len(doc) != 3:
-            raise TypeError("not [step, x, y]")
+        if type(doc) is not list or len(doc) not in (3, 4):
+            raise TypeError("not [step, x, y(, inc)]")
         return cls(*map(_int, doc))
 
 
@@ -425,6 +433,18 @@ class PheromoneMap(_Payload):
             raise TypeError("final")
         return cls(_int(d["id"]), _int(d["k"]), psi, final)
 
+    @staticmethod
+    def robot_id_of(buf: bytes) -> int:
+        """The robot id a map payload names, without decompressing it; ProtocolError if unreadable.
+
+        >>> PheromoneMap.robot_id_of(PheromoneMap(3, 40, np.full((2, 4), 0.5)).encode())
+        3
+        """
+        try:
+            return _int(msgpack.unpackb(buf, raw=False, strict_map_key=False, max_bin_len=16 << 20)["id"])
+        except Exception:  # noqa: BLE001 - msgpack raises many types
+            raise ProtocolError("bad map payload") from None
+
 
 # -- aggregation events (robot -> viewers) ---------------------------------------------------------
 @dataclass(frozen=True, slots=True)
@@ -506,6 +526,8 @@ class WorldStatus(_Record):
     effective_speedup: float | None
     cpu_s: float | None
     rss: int | None
+    robot_steps: list[int] | None = None  # the ground truth's step ends of each of ``robots``
+    refused: dict[str, int] | None = None  # targets refused, by cause (world/targets.py)
     WHAT: ClassVar[str] = "world status"
 
 
@@ -579,6 +601,30 @@ class CmdForget(Cmd):
 
 
 _COMMANDS: dict[str, type[Cmd]] = {c.OP: c for c in (CmdStart, CmdStop, CmdAdd, CmdLoss, CmdPartition, CmdForget)}
+
+# -- per-robot keys: a payload is its key's robot's -----------------------------------------------
+class NotOwned(ProtocolError):
+    """A payload on ``robot/<k>/...`` that names another robot: the router's ACL lets only robot k's
+    credentials put there, so the key, not the payload, says who spoke; dropped and counted."""
+
+
+_OWNER_FIELD = {"RobotStatus": "id", "PheromoneMap": "robot_id", "AggEvent": "receiver"}
+
+
+def owned(payload, key_id: int):
+    """``payload`` if the robot it names is ``key_id`` (the id of the key it came on), else NotOwned.
+
+    >>> owned(AggEvent(2, 9, []), 2).receiver
+    2
+    >>> owned(AggEvent(1, 9, []), 2)
+    Traceback (most recent call last):
+    pherocom.transport.protocol.NotOwned: agg of robot 1 on robot 2's key
+    """
+    named = getattr(payload, _OWNER_FIELD[type(payload).__name__])
+    if named != key_id:
+        raise NotOwned(f"{payload.WHAT} of robot {named} on robot {key_id}'s key")
+    return payload
+
 
 # every codec of the key space (the table above), for the tests
 CODECS = (Target, Arrival, Poses, PheromoneMap, AggEvent, RobotStatus, WorldStatus, Cmd)

@@ -92,6 +92,42 @@ def zenoh_config(mode: str | None = "peer", connect: Sequence[str] = (), listen:
     return conf
 
 
+# A router that idle sockets cannot starve (issue 20): zenoh closes any new link at once while
+# ``accept_pending`` links are mid-handshake, and a link gets ``accept_timeout`` to finish it. The
+# defaults (100 pending, 10 s) let 100 idle TCP connections from a stranger lock every member out
+# for 10 s at a time; a member's handshake takes milliseconds, so 2 s sheds idle sockets fast and
+# 1024 pending ones fit in the launcher's file descriptors.
+ROUTER_ACCEPT_TIMEOUT_MS = 2000
+ROUTER_ACCEPT_PENDING = 1024
+# and members that wait for the router instead of failing at the first refusal (zenoh's client
+# default is one try): a restarted world, ctl or a late robot get in once a hold is shed
+CLIENT_CONNECT_TIMEOUT_MS = 15000
+
+
+def harden_router(conf: zenoh.Config) -> zenoh.Config:
+    """Bounded pending links with a short accept time-out on a router's config.
+
+    >>> c = harden_router(zenoh.Config())
+    >>> json.loads(c.get_json("transport/unicast/accept_timeout")), json.loads(c.get_json("transport/unicast/accept_pending"))
+    (2000, 1024)
+    """
+    conf.insert_json5("transport/unicast/accept_timeout", str(ROUTER_ACCEPT_TIMEOUT_MS))
+    conf.insert_json5("transport/unicast/accept_pending", str(ROUTER_ACCEPT_PENDING))
+    return conf
+
+
+def patient_client(conf: zenoh.Config, timeout_ms: int = CLIENT_CONNECT_TIMEOUT_MS) -> zenoh.Config:
+    """A client that retries its connection for ``timeout_ms`` (every 0.25 s, then up to every second).
+
+    >>> json.loads(patient_client(zenoh.Config()).get_json("connect/timeout_ms"))
+    15000
+    """
+    conf.insert_json5("connect/timeout_ms", str(int(timeout_ms)))
+    conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 1000,
+                                                    "period_increase_factor": 2}))
+    return conf
+
+
 def zenoh_message(e: BaseException) -> str:
     """Zenoh's error text on one line, without its Rust debug wrapping and source paths.
 

@@ -27,10 +27,11 @@ def checkpoint(server) -> None:
             "running": server.running, "wall_start": server._wall_start, "lag_dropped": server.lag_dropped,
             "physics_seconds": server.physics_seconds, "pose_seq": server.pose_seq,
             "targets_received": server.targets_received, "arrivals_sent": server.arrivals_sent,
-            "bad_targets": server.bad_targets, "bad_cmds": server.bad_cmds, "rids": list(w.rids),
+            "refused": server.refused, "bad_cmds": server.bad_cmds, "rids": list(w.rids),
             "recovery": server.recovery, "truth": tmeta}
     arrays.update(pos=w.pos.copy(), heading=w.heading.copy(), tgt_cell=w.tgt_cell.copy(), m_step=server.m_step,
-                  m_active=server.m_active, m_best=server.m_best, m_since=server.m_since, m_status=server.m_status)
+                  m_active=server.m_active, m_best=server.m_best, m_since=server.m_since, m_status=server.m_status,
+                  m_inc=server.m_inc)
     rundir.write_world_checkpoint(server.out, meta, arrays)
     server.journal.reset()
     server.checkpoints += 1
@@ -51,6 +52,7 @@ def resume(server) -> dict:
         server.m_best = np.zeros(0)
         server.m_since = np.zeros(0)
         server.m_status = np.zeros(0, np.int64)
+        server.m_inc = np.zeros(0, np.int64)
         for row, rid in enumerate(meta["rids"]):
             server._add(int(rid), Cell(0, 0))
             w.place(int(rid), a["pos"][row], float(a["heading"][row]))
@@ -59,13 +61,15 @@ def resume(server) -> dict:
         server.m_step, server.m_active = a["m_step"].astype(np.int64), a["m_active"].astype(bool)
         server.m_best, server.m_since = a["m_best"].astype(float), a["m_since"].astype(float)
         server.m_status = a["m_status"].astype(np.int64)
+        server.m_inc = a["m_inc"].astype(np.int64)
         server.truth.restore(meta["truth"], a)
         server.physics_steps = int(meta["physics_steps"])
         server.lag_dropped = float(meta["lag_dropped"])
         server.physics_seconds = float(meta["physics_seconds"])
         server.pose_seq = int(meta["pose_seq"])
-        for k in ("targets_received", "arrivals_sent", "bad_targets", "bad_cmds"):
+        for k in ("targets_received", "arrivals_sent", "bad_cmds"):
             setattr(server, k, int(meta[k]))
+        server.targets.refused.update({str(k): int(v) for k, v in meta["refused"].items()})
         server._wall_start = meta["wall_start"]
         server.recovery = list(meta.get("recovery") or [])
         running, written = bool(meta["running"]), float(meta["written"])
@@ -86,6 +90,7 @@ def resume(server) -> dict:
         server.world.place(rid, (float(r["px"]), float(r["py"])))
         server.world.set_target(rid, None if r["status"] == BLOCKED else cell)
         server.m_step[row], server.m_status[row], server.m_active[row] = int(r["step"]), int(r["status"]), False
+        server.m_inc[row] = int(r["inc"])
         last_t = max(last_t, float(r["t"]))
     # sim time resumes at the last counted event (discs the checkpoint saw moving wait for it)
     server.physics_steps = max(server.physics_steps, math.ceil(last_t / server.dt - 1e-9))

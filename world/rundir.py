@@ -84,6 +84,27 @@ ROBOTS_DIR = "robots"
 LOGS_DIR = "logs"
 AUTH_DIR = "auth"  # zenoh credentials, written and read by transport/credentials.py (0600 files, 0700 dir)
 KEYS_DIR = "keys"  # written and read by transport/auth.py (private keys: never another writer)
+SECRET_DIRS = (AUTH_DIR, KEYS_DIR)  # removed when the run ends, unless --keep-secrets
+
+
+def remove_secrets(out: Path) -> list[str]:
+    """Remove a finished run's secrets (its zenoh credentials, join files and ViBIT private keys);
+    the names of the folders that were there.
+
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp()); (d / AUTH_DIR).mkdir(); (d / AUTH_DIR / "world.json").write_text("{}")
+    >>> remove_secrets(d), (d / AUTH_DIR).exists(), remove_secrets(d)
+    (['auth'], False, [])
+    """
+    import shutil
+
+    gone = []
+    for name in SECRET_DIRS:
+        d = Path(out) / name
+        if d.is_dir():
+            shutil.rmtree(d, ignore_errors=True)
+            gone.append(name)
+    return gone
 WORLD_CHECKPOINT = "world_checkpoint.npz"
 WORLD_JOURNAL = "world_journal.bin"
 WORLD_RECOVERY = (WORLD_CHECKPOINT, WORLD_JOURNAL)  # only while a world runs (not part of a finished run)
@@ -372,7 +393,7 @@ def write_world_results(out: Path, truth: dict, timeline: Iterable[tuple[float, 
 # is told: ``seq`` is the world's robot-step total after it, so a replay applies exactly the records
 # a checkpoint (which holds that total) does not yet contain.
 JOURNAL_DTYPE = np.dtype([("seq", "<i8"), ("rid", "<i4"), ("status", "<i4"), ("step", "<i8"), ("cx", "<i4"),
-                          ("cy", "<i4"), ("px", "<f8"), ("py", "<f8"), ("t", "<f8")])
+                          ("cy", "<i4"), ("px", "<f8"), ("py", "<f8"), ("t", "<f8"), ("inc", "<i4")])
 
 
 def write_world_checkpoint(out: Path, meta: dict, arrays: Mapping[str, np.ndarray]) -> None:

@@ -66,6 +66,7 @@ from .maps import spread_starts
 
 from .physics import World
 from .specs import SwarmSpec
+from .targets import CELL_REFUSALS, RobotSteps, TargetDesk, consumes, judge
 from .truth import Truth, budget_summary
 
 
@@ -94,6 +95,7 @@ class WorldServer:
         self.m_best = np.zeros(0)
         self.m_since = np.zeros(0)
         self.m_status = np.zeros(0, np.int64)
+        self.m_inc = np.zeros(0, np.int64)  # the incarnation whose step numbers m_step follows
         for rid, cell in enumerate(spec.scenario.start_cells):
             self._add(rid, Cell.of(cell))
         self.sim_time = 0.0
@@ -103,7 +105,8 @@ class WorldServer:
         self.running = False
         self.stopping = threading.Event()
         self.wake = threading.Event()
-        self.inbox: collections.deque = collections.deque()
+        self.inbox: collections.deque = collections.deque()  # commands, in arrival order
+        self.targets = TargetDesk()  # the newest target of each robot (world/targets.py)
         self.session = session
         self.pose_seq = 0
         self._pubs: dict[int, object] = {}
@@ -114,7 +117,6 @@ class WorldServer:
         self._wall_end = None
         self.targets_received = 0
         self.arrivals_sent = 0
-        self.bad_targets = 0
         self.bad_cmds = 0
         # crash recovery (see the module doc): files in spec.out, opened by open_recovery()
         self.out = Path(spec.out) if spec.out else None
@@ -135,6 +137,7 @@ class WorldServer:
         self.m_best = np.append(self.m_best, math.inf)
         self.m_since = np.append(self.m_since, 0.0)
         self.m_status = np.append(self.m_status, -1)  # how the current step ended, -1: not yet
+        self.m_inc = np.append(self.m_inc, 0)
 
     def _place(self, rid: int) -> Cell:
         """A start cell for a robot added at run time: the spread start of its index, or the
@@ -181,9 +184,18 @@ class WorldServer:
             rid = parse_robot_key(str(sample.key_expr)).robot_id
             t = Target.decode(sample.payload.to_bytes())
         except ValueError:  # a malformed target (or key) is counted, never fatal
-            self.bad_targets += 1
+            self.targets.refused["malformed"] += 1
             return
-        self.inbox.append((rid, t))
+        self.targets.put(rid, t)
+
+    @property
+    def bad_targets(self) -> int:
+        return sum(self.targets.refused.values())
+
+    @property
+    def refused(self) -> dict[str, int]:
+        """Targets refused so far, by cause (world/targets.py)."""
+        return dict(sorted(self.targets.refused.items()))
 
     def _on_cmd(self, sample) -> None:
         try:
@@ -202,12 +214,10 @@ class WorldServer:
 
     # -- the loop --------------------------------------------------------------------
     def _handle_inbox(self) -> None:
-        """Targets (robot id, Target) and commands (None, Cmd), in arrival order."""
+        """Commands (None, Cmd) in arrival order, then the newest target of each robot."""
         while self.inbox:
             rid, msg = self.inbox.popleft()
             match msg:
-                case Target(step=k, x=x, y=y):
-                    self._set_target(rid, k, x, y)
                 case CmdStart() if not self.running:
                     self.running = True
                     self._t0 = time.monotonic() - self.sim_time / self.speedup
@@ -224,48 +234,43 @@ class WorldServer:
                         self._add(rid, cell)
                         self._checkpoint_due = True  # a restarted world must know the new disc
                         self.log(f"world: robot {rid} added at {cell}")
+        for rid, t in self.targets.take():
+            self._set_target(rid, t)
 
-    def _set_target(self, rid: int, k: int, x: int, y: int) -> None:
+    def _set_target(self, rid: int, t: Target) -> None:
         self.targets_received += 1
         row = self.world.row.get(rid)
         if row is None:
-            self.bad_targets += 1
+            self.targets.refused["unknown_robot"] += 1
             return
-        if k == self.m_step[row] and self.m_status[row] >= 0 and not self.m_active[row]:
+        cur = RobotSteps(int(self.m_step[row]), int(self.m_inc[row]), bool(self.m_status[row] >= 0),
+                         bool(self.m_active[row]))
+        verdict = judge(self.map.free, tuple(self.world.cell_of(rid)), cur, t)
+        if verdict == "ignore":
+            return  # the same order again while its motion is under way
+        if verdict == "repeat":
             # a copy of a target the robot re-sent while we were silent: this step already
             # ended; repeat our answer, do not count the step twice
             self._send_arrival(rid, int(self.m_status[row]))
             return
-        if k == self.m_step[row] and self.m_active[row]:
-            return  # the same order again while its motion is under way
-        self.m_status[row] = -1
-        here = self.world.cell_of(rid)
-        valid = 0 <= x < self.map.shape[1] and 0 <= y < self.map.shape[0] and bool(self.map.free[y, x]) \
-            and here.chebyshev((x, y)) <= 1
-        self.m_step[row] = k
-        if not valid:
-            self.bad_targets += 1
+        if not consumes(verdict):  # a step number that is not this process's next: no answer, nothing counted
+            self.targets.refused[verdict] += 1
+            return
+        self.m_step[row], self.m_inc[row] = t.step, t.inc
+        if verdict in CELL_REFUSALS:
+            # refused and counted, never a robot-step: the robot hears INVALID and decides again
+            # from where its disc stands (an honest robot never asks for such a cell)
+            self.targets.refused[verdict] += 1
             self.m_active[row] = False
             self.m_status[row] = INVALID
-            self._end_in_place(rid, row)
             self._send_arrival(rid, INVALID)
             return
-        self.world.set_target(rid, Cell(x, y))
+        self.m_status[row] = -1
+        self.world.set_target(rid, Cell(t.x, t.y))
         self._arrival_arrays = None
         self.m_active[row] = True
         self.m_best[row] = math.inf
         self.m_since[row] = self.sim_time
-
-    def _end_in_place(self, rid: int, row: int) -> None:
-        """A refused target still ends the robot's FSM step, where its disc stands (as a robot with no
-        free neighbour stays in the mass engine): the truth counts every step the robot counts (--steps)."""
-        cell = self.world.cell_of(rid)
-        self.truth.step_end(rid, cell, self.sim_time)
-        if self.journal is not None:
-            rec = np.zeros(1, rundir.JOURNAL_DTYPE)
-            rec[0] = (self.truth.steps, rid, INVALID, self.m_step[row], cell.x, cell.y, self.world.pos[row, 0],
-                      self.world.pos[row, 1], self.sim_time)
-            self.journal.append(rec)
 
     def _snap(self):
         if self._snapshot is None:
@@ -313,7 +318,7 @@ class WorldServer:
                 self.m_status[row] = BLOCKED if blocked[row] else ARRIVED
                 if rec is not None:
                     rec[i] = (self.truth.steps, rid, self.m_status[row], self.m_step[row], cell.x, cell.y,
-                              w.pos[row, 0], w.pos[row, 1], t)
+                              w.pos[row, 0], w.pos[row, 1], t, self.m_inc[row])
             if rec is not None:
                 self.journal.append(rec)  # on disk before any robot hears of it
             for row in ended:
@@ -333,7 +338,9 @@ class WorldServer:
                            steps=self.truth.steps, robots=list(self.ids), physics_steps=self.physics_steps,
                            lag_dropped_s=self.lag_dropped, wall_s=wall,
                            effective_speedup=(self.sim_time / wall) if wall > 0 else None,
-                           cpu_s=node.cpu_seconds(), rss=node.rss_bytes())
+                           cpu_s=node.cpu_seconds(), rss=node.rss_bytes(),
+                           robot_steps=[self.truth.steps_by_robot.get(r, 0) for r in self.ids],
+                           refused=self.refused)
 
     def publish_status(self, state: str) -> None:
         self._status_pub.put(self.status(state).encode())
@@ -365,7 +372,7 @@ class WorldServer:
                 while self.sim_time + self.dt <= due + 1e-12 and n < self.max_catchup:
                     self._physics_step()
                     n += 1
-                    if self.inbox:
+                    if self.inbox or self.targets:
                         self._handle_inbox()
                 behind = due - self.sim_time
                 if behind > 0.5:  # too slow for this speed-up: give up the backlog, keep pacing
@@ -406,7 +413,8 @@ class WorldServer:
                         "walls": self.world.n_walls, "cell_size": self.world.c, "robot_radius": self.world.r,
                         "speed": self.world.speed, "block_s": self.block_s},
             "targets_received": self.targets_received, "arrivals_sent": self.arrivals_sent,
-            "bad_targets": self.bad_targets, "bad_cmds": self.bad_cmds, "pid": os.getpid(),
+            "bad_targets": self.bad_targets, "refused_targets": self.refused,
+            "bad_cmds": self.bad_cmds, "pid": os.getpid(),
             "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(),
             "final_cells": {str(r): list(self.world.cell_of(r)) for r in self.ids},
             "checkpoints": {"count": self.checkpoints, "period_s": self.checkpoint_period,

@@ -1,0 +1,144 @@
+"""The swarm tried as an attacker would (issue 20), on real processes over the launcher's router on
+loopback: a member's own credentials (robot 1's) speak for other robots and flood the world with
+targets, and a stranger holds 300 idle connections while the world is SIGKILLed. Each attack did
+harm before: the run ended 'complete' after 76 of 3,000 steps, the world counted 7,190 robot-steps
+against the robots' 2,195, and every ctl and world restart failed during the hold."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import socket
+import os
+
+from swarm_support import PHEROCOM, Proc, ctl, status, wait_for
+
+READY = re.compile(r"pherocom swarm: ready:")
+BACK = re.compile(r"the world is back \(pid (\d+)\)")
+
+
+def _swarm(out, *args: str) -> Proc:
+    return Proc([*PHEROCOM, "swarm", "--out", str(out), "--json", "--no-plots", "--env", "E1", "--robots", "3",
+                 "--radius", "6", "--duration", "0", "--speedup", "40", "--quiet", *args])
+
+
+def _member(endpoint: str, cred):
+    import zenoh
+
+    from pherocom.transport import credentials
+    from pherocom.transport.zconf import zenoh_config
+
+    conf = zenoh_config("client", [endpoint], [], None, False)
+    credentials.apply_to_config(conf, credentials.load(cred))
+    return zenoh.open(conf)
+
+
+def _lie(rid: int, pid: int):
+    from pherocom.transport.protocol import RobotStatus
+
+    return RobotStatus(id=rid, pid=pid, incarnation=0, state="done", final=False, steps=999_999, cell=[1, 1],
+                       strategy=5, counters={}, heard=0, bytes_heard=0, pending=0, blocked=0, invalid=0,
+                       step_timeouts=0, world_waits=0, clock=0.0, clock_rate=1.0, subscriptions=0, qbits=8,
+                       ring_full=0, cpu_s=None, rss=None, time=0.0, host="h", nonce="n").encode()
+
+
+def _steps(st: dict) -> dict[int, int]:
+    return {r["id"]: r["steps"] for r in st["robots"]}
+
+
+def test_a_members_credentials_neither_finish_the_run_nor_count_steps_for_others(tmp_path):
+    """robot 1's credentials put statuses of robots 0, 1 and 2 (pids from pids.json, ``done``,
+    999,999 steps) on robot 1's own status key, and 5,000 targets with a cell off the map and a new
+    step number each: the run goes on, the forged statuses are counted as such, the world counts
+    none of the targets as a step, robots 0 and 2 step on without a time-out, and when the run ends
+    its secrets go with it."""
+    import zenoh
+
+    from pherocom.transport.protocol import Target
+
+    out = tmp_path / "run"
+    sw = _swarm(out, "--steps", "3000")
+    rogue = None
+    try:
+        sw.wait_line(READY, 90)
+        cfg = json.loads((out / "config.json").read_text())
+        run, ep = cfg["run"], cfg["connect"][0]
+        pids = {c["name"]: c["pid"] for c in json.loads((out / "pids.json").read_text())["children"]}
+        wait_for(out, lambda st: all(r["steps"] >= 10 for r in st["robots"]), "10 steps per robot")
+        rogue = _member(ep, out / "auth" / "robot-1.json")
+        block = zenoh.CongestionControl.BLOCK
+        rounds = 40
+        for _ in range(rounds):
+            for rid in (0, 1, 2):
+                rogue.put(f"pherocom/{run}/robot/1/status", _lie(rid, pids[f"robot_{rid}"]), congestion_control=block)
+        before = _steps(status(out))
+        for i in range(5000):
+            rogue.put(f"pherocom/{run}/robot/1/target", Target(10 ** 6 + i, 999, 999).encode(),
+                      congestion_control=block)
+        st = wait_for(out, lambda st: all(_steps(st)[r] >= before[r] + 20 for r in (0, 2)),
+                      "20 more steps of robots 0 and 2 after the flood")
+        assert sw.p.poll() is None, "the forged 'done' statuses ended the run"
+        assert all(_steps(st)[r] < 3000 for r in (0, 2)), st  # their own words, not robot 1's
+        assert not any("every robot made" in line for line in sw.stderr)
+        assert ctl(out, "stop").returncode == 0
+        rc = sw.finish(60)
+        summary = json.loads("".join(sw.stdout))
+    finally:
+        if rogue is not None:
+            rogue.close()
+        sw.kill()
+    assert rc == 0, "".join(sw.stderr)[-2000:]
+    # the statuses naming robots 0 and 2 on robot 1's key were dropped, each counted
+    assert summary["control_dropped"].get("status_forged") == 2 * rounds, summary["control_dropped"]
+    truth = json.loads((out / "world_truth.json").read_text())
+    refused = truth["refused_targets"]
+    assert refused.get("step", 0) >= 1 and 5000 <= refused.get("step", 0) + refused.get("flood", 0) <= 5010, refused
+    per = {p["id"]: p for p in summary["per_robot"]}
+    assert per[0]["step_timeouts"] == per[2]["step_timeouts"] == 0  # their service did not degrade
+    # the ground truth counts only steps that ended in the world: at most one per robot in flight more
+    # in the robots' counts (and one per step time-out), never the 5,000 targets
+    robots, world = summary["robot_steps"], summary["world_robot_steps"]
+    assert world <= robots <= world + 3 + sum(p["step_timeouts"] for p in per.values()), (robots, world)
+    last = (out / "task_points.csv").read_text().strip().splitlines()[-1].split(",")
+    assert int(float(last[1])) <= world
+    # secrets do not outlive the run; a later ctl says so in one line
+    assert not (out / "auth").exists() and not (out / "keys").exists()
+    late = ctl(out, "status")
+    assert late.returncode == 2 and "has ended" in late.stderr and len(late.stderr.strip().splitlines()) == 1, \
+        late.stderr
+
+
+def test_300_idle_connections_starve_neither_ctl_nor_a_world_restart(tmp_path):
+    """A stranger opens 300 TCP connections to the run's endpoint and sends nothing; meanwhile ctl
+    works three times out of three, the world is SIGKILLed and the keeper's restart gets in, and
+    the robots step on."""
+    out = tmp_path / "run"
+    sw = _swarm(out)
+    held: list[socket.socket] = []
+    try:
+        sw.wait_line(READY, 90)
+        cfg = json.loads((out / "config.json").read_text())
+        host, port = cfg["connect"][0].removeprefix("tcp/").rsplit(":", 1)
+        wait_for(out, lambda st: all(r["steps"] >= 5 for r in st["robots"]), "5 steps per robot")
+        held = [socket.create_connection((host, int(port))) for _ in range(300)]
+        for _ in range(3):
+            r = ctl(out, "--json", "status")
+            assert r.returncode == 0, r.stderr
+        st = json.loads(r.stdout)
+        world_pid = st["world_pid"]
+        os.kill(world_pid, signal.SIGKILL)
+        m = sw.wait_line(BACK, 60)
+        assert int(m.group(1)) != world_pid
+        before = _steps(status(out))
+        wait_for(out, lambda st: all(_steps(st)[r] >= before[r] + 5 for r in before), "5 more steps per robot")
+        for s in held:
+            s.close()
+        assert ctl(out, "stop").returncode == 0
+        rc = sw.finish(60)
+        summary = json.loads("".join(sw.stdout))
+    finally:
+        for s in held:
+            s.close()
+        sw.kill()
+    assert rc == 0 and summary["world_restarts"] == 1 and summary["world_back"], summary.get("error")
