@@ -41,18 +41,21 @@ class Radio:
     def attach(self, zenoh_module) -> None:
         self._zenoh = zenoh_module
 
-    def _sender_cell(self, sample):
-        """The true cell of the robot whose key the sample came on (the key, unlike the frame,
-        is the zenoh ACL's to vouch for). A sample matched our ``.../vibit/<region>/*``
+    @staticmethod
+    def _key_sender(sample) -> int | None:
+        """The robot whose key the sample came on (the key, unlike the frame, is the zenoh ACL's to
+        vouch for: robot k may put only on ``vibit/*/k``). A sample matched our ``.../vibit/<region>/*``
         subscriptions, so its key is ``.../<robot id>``."""
         rid = str(sample.key_expr).rpartition("/")[2]
-        return self.true_cell(int(rid)) if rid.isdigit() else None
+        return int(rid) if rid.isdigit() else None
 
     def on_vibit(self, sample) -> None:
         buf = sample.payload.to_bytes()
         self.heard += 1
         self.bytes_heard += len(buf)
-        self.rx.offer(buf, self.clock.now(), self.my_cell(), self._sender_cell(sample) if self.range_truth else None)
+        k = self._key_sender(sample)
+        truth = self.true_cell(k) if self.range_truth and k is not None else None
+        self.rx.offer(buf, self.clock.now(), self.my_cell(), truth, k)
 
     def subscribe(self, cell: tuple[int, int]) -> None:
         """Hear only the regions that can hold a sender in range (one margin cell when the range
@@ -86,13 +89,14 @@ class Radio:
         channel is used only without latency emulation, so every one is due at once)."""
         if now is None:
             now, me = self.clock.now(), self.my_cell()
-        offer, truth = self.rx.offer, self._sender_cell if self.range_truth else None
+        offer, key_sender, true_cell, range_truth = self.rx.offer, self._key_sender, self.true_cell, self.range_truth
         n = nbytes = 0
         while (sample := sub.try_recv()) is not None:
             buf = sample.payload.to_bytes()
             n += 1
             nbytes += len(buf)
-            offer(buf, now, me, truth(sample) if truth is not None else None)
+            k = key_sender(sample)
+            offer(buf, now, me, true_cell(k) if range_truth and k is not None else None, k)
         self.heard += n
         self.bytes_heard += nbytes
         if n >= self.ring:  # zenoh's ring overwrites its oldest samples silently: say that it may have

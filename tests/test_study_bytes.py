@@ -28,6 +28,7 @@ def test_points_carry_sync_wherever_delta_is(quick, monkeypatch):
     assert 0 < sb.estimate_seconds(quick, 2) < with_sync
 
 
+@pytest.mark.slow  # 52 s: the bytes section's measured sync points (make test-slow)
 def test_sync_is_measured_written_and_drawn(tmp_path, monkeypatch):
     """A shortened E1 section: sync rows in the CSV (period/gap/repeat 0), fewer bytes than the full
     window at the same radius, labelled 'sync' in the table, drawn in the PNG; an older CSV's rows load."""

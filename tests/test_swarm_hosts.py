@@ -4,6 +4,8 @@ with their own network stacks, made here; skipped where the kernel will not let 
 
 from __future__ import annotations
 
+import pytest
+
 import json
 import os
 import re
@@ -50,6 +52,7 @@ def ctl_stop(out: Path, prefix: tuple[str, ...] = ()) -> None:
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow  # 15 s; test_lost_remote_robot_rejoins covers a loss in the default run
 def test_remote_robot_joins_then_is_lost(tmp_path):
     """The launcher waits for robot 2, which a process it did not start takes; a wrong id is refused
     in one line; when that process is SIGKILLed the others go on and the summary says 'lost'."""

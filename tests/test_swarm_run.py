@@ -395,6 +395,7 @@ def _short_run(out: Path, *args: str, steps: int = 150) -> dict:
     return s
 
 
+@pytest.mark.slow  # 22 s: two swarms at 0 and 50 % loss (make test-slow)
 def test_loss_halves_aggregations(tmp_path):
     """Loss 0.5 drops half of the in-range, fresh messages, and so about halves accepted aggregations."""
     s0, s5 = _short_run(tmp_path / "loss0", "--loss", "0"), _short_run(tmp_path / "loss0.5", "--loss", "0.5")
@@ -471,6 +472,7 @@ def test_pause_longer_than_the_zenoh_lease(tmp_path):
     assert [e["op"] for e in s["events"]] == ["pause", "resume"]
 
 
+@pytest.mark.slow  # 10 s (make test-slow)
 def test_latency_holds_messages_in_flight(tmp_path):
     """--latency 20 (simulated seconds, no jitter): at the end each robot holds about 20 s worth of
     its two neighbours' messages in flight (a step takes about 1 s), none reordered or lost."""

@@ -193,3 +193,28 @@ def test_viewer_plots_every_drop_cause():
     from pherocom.tools.viewer import DROP_CAUSES
 
     assert DROP_CAUSES == tuple(k[len("dropped_"):] for k in Counters().as_dict() if k.startswith("dropped_"))
+
+
+def test_the_key_names_the_sender_and_a_window_stays_within_its_radius():
+    """Issue 19's holes found with robot 1's real credentials: robot k may put only on
+    ``vibit/*/k`` (the router's ACL), so a frame on robot 1's key naming robot 2 is unauthenticated
+    whatever it carries; and a window larger than the run's r_t window around its stated cell (here
+    the whole map stated at the victim's neighbour cell) is malformed, never merged."""
+    rx = Receiver(0, FREE, radius=3)
+    me = (5, 5)
+    rx.offer(_buf(2, 1, (6, 5), r=3), 0.0, me, key_sender=1)  # robot 1 speaking for robot 2
+    rx.offer(_buf(0, 1, (6, 5), r=3), 0.0, me, key_sender=1)  # ... or for the receiver itself
+    whole = encode(Message(1, 2, (6, 5), 0, 0, np.ones(FREE.shape)), FREE)
+    rx.offer(whole, 0.0, me, key_sender=1)
+    rx.offer(_buf(1, 3, (6, 5), r=4), 0.0, me, key_sender=1)  # one cell beyond r_t = 3
+    rx.offer(_buf(1, 4, (6, 5), r=3), 0.0, me, key_sender=1)  # its own, as it should be
+    rx.offer(_buf(1, 5, (6, 5), r=3), 0.0, me, key_sender=0)  # on the receiver's own key: its own echo
+    c = rx.counters
+    assert (c.received, c.dropped_unauthenticated, c.dropped_malformed) == (5, 2, 2)
+    got = rx.ready(1.0)
+    assert [(m.sender, m.counter) for m in got] == [(1, 4)]
+    assert rx.account(got, AggregationFilter(3), me)["accept"] == 1
+    # a window clipped by the map's edge still fits
+    rx2 = Receiver(0, FREE, radius=3)
+    rx2.offer(_buf(1, 1, (0, 0), r=3), 0.0, (1, 1), key_sender=1)
+    assert len(rx2.ready(1.0)) == 1

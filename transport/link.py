@@ -200,9 +200,13 @@ class Receiver:
         self._lock = threading.Lock()
 
     def offer(self, buf: bytes, now: float, my_cell: tuple[float, float],
-              sender_cell_truth: tuple[float, float] | None = None) -> None:
-        """Take one received buffer (see the module doc for the order of checks)."""
+              sender_cell_truth: tuple[float, float] | None = None, key_sender: int | None = None) -> None:
+        """Take one received buffer (see the module doc for the order of checks). ``key_sender``:
+        the robot id of the key it came on (``vibit/<region>/<id>``), which only that robot's
+        credentials may put on (the router's ACL): a frame naming another sender is unauthenticated."""
         c = self.counters
+        if key_sender == self.id:
+            return
         try:
             hd = decode_header(buf, self.max_bytes)
         except WireError:
@@ -210,10 +214,13 @@ class Receiver:
                 c.received += 1
                 c.dropped_malformed += 1
             return
-        if hd.sender == self.id:
+        if key_sender is None and hd.sender == self.id:
             return
         with self._lock:
             c.received += 1
+            if key_sender is not None and hd.sender != key_sender:
+                c.dropped_unauthenticated += 1  # one member speaking for another robot
+                return
             if (self.run is not None and hd.run != self.run) or hd.map_shape not in ((0, 0), self.free.shape):
                 c.dropped_foreign += 1
                 return
@@ -242,8 +249,21 @@ class Receiver:
             except WireError:
                 c.dropped_malformed += 1
                 return
+            if not self._window_fits(msg):  # e.g. the whole map stated at a victim's cell
+                c.dropped_malformed += 1
+                return
             self._last_in[hd.sender] = hd.freshness
             heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
+
+    def _window_fits(self, m: Message) -> bool:
+        """Whether a message's window lies within the run's r_t window around its stated cell (the
+        radius a sender's window has; unlimited runs send the whole map)."""
+        r = self.range.radius
+        if r >= max(self.free.shape):
+            return True
+        h, w = m.values.shape
+        x, y = m.cell
+        return x - r <= m.x0 and m.x0 + w <= x + r + 1 and y - r <= m.y0 and m.y0 + h <= y + r + 1
 
     def ready(self, now: float) -> list[Message]:
         """The latest due message of each sender (by sender id), newer than any handed out before."""

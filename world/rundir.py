@@ -92,7 +92,7 @@ def remove_secrets(out: Path) -> list[str]:
     the names of the folders that were there.
 
     >>> import tempfile
-    >>> d = Path(tempfile.mkdtemp()); (d / AUTH_DIR).mkdir(); (d / AUTH_DIR / "world.json").write_text("{}")
+    >>> d = Path(tempfile.mkdtemp()); (d / AUTH_DIR).mkdir(); _ = (d / AUTH_DIR / "world.json").write_text("{}")
     >>> remove_secrets(d), (d / AUTH_DIR).exists(), remove_secrets(d)
     (['auth'], False, [])
     """
