@@ -127,7 +127,8 @@ class HostPlan:
     block: int | None = None
     user: str | None = None  # the host's zenoh user (None: an --insecure run)
     password: str | None = field(default=None, repr=False)
-    robots: dict = field(default_factory=dict, repr=False)  # str(id) -> {user, password, key}
+    robots: dict = field(default_factory=dict, repr=False)  # str(id) -> {user, password, key[, tls]}
+    tls: dict | None = field(default=None, repr=False)  # the host user's certificates (a --tls run)
     keys_dir: str | None = None  # --keys DIR: robot_<id>.key files (an insecure, signed run)
 
 
@@ -159,7 +160,8 @@ def plan_from_args(a: argparse.Namespace) -> HostPlan:
     connect = tuple(a.connect) or tuple(d.get("connect") or ())
     if not connect:
         raise UsageError("the launcher listens on a wildcard address: give --connect tcp/<its address>:<port>")
-    return HostPlan(d["run"], connect, ids or block, d.get("block"), d["user"], d["password"], d["robots"], a.keys)
+    return HostPlan(d["run"], connect, ids or block, d.get("block"), d["user"], d["password"], d["robots"], a.keys,
+                    d.get("tls"))
 
 
 @dataclass
@@ -214,7 +216,8 @@ class Host:
         try:
             conf = zenoh_config("client", list(p.connect), [], self.cfg, False)
             if p.user:
-                credentials.apply_to_config(conf, credentials.Credential(p.user, p.password))
+                cred = credentials.Credential(p.user, p.password, credentials.tls_of({"user": p.user, "tls": p.tls}))
+                credentials.apply_to_config(conf, cred)
             self.session = zenoh.open(conf)
         except Exception as e:  # noqa: BLE001 - zenoh.ZError or a bad config: one line
             why = "" if p.user else " (a secure run refuses a host without its join file: give --join FILE)"
@@ -282,7 +285,8 @@ class Host:
             argv += ["--cfg", self.cfg]
         sec = p.robots.get(str(rid))
         if sec is not None:
-            path = credentials.write_join(auth_dir, rid, sec["password"], p.run, list(p.connect), sec.get("key"))
+            path = credentials.write_join(auth_dir, rid, sec["password"], p.run, list(p.connect), sec.get("key"),
+                                          sec.get("tls"))
             argv += ["--auth", str(path)] + (["--key", str(path)] if sec.get("key") else [])
         elif p.keys_dir is not None:
             from pherocom.transport.auth import private_key_path

@@ -156,6 +156,7 @@ class LaunchOptions:
     zenoh_cfg: str | None = None
     multicast_scouting: bool = False
     insecure: bool = False  # --insecure: no zenoh authentication nor access control (deploy/zenoh_auth.py)
+    tls: bool = False  # --tls: the router on tls/, a CA and certificates made for the run (transport/tls.py)
 
     @classmethod
     def from_args(cls, a) -> LaunchOptions:
@@ -165,7 +166,8 @@ class LaunchOptions:
             check_usable(a.viewer)
         return cls(quiet=a.quiet, viewer=a.viewer, plots=not a.no_plots, mode=a.mode or "router",
                    connect=tuple(a.connect), listen=tuple(a.listen), zenoh_cfg=a.cfg,
-                   multicast_scouting=a.multicast_scouting, insecure=getattr(a, "insecure", False))
+                   multicast_scouting=a.multicast_scouting, insecure=getattr(a, "insecure", False),
+                   tls=getattr(a, "tls", False))
 
 
 def run_swarm(spec: SwarmSpec, launch: LaunchOptions | None = None, log=None) -> dict:
@@ -280,6 +282,8 @@ class Launcher:
         from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
 
         listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
+        if self.launch.tls:
+            listen = zenoh_auth.tls_endpoints(listen)  # tcp/ -> tls/ (the certificates: zenoh_auth.provision)
         conf = _zenoh_config(self.launch, listen)
         users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
         try:
@@ -291,9 +295,9 @@ class Launcher:
         finally:
             zenoh_auth.close_dictionary(users_fd)  # zenoh read it at open
         ep = listen[0]
-        self.endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
+        self.endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
         # what other hosts dial: the address as listened on (a wildcard means "this host's address")
-        self.join_endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/<this host's address>", ep)
+        self.join_endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/<this host's address>", ep)
         self.config = replace(self.config, connect=(self.endpoint,))
         self.keys = Keys(self.run_id)
         s = self.session

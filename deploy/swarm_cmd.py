@@ -117,6 +117,10 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
     h.add_argument("--remote-hosts", type=int, default=n.remote_hosts, metavar="H",
                    help="split the K remote ids into H blocks, one per host: each host runs them all with one "
                         "`pherocom host --join FILE`, FILE a copy of RUN_DIR/auth/join_host_<k>.json (default %(default)s)")
+    h.add_argument("--tls", action="store_true",
+                   help="TLS between hosts: the router listens on tls/ (a --listen tcp/ endpoint becomes tls/) with a "
+                        "certificate of a CA made for the run, and every member connects with its own certificate "
+                        "(in its credential and join file) and checks the router's (needs the secure mode)")
     h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
                    help="wall seconds without a status message before a remote robot counts as lost (default %(default)g)")
     add_zenoh_args(p)

@@ -1,7 +1,13 @@
 """The launcher's side of Zenoh's own authentication and access control (transport/acl.py,
 transport/credentials.py): a secure run's users and passwords, the router's usrpwd dictionary
 and ``access_control`` block, the join files of remote robots. deploy/swarm.py calls these from
-a few hook lines; ``--insecure`` turns all of it off, loudly.
+a few hook lines; ``--insecure`` turns all of it off, loudly. ``--tls`` (a secure run only) adds a
+CA made for the run (transport/tls.py): the router listens on ``tls/`` with its certificate and
+asks every member for its own (mutual TLS); the CA's and the router's private keys stay in the
+launcher's memory, each member's certificate and key go into its credential and join files.
+
+>>> tls_endpoints(["tcp/10.0.0.1:7447", "tls/127.0.0.1:0"])
+['tls/10.0.0.1:7447', 'tls/127.0.0.1:0']
 """
 
 from __future__ import annotations
@@ -20,7 +26,17 @@ INSECURE_WARNING = ("pherocom swarm: WARNING: --insecure: the zenoh router asks 
 
 
 def check_secure(spec, launch) -> None:
-    """A secure run's children are clients of the launcher's router (peers bypass its ACL)."""
+    """A secure run's children are clients of the launcher's router (peers bypass its ACL); --tls
+    needs a secure run and TCP endpoints."""
+    tls = getattr(launch, "tls", False)
+    if tls and launch.insecure:
+        raise UsageError("--tls needs the secure mode (drop --insecure): members are known by the run's "
+                         "credential files, which carry their certificates")
+    if tls:
+        tls_endpoints(launch.listen)  # a UsageError for udp/, quic/...
+    elif not launch.zenoh_cfg and any(str(ep).startswith("tls/") for ep in launch.listen):
+        raise UsageError("--listen tls/...: give --tls (the launcher makes the run's certificates) and a tcp/ or "
+                         "tls/ endpoint")
     if launch.insecure:
         return
     if spec.network.child_mode != "client":
@@ -31,10 +47,26 @@ def check_secure(spec, launch) -> None:
                          "authenticates every process")
 
 
+def tls_endpoints(listen: Iterable[str]) -> list[str]:
+    """The router's endpoints of a --tls run: ``tcp/`` becomes ``tls/``; another protocol is refused."""
+    out = []
+    for ep in listen:
+        ep = str(ep)
+        if ep.startswith("tcp/"):
+            ep = "tls/" + ep[4:]
+        elif not ep.startswith("tls/"):
+            raise UsageError(f"--tls: the router listens on TLS over TCP: give --listen tcp/HOST:PORT or "
+                             f"tls/HOST:PORT, not {ep}")
+        out.append(ep)
+    return out
+
+
 def provision(launcher, out: Path, robot_ids: Iterable[int], host_blocks=()) -> dict:
-    """Users and passwords for every role, robot id and host block (RUN_DIR/auth, 0600 files);
-    the config's entries back. Keeps the passwords on the launcher for the router's dictionary."""
-    launcher._zenoh_users = None
+    """Users and passwords for every role, robot id and host block (RUN_DIR/auth, 0600 files),
+    with a --tls run's certificates in them; the config's entries back. Keeps the passwords (and
+    the router's TLS key) on the launcher for the router's config."""
+    launcher._zenoh_users = launcher._tls_router = None
+    launcher._tls_members = {}
     launcher._zenoh_robot_ids = ids = sorted(int(i) for i in robot_ids)
     launcher._host_blocks = tuple(tuple(b) for b in host_blocks)
     if launcher.launch.insecure:
@@ -43,7 +75,15 @@ def provision(launcher, out: Path, robot_ids: Iterable[int], host_blocks=()) -> 
     from pherocom.world.rundir import AUTH_DIR
 
     d = out / AUTH_DIR
-    launcher._zenoh_users = credentials.provision(d, acl.users_for(ids, len(launcher._host_blocks)))
+    users = acl.users_for(ids, len(launcher._host_blocks))
+    if getattr(launcher.launch, "tls", False):
+        from pherocom.transport import tls
+
+        ca = tls.RunCA.create(launcher.run_id)  # its private key dies with this process
+        listen = tls_endpoints(launcher.launch.listen) or ["tls/127.0.0.1:0"]
+        launcher._tls_router = ca.router(tls.listen_names(listen))
+        launcher._tls_members = {u: ca.member(u) for u in users}
+    launcher._zenoh_users = credentials.provision(d, users, launcher._tls_members)
     return {"zenoh_auth_dir": str(d)}
 
 
@@ -59,6 +99,10 @@ def secure_router(launcher, conf) -> int | None:
         conf.insert_json5("access_control", json.dumps(acl.policy(launcher.run_id, launcher._zenoh_robot_ids,
                                                                   launcher._host_blocks)))
         conf.insert_json5("adminspace/enabled", "false")
+        if getattr(launcher, "_tls_router", None) is not None:  # base64 config values: the key is no file
+            from pherocom.transport import tls
+
+            tls.apply(conf, tls.router_settings(launcher._tls_router))
     except Exception:
         os.close(fd)
         raise
@@ -90,13 +134,19 @@ def write_joins(launcher) -> dict[int, Path]:
     if not users:
         return {}
     d = Path(launcher.config.zenoh_auth_dir)
+    certs = getattr(launcher, "_tls_members", None) or {}
     paths = {rid: credentials.write_join(d, rid, users[acl.robot_user(rid)], launcher.run_id, _join_connect(launcher),
-                                         _vibit_key(launcher, rid))
+                                         _vibit_key(launcher, rid), certs.get(acl.robot_user(rid)))
              for rid in launcher.remote_ids}
     for k, block in enumerate(launcher._host_blocks):
-        robots = {rid: {"user": acl.robot_user(rid), "password": users[acl.robot_user(rid)],
-                        "key": _vibit_key(launcher, rid)} for rid in block}
-        credentials.write_host_join(d, k, users[acl.host_user(k)], launcher.run_id, _join_connect(launcher), robots)
+        robots = {}
+        for rid in block:
+            u = acl.robot_user(rid)
+            robots[rid] = {"user": u, "password": users[u], "key": _vibit_key(launcher, rid)}
+            if u in certs:
+                robots[rid]["tls"] = certs[u].as_json()
+        credentials.write_host_join(d, k, users[acl.host_user(k)], launcher.run_id, _join_connect(launcher), robots,
+                                    certs.get(acl.host_user(k)))
     return paths
 
 
