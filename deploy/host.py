@@ -128,8 +128,8 @@ class HostPlan:
     user: str | None = None  # the host's zenoh user (None: an --insecure run)
     password: str | None = field(default=None, repr=False)
     robots: dict = field(default_factory=dict, repr=False)  # str(id) -> {user, password, key[, tls]}
-    tls: dict | None = field(default=None, repr=False)  # the host user's certificates (a --tls run)
     keys_dir: str | None = None  # --keys DIR: robot_<id>.key files (an insecure, signed run)
+    tls: dict | None = field(default=None, repr=False)  # the host user's certificates (a --tls run)
 
 
 def plan_from_args(a: argparse.Namespace) -> HostPlan:
@@ -161,7 +161,7 @@ def plan_from_args(a: argparse.Namespace) -> HostPlan:
     if not connect:
         raise UsageError("the launcher listens on a wildcard address: give --connect tcp/<its address>:<port>")
     return HostPlan(d["run"], connect, ids or block, d.get("block"), d["user"], d["password"], d["robots"], a.keys,
-                    d.get("tls"))
+                    tls=d.get("tls"))
 
 
 @dataclass
