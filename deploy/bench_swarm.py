@@ -10,7 +10,9 @@ Two real runs (processes, Zenoh, pymunk), one after the other:
 3. *auth*: in this process (timeit on CPU time, best of 5): Ed25519 sign and verify of one r_t = 13 frame,
    beside its encode and decode, with the load average (the machine may be shared).
 
-``--unsigned-vibit`` runs the swarms without signatures, for the comparison. ``--profile`` runs
+``--unsigned-vibit`` runs the swarms without signatures, for the comparison; ``--tls`` runs them
+over TLS (``pherocom swarm --tls``: the router decrypts and encrypts every message it forwards,
+so compare the CPU of the launcher+router per robot-step too). ``--profile`` runs
 the scale run's robots under cProfile and prints where a robot's CPU per step goes
 (deploy/bench_profile.py); its speed figures are then the profiled ones. For the issue's targets:
 ``--robots 100 --radius 13 --speedup 50 --duration 60 --skip-bytes`` and ``--robots 250
@@ -46,7 +48,7 @@ def _spec(args: argparse.Namespace, robots: int, radius: str, duration: float, o
                      duration=duration, out=str(out)).validate()
 
 
-def _run(spec: SwarmSpec, quiet: bool, profile_dir: Path | None = None) -> dict:
+def _run(spec: SwarmSpec, quiet: bool, profile_dir: Path | None = None, tls: bool = False) -> dict:
     """One swarm run; with ``profile_dir`` its children profile themselves into it (they inherit
     the environment through the fork server the launcher starts)."""
     if profile_dir is not None:
@@ -56,7 +58,7 @@ def _run(spec: SwarmSpec, quiet: bool, profile_dir: Path | None = None) -> dict:
         os.environ["PHEROCOM_PROFILE_DIR"] = str(profile_dir)
     load = os.getloadavg()[0]
     try:
-        s = run_swarm(spec, LaunchOptions(quiet=quiet))
+        s = run_swarm(spec, LaunchOptions(quiet=quiet, tls=tls))
     except SwarmError as e:
         raise RuntimeError(f"bench run {Path(spec.out).name} failed: {e}") from None
     finally:
@@ -74,6 +76,10 @@ def _figures(s: dict) -> dict:
         "task_points": s["task_points"], "robot_steps": s["robot_steps"],
         "steps_per_s_per_robot": r["steps_per_s_per_robot"], "steps_per_s_per_robot_min": r["steps_per_s_per_robot_min"],
         "cpu_ms_per_robot_step": res["cpu_ms_per_robot_step"],
+        # the router (in the launcher) and the world, per robot-step of the run
+        "launcher_cpu_ms_per_robot_step": _per_step(res.get("launcher_cpu_run_s"), s["robot_steps"]),
+        "world_cpu_ms_per_robot_step": _per_step(res.get("world_cpu_run_s"), s["robot_steps"]),
+        "tls": s.get("connect", "").startswith("tls/"),
         "world_cpu_share": (res["world_cpu_run_s"] / s["duration_s"]) if res.get("world_cpu_run_s") and s["duration_s"] else None,
         "robot_rss_mb_mean": res["robot_rss_mb_mean"], "robot_rss_mb_max": res["robot_rss_mb_max"],
         "robot_private_mb_mean": res.get("robot_uss_mb_mean"), "messages_heard": s["messages_heard"],
@@ -85,6 +91,10 @@ def _figures(s: dict) -> dict:
         "dropped": s["dropped"], "alive": sum(p["alive"] for p in s["per_robot"]),
         "vibit_auth": s.get("vibit_auth"), "run_dir": s["run_dir"], "load_avg_1min": s.get("load_avg_1min"),
     }
+
+
+def _per_step(cpu_s: float | None, steps: int) -> float | None:
+    return 1000 * cpu_s / steps if cpu_s is not None and steps else None
 
 
 def auth_costs(number: int = 300) -> dict:
@@ -144,7 +154,7 @@ def bench_main(args: argparse.Namespace) -> int:
     prof_dir = out / "profile" if args.profile else None
     try:
         for name, spec in runs.items():
-            results[name] = _figures(_run(spec, args.quiet, prof_dir if name == "scale" else None))
+            results[name] = _figures(_run(spec, args.quiet, prof_dir if name == "scale" else None, args.tls))
         if prof_dir is not None and "scale" in results:
             from .bench_profile import breakdown
 
@@ -167,7 +177,10 @@ def bench_main(args: argparse.Namespace) -> int:
               f"{r['alive']}/{r['robots']} alive, task-points {r['task_points']}, load average "
               f"{r['load_avg_1min'][0]:.1f} -> {r['load_avg_1min'][1]:.1f}{' (PROFILED)' if prof and name == 'scale' else ''}")
         print(f"  steps/s per robot: mean {f(r['steps_per_s_per_robot'])}, slowest {f(r['steps_per_s_per_robot_min'])}")
-        print(f"  CPU per robot-step: {f(r['cpu_ms_per_robot_step'], 2)} ms; world CPU {f(r['world_cpu_share'], 2)} cores")
+        print(f"  CPU per robot-step: {f(r['cpu_ms_per_robot_step'], 2)} ms in the robot, "
+              f"{f(r['launcher_cpu_ms_per_robot_step'], 2)} ms in the launcher+router, "
+              f"{f(r['world_cpu_ms_per_robot_step'], 2)} ms in the world; world CPU {f(r['world_cpu_share'], 2)} cores"
+              f"{'; over TLS' if r['tls'] else ''}")
         print(f"  memory per robot: private {f(r['robot_private_mb_mean'])} MB, RSS {f(r['robot_rss_mb_mean'])} MB "
               f"(max {f(r['robot_rss_mb_max'])}); world RSS {f(r['world_rss_mb'])} MB, launcher+router "
               f"{f(r['launcher_rss_mb'])} MB")
@@ -205,6 +218,7 @@ def add_bench_command(subparsers) -> None:
     p.add_argument("--skip-scale", action="store_true")
     p.add_argument("--skip-bytes", action="store_true")
     p.add_argument("--unsigned-vibit", action="store_true", help="run the swarms without ViBIT signatures (INSECURE)")
+    p.add_argument("--tls", action="store_true", help="run the swarms over TLS (pherocom swarm --tls)")
     p.add_argument("--profile", action="store_true",
                    help="profile the scale run's robots (cProfile on thread CPU) and print where a step's CPU goes")
     p.add_argument("--json", action="store_true")
