@@ -157,6 +157,7 @@ class LaunchOptions:
     multicast_scouting: bool = False
     insecure: bool = False  # --insecure: no zenoh authentication nor access control (deploy/zenoh_auth.py)
     keep_secrets: bool = False  # --keep-secrets: auth/ and keys/ stay after the run (else removed)
+    tls: bool = False  # --tls: the router on tls/, a CA and certificates made for the run (transport/tls.py)
 
     @classmethod
     def from_args(cls, a) -> LaunchOptions:
@@ -167,7 +168,7 @@ class LaunchOptions:
         return cls(quiet=a.quiet, viewer=a.viewer, plots=not a.no_plots, mode=a.mode or "router",
                    connect=tuple(a.connect), listen=tuple(a.listen), zenoh_cfg=a.cfg,
                    multicast_scouting=a.multicast_scouting, insecure=getattr(a, "insecure", False),
-                   keep_secrets=getattr(a, "keep_secrets", False))
+                   keep_secrets=getattr(a, "keep_secrets", False), tls=getattr(a, "tls", False))
 
 
 def run_swarm(spec: SwarmSpec, launch: LaunchOptions | None = None, log=None) -> dict:
@@ -282,6 +283,8 @@ class Launcher:
         from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
 
         listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
+        if self.launch.tls:
+            listen = zenoh_auth.tls_endpoints(listen)  # tcp/ -> tls/ (the certificates: zenoh_auth.provision)
         conf = _zenoh_config(self.launch, listen)
         if self.launch.mode == "router":
             from pherocom.transport.zconf import harden_router
@@ -297,9 +300,9 @@ class Launcher:
         finally:
             zenoh_auth.close_dictionary(users_fd)  # zenoh read it at open
         ep = listen[0]
-        self.endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
+        self.endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
         # what other hosts dial: the address as listened on (a wildcard means "this host's address")
-        self.join_endpoint = re.sub(r"^(tcp|udp)/(0\.0\.0\.0|\[::\])", r"\1/<this host's address>", ep)
+        self.join_endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/<this host's address>", ep)
         self.config = replace(self.config, connect=(self.endpoint,))
         self.keys = Keys(self.run_id)
         s = self.session
