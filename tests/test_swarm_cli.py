@@ -197,6 +197,7 @@ def test_a_full_receive_ring_is_reported():
     class Sample:
         def __init__(self, i):
             self.payload, self.i = self, i
+            self.key_expr = f"pherocom/r/vibit/0_0/{i + 1}"
 
         def to_bytes(self):
             return bytes([self.i])
@@ -212,11 +213,13 @@ def test_a_full_receive_ring_is_reported():
         def __init__(self):
             self.got = []
 
-        def offer(self, buf, now, my_cell, where):
+        def offer(self, buf, now, my_cell, where, key_sender):
+            assert key_sender == buf[0] + 1  # the key's robot id goes with every frame
             self.got.append(buf[0])
 
     rp = Radio.__new__(Radio)  # only the drain's state: no session needed
     rp.ring, rp.ring_full, rp.heard, rp.bytes_heard, rp.range_truth, rp.rx = 4, 0, 0, 0, False, Rx()
+    rp.true_cell = lambda rid: None
     rp.drain_one(Sub(3), now=0.0, me=(0, 0))
     assert (rp.ring_full, rp.rx.got, rp.heard) == (0, [0, 1, 2], 3)
     rp.drain_one(Sub(4), now=0.0, me=(0, 0))

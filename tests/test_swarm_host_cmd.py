@@ -103,6 +103,7 @@ def test_bad_range_from_the_command_line_has_no_traceback(tmp_path):
 
 
 # -- on loopback --------------------------------------------------------------------------------------
+@pytest.mark.slow  # 10 s (make test-slow)
 def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_nothing(tmp_path):
     """Robots 2-3 run under one `pherocom host`; its zenoh user hears its robots' statuses but not
     robot 0's, and what it puts reaches no one; SIGINT on the host stops both robots (the launcher
@@ -266,6 +267,7 @@ def _block_on_host_b(tmp_path, two_hosts, local: int, remote: int, env: str, vic
     assert_no_process_left(run_pids(out) + host_pids(hs))
 
 
+@pytest.mark.slow  # 18 s; the 20-robot block below and test_robot_on_another_host cover it
 def test_a_host_block_on_another_host_loses_one_robot(tmp_path, two_hosts):
     _block_on_host_b(tmp_path, two_hosts, local=2, remote=4, env="E1", victim=3)
 

@@ -147,6 +147,7 @@ def test_lost_remote_robot_rejoins(tmp_path):
     assert_no_process_left(run_pids(out))
 
 
+@pytest.mark.slow  # 7 s (make test-slow)
 def test_remote_robot_gives_up_when_the_launcher_dies(tmp_path):
     """A hand-started robot has no parent to watch: SIGKILL on the launcher (its local children end
     with it) leaves the remote robot without a world, and it ends by itself after --give-up."""
@@ -172,6 +173,7 @@ def test_remote_robot_gives_up_when_the_launcher_dies(tmp_path):
     assert_no_process_left([p for p in pids if p != sw.p.pid], 15)
 
 
+@pytest.mark.slow  # 15 s (make test-slow)
 def test_remote_robots_join_apart_and_an_id_is_taken_once(tmp_path):
     """Robot 1 joins and waits (heard, so not lost) while robot 2 has not come; the launcher answers
     ctl meanwhile. A second process claiming id 2 is refused in one line before it sends anything,

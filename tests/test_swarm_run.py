@@ -344,7 +344,8 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
     assert all(p["alive"] for p in per.values())
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT],
+                         ids=["SIGTERM", "SIGINT"])  # one in the default run, both in make test-slow
 def test_no_radio_kill_and_sigterm(tmp_path, sig):
     """r_t = 0: no aggregation. SIGKILL of robot 1: the others go on, it is marked dead. SIGTERM (or
     Ctrl-C's SIGINT) on the launcher: results written, every process ends."""

@@ -200,6 +200,7 @@ def test_ctrl_c_cancels_keeps_stored_runs_and_resumes(dask_cluster, tmp_path):
         assert [(x["skipped"], x["executed"]) for x in s.sessions()][1] == (kept, 32 - kept)
 
 
+@pytest.mark.slow  # 12 s with its teardown (make test-slow)
 def test_a_killed_worker_loses_no_run_and_stores_none_twice(dask_cluster, tmp_path):
     store, local = tmp_path / "cluster.sqlite", tmp_path / "local.sqlite"
     p = _start_sweep(store, "--seeds", "8", "--keep-maps", "--scheduler", dask_cluster.address)

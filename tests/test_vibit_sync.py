@@ -217,6 +217,7 @@ def _check_same_task_points_fewer_bytes(out, share):
     assert bs < share * bf, out
 
 
+@pytest.mark.slow  # 9 s of mass runs (make test-slow)
 def test_sync_keeps_the_task_points_for_a_fraction_of_the_bytes_on_e1():
     """E1/3/552/r_t 6, 60 seeds of 10,000 steps each way: the same task-points within the spread
     of the seeds, for under half the bytes of the full window (unsigned frames, counted 1 in 16)."""

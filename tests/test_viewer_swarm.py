@@ -80,6 +80,7 @@ def swarm(tmp_path_factory):
             "rrd": rrd, "out": out, "view_rc": vp.returncode if vp else None, "view_out": view_out, "rrd_view": rrd_view}
 
 
+@pytest.mark.slow  # the shared 15 s swarm with a viewer (make test-slow)
 def test_swarm_recording_has_robots_maps_and_series(swarm):
     assert swarm["rc"] == 0, swarm["stderr"][-2000:]
     s = swarm["summary"]
@@ -121,6 +122,7 @@ def test_swarm_recording_has_robots_maps_and_series(swarm):
     assert cs
 
 
+@pytest.mark.slow  # the shared 15 s swarm with a viewer (make test-slow)
 def test_swarm_run_dir_pictures(swarm):
     out = swarm["out"]
     for name in ("task_points.png", "cellsteps.png", "heatmaps.png", "trails.png"):
@@ -130,6 +132,7 @@ def test_swarm_run_dir_pictures(swarm):
         assert abs(w / h - 30 / 20) < 0.02
 
 
+@pytest.mark.slow  # the shared 15 s swarm with a viewer (make test-slow)
 def test_view_attaches_to_a_running_swarm(swarm):
     assert swarm["view_rc"] == 0, swarm["view_out"]
     ents = rrd_entities(swarm["rrd_view"])
