@@ -10,7 +10,12 @@ Two real runs (processes, Zenoh, pymunk), one after the other:
 3. *auth*: in this process (timeit on CPU time, best of 5): Ed25519 sign and verify of one r_t = 13 frame,
    beside its encode and decode, with the load average (the machine may be shared).
 
-``--unsigned-vibit`` runs the swarms without signatures, for the comparison; ``--tls`` runs them
+``--floor`` then runs the *floor* of the scale run (deploy/floor.py): as many processes, launched
+the same way (router, Zenoh configuration, credentials, ACL), doing only a robot's traffic at the
+scale run's frame size, frames heard per step and steps per second, and prints both CPU figures
+per robot-step (robot + router) and their ratio, the figure of merit of a robot process (issue 19).
+
+``--sign-frames`` runs the swarms with per-frame signatures, for the comparison; ``--tls`` runs them
 over TLS (``pherocom swarm --tls``: the router decrypts and encrypts every message it forwards,
 so compare the CPU of the launcher+router per robot-step too). ``--profile`` runs
 the scale run's robots under cProfile and prints where a robot's CPU per step goes
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import asdict, replace
 import os
 import sys
 import time
@@ -34,7 +40,7 @@ from pathlib import Path
 
 from pherocom.agent.errors import UsageError
 from pherocom.agent.radius import Radius
-from pherocom.world.specs import Emulation, Network, Scenario, SwarmSpec
+from pherocom.world.specs import Emulation, Floor, Network, Scenario, SwarmSpec
 
 from .swarm import LaunchOptions, SwarmError, run_swarm
 
@@ -44,8 +50,34 @@ def _spec(args: argparse.Namespace, robots: int, radius: str, duration: float, o
     scenario = Scenario(env=args.env, robots=robots, radius=Radius.parse(radius, iaca=False), seed=args.seed)
     em = Emulation(speedup=args.speedup) if args.robot_nice is None else Emulation(speedup=args.speedup,
                                                                                    robot_nice=args.robot_nice)
-    return SwarmSpec(scenario, em, Network(unsigned_vibit=args.unsigned_vibit),
+    return SwarmSpec(scenario, em, Network(sign_frames=args.sign_frames),
                      duration=duration, out=str(out)).validate()
+
+
+def floor_of(real: dict) -> Floor:
+    """The floor shaped by a real run's figures (``_figures``): its mean frame, frames heard per
+    robot-step, steps per second per robot.
+
+    >>> floor_of({"bytes_per_dissemination": 212.4, "messages_heard": 5500, "robot_steps": 1000,
+    ...           "steps_per_s_per_robot": 9.5})
+    Floor(frame_bytes=212, heard=6, steps_per_s=9.5)
+    """
+    return Floor(frame_bytes=max(1, round(real["bytes_per_dissemination"])),
+                 heard=round(real["messages_heard"] / real["robot_steps"]) if real["robot_steps"] else 0,
+                 steps_per_s=max(0.1, float(real["steps_per_s_per_robot"] or 0.1)))
+
+
+def merit(real: dict, floor: dict) -> dict:
+    """CPU per robot-step of the real run and of its floor, robot and router (the launcher) each,
+    and the ratio of their sums: how far a robot process is above what its traffic costs."""
+    def total(r):
+        a, b = r["cpu_ms_per_robot_step"], r["launcher_cpu_ms_per_robot_step"]
+        return None if a is None or b is None else a + b
+
+    t_real, t_floor = total(real), total(floor)
+    return {"real_ms": t_real, "floor_ms": t_floor, "ratio": t_real / t_floor if t_real and t_floor else None,
+            "robot_ratio": (real["cpu_ms_per_robot_step"] / floor["cpu_ms_per_robot_step"]
+                            if real["cpu_ms_per_robot_step"] and floor["cpu_ms_per_robot_step"] else None)}
 
 
 def _run(spec: SwarmSpec, quiet: bool, profile_dir: Path | None = None, tls: bool = False) -> dict:
@@ -155,6 +187,11 @@ def bench_main(args: argparse.Namespace) -> int:
     try:
         for name, spec in runs.items():
             results[name] = _figures(_run(spec, args.quiet, prof_dir if name == "scale" else None, args.tls))
+        if args.floor and "scale" in results:
+            fl = floor_of(results["scale"])
+            spec = replace(runs["scale"], floor=fl, out=str(out / "floor")).validate()
+            results["floor"] = {**_figures(_run(spec, args.quiet, None, args.tls)), "floor": asdict(fl)}
+            results["merit"] = merit(results["scale"], results["floor"])
         if prof_dir is not None and "scale" in results:
             from .bench_profile import breakdown
 
@@ -167,7 +204,7 @@ def bench_main(args: argparse.Namespace) -> int:
         print(json.dumps(results, indent=1))
         return 0
     f = lambda v, nd=1: "-" if v is None else f"{v:.{nd}f}"  # noqa: E731
-    a, prof = results.pop("auth"), results.pop("profile", None)
+    a, prof, mer = results.pop("auth"), results.pop("profile", None), results.pop("merit", None)
     print(f"[auth] in-process CPU time, best of 5: Ed25519 sign {a['sign_us']:.0f} us, verify {a['verify_us']:.0f} us per "
           f"{a['frame_bytes']}-byte frame (encode {a['encode_unsigned_us']:.0f} us, decode {a['decode_us']:.0f} us); "
           f"load average {a['load_avg_1min'][0]:.1f} -> {a['load_avg_1min'][1]:.1f} on {a['cpu_count']} cores")
@@ -192,7 +229,13 @@ def bench_main(args: argparse.Namespace) -> int:
         va = r.get("vibit_auth") or {}
         print("  ViBIT frames: " + (f"signed, +{va['bytes_per_frame']} bytes each = {100 * va['signature_share']:.1f}% "
                                     f"of a dissemination ({f(va['bytes_per_dissemination_unsigned'])} unsigned)"
-                                    if va.get("signed") else "unsigned (--unsigned-vibit)"))
+                                    if va.get("signed") else "unsigned (origins vouched by the router's ACL)"))
+    if mer is not None:
+        fl, sc = results["floor"], results["scale"]
+        print(f"[merit] {sc['robots']} robots: CPU per robot-step (robot + launcher/router) {f(mer['real_ms'], 2)} ms "
+              f"against the floor's {f(mer['floor_ms'], 2)} ms ({fl['floor']['frame_bytes']}-byte frames, "
+              f"{fl['floor']['heard']} heard per step, {fl['floor']['steps_per_s']:.1f} steps/s; the floor ran "
+              f"{f(fl['steps_per_s_per_robot'])}): ratio {f(mer['ratio'], 2)} (robot alone {f(mer['robot_ratio'], 2)})")
     if prof is not None:
         from .bench_profile import print_breakdown
 
@@ -217,8 +260,10 @@ def add_bench_command(subparsers) -> None:
     p.add_argument("--out", default="runs/bench-swarm")
     p.add_argument("--skip-scale", action="store_true")
     p.add_argument("--skip-bytes", action="store_true")
-    p.add_argument("--unsigned-vibit", action="store_true", help="run the swarms without ViBIT signatures (INSECURE)")
+    p.add_argument("--sign-frames", action="store_true", help="run the swarms with per-frame Ed25519 signatures")
     p.add_argument("--tls", action="store_true", help="run the swarms over TLS (pherocom swarm --tls)")
+    p.add_argument("--floor", action="store_true",
+                   help="after the scale run, run its floor (processes doing only a robot's traffic) and print the ratio")
     p.add_argument("--profile", action="store_true",
                    help="profile the scale run's robots (cProfile on thread CPU) and print where a step's CPU goes")
     p.add_argument("--json", action="store_true")

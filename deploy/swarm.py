@@ -343,10 +343,12 @@ class Launcher:
             pass
 
     def spawn_world(self) -> None:
-        self.world = self._spawn("world", "pherocom.world.server", [], None)
+        self.world = self._spawn("world", "pherocom.deploy.floor" if self.spec.floor else "pherocom.world.server", [],
+                                 None)
 
     def spawn_robot(self, rid: int, incarnation: int = 0) -> Child:
-        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), "pherocom.deploy.robot",
+        module = "pherocom.deploy.floor" if self.spec.floor else "pherocom.deploy.robot"  # bench-swarm --floor
+        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), module,
                         ["--id", str(rid), "--incarnation", str(incarnation)], rid, incarnation)
         self.children[rid] = c
         self.status.pop(rid, None)
@@ -557,11 +559,13 @@ class Launcher:
 def _all_done(children: dict, status: dict[int, dict], world_status: dict, budget: int) -> bool:
     """--steps: every live robot has said it made its steps (it says so once its last step ended in
     the world) and the world's ground truth counted as many step ends for it: a robot's word about
-    itself is no proof (a compromised member could say ``done`` at once)."""
+    itself is no proof (a compromised member could say ``done`` at once). A step whose target the
+    world refused (a disc pushed off the cell its robot decided from) is no step end but counts
+    against the budget, as the robot says (its ``invalid``: a robot can only lie about itself)."""
     live = [rid for rid, c in children.items() if c.alive()]
     truth = world_steps(world_status)
-    return bool(live) and all(status.get(rid, {}).get("state") == "done" and truth.get(rid, 0) >= budget
-                              for rid in live)
+    return bool(live) and all(status.get(rid, {}).get("state") == "done"
+                              and truth.get(rid, 0) + int(status[rid].get("invalid") or 0) >= budget for rid in live)
 
 
 # -- hooks into transport/auth.py (ViBIT frames signed per robot id) --
@@ -583,9 +587,10 @@ def _vibit_keys_hook(launcher, spec) -> dict:
     robot starts, since a robot reads the public keys once; private keys in RUN_DIR/keys (0600)."""
     from pherocom.transport import auth
 
-    if spec.network.unsigned_vibit:
-        launcher.say("pherocom swarm: WARNING: --unsigned-vibit: ViBIT frames are neither signed nor checked; "
-                     "any process on the run's network can speak as any robot")
+    if not spec.network.sign_frames:
+        if launcher.launch.insecure:
+            launcher.say("pherocom swarm: WARNING: --insecure without --sign-frames: no access control vouches a ViBIT "
+                         "frame's origin, so any process on the run's network can speak as any robot")
         return dict(auth.INSECURE)
     return auth.provision(launcher.out / rundir.KEYS_DIR, _run_robot_ids(spec))
 

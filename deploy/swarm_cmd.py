@@ -95,14 +95,15 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="delta: steps without hearing a robot before it counts as new (default %(default)s)")
     m.add_argument("--delta-repeat", type=int, default=n.delta_repeat,
                    help="delta: messages in a row that carry a rise (default %(default)s)")
-    m.add_argument("--unsigned-vibit", action="store_true",
-                   help="INSECURE: ViBIT frames unsigned and unchecked, so any process on the network can speak as "
-                        "any robot (to measure the paper's bytes and the signatures' cost)")
+    m.add_argument("--sign-frames", action="store_true",
+                   help="sign every ViBIT frame (Ed25519, 65 bytes) and check it at the receiver, for a router that is "
+                        "not trusted; by default the router's access control vouches each frame's origin")
+    m.add_argument("--unsigned-vibit", action="store_true", help=argparse.SUPPRESS)  # the default since issue 19
     m.add_argument("--child-mode", choices=("client", "peer"), default=n.child_mode,
                    help="zenoh mode of the children (default %(default)s; peer needs --insecure)")
     m.add_argument("--insecure", action="store_true",
                    help="INSECURE: the zenoh router asks no credentials and checks no access, so any process that "
-                        "reaches its endpoint can command the run (ViBIT frames stay signed unless --unsigned-vibit)")
+                        "reaches its endpoint can command the run (ViBIT frames are checked only with --sign-frames)")
     m.add_argument("--keep-secrets", action="store_true",
                    help="keep the run's auth/ and keys/ (zenoh passwords, ViBIT private keys) after it ends "
                         "(default: removed when the run ends)")
@@ -158,7 +159,7 @@ def print_summary(s: dict, file=sys.stdout) -> None:
     va = s.get("vibit_auth") or {}
     w("  ViBIT frames: " + (f"signed (ed25519, {va['bytes_per_frame']} bytes: {100 * va['signature_share']:.1f}% of "
                               f"a dissemination; unsigned {va['bytes_per_dissemination_unsigned']:.1f})"
-                              if va.get("signed") else "UNSIGNED (--unsigned-vibit)"))
+                              if va.get("signed") else "unsigned (origins vouched by the router; --sign-frames signs them)"))
     w(f"  dropped: {', '.join(f'{k} {v}' for k, v in d.items())}")
     full = {p["id"]: p["ring_full"] for p in s["per_robot"] if p.get("ring_full")}
     if full:

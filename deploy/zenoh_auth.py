@@ -22,7 +22,7 @@ from pherocom.transport import acl, credentials
 
 INSECURE_WARNING = ("pherocom swarm: WARNING: --insecure: the zenoh router asks no credentials and checks no "
                     "access: any process that reaches its endpoint can command the run, stop every robot and "
-                    "forge arrivals, poses and statuses (ViBIT frames stay signed unless --unsigned-vibit)")
+                    "forge arrivals, poses and statuses (ViBIT frames are checked only with --sign-frames)")
 
 
 def check_secure(spec, launch) -> None:

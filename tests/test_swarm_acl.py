@@ -76,7 +76,8 @@ def test_a_stranger_and_a_rogue_member_reach_no_one(tmp_path):
         files = sorted(auth.glob("*.json"))
         names = {f.stem for f in files}
         # every role, and a user for each id ctl add may bring (the ViBIT keys' ids)
-        assert {"world", "operator", "viewer"} | {f"robot-{i}" for i in range(len(cfg["vibit_keys"]))} == names
+        robots = sum(n.startswith("robot-") for n in names)
+        assert robots >= 3 + 16 and {"world", "operator", "viewer"} | {f"robot-{i}" for i in range(robots)} == names
         assert all(f.stat().st_mode & 0o777 == 0o600 for f in files)
         passwords = [json.loads(f.read_text())["password"] for f in files]
         assert len(set(passwords)) == len(passwords) and all(len(p) >= 24 for p in passwords)

@@ -148,7 +148,7 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
     # --insecure: the injector below is a process inside the network (the router's own gate, usrpwd +
     # ACL, is tested in test_swarm_acl.py); this checks the robots' codec behind it
     sw = Swarm(out, "--env", "E1", "--robots", "3", "--strategies", "552", "--radius", "6",
-               "--duration", "0", "--speedup", "60", "--quiet", "--insecure")
+               "--duration", "0", "--speedup", "60", "--quiet", "--insecure", "--sign-frames")
     try:
         sw.wait_ready()
         cfg = sw.config()
@@ -182,8 +182,9 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
         assert p["steps"] > 60 and p["disseminations"] == p["steps"]
         check_counters(p)
     # each robot may end inside a step; a step whose target the world refused (a collision pushed the
-    # disc off the cell the robot decided from, seen on a loaded machine) ends where the disc stands
-    assert 0 <= s["robot_steps"] - s["world_robot_steps"] <= 3, sum(p["invalid_targets"] for p in per)
+    # disc off the cell the robot decided from, seen on a loaded machine) is no step end (issue 20)
+    invalid = sum(p["invalid_targets"] for p in per)
+    assert 0 <= s["robot_steps"] - s["world_robot_steps"] <= 3 + invalid, invalid
     # bytes are the encoded frames: between the smallest and largest frame of a window at r_t = 6
     lo, hi = wire_size_bounds(cfg["run"], 6, qbits_for(E1.defaults.beta))
     assert lo <= s["bytes_per_dissemination"] <= hi, (lo, s["bytes_per_dissemination"], hi)
@@ -193,7 +194,7 @@ def test_three_robots_on_e1_over_zenoh(tmp_path):
     for p in per:
         assert lo * p["disseminations"] <= p["bytes_sent"] <= hi * p["disseminations"]
     assert s["bytes_aggregated"] == sum(p["bytes_received"] for p in per)
-    va = s["vibit_auth"]  # every frame signed: the signature's share of a dissemination
+    va = s["vibit_auth"]  # every frame signed (--sign-frames): the signature's share of a dissemination
     assert va["signed"] and va["bytes_per_frame"] == SIGNED_EXTRA_BYTES == 65
     assert va["bytes_per_dissemination_unsigned"] == pytest.approx(s["bytes_per_dissemination"] - 65)
     assert va["signature_share"] == pytest.approx(65 / s["bytes_per_dissemination"])
@@ -251,7 +252,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
     # --insecure: the ACL would drop these frames at the router (test_swarm_acl.py); this checks the
     # ViBIT signatures behind it, as if a member got past the ACL
     sw = Swarm(out, "--env", "E1", "--robots", "3", "--radius", "inf", "--duration", "0", "--speedup", "40",
-               "--quiet", "--insecure")
+               "--quiet", "--insecure", "--sign-frames")
     recorded: list[tuple[str, bytes]] = []
     aggs: list[tuple[float, object]] = []  # (arrival time, protocol.AggEvent)
     try:

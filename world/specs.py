@@ -117,7 +117,10 @@ class Network:
     remote: int = 0  # the last K robot ids join from other hosts (pherocom robot)
     remote_timeout: float = 5.0  # wall seconds without a status before a remote robot counts as lost
     remote_hosts: int = 1  # the remote ids split into this many blocks, one ``pherocom host`` each
-    unsigned_vibit: bool = False  # INSECURE: ViBIT frames neither signed nor checked (transport/auth.py)
+    # per-frame Ed25519 (transport/auth.py), for a router that is not itself trusted: by default the
+    # router's ACL vouches each frame's origin (robot k may put only on vibit/*/k; the receiver drops
+    # a frame whose header names another sender)
+    sign_frames: bool = False
     steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
     vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta | sync (agent/delta.py)
     delta_period: int = 0  # delta: a full window every this many disseminations (0 = never; agent/delta.py)
@@ -169,6 +172,22 @@ class Network:
 
 
 @dataclass(frozen=True)
+class Floor:
+    """A floor run (``pherocom bench-swarm --floor``, deploy/floor.py): processes that do only a
+    robot's traffic, shaped by a real run's figures: its mean frame size, the frames a robot heard
+    per step, its steps per second per robot."""
+
+    frame_bytes: int
+    heard: int
+    steps_per_s: float
+
+    def validate(self) -> Floor:
+        if not (self.frame_bytes >= 1 and self.heard >= 0 and 0 < self.steps_per_s <= 1000):
+            raise UsageError(f"a floor run needs frame_bytes >= 1, heard >= 0 and 0 < steps_per_s <= 1000, got {self}")
+        return self
+
+
+@dataclass(frozen=True)
 class SwarmSpec:
     """One distributed run. Its JSON (flat keys) is the run's ``config.json``."""
 
@@ -184,6 +203,7 @@ class SwarmSpec:
     vibit_keys: dict | None = None  # robot id -> its ViBIT public key (None: an unsigned run)
     vibit_key_dir: str | None = None  # where a robot on the launcher's host finds its private key
     zenoh_auth_dir: str | None = None  # where a child finds its zenoh credential (None: an --insecure run)
+    floor: Floor | None = None  # a floor run: deploy/floor.py's processes instead of the world and robots
 
     # -- building --------------------------------------------------------------------
     @classmethod
@@ -226,6 +246,8 @@ class SwarmSpec:
                 if first_remote <= c.robot < n:
                     raise UsageError(f"{flag}: robot {c.robot} runs on another host (--remote): only its own host "
                                      "can signal it")
+        if self.floor is not None:
+            self.floor.validate()
         late = [f.flag_text for f in self.faults if d > 0 and f.at >= d]
         if late:  # it would silently never happen
             raise UsageError(f"{late[0]} is at or after the end of the run (--duration {d:g}): it would never happen")
@@ -273,7 +295,8 @@ class SwarmSpec:
         return {**self.scenario.to_json(), **asdict(self.emulation), **asdict(self.network),
                 "faults": [f.to_json() for f in self.faults], "duration": self.duration, "run": self.run,
                 "out": self.out, "connect": list(self.connect), "vibit_keys": self.vibit_keys,
-                "vibit_key_dir": self.vibit_key_dir, "zenoh_auth_dir": self.zenoh_auth_dir}
+                "vibit_key_dir": self.vibit_key_dir, "zenoh_auth_dir": self.zenoh_auth_dir,
+                **({"floor": asdict(self.floor)} if self.floor is not None else {})}
 
     @classmethod
     def from_json(cls, d: dict) -> SwarmSpec:
@@ -285,4 +308,5 @@ class SwarmSpec:
         own = {k: d[k] for k in ("duration", "run", "out", "vibit_keys", "vibit_key_dir", "zenoh_auth_dir") if k in d}
         return cls(Scenario.from_json(d), part(Emulation), part(Network),
                    tuple(Fault.from_json(f) for f in d.get("faults") or ()),
-                   connect=tuple(d.get("connect") or ()), **own)
+                   connect=tuple(d.get("connect") or ()), floor=Floor(**d["floor"]) if d.get("floor") else None,
+                   **own)
