@@ -60,10 +60,10 @@ def floor_of(real: dict) -> Floor:
 
     >>> floor_of({"bytes_per_dissemination": 212.4, "messages_heard": 5500, "robot_steps": 1000,
     ...           "steps_per_s_per_robot": 9.5})
-    Floor(frame_bytes=212, heard=6, steps_per_s=9.5)
+    Floor(frame_bytes=212, heard=5.5, steps_per_s=9.5)
     """
     return Floor(frame_bytes=max(1, round(real["bytes_per_dissemination"])),
-                 heard=round(real["messages_heard"] / real["robot_steps"]) if real["robot_steps"] else 0,
+                 heard=round(real["messages_heard"] / real["robot_steps"], 2) if real["robot_steps"] else 0.0,
                  steps_per_s=max(0.1, float(real["steps_per_s_per_robot"] or 0.1)))
 
 
@@ -234,7 +234,7 @@ def bench_main(args: argparse.Namespace) -> int:
         fl, sc = results["floor"], results["scale"]
         print(f"[merit] {sc['robots']} robots: CPU per robot-step (robot + launcher/router) {f(mer['real_ms'], 2)} ms "
               f"against the floor's {f(mer['floor_ms'], 2)} ms ({fl['floor']['frame_bytes']}-byte frames, "
-              f"{fl['floor']['heard']} heard per step, {fl['floor']['steps_per_s']:.1f} steps/s; the floor ran "
+              f"{fl['floor']['heard']:g} heard per step, {fl['floor']['steps_per_s']:.1f} steps/s; the floor ran "
               f"{f(fl['steps_per_s_per_robot'])}): ratio {f(mer['ratio'], 2)} (robot alone {f(mer['robot_ratio'], 2)})")
     if prof is not None:
         from .bench_profile import print_breakdown

@@ -54,7 +54,7 @@ class FloorRobot:
         s, k, me = self.session, self.keys, self.id
         n = self.spec.robots_total
         others = random.Random(self.spec.scenario.seed * 7919 + me).sample([j for j in range(n) if j != me],
-                                                                            min(self.floor.heard, n - 1))
+                                                                            min(self.floor.heard_by(me), n - 1))
         self._rings = [s.declare_subscriber(f"{k.root}/vibit/*/{j}", zenoh.handlers.RingChannel(RING))
                        for j in others]
         self._subs = [s.declare_subscriber(k.world_status, self._on_world_status),

@@ -255,7 +255,9 @@ class RobotProcess:
             self._status_pub.put(self.status().encode())
             self._next_status = now + self.status_period
         if self.map_period and self.model is not None and now >= self._next_map:
-            if self.model.steps != self._map_steps:  # a robot waiting on the world does not send its map again
+            # only while someone listens (a viewer; the launcher hears remote robots' maps only), and
+            # not again while the robot waits on the world: a whole map costs more than a step
+            if self.model.steps != self._map_steps and self._map_pub.matching_status.matching:
                 self._map_pub.put(self._map())
                 self._map_steps = self.model.steps
             self._next_map = now + self.map_period
@@ -320,7 +322,7 @@ class RobotProcess:
                                signer=self.signer)
             self.radio.publisher(msg.cell).put(buf)
             self.rx.counters.sent(len(buf))
-        if accepted:
+        if accepted and self._agg_pub.matching_status.matching:  # for viewers: none, no put (1.6 us to ask)
             self._agg_pub.put(AggEvent(self.id, m.steps, accepted).encode())
         if self.think_s > 0:
             self.stop.wait(self.clock.wall(self.think_s))

@@ -309,8 +309,10 @@ class Launcher:
         self._zsubs = [
             s.declare_subscriber(self.keys.status_all, self.inbox.on_status),
             s.declare_subscriber(self.keys.world_status, self.inbox.on_world_status),
-            s.declare_subscriber(self.keys.robots_all("map"), self.inbox.on_map),
         ]
+        # the maps of robots on other hosts only (a local robot leaves its final map in robots/): a robot
+        # encodes its map only while someone subscribes to it (deploy/robot.py)
+        self._zsubs += [s.declare_subscriber(self.keys.map(rid), self.inbox.on_map) for rid in self.remote_ids]
         self._zq = [
             s.declare_queryable(self.keys.config, self._on_config_query),
             s.declare_queryable(self.keys.ctl, self.inbox.on_ctl),

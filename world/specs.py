@@ -178,8 +178,17 @@ class Floor:
     per step, its steps per second per robot."""
 
     frame_bytes: int
-    heard: int
+    heard: float  # frames heard per robot-step, on average over the robots
     steps_per_s: float
+
+    def heard_by(self, rid: int) -> int:
+        """How many senders robot ``rid`` hears (each puts one frame per step): whole numbers whose
+        mean over ids 0..n-1 is ``heard``.
+
+        >>> [Floor(200, 2.5, 10.0).heard_by(i) for i in range(4)]
+        [3, 2, 3, 2]
+        """
+        return math.floor((rid + 1) * self.heard + 0.5) - math.floor(rid * self.heard + 0.5)
 
     def validate(self) -> Floor:
         if not (self.frame_bytes >= 1 and self.heard >= 0 and 0 < self.steps_per_s <= 1000):
