@@ -99,7 +99,9 @@ def test_a_members_credentials_neither_finish_the_run_nor_count_steps_for_others
     # the ground truth counts only steps that ended in the world: at most one per robot in flight more
     # in the robots' counts (and one per step time-out), never the 5,000 targets
     robots, world = summary["robot_steps"], summary["world_robot_steps"]
-    assert world <= robots <= world + 3 + sum(p["step_timeouts"] for p in per.values()), (robots, world)
+    # (and one per refused target of a disc pushed off its cell)
+    slack = 3 + sum(p["step_timeouts"] + p["invalid_targets"] for p in per.values())
+    assert world <= robots <= world + slack, (robots, world, slack)
     last = (out / "task_points.csv").read_text().strip().splitlines()[-1].split(",")
     assert int(float(last[1])) <= world
     # secrets do not outlive the run; a later ctl says so in one line
