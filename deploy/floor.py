@@ -31,6 +31,8 @@ from pherocom.transport.protocol import (
 )
 from pherocom.world.specs import SwarmSpec
 
+from .robot import status_gap
+
 RING = 256  # as a robot's (deploy/robot_radio.VIBIT_RING)
 
 
@@ -125,7 +127,7 @@ class FloorRobot:
             now = time.monotonic()
             if now >= next_status:
                 self._status.put(self.status().encode())
-                next_status = now + self.status_period
+                next_status = now + status_gap(self.status_period, period, self.spec.network.remote_timeout)
             nxt += period
             if nxt > now:
                 self.stop.wait(nxt - now)

@@ -69,6 +69,19 @@ from .robot_radio import Radio
 from .robot_world import WorldView
 
 COUNTER_EPOCH_BITS = 24
+STATUS_MAX_GAP_S = 2.0  # a robot slower than this per step still reports this often (liveness)
+
+
+def status_gap(period: float, step_s: float, remote_timeout: float) -> float:
+    """Wall seconds between two statuses: the run's period (``status_hz``), or one step when steps
+    are slower, but at most STATUS_MAX_GAP_S and a third of the remote time-out (the launcher counts
+    a silent remote robot as lost). So a crowded machine, where a step takes seconds, does not pay
+    several statuses per step, for every robot and for the launcher that decodes them.
+
+    >>> status_gap(0.5, 0.04, 6.0), status_gap(0.5, 1.0, 6.0), status_gap(0.5, 3.3, 6.0), status_gap(0.5, 3.3, 3.0)
+    (0.5, 1.0, 2.0, 1.0)
+    """
+    return max(period, min(step_s, STATUS_MAX_GAP_S, remote_timeout / 3))
 WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
 _HOST = socket.gethostname()
 
@@ -152,6 +165,9 @@ class RobotProcess:
                            radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
                            range_truth=self.range_truth)
         self._next_status = 0.0
+        self._step_s = 0.0  # wall seconds per step, smoothed (status_gap)
+        self._last_step_end: float | None = None
+        self.remote_timeout = net.remote_timeout
         self._next_map = 0.0
         self._map_steps = -1  # the step of the last map sent
 
@@ -253,7 +269,7 @@ class RobotProcess:
         now = time.monotonic()
         if force or now >= self._next_status:
             self._status_pub.put(self.status().encode())
-            self._next_status = now + self.status_period
+            self._next_status = now + status_gap(self.status_period, self._step_s, self.remote_timeout)
         if self.map_period and self.model is not None and now >= self._next_map:
             # only while someone listens (a viewer; the launcher hears remote robots' maps only), and
             # not again while the robot waits on the world: a whole map costs more than a step
@@ -391,6 +407,10 @@ class RobotProcess:
         old = m.cell
         m.move(cell)
         self.cell = m.cell
+        now = time.monotonic()
+        if self._last_step_end is not None:
+            self._step_s += 0.2 * ((now - self._last_step_end) - self._step_s)
+        self._last_step_end = now
         if old != m.cell:
             self.radio.subscribe(m.cell)
         self._report()

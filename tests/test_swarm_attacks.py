@@ -144,3 +144,61 @@ def test_300_idle_connections_starve_neither_ctl_nor_a_world_restart(tmp_path):
             s.close()
         sw.kill()
     assert rc == 0 and summary["world_restarts"] == 1 and summary["world_back"], summary.get("error")
+
+
+def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_signatures(tmp_path):
+    """The default, unsigned frames (issue 19): robot 1's own credentials put, on its own
+    ``vibit/<tile>/1`` key where robot 0 listens, frames whose header names robot 2, and frames of
+    the whole map at psi 1.0 stated at robot 0's cell (at r_t 3 a window has at most 49 cells). The
+    first are unauthenticated, the second malformed; no
+    robot merges more than its r_t window per aggregation, and every robot steps on."""
+    import numpy as np
+    import zenoh
+
+    from pherocom.agent.vibit import Message
+    from pherocom.transport.keys import region_of
+    from pherocom.transport.wire import encode
+    from pherocom.world.maps import load_env
+
+    out = tmp_path / "run"
+    # r_t 3 as in the issue; the range judged on the stated cell, so a frame stated at robot 0's cell
+    # reaches the window check wherever robot 1 really is
+    sw = Proc([*PHEROCOM, "swarm", "--out", str(out), "--json", "--no-plots", "--env", "E1", "--robots", "3",
+               "--radius", "3", "--range-from", "stated", "--duration", "0", "--speedup", "4", "--quiet"])
+    rogue = None
+    n = 8
+    try:
+        sw.wait_line(READY, 90)
+        cfg = json.loads((out / "config.json").read_text())
+        run, ep = cfg["run"], cfg["connect"][0]
+        wait_for(out, lambda st: all(r["steps"] >= 3 for r in st["robots"]), "3 steps per robot")
+        free = load_env("E1").free
+        rogue = _member(ep, out / "auth" / "robot-1.json")
+        block = zenoh.CongestionControl.BLOCK
+        tiles = sorted({region_of((x, y)) for y in range(free.shape[0]) for x in range(free.shape[1])})
+        for i in range(n):  # robot 0 steps slowly (speed-up 4): its last status's cell is a cell or two old
+            victim = tuple(next(r["cell"] for r in status(out)["robots"] if r["id"] == 0))
+            x, y = victim
+            as_2 = Message(2, 10 ** 6 + i, victim, max(0, x - 3), max(0, y - 3),
+                           np.ones((min(20, y + 4) - max(0, y - 3), min(30, x + 4) - max(0, x - 3))))
+            whole = Message(1, 10 ** 6 + i, victim, 0, 0, np.ones(free.shape))
+            for t in tiles:  # on every region: robot 0 hears each at least once, on its own
+                rogue.put(f"pherocom/{run}/vibit/{t}/1", encode(as_2, free, run), congestion_control=block)
+                rogue.put(f"pherocom/{run}/vibit/{t}/1", encode(whole, free, run), congestion_control=block)
+        before = {r["id"]: r["steps"] for r in status(out)["robots"]}
+        wait_for(out, lambda st: all(r["steps"] >= before[r["id"]] + 5 for r in st["robots"] if r["id"] != 1),
+                 "5 more steps of robots 0 and 2")
+        assert ctl(out, "stop").returncode == 0
+        rc = sw.finish(60)
+        summary = json.loads("".join(sw.stdout))
+    finally:
+        if rogue is not None:
+            rogue.close()
+        sw.kill()
+    assert rc == 0 and not summary["vibit_auth"]["signed"]
+    per = {p["id"]: p for p in summary["per_robot"]}
+    d0 = per[0]["dropped"]
+    assert d0["unauthenticated"] >= n, d0  # robot 0 listens on its own tile: it heard every one
+    assert d0["malformed"] >= n, d0
+    for p in per.values():  # never more than the r_t = 3 window (7 x 7) per accepted message
+        assert p["cells_received"] <= 49 * p["aggregations"], p
