@@ -446,7 +446,8 @@ class Host:
         return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None
                 else round(self.t_ready - self.t0, 3), "out": str(self.out), "host_pid": os.getpid(),
-                "helpers": self.helpers, "robots": per}
+                "helpers": self.helpers, "robots": per,
+                "bad_statuses": self.bad_statuses}  # unreadable, or naming another robot than their key's
 
 
 def end_line(s: dict) -> str:

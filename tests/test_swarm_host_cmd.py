@@ -158,6 +158,7 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
     assert hrc == 130, "".join(hp.stderr)[-2000:]
     hs = json.loads("".join(hp.stdout))
     assert [r["ended"] for r in hs["robots"]] == ["ok", "ok"] and hs["exit_status"] == 130
+    assert hs["bad_statuses"] == 0  # its robots' statuses, each on its own key
     assert "interrupted (SIGINT): 2 of 2 robots ended cleanly; exit status 130" in "".join(hp.stderr)
     assert not (tmp_path / "far" / "out" / "auth").exists()  # the per-robot credential copies are gone
     assert rc == 0, "".join(sw.stderr)[-2000:]

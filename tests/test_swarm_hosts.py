@@ -215,6 +215,7 @@ def test_remote_robots_join_apart_and_an_id_is_taken_once(tmp_path):
     assert json.loads((out / "world_truth.json").read_text())["bad_targets"] == 0
 
 
+@pytest.mark.slow  # 5 s (make test-slow)
 def test_ctl_stop_while_waiting_for_a_remote_robot(tmp_path):
     """Nobody comes: the launcher still answers ctl, stops at once on `ctl stop`, and reports robot 2
     as never joined; no local process is left."""
@@ -241,6 +242,7 @@ def test_ctl_stop_while_waiting_for_a_remote_robot(tmp_path):
 
 
 # -- two hosts (the two_hosts fixture: conftest.py) -----------------------------------------
+@pytest.mark.slow  # 11 s in a second namespace (make test-slow, with the host blocks)
 def test_robot_on_another_host(tmp_path, two_hosts):
     """Launcher, world and robots 0-1 on host A; robot 2 on host B, which reaches A only over the veth
     (A's loopback is not B's). Robot 2 hears and aggregates A's robots; the run scores as usual."""

@@ -237,6 +237,7 @@ def _more_steps(out: Path, k: int) -> dict:
     return wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + k for r in st["robots"]), f"{k} more steps each")
 
 
+@pytest.mark.slow  # 12 s; the default run attacks the unsigned default (test_swarm_attacks.py)
 def test_a_member_robot_cannot_speak_for_another(tmp_path):
     """Issue 9's attack by a member: a process holding robot 1's key (from the run directory) sends
     frames naming robots 0 and 2 with huge counters (signed by its key, or unsigned) and replays genuine
@@ -561,6 +562,7 @@ def test_failures_injected_from_the_command_line_and_ctl_on_a_users_map(tmp_path
     assert [int(r[0]) for r in rows] == [0, 1, 2, 3] and [int(r[1]) for r in rows] == [per[i]["pid"] for i in range(4)]
 
 
+@pytest.mark.slow  # 10 s; test_swarm_attacks.py SIGKILLs the world in the default run
 def test_sigkill_of_the_world_server_mid_run(tmp_path):
     """SIGKILL the world after a task-point: the launcher restarts it from its checkpoint and journal,
     robots resume on the restarted world, nothing counted before the kill is lost, and the summary

@@ -53,7 +53,8 @@ def _sessions(store: Path) -> list[tuple]:
         return db.execute("SELECT planned, skipped, executed, status FROM sessions ORDER BY id").fetchall()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT],
+                         ids=["SIGTERM", "SIGINT"])  # one in the default run, both in make test-slow
 def test_killed_sweep_resumes_without_loss_or_rework(tmp_path, sig):
     store = tmp_path / "sweep.sqlite"
     status, err, stored = _interrupt(store, sig)
