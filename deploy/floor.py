@@ -88,7 +88,7 @@ class FloorRobot:
             cmd = Cmd.decode(sample.payload.to_bytes())
         except ProtocolError:
             return
-        if isinstance(cmd, CmdStop) and cmd.nonce in (None, self.nonce):
+        if isinstance(cmd, CmdStop) and cmd.obeyed_by(self.nonce):
             self.request_stop()
 
     def request_stop(self) -> None:
@@ -144,8 +144,9 @@ class StubWorld:
         self.spec, self.session, self.keys = spec, session, Keys(spec.run)
         n = spec.robots_total
         self.ids = list(range(n))
-        self.cells = np.array([list(c) for c in spec.scenario.start_cells][:n] + [[0, 0]] * (n - len(
-            spec.scenario.start_cells)), "<i2")
+        self.cells = np.zeros((n, 2), "<i2")  # robots added later stand at (0, 0): only the payload's size matters
+        starts = np.asarray(spec.scenario.start_cells, "<i2").reshape(-1, 2)[:n]
+        self.cells[:len(starts)] = starts
         self.targets = np.full((n, 2), -1, "<i2")
         self.running = False
         self.stopping = threading.Event()

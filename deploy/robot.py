@@ -70,6 +70,8 @@ from .robot_world import WorldView
 
 COUNTER_EPOCH_BITS = 24
 STATUS_MAX_GAP_S = 2.0  # a robot slower than this per step still reports this often (liveness)
+WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
+_HOST = socket.gethostname()
 
 
 def status_gap(period: float, step_s: float, remote_timeout: float) -> float:
@@ -82,8 +84,6 @@ def status_gap(period: float, step_s: float, remote_timeout: float) -> float:
     (0.5, 1.0, 2.0, 1.0)
     """
     return max(period, min(step_s, STATUS_MAX_GAP_S, remote_timeout / 3))
-WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
-_HOST = socket.gethostname()
 
 
 class RobotProcess:
@@ -146,10 +146,7 @@ class RobotProcess:
         self.world_restarted = threading.Event()  # a new world process: re-send the current target
         self.world_restarts_seen = 0
         self.pending_step = -1
-        # the last step number the world answered for this process; the next target is this + 1
-        # (after a step time-out the robot asks again under the same number: the world refuses a
-        # number that is not the next, world/targets.py)
-        self.world_step = 0
+        self.world_step = 0  # the world's last answered step number: the next is +1 (world/targets.py)
         self.arrival: Arrival | None = None
         self.arrived = threading.Event()
         self.pose_event = threading.Event()
@@ -165,9 +162,7 @@ class RobotProcess:
                            radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
                            range_truth=self.range_truth)
         self._next_status = 0.0
-        self._step_s = 0.0  # wall seconds per step, smoothed (status_gap)
-        self._last_step_end: float | None = None
-        self.remote_timeout = net.remote_timeout
+        self._running_since: float | None = None  # wall clock of the first step (status_gap's step time)
         self._next_map = 0.0
         self._map_steps = -1  # the step of the last map sent
 
@@ -237,8 +232,8 @@ class RobotProcess:
         except ProtocolError:
             return
         match cmd:
-            case CmdStop(nonce=nonce, why=why):
-                if nonce not in (None, self.nonce):
+            case CmdStop(why=why):
+                if not cmd.obeyed_by(self.nonce):
                     return  # meant for another process with our id
                 if why:  # refused (its id is taken): not a normal end of the run
                     self.log(f"pherocom robot: error: robot {self.id} stopped by the launcher: {why}")
@@ -269,10 +264,10 @@ class RobotProcess:
         now = time.monotonic()
         if force or now >= self._next_status:
             self._status_pub.put(self.status().encode())
-            self._next_status = now + status_gap(self.status_period, self._step_s, self.remote_timeout)
+            step_s = (now - self._running_since) / self.model.steps if self._running_since and self.model.steps else 0.0
+            self._next_status = now + status_gap(self.status_period, step_s, self.spec.network.remote_timeout)
         if self.map_period and self.model is not None and now >= self._next_map:
-            # only while someone listens (a viewer; the launcher hears remote robots' maps only), and
-            # not again while the robot waits on the world: a whole map costs more than a step
+            # only while someone listens (a viewer; the launcher: remote robots'), once per step moved
             if self.model.steps != self._map_steps and self._map_pub.matching_status.matching:
                 self._map_pub.put(self._map())
                 self._map_steps = self.model.steps
@@ -346,7 +341,7 @@ class RobotProcess:
 
     def _move(self, target: tuple[int, int]) -> None:
         m = self.model
-        self.pending_step = self.world_step + 1
+        self.pending_step = self.world_step + 1  # after a step time-out: the same number again
         self.arrival = None
         self.arrived.clear()
         order = Target(self.pending_step, target[0], target[1], self.incarnation).encode()
@@ -407,10 +402,6 @@ class RobotProcess:
         old = m.cell
         m.move(cell)
         self.cell = m.cell
-        now = time.monotonic()
-        if self._last_step_end is not None:
-            self._step_s += 0.2 * ((now - self._last_step_end) - self._step_s)
-        self._last_step_end = now
         if old != m.cell:
             self.radio.subscribe(m.cell)
         self._report()
@@ -429,6 +420,7 @@ class RobotProcess:
         # 20 Hz pose broadcast is for viewers, so stop paying for decoding it.
         self._poses_sub.undeclare()
         self.stop.wait(self.clock.wall(self.start_delay))
+        self._running_since = time.monotonic()
         while not self.stop.is_set() and not _budget_spent(self.model.steps, self.spec.network.steps):
             self.cycle()
         _stand_done(self)

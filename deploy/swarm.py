@@ -280,16 +280,8 @@ class Launcher:
         import zenoh
 
         from pherocom.transport.keys import Keys
-        from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
-
-        listen = list(self.launch.listen) or [loopback_endpoint(free_tcp_port())]
-        if self.launch.tls:
-            listen = zenoh_auth.tls_endpoints(listen)  # tcp/ -> tls/ (the certificates: zenoh_auth.provision)
+        listen = _router_listen(self.launch)
         conf = _zenoh_config(self.launch, listen)
-        if self.launch.mode == "router":
-            from pherocom.transport.zconf import harden_router
-
-            harden_router(conf)  # idle sockets of a stranger cannot lock the members out
         users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
         try:
             self.session = zenoh.open(conf)
@@ -309,10 +301,9 @@ class Launcher:
         self._zsubs = [
             s.declare_subscriber(self.keys.status_all, self.inbox.on_status),
             s.declare_subscriber(self.keys.world_status, self.inbox.on_world_status),
+            # maps of remote robots only (a local one leaves its final map in robots/; deploy/robot.py)
+            *(s.declare_subscriber(self.keys.map(rid), self.inbox.on_map) for rid in self.remote_ids),
         ]
-        # the maps of robots on other hosts only (a local robot leaves its final map in robots/): a robot
-        # encodes its map only while someone subscribes to it (deploy/robot.py)
-        self._zsubs += [s.declare_subscriber(self.keys.map(rid), self.inbox.on_map) for rid in self.remote_ids]
         self._zq = [
             s.declare_queryable(self.keys.config, self._on_config_query),
             s.declare_queryable(self.keys.ctl, self.inbox.on_ctl),
@@ -345,12 +336,10 @@ class Launcher:
             pass
 
     def spawn_world(self) -> None:
-        self.world = self._spawn("world", "pherocom.deploy.floor" if self.spec.floor else "pherocom.world.server", [],
-                                 None)
+        self.world = self._spawn("world", _modules(self.spec)[0], [], None)
 
     def spawn_robot(self, rid: int, incarnation: int = 0) -> Child:
-        module = "pherocom.deploy.floor" if self.spec.floor else "pherocom.deploy.robot"  # bench-swarm --floor
-        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), module,
+        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), _modules(self.spec)[1],
                         ["--id", str(rid), "--incarnation", str(incarnation)], rid, incarnation)
         self.children[rid] = c
         self.status.pop(rid, None)
@@ -465,15 +454,14 @@ class Launcher:
         self.signal_received = signum
 
     def loop(self) -> None:
-        duration = self.spec.duration
+        duration, budget = self.spec.duration, self.spec.network.steps
         next_progress = 5.0
         while not self.signal_received and not self.stop_requested:
             now = self.now()
             if duration and now >= duration:
                 break
-            if self.spec.network.steps and _all_done(self.children, self.status, self.world_status,
-                                                     self.spec.network.steps):
-                self.log(f"pherocom swarm: t={now:.1f}s every robot made its {self.spec.network.steps} steps")
+            if budget and _all_done(self.children, self.status, self.world_status, budget):
+                self.log(f"pherocom swarm: t={now:.1f}s every robot made its {budget} steps")
                 break
             for done in self.events.fire_due(now, self.act):
                 self.events_done.append(done)
@@ -516,7 +504,7 @@ class Launcher:
         reap(procs, self.history, 0.5 if hurry else 8.0)
         _viewer_hook_stop(self)
         summary = self.write_results(world_alive)
-        self._end_secrets()
+        zenoh_auth.end_secrets(self.out, self.launch.keep_secrets, self.say)
         if self._forker is not None:
             self._forker.stop()
         _pictures_hook(self)
@@ -526,18 +514,6 @@ class Launcher:
             except Exception:  # noqa: BLE001
                 pass
         return summary
-
-    def _end_secrets(self) -> None:
-        """Every process of the run is reaped: its credentials and keys go with it (--keep-secrets keeps them)."""
-        if self.out is None:
-            return
-        if self.launch.keep_secrets:
-            kept = [d for d in rundir.SECRET_DIRS if (self.out / d).is_dir()]
-            if kept:
-                self.say(f"pherocom swarm: WARNING: --keep-secrets: {', '.join(kept)} stay in {self.out} (the run's "
-                         "zenoh passwords and ViBIT private keys: delete them when done)")
-            return
-        rundir.remove_secrets(self.out)
 
     def final_status(self, rid: int, c: Child) -> dict | None:
         """The last status of process ``c``: its final file in robots/, else the last one heard."""
@@ -551,11 +527,15 @@ class Launcher:
         run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out, duration, truth,
                      self.world_status, self.world.pid if self.world else None, world_alive, self.events_done,
                      self.endpoint, self.signal_received, self.error,
-                     extra={**_world_keeper_summary_hook(self, truth),  # world_restarts... (deploy/world_keeper.py)
-                            "control_dropped": dict(sorted(self.inbox.dropped.items()))})
+                     extra=_summary_extra(self, truth))
         robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
         return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
                              self.gridmap, self.maps)
+
+
+def _modules(spec: SwarmSpec) -> tuple[str, str]:
+    """The world's and a robot's module: deploy/floor.py's stand-ins in a floor run (bench-swarm --floor)."""
+    return ("pherocom.deploy.floor",) * 2 if spec.floor else ("pherocom.world.server", "pherocom.deploy.robot")
 
 
 def _all_done(children: dict, status: dict[int, dict], world_status: dict, budget: int) -> bool:
@@ -606,14 +586,24 @@ def _vibit_key_room(launcher, max_robots: int) -> int:
     return room
 
 
+def _router_listen(z: LaunchOptions) -> list[str]:
+    """Where the launcher's router listens: --listen, else a free loopback port; tls/ for --tls."""
+    from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
+
+    listen = list(z.listen) or [loopback_endpoint(free_tcp_port())]
+    return zenoh_auth.tls_endpoints(listen) if z.tls else listen  # the certificates: zenoh_auth.provision
+
+
 def _zenoh_config(z: LaunchOptions, listen: list[str]):
-    """The launcher's zenoh config (router mode unless told otherwise); a bad one is a UsageError."""
-    from pherocom.transport.zconf import zenoh_config
+    """The launcher's zenoh config (router mode unless told otherwise, then one whose pending links a
+    stranger's idle sockets cannot fill); a bad one is a UsageError."""
+    from pherocom.transport.zconf import harden_router, zenoh_config
 
     try:
-        return zenoh_config(z.mode, list(z.connect), listen, z.zenoh_cfg, z.multicast_scouting)
+        conf = zenoh_config(z.mode, list(z.connect), listen, z.zenoh_cfg, z.multicast_scouting)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    return harden_router(conf) if z.mode == "router" else conf
 
 
 def _remote_join_hint(launcher) -> str:
@@ -653,6 +643,12 @@ def _world_keeper_hook(launcher) -> str | None:
     if getattr(launcher, "_world_keeper", None) is None:
         launcher._world_keeper = WorldKeeper(launcher)
     return launcher._world_keeper.check()
+
+
+def _summary_extra(launcher, truth: dict) -> dict:
+    """The summary's launcher-side fields: world restarts (deploy/world_keeper.py), the control
+    payloads the inbox dropped (deploy/swarm_inbox.py)."""
+    return {**_world_keeper_summary_hook(launcher, truth), "control_dropped": dict(sorted(launcher.inbox.dropped.items()))}
 
 
 def _world_keeper_summary_hook(launcher, truth: dict) -> dict:

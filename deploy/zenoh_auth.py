@@ -109,6 +109,22 @@ def secure_router(launcher, conf) -> int | None:
     return fd
 
 
+def end_secrets(out: Path | None, keep: bool, say) -> None:
+    """Every process of the run is reaped: its credentials and keys go with it (``--keep-secrets``
+    keeps them, with a warning)."""
+    from pherocom.world import rundir
+
+    if out is None:
+        return
+    if not keep:
+        rundir.remove_secrets(out)
+        return
+    kept = [d for d in rundir.SECRET_DIRS if (out / d).is_dir()]
+    if kept:
+        say(f"pherocom swarm: WARNING: --keep-secrets: {', '.join(kept)} stay in {out} (the run's zenoh passwords "
+            "and ViBIT private keys: delete them when done)")
+
+
 def close_dictionary(fd: int | None) -> None:
     if fd is not None:
         os.close(fd)

@@ -7,10 +7,10 @@ against the robots' 2,195, and every ctl and world restart failed during the hol
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import socket
-import os
 
 from swarm_support import PHEROCOM, Proc, ctl, status, wait_for
 
@@ -41,6 +41,13 @@ def _lie(rid: int, pid: int):
                        strategy=5, counters={}, heard=0, bytes_heard=0, pending=0, blocked=0, invalid=0,
                        step_timeouts=0, world_waits=0, clock=0.0, clock_rate=1.0, subscriptions=0, qbits=8,
                        ring_full=0, cpu_s=None, rss=None, time=0.0, host="h", nonce="n").encode()
+
+
+def _stop(sw: Proc, out) -> tuple[int, dict]:
+    """``ctl stop``, then the launcher's exit status and JSON summary."""
+    assert ctl(out, "stop").returncode == 0
+    rc = sw.finish(60)
+    return rc, json.loads("".join(sw.stdout))
 
 
 def _steps(st: dict) -> dict[int, int]:
@@ -81,9 +88,7 @@ def test_a_members_credentials_neither_finish_the_run_nor_count_steps_for_others
         assert sw.p.poll() is None, "the forged 'done' statuses ended the run"
         assert all(_steps(st)[r] < 3000 for r in (0, 2)), st  # their own words, not robot 1's
         assert not any("every robot made" in line for line in sw.stderr)
-        assert ctl(out, "stop").returncode == 0
-        rc = sw.finish(60)
-        summary = json.loads("".join(sw.stdout))
+        rc, summary = _stop(sw, out)
     finally:
         if rogue is not None:
             rogue.close()
@@ -136,9 +141,7 @@ def test_300_idle_connections_starve_neither_ctl_nor_a_world_restart(tmp_path):
         wait_for(out, lambda st: all(_steps(st)[r] >= before[r] + 5 for r in before), "5 more steps per robot")
         for s in held:
             s.close()
-        assert ctl(out, "stop").returncode == 0
-        rc = sw.finish(60)
-        summary = json.loads("".join(sw.stdout))
+        rc, summary = _stop(sw, out)
     finally:
         for s in held:
             s.close()
@@ -188,9 +191,7 @@ def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_s
         before = {r["id"]: r["steps"] for r in status(out)["robots"]}
         wait_for(out, lambda st: all(r["steps"] >= before[r["id"]] + 5 for r in st["robots"] if r["id"] != 1),
                  "5 more steps of robots 0 and 2")
-        assert ctl(out, "stop").returncode == 0
-        rc = sw.finish(60)
-        summary = json.loads("".join(sw.stdout))
+        rc, summary = _stop(sw, out)
     finally:
         if rogue is not None:
             rogue.close()

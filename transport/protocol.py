@@ -126,6 +126,14 @@ def _pack(obj) -> bytes:
     return msgpack.packb(obj, use_bin_type=True)
 
 
+def _unpack(buf: bytes, what: str):
+    """The msgpack document of a payload (bin fields of at most 16 MB); ProtocolError if it is none."""
+    try:
+        return msgpack.unpackb(buf, raw=False, strict_map_key=False, max_bin_len=16 << 20)
+    except Exception:  # noqa: BLE001 - msgpack raises many types
+        raise ProtocolError(f"bad {what} payload") from None
+
+
 class _Payload:
     """A codec: ``encode()`` packs ``self._out()``; ``decode`` unpacks and calls ``_read``."""
 
@@ -138,10 +146,7 @@ class _Payload:
     @classmethod
     def decode(cls, buf: bytes):
         """The payload in ``buf``; ProtocolError for anything else."""
-        try:
-            doc = msgpack.unpackb(buf, raw=False, strict_map_key=False, max_bin_len=16 << 20)
-        except Exception:  # noqa: BLE001 - msgpack raises many types
-            raise ProtocolError(f"bad {cls.WHAT} payload") from None
+        doc = _unpack(buf, cls.WHAT)
         try:
             return cls._read(doc)
         except _SHAPE_ERRORS:
@@ -441,8 +446,8 @@ class PheromoneMap(_Payload):
         3
         """
         try:
-            return _int(msgpack.unpackb(buf, raw=False, strict_map_key=False, max_bin_len=16 << 20)["id"])
-        except Exception:  # noqa: BLE001 - msgpack raises many types
+            return _int(_unpack(buf, "map")["id"])
+        except _SHAPE_ERRORS:
             raise ProtocolError("bad map payload") from None
 
 
@@ -566,6 +571,14 @@ class CmdStop(Cmd):
     nonce: str | None = None
     why: str | None = None
     OP: ClassVar[str] = "stop"
+
+    def obeyed_by(self, nonce: str) -> bool:
+        """Whether the process of ``nonce`` obeys (a stop with no nonce is every process's).
+
+        >>> CmdStop().obeyed_by("a1"), CmdStop("a1").obeyed_by("a1"), CmdStop("b2").obeyed_by("a1")
+        (True, True, False)
+        """
+        return self.nonce in (None, nonce)
 
 
 @dataclass(frozen=True, slots=True)

@@ -66,7 +66,7 @@ from .maps import spread_starts
 
 from .physics import World
 from .specs import SwarmSpec
-from .targets import CELL_REFUSALS, RobotSteps, TargetDesk, consumes, judge
+from .targets import RobotSteps, TargetDesk, consumes, judge
 from .truth import Truth, budget_summary
 
 
@@ -248,21 +248,16 @@ class WorldServer:
         verdict = judge(self.map.free, tuple(self.world.cell_of(rid)), cur, t)
         if verdict == "ignore":
             return  # the same order again while its motion is under way
-        if verdict == "repeat":
-            # a copy of a target the robot re-sent while we were silent: this step already
-            # ended; repeat our answer, do not count the step twice
+        if verdict == "repeat":  # re-sent while we were silent, the step ended: answer again, count it once
             self._send_arrival(rid, int(self.m_status[row]))
             return
-        if not consumes(verdict):  # a step number that is not this process's next: no answer, nothing counted
+        if verdict != "move":  # refused and counted, never a robot-step
             self.targets.refused[verdict] += 1
-            return
+            if not consumes(verdict):
+                return  # a step number that is not this process's next: no answer either
         self.m_step[row], self.m_inc[row] = t.step, t.inc
-        if verdict in CELL_REFUSALS:
-            # refused and counted, never a robot-step: the robot hears INVALID and decides again
-            # from where its disc stands (an honest robot never asks for such a cell)
-            self.targets.refused[verdict] += 1
-            self.m_active[row] = False
-            self.m_status[row] = INVALID
+        if verdict != "move":  # a bad cell (a disc pushed off the robot's cell?): INVALID, it decides again
+            self.m_active[row], self.m_status[row] = False, INVALID
             self._send_arrival(rid, INVALID)
             return
         self.m_status[row] = -1
