@@ -281,7 +281,10 @@ class Host:
         from pherocom.transport import credentials
 
         p = self.plan
-        argv = ["--run", p.run, "--id", str(rid), "--parent-pid", str(os.getpid()), "--give-up", str(self.give_up),
+        # The robot's own give-up is a backstop for a host that died: the host decides first, so a
+        # run that went away ends the block with exit 3, never as robots that ended on their own.
+        robot_give_up = 0.0 if not self.give_up else self.give_up * 2 + 5
+        argv = ["--run", p.run, "--id", str(rid), "--parent-pid", str(os.getpid()), "--give-up", f"{robot_give_up:g}",
                 "--out", str(self.out)]
         for ep in p.connect:
             argv += ["--connect", ep]
