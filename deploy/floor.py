@@ -32,8 +32,7 @@ from pherocom.transport.protocol import (
 from pherocom.world.specs import SwarmSpec
 
 from .robot import status_gap
-
-RING = 256  # as a robot's (deploy/robot_radio.VIBIT_RING)
+from .robot_radio import VIBIT_RING as RING  # as a robot's
 
 
 class FloorRobot:

@@ -90,7 +90,7 @@ class RobotProcess:
     def __init__(self, spec: SwarmSpec, rid: int, session, incarnation: int = 0, log=print,
                  give_up_s: float = 0.0, key_file=None) -> None:
         from pherocom.transport.keys import Keys
-        from pherocom.transport.link import Receiver, parse_partition
+        from pherocom.transport.link import Receiver, max_step_hz, parse_partition
         from pherocom.transport.loss import parse_latency, parse_loss
         from pherocom.transport.wire import encode, qbits_for
 
@@ -160,7 +160,7 @@ class RobotProcess:
         self.nonce = secrets.token_hex(6)  # who this process is, whatever its host's pid space
         self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, self.world.cell, lambda: self.cell,
                            radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
-                           range_truth=self.range_truth)
+                           range_truth=self.range_truth, max_step_hz=max_step_hz(em.think, em.physics_hz))
         self._next_status = 0.0
         self._running_since: float | None = None  # wall clock of the first step (status_gap's step time)
         self._next_map = 0.0

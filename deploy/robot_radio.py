@@ -5,12 +5,16 @@ publishes its frames on the key of the region of its cell (transport/keys.py).""
 from __future__ import annotations
 
 import random
+from collections import deque
 from collections.abc import Callable
 
 from pherocom.transport.keys import Keys, covered_tiles
 from pherocom.transport.protocol import CmdForget, CmdLoss, CmdPartition
 
-VIBIT_RING = 256  # ViBIT samples a subscription's ring channel holds between two drains
+# ViBIT samples a subscription's ring channel holds between two drains: the router caps each member
+# at 4x the fastest honest step rate (transport/zconf.cap_vibit: 1,600 frames/s at the default
+# speed-up), so a flooder fills it only when drains are over half a second apart
+VIBIT_RING = 1024
 
 
 class Radio:
@@ -18,12 +22,16 @@ class Radio:
 
     ViBIT samples wait in a zenoh ring channel (never blocks zenoh's receive thread) that the
     main thread drains at the start of each cycle: no Python callback and GIL hand-off per
-    message. With latency emulation a callback stamps each message when it arrives instead.
+    message. With latency emulation a callback stamps each message when it arrives and leaves it
+    in an inbox of the same size for the same drain.
     """
 
     def __init__(self, session, keys: Keys, robot_id: int, rx, clock, true_cell: Callable[[int], object],
                  my_cell: Callable[[], object], *,
-                 radius: int | None, k_radius: int, tile: int, shape: tuple[int, int], range_truth: bool) -> None:
+                 radius: int | None, k_radius: int, tile: int, shape: tuple[int, int], range_truth: bool,
+                 max_step_hz: float) -> None:
+        from pherocom.transport.link import FloodGate
+
         self.session, self.keys, self.id, self.rx, self.clock = session, keys, robot_id, rx, clock
         self.true_cell = true_cell  # a robot id's true cell as the world last said (None: unknown)
         self.my_cell = my_cell
@@ -37,6 +45,8 @@ class Radio:
         self.ring_full = 0  # drains that found a ring full (older samples may have been overwritten)
         self._zenoh = None
         self._tiles: tuple | None = None  # the tiles the subscriptions cover now
+        self.gate = FloodGate(max_step_hz, clock.now())  # per simulated second: the robot clock's
+        self._inbox: deque = deque(maxlen=VIBIT_RING)  # latency emulation: (key sender, frame, arrival)
 
     def attach(self, zenoh_module) -> None:
         self._zenoh = zenoh_module
@@ -50,12 +60,10 @@ class Radio:
         return int(rid) if rid.isdigit() else None
 
     def on_vibit(self, sample) -> None:
-        buf = sample.payload.to_bytes()
-        self.heard += 1
-        self.bytes_heard += len(buf)
-        k = self._key_sender(sample)
-        truth = self.true_cell(k) if self.range_truth and k is not None else None
-        self.rx.offer(buf, self.clock.now(), self.my_cell(), truth, k)
+        """With latency emulation (zenoh's thread): a sample stamped as it arrives, for the next drain."""
+        if len(self._inbox) == self._inbox.maxlen:
+            self.ring_full += 1  # the oldest one goes, as in a ring channel
+        self._inbox.append((self._key_sender(sample), sample.payload.to_bytes(), self.clock.now()))
 
     def subscribe(self, cell: tuple[int, int]) -> None:
         """Hear only the regions that can hold a sender in range (one margin cell when the range
@@ -84,30 +92,37 @@ class Radio:
                 handler = self._zenoh.handlers.RingChannel(self.ring) if self.use_channels else self.on_vibit
                 self.subs[k] = self.session.declare_subscriber(k, handler, allowed_origin=self._zenoh.Locality.REMOTE)
 
-    def drain_one(self, sub, now: float | None = None, me=None) -> None:
-        """Every sample of one ring into the Receiver, all stamped ``now`` (the drain's time: a
-        channel is used only without latency emulation, so every one is due at once)."""
-        if now is None:
-            now, me = self.clock.now(), self.my_cell()
-        offer, key_sender, true_cell, range_truth = self.rx.offer, self._key_sender, self.true_cell, self.range_truth
-        n = nbytes = 0
-        while (sample := sub.try_recv()) is not None:
-            buf = sample.payload.to_bytes()
-            n += 1
-            nbytes += len(buf)
-            k = key_sender(sample)
-            offer(buf, now, me, true_cell(k) if range_truth and k is not None else None, k)
-        self.heard += n
-        self.bytes_heard += nbytes
-        if n >= self.ring:  # zenoh's ring overwrites its oldest samples silently: say that it may have
-            self.ring_full += 1
+    def drain_one(self, sub) -> None:
+        """Every sample of one ring into the Receiver (a subscription about to be undeclared)."""
+        self._drain([sub])
 
     def drain(self) -> None:
-        """Take every ViBIT sample the subscriptions' ring channels hold into the Receiver."""
-        if self.use_channels:
-            now, me = self.clock.now(), self.my_cell()
-            for sub in self.subs.values():
-                self.drain_one(sub, now, me)
+        """Take every ViBIT sample the subscriptions hold (ring channels, or the latency inbox)."""
+        self._drain(self.subs.values() if self.use_channels else ())
+
+    def _drain(self, subs) -> None:
+        """The samples into the Receiver, one sender's flood kept out first (transport.link.FloodGate).
+        A ring's samples are stamped with the drain's time (a channel is used only without latency
+        emulation, so every one is due at once); the inbox's carry their arrival's."""
+        now, key_sender, got = self.clock.now(), self._key_sender, []
+        for sub in subs:
+            n = len(got)
+            while (sample := sub.try_recv()) is not None:
+                got.append((key_sender(sample), sample.payload.to_bytes(), now))
+            if len(got) - n >= self.ring:  # zenoh's ring overwrites its oldest samples silently: say it may have
+                self.ring_full += 1
+        inbox = self._inbox
+        while inbox:
+            got.append(inbox.popleft())
+        if not got:
+            return
+        self.heard += len(got)
+        self.bytes_heard += sum(len(g[1]) for g in got)
+        got, flood = self.gate.admit(got, now)
+        self.rx.flooded(flood)
+        offer, true_cell, range_truth, me = self.rx.offer, self.true_cell, self.range_truth, self.my_cell()
+        for k, buf, at in got:
+            offer(buf, at, me, true_cell(k) if range_truth and k is not None else None, k)
 
     def publisher(self, cell: tuple[int, int]):
         k = self.keys.vibit(cell, self.id, self.tile)

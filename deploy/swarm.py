@@ -280,8 +280,14 @@ class Launcher:
         import zenoh
 
         from pherocom.transport.keys import Keys
+        from pherocom.transport.link import max_step_hz
+        from pherocom.transport.zconf import VIBIT_CAP_FACTOR, cap_vibit
+
         listen = _router_listen(self.launch)
         conf = _zenoh_config(self.launch, listen)
+        if self.launch.mode == "router":
+            em = self.config.emulation
+            cap_vibit(conf, Keys(self.run_id).vibit_all, VIBIT_CAP_FACTOR * em.speedup * max_step_hz(em.think, em.physics_hz))
         users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
         try:
             self.session = zenoh.open(conf)

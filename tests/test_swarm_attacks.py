@@ -34,6 +34,14 @@ def _member(endpoint: str, cred):
     return zenoh.open(conf)
 
 
+def _rogue(sw: Proc, out):
+    """Once the run is ready and its robots have stepped: its id, and a session with robot 1's credentials."""
+    sw.wait_line(READY, 90)
+    cfg = json.loads((out / "config.json").read_text())
+    wait_for(out, lambda st: all(r["steps"] >= 3 for r in st["robots"]), "3 steps per robot")
+    return cfg["run"], _member(cfg["connect"][0], out / "auth" / "robot-1.json")
+
+
 def _lie(rid: int, pid: int):
     from pherocom.transport.protocol import RobotStatus
 
@@ -48,6 +56,13 @@ def _stop(sw: Proc, out) -> tuple[int, dict]:
     assert ctl(out, "stop").returncode == 0
     rc = sw.finish(60)
     return rc, json.loads("".join(sw.stdout))
+
+
+def _others_step_on_then_stop(sw: Proc, out, before: dict[int, int]) -> tuple[int, dict]:
+    """Robots 0 and 2 make 5 more steps than ``before``; then ``ctl stop``, as :func:`_stop`."""
+    wait_for(out, lambda st: all(r["steps"] >= before[r["id"]] + 5 for r in st["robots"] if r["id"] != 1),
+             "5 more steps of robots 0 and 2")
+    return _stop(sw, out)
 
 
 def _steps(st: dict) -> dict[int, int]:
@@ -155,6 +170,8 @@ def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_s
     the whole map at psi 1.0 stated at robot 0's cell (at r_t 3 a window has at most 49 cells). The
     first are unauthenticated, the second malformed; no
     robot merges more than its r_t window per aggregation, and every robot steps on."""
+    import time
+
     import numpy as np
     import zenoh
 
@@ -171,12 +188,8 @@ def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_s
     rogue = None
     n = 8
     try:
-        sw.wait_line(READY, 90)
-        cfg = json.loads((out / "config.json").read_text())
-        run, ep = cfg["run"], cfg["connect"][0]
-        wait_for(out, lambda st: all(r["steps"] >= 3 for r in st["robots"]), "3 steps per robot")
+        run, rogue = _rogue(sw, out)
         free = load_env("E1").free
-        rogue = _member(ep, out / "auth" / "robot-1.json")
         block = zenoh.CongestionControl.BLOCK
         tiles = sorted({region_of((x, y)) for y in range(free.shape[0]) for x in range(free.shape[1])})
         for i in range(n):  # robot 0 steps slowly (speed-up 4): its last status's cell is a cell or two old
@@ -186,12 +199,11 @@ def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_s
                            np.ones((min(20, y + 4) - max(0, y - 3), min(30, x + 4) - max(0, x - 3))))
             whole = Message(1, 10 ** 6 + i, victim, 0, 0, np.ones(free.shape))
             for t in tiles:  # on every region: robot 0 hears each at least once, on its own
-                rogue.put(f"pherocom/{run}/vibit/{t}/1", encode(as_2, free, run), congestion_control=block)
-                rogue.put(f"pherocom/{run}/vibit/{t}/1", encode(whole, free, run), congestion_control=block)
+                for m in (as_2, whole):  # one every 10 ms: within the router's cap (4 x 4 x 20 frames/s)
+                    rogue.put(f"pherocom/{run}/vibit/{t}/1", encode(m, free, run), congestion_control=block)
+                    time.sleep(0.01)
         before = {r["id"]: r["steps"] for r in status(out)["robots"]}
-        wait_for(out, lambda st: all(r["steps"] >= before[r["id"]] + 5 for r in st["robots"] if r["id"] != 1),
-                 "5 more steps of robots 0 and 2")
-        rc, summary = _stop(sw, out)
+        rc, summary = _others_step_on_then_stop(sw, out, before)
     finally:
         if rogue is not None:
             rogue.close()
@@ -203,3 +215,70 @@ def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_s
     assert d0["malformed"] >= n, d0
     for p in per.values():  # never more than the r_t = 3 window (7 x 7) per accepted message
         assert p["cells_received"] <= 49 * p["aggregations"], p
+
+
+def test_a_members_flood_is_capped_at_the_router_and_counted_at_the_robots(tmp_path):
+    """Robot 1's credentials put frames naming robot 1 on robot 0's region as fast as a process can,
+    a 1,000-frame burst and then 2 s more (issue 19, hole b: 1,000-frame bursts overflowed every
+    receiver's ring). The router lets each member in at 4x its fastest honest steps; a robot takes
+    1.5x of that from one sender and counts the rest as flood, without decoding it. Robots 0 and 2
+    step on, no ring overflows, robot 0 counts flood, and every frame heard lands in one bucket."""
+    import time
+
+    import numpy as np
+    import zenoh
+
+    from pherocom.agent.vibit import Message
+    from pherocom.transport.keys import region_of
+    from pherocom.transport.wire import encode
+    from pherocom.world.maps import load_env
+
+    out = tmp_path / "run"
+    sw = _swarm(out)
+    rogue = None
+    sent = 0
+    try:
+        run, rogue = _rogue(sw, out)
+        free = load_env("E1").free
+        frame = encode(Message(1, 10 ** 6, (1, 1), 1, 1, np.full((1, 1), 0.5)), free, run)
+        block = zenoh.CongestionControl.BLOCK
+        before = _steps(status(out))
+        pubs = {}
+
+        def victims_key() -> str:  # robot 0's region now, where it listens
+            x, y = next(r["cell"] for r in status(out)["robots"] if r["id"] == 0)
+            k = f"pherocom/{run}/vibit/{region_of((x, y))}/1"
+            if k not in pubs:
+                pubs[k] = rogue.declare_publisher(k, congestion_control=block)
+            return k
+
+        pub = pubs[victims_key()]
+        for _ in range(1000):  # a burst: the router lets a few in (one per 1/3,200 s)
+            pub.put(frame)
+        sent = 1000
+        for _ in range(8):  # then 2 s at 2,500 frames/s, within the router's cap, over 1.5x a robot's
+            pub = pubs[victims_key()]
+            t = time.perf_counter()
+            for i in range(625):
+                while time.perf_counter() < t + i / 2500:
+                    pass
+                pub.put(frame)
+            sent += 625
+        rc, summary = _others_step_on_then_stop(sw, out, before)
+    finally:
+        if rogue is not None:
+            rogue.close()
+        sw.kill()
+    assert rc == 0
+    per = {p["id"]: p for p in summary["per_robot"]}
+    assert per[0]["dropped"]["flood"] + per[2]["dropped"]["flood"] > 0, per[0]["dropped"]
+    # the router's cap: 4 x 40 (speed-up) x 20 steps/s = 3,200 frames/s at most from robot 1's
+    # session, so robot 0 heard far fewer than were put
+    assert per[0]["messages_heard"] < sent / 2, (per[0]["messages_heard"], sent)
+    for rid in (0, 2):
+        p = per[rid]
+        assert p["ring_full"] == 0, p
+        c = p["counters"]
+        assert c["received"] == p["messages_heard"], p  # every frame heard was counted once
+        accounted = sum(p["dropped"].values()) + c["aggregations"]
+        assert 0 <= c["received"] - accounted <= 16, c  # the rest were waiting for the next cycle

@@ -190,17 +190,20 @@ def test_truth_task_points_like_the_mass_engine():
     assert tr.shape == (2, 2, 2) and np.isnan(tr[1, 1]).all() and times.tolist() == [0.0, 0.25]
 
 
-def test_a_full_receive_ring_is_reported():
-    """zenoh's ring channel overwrites old samples silently; a drain that finds it full says so."""
+def _drain_only_radio(ring: int, sender_of=lambda i: i + 1):
+    """A Radio with only a drain's state (no session), over fake samples and a recording Receiver."""
+    from collections import deque
+
     from pherocom.deploy.robot_radio import Radio
+    from pherocom.transport.link import FloodGate
 
     class Sample:
         def __init__(self, i):
             self.payload, self.i = self, i
-            self.key_expr = f"pherocom/r/vibit/0_0/{i + 1}"
+            self.key_expr = f"pherocom/r/vibit/0_0/{sender_of(i)}"
 
         def to_bytes(self):
-            return bytes([self.i])
+            return bytes([self.i % 256])
 
     class Sub:
         def __init__(self, n):
@@ -211,19 +214,49 @@ def test_a_full_receive_ring_is_reported():
 
     class Rx:
         def __init__(self):
-            self.got = []
+            self.got, self.flood = [], 0
 
         def offer(self, buf, now, my_cell, where, key_sender):
-            assert key_sender == buf[0] + 1  # the key's robot id goes with every frame
+            assert key_sender == sender_of(buf[0])  # the key's robot id goes with every frame
             self.got.append(buf[0])
 
-    rp = Radio.__new__(Radio)  # only the drain's state: no session needed
-    rp.ring, rp.ring_full, rp.heard, rp.bytes_heard, rp.range_truth, rp.rx = 4, 0, 0, 0, False, Rx()
-    rp.true_cell = lambda rid: None
-    rp.drain_one(Sub(3), now=0.0, me=(0, 0))
+        def flooded(self, n):
+            self.flood += n
+
+    class Clock:
+        t = 0.0
+
+        def now(self):
+            return self.t
+
+    rp = Radio.__new__(Radio)
+    rp.ring, rp.ring_full, rp.heard, rp.bytes_heard, rp.range_truth, rp.rx = ring, 0, 0, 0, False, Rx()
+    rp.true_cell, rp.my_cell, rp.clock, rp._inbox = (lambda rid: None), (lambda: (0, 0)), Clock(), deque(maxlen=ring)
+    rp.gate = FloodGate(20.0, 0.0)
+    return rp, Sub
+
+
+def test_a_full_receive_ring_is_reported():
+    """zenoh's ring channel overwrites old samples silently; a drain that finds it full says so."""
+    rp, Sub = _drain_only_radio(4)
+    rp.drain_one(Sub(3))
     assert (rp.ring_full, rp.rx.got, rp.heard) == (0, [0, 1, 2], 3)
-    rp.drain_one(Sub(4), now=0.0, me=(0, 0))
+    rp.drain_one(Sub(4))
     assert rp.ring_full == 1 and len(rp.rx.got) == 7 and (rp.heard, rp.bytes_heard) == (7, 7)
+
+
+def test_one_senders_burst_is_counted_as_flood_and_leaves_the_others_frames():
+    """Robot 1's 200 frames in one drain (a robot at 20 steps per simulated second sends about one
+    in 0.05 s): its newest 8 + 1.5 * 20 * 0.05 = 9 are taken, the rest counted as flood, never
+    offered; the one frame of each of robots 2..4 in the same ring goes through."""
+    rp, Sub = _drain_only_radio(1024, sender_of=lambda i: 1 if i < 200 else i - 198)
+    rp.clock.t = 0.05
+    rp.drain_one(Sub(203))
+    assert rp.rx.flood == 191 and rp.heard == 203
+    assert rp.rx.got == list(range(191, 203)), rp.rx.got  # robot 1's newest 9, then 2, 3, 4
+    rp.clock.t = 0.10
+    rp.drain_one(Sub(9))  # within the budget: nothing counted
+    assert rp.rx.flood == 191 and len(rp.rx.got) == 21
 
 
 def test_a_users_map_travels_in_the_configuration(tmp_path):

@@ -24,6 +24,9 @@ batch has been accounted):
   ((epoch, counter) not above the last one queued from that sender), ``dropped_loss``,
   ``dropped_unauthenticated`` (unsigned, signed by another key, or a sender without a
   public key, when ``auth`` is set).
+* Receiver.flooded (the robot's drain, through a :class:`FloodGate`): ``received`` and
+  ``dropped_flood`` for the frames of one sender beyond what a robot can send in the interval,
+  never decoded, so one member's burst costs the others nothing but counting.
 * Receiver.ready: the latest due message per sender; ``dropped_partition`` for those
   a partition cut while they were in flight; ``dropped_superseded`` for
   the older ones due in the same call (the model only sees a sender's latest
@@ -173,6 +176,66 @@ class RadioRange:
         return math.hypot(dx, dy) * self.cell_size <= limit
 
 
+FLOOD_SLACK = 8  # frames of one sender a drain takes beyond its step rate (batching, a late drain)
+FLOOD_MARGIN = 1.5  # times the fastest honest step rate, before a sender's frames count as flood
+
+
+def max_step_hz(think: float, physics_hz: float) -> float:
+    """The most FSM steps per simulated second a robot can make, so the most ViBIT frames it sends:
+    a cycle lasts its think time, and a move ends on a physics step at the soonest.
+
+    >>> max_step_hz(0.05, 20.0), max_step_hz(0.0, 50.0)
+    (20.0, 50.0)
+    """
+    return 1.0 / max(float(think), 1.0 / float(physics_hz))
+
+
+class FloodGate:
+    """How many frames of each sender one drain takes: ``FLOOD_SLACK`` plus ``FLOOD_MARGIN`` times
+    the fastest honest step rate over the simulated time since the last drain. A sender over it
+    keeps its newest frames (the model reads a sender's latest only); the rest are flood. A drain
+    that is within every sender's budget (all honest traffic) costs one count per frame.
+
+    >>> g = FloodGate(20.0, now=0.0)
+    >>> items = [(1, b"a")] * 30 + [(2, b"b"), (1, b"z")]
+    >>> kept, flood = g.admit(items, now=0.1)  # budget 8 + 1.5 * 20 * 0.1 = 11
+    >>> flood, len(kept), kept[-2:], kept.count((2, b"b"))
+    (20, 12, [(2, b'b'), (1, b'z')], 1)
+    >>> g.admit(items[:9], now=0.2)[1]
+    0
+    """
+
+    def __init__(self, max_hz: float, now: float) -> None:
+        if not (math.isfinite(max_hz) and max_hz > 0):
+            raise ValueError(f"a flood gate needs a step rate > 0, got {max_hz}")
+        self.max_hz = float(max_hz)
+        self.last = float(now)
+
+    def budget(self, dt: float) -> int:
+        return FLOOD_SLACK + int(FLOOD_MARGIN * self.max_hz * max(0.0, dt))
+
+    def admit(self, items: list[tuple], now: float) -> tuple[list[tuple], int]:
+        """``items``: tuples (key sender, frame, ...) in arrival order. Returns those taken, in
+        order, and the number dropped as flood."""
+        budget = self.budget(now - self.last)
+        self.last = max(self.last, now)
+        if len(items) <= budget:
+            return items, 0
+        counts: dict[int | None, int] = {}
+        for it in items:
+            counts[it[0]] = counts.get(it[0], 0) + 1
+        if max(counts.values()) <= budget:
+            return items, 0
+        left = dict.fromkeys(counts, budget)
+        kept = []
+        for it in reversed(items):  # newest first
+            if left[it[0]] > 0:
+                left[it[0]] -= 1
+                kept.append(it)
+        kept.reverse()
+        return kept, len(items) - len(kept)
+
+
 class Receiver:
     """One robot's receiving side; thread-safe (Zenoh callbacks call offer)."""
 
@@ -254,6 +317,13 @@ class Receiver:
                 return
             self._last_in[hd.sender] = hd.freshness
             heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
+
+    def flooded(self, n: int) -> None:
+        """``n`` frames a :class:`FloodGate` kept out: received, and dropped as flood."""
+        if n:
+            with self._lock:
+                self.counters.received += n
+                self.counters.dropped_flood += n
 
     def _window_fits(self, m: Message) -> bool:
         """Whether a message's window lies within the run's r_t window around its stated cell (the

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import socket
 from collections.abc import Sequence
@@ -113,6 +114,26 @@ def harden_router(conf: zenoh.Config) -> zenoh.Config:
     """
     conf.insert_json5("transport/unicast/accept_timeout", str(ROUTER_ACCEPT_TIMEOUT_MS))
     conf.insert_json5("transport/unicast/accept_pending", str(ROUTER_ACCEPT_PENDING))
+    return conf
+
+
+VIBIT_CAP_FACTOR = 4.0  # a member's ViBIT puts the router lets in: this many times its fastest steps (a
+# receiver counts what passes beyond 1.5 times as flood: transport/link.FloodGate)
+
+
+def cap_vibit(conf: zenoh.Config, key_expr: str, hz: float) -> zenoh.Config:
+    """A router that lets each member (each session: zenoh keeps one downsampler per transport) put
+    at most ``hz`` ViBIT frames per second on ``key_expr``, the rest dropped on arrival: one member's
+    flood can neither fill the other members' rings nor the router's queues towards them.
+
+    >>> c = cap_vibit(zenoh.Config(), "pherocom/r/vibit/**", 800)
+    >>> [(d["flows"], d["rules"]) for d in json.loads(c.get_json("downsampling"))]
+    [(['ingress'], [{'key_expr': 'pherocom/r/vibit/**', 'freq': 800.0}])]
+    """
+    if not (math.isfinite(hz) and hz > 0):
+        raise ValueError(f"a ViBIT cap needs a rate > 0 per second, got {hz}")
+    conf.insert_json5("downsampling", json.dumps([{"id": "vibit-cap", "flows": ["ingress"], "messages": ["put"],
+                                                   "rules": [{"key_expr": key_expr, "freq": float(hz)}]}]))
     return conf
 
 
