@@ -134,6 +134,7 @@ from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_messag
 from .swarm_resources import ResourceMeter
 from .swarm_results import RunEnd, robot_ends, write_results
 from .swarm_schedule import EventSchedule
+from .world_keeper import WorldKeeper
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -222,7 +223,8 @@ class Launcher:
         self.keys = self._cmd_world = self._cmd_robots = None  # the run's key builders, two publishers
         self._zsubs, self._zq = [], []  # subscribers and queryables: kept, or zenoh undeclares them
         self._viewer = None  # --viewer: the rerun bridge's process
-        self._world_keeper = None  # deploy/world_keeper.py, made by its hook
+        self.security = zenoh_auth.RunSecurity()  # set by prepare()
+        self.keeper = WorldKeeper(self, self.spawn_world)  # a world that dies mid-run is restarted
 
     @property
     def world_status(self) -> dict:
@@ -253,10 +255,13 @@ class Launcher:
         rundir.prepare_swarm_dir(self.out)  # an earlier run's results in the same folder are replaced
         self.next_id = n
         self.remote_ids = list(spec.remote_ids)
+        # zenoh users and passwords (0600 files), with --tls the run's certificates
+        self.security = sec = zenoh_auth.provision(self.launch, self.run_id, self.out, _run_robot_ids(spec),
+                                                   spec.host_blocks, self.say)
         self.config = replace(spec, scenario=spec.scenario.resolved(), run=self.run_id, out=str(self.out),
                               network=replace(spec.network, partition=spec.start_partition),
                               **_vibit_keys_hook(self, spec),  # every robot id's ViBIT key (transport/auth.py)
-                              **zenoh_auth.provision(self, self.out, _run_robot_ids(spec), spec.host_blocks))  # users (0600)
+                              zenoh_auth_dir=str(sec.auth_dir) if sec.secure else None)
 
     def set_network(self, **changes) -> None:
         """A live change (loss, partition): robots (re)started later begin with it (swarm_liveness resyncs)."""
@@ -280,23 +285,9 @@ class Launcher:
         import zenoh
 
         from pherocom.transport.keys import Keys
-        from pherocom.transport.link import max_step_hz
-        from pherocom.transport.zconf import VIBIT_CAP_FACTOR, cap_vibit
 
         listen = _router_listen(self.launch)
-        conf = _zenoh_config(self.launch, listen)
-        if self.launch.mode == "router":
-            em = self.config.emulation
-            cap_vibit(conf, Keys(self.run_id).vibit_all, VIBIT_CAP_FACTOR * em.speedup * max_step_hz(em.think, em.physics_hz))
-        users_fd = zenoh_auth.secure_router(self, conf)  # usrpwd + access_control (transport/acl.py)
-        try:
-            self.session = zenoh.open(conf)
-        except Exception as e:  # noqa: BLE001 - zenoh.ZError: e.g. the port is taken
-            from pherocom.transport.zconf import zenoh_message
-
-            raise SwarmError(f"cannot open the zenoh session on {', '.join(listen)}: {zenoh_message(e)}") from None
-        finally:
-            zenoh_auth.close_dictionary(users_fd)  # zenoh read it at open
+        self.session = _open_router(self.launch, self.config, self.security, listen)
         ep = listen[0]
         self.endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
         # what other hosts dial: the address as listened on (a wildcard means "this host's address")
@@ -341,8 +332,11 @@ class Launcher:
         except OSError:
             pass
 
-    def spawn_world(self) -> None:
-        self.world = self._spawn("world", _modules(self.spec)[0], [], None)
+    def spawn_world(self, restart: int = 0) -> Child:
+        """The world process (``restart`` > 0: resumed from its checkpoint, deploy/world_keeper.py)."""
+        self.world = self._spawn(f"world.{restart}" if restart else "world", _modules(self.spec)[0],
+                                 ["--resume"] if restart else [], None, restart)
+        return self.world
 
     def spawn_robot(self, rid: int, incarnation: int = 0) -> Child:
         c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), _modules(self.spec)[1],
@@ -473,7 +467,7 @@ class Launcher:
                 self.events_done.append(done)
                 self.log(f"pherocom swarm: t={now:.1f}s {done['op']}: {done['result']}")
             self._housekeeping()
-            if err := _world_keeper_hook(self):  # a dead world is restarted, a few times (deploy/world_keeper.py)
+            if err := self.keeper.check():  # a dead world is restarted, a few times
                 raise SwarmError(err)
             self.liveness.check(self.children, self.say)
             if now >= next_progress:
@@ -587,9 +581,31 @@ def _vibit_key_room(launcher, max_robots: int) -> int:
     """Robot ids the run can have: those with a key when frames are signed."""
     keys = launcher.config.vibit_keys
     room = max_robots if keys is None else min(max_robots, len(keys))
-    if launcher.config.zenoh_auth_dir:  # and a zenoh user (deploy/zenoh_auth.py)
-        room = min(room, len(launcher._zenoh_robot_ids))
+    if launcher.security.secure:  # and a zenoh user (deploy/zenoh_auth.py)
+        room = min(room, len(launcher.security.robot_ids))
     return room
+
+
+def _open_router(z: LaunchOptions, config: SwarmSpec, sec: zenoh_auth.RunSecurity, listen: list[str]):
+    """The launcher's zenoh session: the router every child dials, hardened (transport/zconf.py),
+    each member's ViBIT puts capped, and for a secure run its users and access control."""
+    import zenoh
+
+    from pherocom.transport.keys import Keys
+    from pherocom.transport.link import max_step_hz
+    from pherocom.transport.zconf import VIBIT_CAP_FACTOR, cap_vibit, zenoh_message
+
+    conf = _zenoh_config(z, listen)
+    if z.mode == "router":
+        em = config.emulation
+        cap_vibit(conf, Keys(config.run).vibit_all, VIBIT_CAP_FACTOR * em.speedup * max_step_hz(em.think, em.physics_hz))
+    users_fd = zenoh_auth.secure_router(sec, config.run, conf)  # usrpwd + ACL (transport/acl.py)
+    try:
+        return zenoh.open(conf)
+    except Exception as e:  # noqa: BLE001 - zenoh.ZError: e.g. the port is taken
+        raise SwarmError(f"cannot open the zenoh session on {', '.join(listen)}: {zenoh_message(e)}") from None
+    finally:
+        zenoh_auth.close_dictionary(users_fd)  # zenoh read it at open
 
 
 def _router_listen(z: LaunchOptions) -> list[str]:
@@ -641,26 +657,10 @@ def _vibit_summary_hook(launcher, tot: dict) -> dict:
             "signature_share": extra / bpd if bpd else 0.0}
 
 
-# -- hooks into deploy/world_keeper.py (a world server that dies mid-run is restarted from its checkpoint) --
-def _world_keeper_hook(launcher) -> str | None:
-    """Restart a dead world (or see it back); the error that ends the run once it died too often."""
-    from .world_keeper import WorldKeeper
-
-    if getattr(launcher, "_world_keeper", None) is None:
-        launcher._world_keeper = WorldKeeper(launcher)
-    return launcher._world_keeper.check()
-
-
 def _summary_extra(launcher, truth: dict) -> dict:
     """The summary's launcher-side fields: world restarts (deploy/world_keeper.py), the control
     payloads the inbox dropped (deploy/swarm_inbox.py)."""
-    return {**_world_keeper_summary_hook(launcher, truth), "control_dropped": dict(sorted(launcher.inbox.dropped.items()))}
-
-
-def _world_keeper_summary_hook(launcher, truth: dict) -> dict:
-    from .world_keeper import WorldKeeper
-
-    return (getattr(launcher, "_world_keeper", None) or WorldKeeper(launcher)).summary(truth)
+    return {**launcher.keeper.summary(truth), "control_dropped": dict(sorted(launcher.inbox.dropped.items()))}
 
 
 # -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --

@@ -22,7 +22,7 @@ each world process is a Child in its history, reaped at the end like every other
 >>> class L:  # the launcher's few fields the keeper reads, without processes
 ...     world = None; world_status = {}; events_done = []; t_end = None
 ...     def now(self): return 1.0
->>> k = WorldKeeper(L(), window_s=0)
+>>> k = WorldKeeper(L(), spawn=None, window_s=0)
 >>> k.summary({})["world_restarts"], k.summary({})["world_down_s"]
 (0, 0.0)
 >>> [backoff(n) for n in range(1, 9)]  # seconds before restart n (n = 1 is at once)
@@ -32,6 +32,11 @@ each world process is a Child in its history, reaped at the end like every other
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .children import Child
 
 RESTART_WINDOW_S = 60.0  # a world down this long, restarts failing all along, ends the run
 BACKOFF_S, BACKOFF_MAX_S = 0.25, 5.0
@@ -43,8 +48,13 @@ def backoff(n: int) -> float:
 
 
 class WorldKeeper:
-    def __init__(self, launcher, window_s: float = RESTART_WINDOW_S) -> None:
+    """``launcher``: what the keeper reads (``world``, ``world_status``, ``now``, ``say``) and the
+    events list it adds to; ``spawn(n)``: start restart ``n`` of the world, resumed from its
+    checkpoint, and make it the launcher's world."""
+
+    def __init__(self, launcher, spawn: Callable[[int], Child] | None, window_s: float = RESTART_WINDOW_S) -> None:
         self.launcher = launcher
+        self.spawn = spawn
         self.window_s = window_s
         self.restarts = 0
         self.downtimes: list[dict] = []
@@ -87,8 +97,7 @@ class WorldKeeper:
         self.restarts += 1
         self._tries += 1
         self._next_try = now + backoff(self._tries + 1)
-        n = la._spawn(f"world.{self.restarts}", "pherocom.world.server", ["--resume"], None, self.restarts)
-        la.world = n
+        n = self.spawn(self.restarts)
         msg = f"world (pid {w.pid}) exited with status {code}; restarted from its checkpoint as pid {n.pid}"
         self.downtimes.append({"t": round(la.now(), 3), "exit_code": code, "old_pid": w.pid, "pid": n.pid,
                                "down_s": None})

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pherocom.agent.errors import UsageError
@@ -28,7 +29,7 @@ INSECURE_WARNING = ("pherocom swarm: WARNING: --insecure: the zenoh router asks 
 def check_secure(spec, launch) -> None:
     """A secure run's children are clients of the launcher's router (peers bypass its ACL); --tls
     needs a secure run and TCP endpoints."""
-    tls = getattr(launch, "tls", False)
+    tls = launch.tls
     if tls and launch.insecure:
         raise UsageError("--tls needs the secure mode (drop --insecure): members are known by the run's "
                          "credential files, which carry their certificates")
@@ -61,48 +62,61 @@ def tls_endpoints(listen: Iterable[str]) -> list[str]:
     return out
 
 
-def provision(launcher, out: Path, robot_ids: Iterable[int], host_blocks=()) -> dict:
+@dataclass(frozen=True)
+class RunSecurity:
+    """What :func:`provision` made for a run: its robot ids and host blocks, and for a secure run
+    every zenoh user's password (the router's usrpwd dictionary), where their files are, and with
+    --tls the router's certificate and key and each member's."""
+
+    robot_ids: tuple[int, ...] = ()
+    host_blocks: tuple[tuple[int, ...], ...] = ()
+    users: dict[str, str] | None = None  # zenoh user -> password; None: an --insecure run
+    auth_dir: Path | None = None
+    tls_router: object | None = None  # transport.tls.Issued of the router
+    tls_members: dict = field(default_factory=dict)  # zenoh user -> its transport.tls.Issued
+
+    @property
+    def secure(self) -> bool:
+        return bool(self.users)
+
+
+def provision(launch, run_id: str, out: Path, robot_ids: Iterable[int], host_blocks=(), say=print) -> RunSecurity:
     """Users and passwords for every role, robot id and host block (RUN_DIR/auth, 0600 files),
-    with a --tls run's certificates in them; the config's entries back. Keeps the passwords (and
-    the router's TLS key) on the launcher for the router's config."""
-    launcher._zenoh_users = launcher._tls_router = None
-    launcher._tls_members = {}
-    launcher._zenoh_robot_ids = ids = sorted(int(i) for i in robot_ids)
-    launcher._host_blocks = tuple(tuple(b) for b in host_blocks)
-    if launcher.launch.insecure:
-        launcher.say(INSECURE_WARNING)
-        return {"zenoh_auth_dir": None}
+    with a --tls run's certificates in them; an --insecure run gets none (and a loud warning)."""
+    ids = tuple(sorted(int(i) for i in robot_ids))
+    blocks = tuple(tuple(b) for b in host_blocks)
+    if launch.insecure:
+        say(INSECURE_WARNING)
+        return RunSecurity(ids, blocks)
     from pherocom.world.rundir import AUTH_DIR
 
     d = out / AUTH_DIR
-    users = acl.users_for(ids, len(launcher._host_blocks))
-    if getattr(launcher.launch, "tls", False):
+    users = acl.users_for(list(ids), len(blocks))
+    tls_router, members = None, {}
+    if launch.tls:
         from pherocom.transport import tls
 
-        ca = tls.RunCA.create(launcher.run_id)  # its private key dies with this process
-        listen = tls_endpoints(launcher.launch.listen) or ["tls/127.0.0.1:0"]
-        launcher._tls_router = ca.router(tls.listen_names(listen))
-        launcher._tls_members = {u: ca.member(u) for u in users}
-    launcher._zenoh_users = credentials.provision(d, users, launcher._tls_members)
-    return {"zenoh_auth_dir": str(d)}
+        ca = tls.RunCA.create(run_id)  # its private key dies with this process
+        listen = tls_endpoints(launch.listen) or ["tls/127.0.0.1:0"]
+        tls_router = ca.router(tls.listen_names(listen))
+        members = {u: ca.member(u) for u in users}
+    return RunSecurity(ids, blocks, credentials.provision(d, users, members), d, tls_router, members)
 
 
-def secure_router(launcher, conf) -> int | None:
+def secure_router(sec: RunSecurity, run_id: str, conf) -> int | None:
     """Add usrpwd and the run's access control to the router's config; returns the fd of the
     in-memory dictionary to close once the session is open (None when insecure)."""
-    users = getattr(launcher, "_zenoh_users", None)
-    if not users:
+    if not sec.secure:
         return None
-    fd, path = credentials.dictionary_memfd(users)
+    fd, path = credentials.dictionary_memfd(sec.users)
     try:
         conf.insert_json5("transport/auth/usrpwd", json.dumps({"dictionary_file": path}))
-        conf.insert_json5("access_control", json.dumps(acl.policy(launcher.run_id, launcher._zenoh_robot_ids,
-                                                                  launcher._host_blocks)))
+        conf.insert_json5("access_control", json.dumps(acl.policy(run_id, list(sec.robot_ids), sec.host_blocks)))
         conf.insert_json5("adminspace/enabled", "false")
-        if getattr(launcher, "_tls_router", None) is not None:  # base64 config values: the key is no file
+        if sec.tls_router is not None:  # base64 config values: the key is no file
             from pherocom.transport import tls
 
-            tls.apply(conf, tls.router_settings(launcher._tls_router))
+            tls.apply(conf, tls.router_settings(sec.tls_router))
     except Exception:
         os.close(fd)
         raise
@@ -146,15 +160,14 @@ def _join_connect(launcher) -> list[str]:
 def write_joins(launcher) -> dict[int, Path]:
     """A join file per remote robot id (zenoh user, password, run, endpoint, ViBIT key), and one
     per host block (deploy/host.py: the block's ids and each robot's file in one)."""
-    users = getattr(launcher, "_zenoh_users", None)
-    if not users:
+    sec: RunSecurity = launcher.security
+    if not sec.secure:
         return {}
-    d = Path(launcher.config.zenoh_auth_dir)
-    certs = getattr(launcher, "_tls_members", None) or {}
+    d, users, certs = sec.auth_dir, sec.users, sec.tls_members
     paths = {rid: credentials.write_join(d, rid, users[acl.robot_user(rid)], launcher.run_id, _join_connect(launcher),
                                          _vibit_key(launcher, rid), certs.get(acl.robot_user(rid)))
              for rid in launcher.remote_ids}
-    for k, block in enumerate(launcher._host_blocks):
+    for k, block in enumerate(sec.host_blocks):
         robots = {}
         for rid in block:
             u = acl.robot_user(rid)
@@ -170,11 +183,12 @@ def host_hint(launcher) -> list[str]:
     """One line per host block: the ``pherocom host`` command that runs it."""
     from .host import id_ranges
 
-    blocks = getattr(launcher, "_host_blocks", ())
+    sec: RunSecurity = launcher.security
+    blocks = sec.host_blocks
     head = [f"pherocom swarm: host {k} of {len(blocks)}: robots {id_ranges(b)}: on that host run " for k, b in
             enumerate(blocks)]
-    if getattr(launcher, "_zenoh_users", None):
-        d = Path(launcher.config.zenoh_auth_dir)
+    if sec.secure:
+        d = sec.auth_dir
         return [f"{h}`pherocom host --join FILE` with FILE a copy of {credentials.host_join_path(d, k)} (mode 0600: "
                 "it holds the block's zenoh passwords and ViBIT keys)" for k, h in enumerate(head)]
     keys = "" if launcher.config.vibit_key_dir is None else f" --keys DIR` with DIR a copy of {launcher.config.vibit_key_dir}"
@@ -184,9 +198,9 @@ def host_hint(launcher) -> list[str]:
 
 def join_hint(launcher) -> str | None:
     """The waiting line for remote robots of a secure run (None: the insecure one applies)."""
-    if not getattr(launcher, "_zenoh_users", None):
+    if not launcher.security.secure:
         return None
-    d = Path(launcher.config.zenoh_auth_dir)
+    d = launcher.security.auth_dir
     return (f"pherocom swarm: waiting for robots {','.join(map(str, launcher.remote_ids))} from other hosts "
             f"(endpoint {launcher.join_endpoint}, run {launcher.run_id}): on each, run `pherocom robot --join FILE` "
             f"with FILE a copy of {d}/join_robot_ID.json (keep it mode 0600: it holds that robot's zenoh password and "
