@@ -11,7 +11,19 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
+
+
+class Ending(StrEnum):
+    """How a child's run ended, when it did not simply run to the end (``Child.ending``)."""
+
+    KILL = "kill"  # ctl kill / a scheduled kill
+    RESTART = "restart"  # ended to be started again (ctl restart)
+    LOST = "lost"  # a remote robot unheard for --remote-timeout (it may be heard again)
+    ENDED = "ended"  # a remote robot that ended on its own
+    EXITED = "exited"  # a local process that exited by itself mid-run
+    NEVER_JOINED = "never joined"  # a remote id nobody started
 
 
 @dataclass
@@ -25,7 +37,14 @@ class Child:
     incarnation: int = 0
     paused: bool = False
     cpu_ready: float | None = None
-    killed: str | None = None  # why we ended it, if we did
+    ending: Ending | None = None  # why it ended before the run did, if it did
+
+    @property
+    def ended_by(self) -> str | None:
+        """The summary's ``ended_by``: the ending, with an exit's status (``exited (1)``)."""
+        if self.ending is Ending.EXITED:
+            return f"exited ({self.proc.returncode})"
+        return None if self.ending is None else str(self.ending)
 
     @property
     def pid(self) -> int | None:

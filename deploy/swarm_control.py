@@ -21,7 +21,7 @@ from pherocom.transport.control import Command
 from pherocom.transport.keys import parse_ctl_key
 from pherocom.transport.protocol import CmdAdd, CmdLoss, CmdPartition
 
-from .children import Child
+from .children import Child, Ending
 
 
 class ControlHost(Protocol):
@@ -71,7 +71,7 @@ class Control:
         c = self._local(cmd)
         if not c.alive():
             return f"robot {cmd.robot} is already dead"
-        c.killed = "kill"
+        c.ending = Ending.KILL
         c.signal(signal.SIGCONT)
         c.signal(signal.SIGKILL)
         c.proc.wait()
@@ -93,7 +93,7 @@ class Control:
         rid = cmd.robot
         c = self._local(cmd)
         if c.alive():
-            c.killed = "restart"
+            c.ending = Ending.RESTART
             c.signal(signal.SIGCONT)
             c.signal(signal.SIGTERM)
             try:

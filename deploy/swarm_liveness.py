@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pherocom.transport.protocol import CmdLoss, CmdPartition, CmdStop
 from pherocom.world.specs import Network
 
-from .children import Child, _tail
+from .children import Child, Ending, _tail
 
 
 class Liveness:
@@ -69,21 +69,21 @@ class Liveness:
         return out
 
     def check(self, children: dict[int, Child], say: Callable[[str], None]) -> None:
-        """Mark robots lost, rejoined, ended or exited since the last check (``Child.killed``)."""
+        """Mark robots lost, rejoined, ended or exited since the last check (``Child.ending``)."""
         for rid, c in children.items():
-            if c.killed == "lost" and (c.alive() or c.proc.returncode == 0):  # heard again: the same process
-                c.killed = None
+            if c.ending is Ending.LOST and (c.alive() or c.proc.returncode == 0):  # heard again: the same process
+                c.ending = None
                 say(f"pherocom swarm: robot {rid} (pid {c.pid} on {c.proc.host or '?'}) is heard again "
                     f"after {c.proc.silent_s:.1f} s lost in all: rejoined")
                 if self.live_changes:  # it may have missed loss/partition commands meanwhile
                     self.resync.put(rid)
-            if c.killed is None and not c.alive() and c.remote:
-                c.killed = "lost" if c.proc.lost else "ended"
+            if c.ending is None and not c.alive() and c.remote:
+                c.ending = Ending.LOST if c.proc.lost else Ending.ENDED
                 say(f"pherocom swarm: robot {rid} (pid {c.pid} on {c.proc.host or '?'}) "
                     + ("sent no status for " f"{c.proc.lost_after:g} s: counted as lost"
-                       if c.killed == "lost" else "ended on its own"))
-            if c.killed is None and not c.alive():
-                c.killed = f"exited ({c.proc.returncode})"
+                       if c.ending is Ending.LOST else "ended on its own"))
+            if c.ending is None and not c.alive():
+                c.ending = Ending.EXITED
                 say(f"pherocom swarm: robot {rid} (pid {c.pid}) exited with status {c.proc.returncode}: "
                     f"{_tail(c.log, 2)}")
 
@@ -92,7 +92,7 @@ class Liveness:
         for c in children.values():
             if c.remote and not c.proc.joined:
                 c.proc.never_joined()
-                c.killed = "never joined"
+                c.ending = Ending.NEVER_JOINED
 
 
 # -- the state of every process, read on the main thread --------------------------------

@@ -27,7 +27,7 @@ from pherocom.transport.protocol import Counters, PheromoneMap
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
-from .children import Child
+from .children import Child, Ending
 
 COUNTER_FIELDS = tuple(Counters().as_dict())
 SUMMED = ("steps", "heard", "bytes_heard", "blocked", "step_timeouts", "invalid", "ring_full")
@@ -91,7 +91,7 @@ def robot_row(r: RobotEnd, res: dict, duration: float) -> dict:
         "steps": steps, "disseminations": counters["disseminations"], "aggregations": counters["aggregations"],
         "bytes_sent": counters["bytes_sent"], "bytes_received": counters["bytes_aggregated"],
         "bytes_heard": n["bytes_heard"], "messages_heard": n["heard"], "cells_received": counters["cells_received"],
-        "alive": bool(r.alive), "ended_by": c.killed,
+        "alive": bool(r.alive), "ended_by": c.ended_by,
         "exit_code": c.proc.returncode, "restarts": c.incarnation, "state": last.get("state"),
         "strategy": last.get("strategy"), "blocked": n["blocked"], "step_timeouts": n["step_timeouts"],
         "invalid_targets": n["invalid"],
@@ -195,7 +195,7 @@ def final_heatmaps(out: Path, children: dict[int, Child], maps: dict[int, bytes]
     heat = np.full((len(ids), *shape), np.nan, np.float32)
     source = []
     for k, rid in enumerate(ids):
-        got = rundir.read_robot_heatmap(out, rid) if children[rid].killed in (None, "restart") else None
+        got = rundir.read_robot_heatmap(out, rid) if children[rid].ending in (None, Ending.RESTART) else None
         if got is not None:
             source.append("final")
         elif rid in maps:

@@ -13,7 +13,7 @@ import pytest
 
 from pherocom.agent.errors import UsageError
 from pherocom.deploy import children as children_mod
-from pherocom.deploy.children import Child, RemoteProc
+from pherocom.deploy.children import Child, Ending, RemoteProc
 from pherocom.deploy.swarm_control import Control, live_status
 from pherocom.deploy.swarm_liveness import Liveness
 from pherocom.deploy.swarm_resources import Probe, ResourceMeter, usage
@@ -136,15 +136,15 @@ def test_a_remote_robot_is_lost_after_the_timeout_and_rejoins_when_heard_again(c
     assert lv.take_status(c, status(2, 70, "n1", host="b"))
     clock.t += 4.9
     lv.check(kids, said.append)
-    assert c.killed is None and said == []
+    assert c.ending is None and said == []
     clock.t += 0.2  # 5.1 s of silence
     lv.check(kids, said.append)
-    assert c.killed == "lost" and c.proc.lost
+    assert c.ending is Ending.LOST and c.proc.lost
     assert said == ["pherocom swarm: robot 2 (pid 70 on b) sent no status for 5 s: counted as lost"]
     clock.t += 3.0
     assert lv.take_status(c, status(2, 70, "n1"))  # the same process: pid and nonce
     lv.check(kids, said.append)
-    assert c.killed is None and c.proc.rejoins == 1
+    assert c.ending is None and c.proc.rejoins == 1
     assert said[-1] == "pherocom swarm: robot 2 (pid 70 on b) is heard again after 8.1 s lost in all: rejoined"
 
 
@@ -185,7 +185,7 @@ def test_a_local_child_that_exits_on_its_own_is_marked_with_its_status(tmp_path)
     c.proc.returncode = 1
     said = []
     Liveness().check({3: c}, said.append)
-    assert c.killed == "exited (1)"
+    assert c.ending is Ending.EXITED and c.ended_by == "exited (1)"
     assert said == ["pherocom swarm: robot 3 (pid 900) exited with status 1: Traceback ... | ValueError: boom"]
 
 
@@ -239,7 +239,7 @@ def test_the_summary_sums_a_restarted_robots_lives_and_counts_a_lost_remote_robo
     far.proc.seen(status(2, 303, "n", host="b"))
     clock.t += 2.0
     far.proc.poll()
-    far.killed = "lost"
+    far.ending = Ending.LOST
     robots = [
         RobotEnd(0, r0, [101], [{"steps": 10, "state": "stopped", "counters": counters(
             disseminations=5, bytes_sent=3000, aggregations=2, bytes_aggregated=1200, dropped_loss=3)}], True),
@@ -380,7 +380,7 @@ def test_kill_pause_resume_and_restart_a_local_robot(clock):
     assert h.scheduled == [(7.0, Command("resume", robot=0))]
     assert ctl.act(Command("resume", robot=0)) == "robot 0 (pid 500) resumed"
     assert ctl.act(Command("kill", robot=0)) == "robot 0 (pid 500) killed"
-    assert c0.killed == "kill" and c0.signals[-2:] == [signal.SIGCONT, signal.SIGKILL]
+    assert c0.ending is Ending.KILL and c0.signals[-2:] == [signal.SIGCONT, signal.SIGKILL]
     assert ctl.act(Command("kill", robot=0)) == "robot 0 is already dead"
     assert ctl.act(Command("pause", robot=0)) == "robot 0 is dead"
     h.statuses[1] = {"pid": 501, "steps": 9}
@@ -486,7 +486,7 @@ def test_at_the_end_a_remote_robot_that_never_joined_is_not_waited_for(clock):
     came.proc.seen(status(1, 70, "n1"))
     never, _ = remote(2)
     lv.end({1: came, 2: never})
-    assert (never.killed, never.proc.poll(), came.killed, came.proc.poll()) == ("never joined", -1, None, None)
+    assert (never.ended_by, never.proc.poll(), came.ending, came.proc.poll()) == ("never joined", -1, None, None)
 
 
 def test_readiness_and_progress_from_statuses(tmp_path):
