@@ -5,11 +5,11 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-study bench bench-swarm reproduce clean
+.PHONY: demo test test-slow test-study docs bench bench-swarm reproduce clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,cluster]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,cluster,docs]'
 	touch $(STAMP)
 
 # The main job: 3 robot processes, a pymunk world server and an embedded Zenoh
@@ -19,6 +19,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The documentation site (README.md's pages in docs/) into site/; a broken link or page fails it.
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --quiet
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m "slow and not study"
@@ -37,4 +41,4 @@ reproduce: $(STAMP)
 	$(BIN)/pherocom reproduce --quick --out runs/reproduce
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) runs site build *.egg-info
