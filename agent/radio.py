@@ -1,0 +1,202 @@
+"""Radio models: whether a ViBIT frame from one robot reaches another, given where both are, the
+map's walls, the frame's length and the random draws of that link and step. One pure function
+for both engines (numba-compiled; the swarm's receiver calls the same code through
+:meth:`RadioModel.receives`).
+
+* ``disc``: the paper's. Every robot within r_t hears (the range itself is each engine's check,
+  Chebyshev in cells as in the model); nothing else is lost.
+* ``los``: the disc, and the straight segment between the two robots' positions enters no wall
+  cell. Exact grid traversal (Amanatides and Woo, 1987) from cell centre to cell centre (or from
+  true pose to true pose). A cell blocks when the segment crosses its interior; a segment through
+  a lattice corner steps diagonally there and touches neither of the two cells beside it, so two
+  wall cells that meet only at a corner let a diagonal line through. A position on a cell boundary
+  belongs to the cell above it (floor).
+* ``multiwall``: the disc, and the frame survives the link's noise: Motley-Keenan multi-wall path
+  loss, log-distance with exponent ``n`` plus ``wall_db`` per wall crossed (a wall = a run of wall
+  cells along the segment, however thick), optional log-normal shadowing of ``shadow_db`` per link
+  and step; a bit error rate of non-coherent BFSK, ``BER = exp(-snr / 2) / 2``; a frame of B bytes
+  survives with ``(1 - BER) ** (8 B)``. Calibrated so that r_t keeps its meaning: a full window
+  frame (:func:`reference_bytes`) in free space at Euclidean distance r_t survives with probability
+  one half. Shorter frames survive more often, and walls cost what they cost.
+
+Defaults and their sources: ``n = 2.0`` and ``wall_db = 6.9``: the COST 231 multi-wall model
+(COST Action 231 final report, 1999, sec. 4.7: a free-space distance term plus a constant loss
+per wall; 3.4 dB for light and 6.9 dB for heavy internal walls: the paper's maps have room walls).
+``shadow_db = 0``: no shadowing unless asked (indoor measurements report 3 to 14 dB; Rappaport,
+Wireless Communications, 2nd ed., sec. 4.9-4.11). Distances below one cell count as one cell.
+
+>>> import numpy as np
+>>> free = np.ones((5, 9), bool); free[:, 4] = False  # a wall down the middle
+>>> RadioModel.parse("los").receives(free, (1.5, 2.5), (7.5, 2.5), 100, 0.5, 0.0)
+False
+>>> RadioModel.parse("disc").receives(free, (1.5, 2.5), (7.5, 2.5), 100, 0.5, 0.0)
+True
+>>> m = RadioModel.parse("multiwall", radius=6)
+>>> round(m.probability(np.ones((5, 9), bool), (0.5, 0.5), (6.5, 0.5), reference_bytes(6), 0.0), 3)
+0.5
+>>> m.probability(free, (1.5, 2.5), (7.5, 2.5), 100, 0.0) < m.probability(np.ones((5, 9), bool), (1.5, 2.5), (7.5, 2.5), 100, 0.0)
+True
+>>> RadioModel.parse("multiwall:n=3,wall=3.4,shadow=4", radius=6)
+RadioModel(kind='multiwall', radius=6, n=3.0, wall_db=3.4, shadow_db=4.0)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .errors import ModelError
+
+KINDS = ("disc", "los", "multiwall")
+DISC, LOS, MULTIWALL = range(3)
+HEADER_BYTES = 32  # a frame's fixed part, for the reference length (transport/wire.py: 24-40 bytes)
+DEFAULT_N, DEFAULT_WALL_DB, DEFAULT_SHADOW_DB = 2.0, 6.9, 0.0
+
+
+def reference_bytes(radius: int) -> int:
+    """The full window frame r_t is calibrated on: (2 r_t + 1)^2 cells at one byte each, plus a header.
+
+    >>> reference_bytes(6), reference_bytes(13)
+    (201, 761)
+    """
+    return HEADER_BYTES + (2 * int(radius) + 1) ** 2
+
+
+def reference_snr_db(nbytes: int) -> float:
+    """The SNR (dB) at which a frame of ``nbytes`` survives with probability one half."""
+    ber = -math.expm1(math.log(0.5) / (8 * nbytes))  # 1 - 2 ** (-1 / (8 B)), without cancellation
+    return 10.0 * math.log10(-2.0 * math.log(2.0 * ber))
+
+
+@njit(cache=True, nogil=True)
+def walls_crossed(free, ax, ay, bx, by):
+    """Walls (runs of wall cells) the segment from (ax, ay) to (bx, by) crosses the interior of;
+    positions in cell units (cell (x, y) spans [x, x+1) x [y, y+1)); outside the map counts as wall."""
+    h, w = free.shape
+    x, y = int(math.floor(ax)), int(math.floor(ay))
+    ex, ey = int(math.floor(bx)), int(math.floor(by))
+    dx, dy = bx - ax, by - ay
+    sx = 1 if dx > 0 else -1
+    sy = 1 if dy > 0 else -1
+    inf = 1e300
+    tdx = abs(1.0 / dx) if dx != 0 else inf
+    tdy = abs(1.0 / dy) if dy != 0 else inf
+    tx = ((x + 1 - ax) if dx > 0 else (ax - x)) * tdx if dx != 0 else inf
+    ty = ((y + 1 - ay) if dy > 0 else (ay - y)) * tdy if dy != 0 else inf
+    walls = 0
+    inside = False
+    n = abs(ex - x) + abs(ey - y) + 2
+    for _ in range(n):
+        wall = not (0 <= x < w and 0 <= y < h) or not free[y, x]
+        if wall and not inside:
+            walls += 1
+        inside = wall
+        if x == ex and y == ey:
+            break
+        if tx < ty - 1e-12:
+            x += sx
+            tx += tdx
+        elif ty < tx - 1e-12:
+            y += sy
+            ty += tdy
+        else:  # through a lattice corner: diagonally, touching neither side cell
+            x += sx
+            y += sy
+            tx += tdx
+            ty += tdy
+    return walls
+
+
+@njit(cache=True, nogil=True)
+def probability(kind, free, ax, ay, bx, by, nbytes, radius, n, wall_db, shadow_db, snr_ref_db, z):
+    """The chance that a frame of ``nbytes`` from (ax, ay) reaches (bx, by), ``z`` the link's
+    standard normal draw for shadowing (unused without it)."""
+    if kind == DISC:
+        return 1.0
+    k = walls_crossed(free, ax, ay, bx, by)
+    if kind == LOS:
+        return 1.0 if k == 0 else 0.0
+    d = max(1.0, math.hypot(bx - ax, by - ay))
+    snr_db = snr_ref_db - 10.0 * n * math.log10(d / radius) - k * wall_db + shadow_db * z
+    ber = 0.5 * math.exp(-0.5 * 10.0 ** (snr_db / 10.0))
+    return math.exp(8.0 * nbytes * math.log1p(-ber))
+
+
+@njit(cache=True, nogil=True)
+def receives(kind, free, ax, ay, bx, by, nbytes, radius, n, wall_db, shadow_db, snr_ref_db, u, z):
+    """Whether the frame arrives: ``u`` the link's uniform draw in [0, 1), ``z`` its normal one."""
+    if kind == DISC:
+        return True
+    return u < probability(kind, free, ax, ay, bx, by, nbytes, radius, n, wall_db, shadow_db, snr_ref_db, z)
+
+
+@dataclass(frozen=True)
+class RadioModel:
+    """One radio model and its parameters (``--radio disc | los | multiwall[:n=N,wall=DB,shadow=DB]``)."""
+
+    kind: str = "disc"
+    radius: int | None = None  # r_t in cells: multiwall's distance scale
+    n: float = DEFAULT_N
+    wall_db: float = DEFAULT_WALL_DB
+    shadow_db: float = DEFAULT_SHADOW_DB
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ModelError(f"radio model must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        if self.kind == "multiwall" and (self.radius is None or self.radius < 1):
+            raise ModelError(f"--radio multiwall needs a radius of 1..20 cells (its distance scale), got {self.radius}")
+        for name, lo, hi in (("n", 1.0, 6.0), ("wall_db", 0.0, 60.0), ("shadow_db", 0.0, 20.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ModelError(f"radio {name} must be in {lo:g}..{hi:g}, got {v!r}")
+
+    @classmethod
+    def parse(cls, spec: str | None, radius: int | None = None) -> RadioModel:
+        """``disc``, ``los`` or ``multiwall[:n=2,wall=6.9,shadow=0]``; a ModelError names the problem."""
+        text = (spec or "disc").strip().lower()
+        kind, _, rest = text.partition(":")
+        keys = {"n": "n", "wall": "wall_db", "shadow": "shadow_db"}
+        params: dict[str, float] = {}
+        if rest:
+            if kind != "multiwall":
+                raise ModelError(f"radio {kind!r} takes no parameters (only multiwall does), got {spec!r}")
+            for item in rest.split(","):
+                k, eq, v = item.partition("=")
+                if not eq or k.strip() not in keys:
+                    raise ModelError(f"radio {spec!r}: {item!r} is not one of n=, wall=, shadow=")
+                try:
+                    params[keys[k.strip()]] = float(v)
+                except ValueError:
+                    raise ModelError(f"radio {spec!r}: {v!r} is not a number") from None
+        return cls(kind, radius, **params)
+
+    @property
+    def code(self) -> int:
+        return KINDS.index(self.kind)
+
+    @property
+    def snr_ref_db(self) -> float:
+        return reference_snr_db(reference_bytes(self.radius)) if self.kind == "multiwall" else 0.0
+
+    def args(self) -> tuple:
+        """The compiled functions' model arguments, in order (kind, ..., snr_ref_db)."""
+        return self.code, float(self.radius or 1), float(self.n), float(self.wall_db), float(self.shadow_db), \
+            float(self.snr_ref_db)
+
+    def probability(self, free: np.ndarray, a, b, nbytes: int, z: float) -> float:
+        kind, radius, n, wall, shadow, ref = self.args()
+        return probability(kind, free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), int(nbytes), radius, n,
+                           wall, shadow, ref, float(z))
+
+    def receives(self, free: np.ndarray, a, b, nbytes: int, u: float, z: float) -> bool:
+        kind, radius, n, wall, shadow, ref = self.args()
+        return bool(receives(kind, free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), int(nbytes), radius, n,
+                             wall, shadow, ref, float(u), float(z)))
+
+    def __str__(self) -> str:
+        if self.kind != "multiwall":
+            return self.kind
+        return f"multiwall:n={self.n:g},wall={self.wall_db:g},shadow={self.shadow_db:g}"
