@@ -89,6 +89,11 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                         "cells that rose in the last --delta-repeat messages (further back for a robot heard "
                         "again after a gap) or entered the window, nothing while nobody is in range, and full "
                         "windows on meeting a robot unheard for --delta-gap steps; sync = a delta kept exact by acknowledgements riding on the broadcasts: the cells new since the oldest message a neighbour in range is in step with (agent/delta.py)")
+    m.add_argument("--radio", default=n.radio, metavar="MODEL",
+                   help="what walls and distance do to a frame: disc (the paper's: everyone within r_t hears, the "
+                        "default), los (and no wall on the straight line between the two robots) or "
+                        "multiwall[:n=2,wall=6.9,shadow=0] (path loss and a loss per wall crossed, longer frames "
+                        "lost more often; agent/radio.py); a frame the radio loses counts as dropped.radio")
     m.add_argument("--delta-period", type=int, default=n.delta_period,
                    help="delta: a full window every N disseminations besides (default %(default)s = never)")
     m.add_argument("--delta-gap", type=int, default=n.delta_gap,

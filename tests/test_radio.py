@@ -128,3 +128,53 @@ def test_receives_is_the_draw_against_the_probability():
 def test_bad_radio_specs_are_named(spec, radius, message):
     with pytest.raises(ModelError, match=re.escape(message)):
         RadioModel.parse(spec, radius)
+
+
+def _frame(sender: int, counter: int, cell, free, radius: int) -> bytes:
+    from pherocom.agent.vibit import Message
+    from pherocom.transport.wire import encode
+
+    x, y = cell
+    x0, y0 = max(0, x - radius), max(0, y - radius)
+    h, w = min(free.shape[0], y + radius + 1) - y0, min(free.shape[1], x + radius + 1) - x0
+    return encode(Message(sender, counter, cell, x0, y0, np.full((h, w), 0.3)), free)
+
+
+def test_the_swarms_receiver_decides_as_the_function_on_the_same_draws():
+    """The receiver's radio check is agent.radio's function between the two cells' centres, on its
+    own draws (u, then z when it shadows): replaying the seed replays every verdict; a frame the
+    radio loses is counted as radio, apart from range and loss."""
+    import random
+
+    from pherocom.transport.link import Receiver
+
+    free = np.ones((12, 24), bool)
+    free[:, 11] = False  # a wall, with a door
+    free[6, 11] = True
+    model = RadioModel.parse("multiwall:shadow=4", radius=10)
+    rx = Receiver(0, free, radius=10, radio=model, radio_seed=5)
+    draws = random.Random(5)
+    rng = np.random.default_rng(1)
+    me = (6, 6)
+    expected = 0
+    for k in range(300):
+        sender = 1 + k % 7
+        cell = (int(rng.integers(2, 17)), int(rng.integers(1, 11)))
+        buf = _frame(sender, 1 + k, cell, free, 10)
+        u, z = draws.random(), draws.gauss(0.0, 1.0)
+        expected += not model.receives(free, (cell[0] + 0.5, cell[1] + 0.5), (me[0] + 0.5, me[1] + 0.5), len(buf), u, z)
+        rx.offer(buf, now=0.0, my_cell=me, sender_cell_truth=cell, key_sender=sender)
+    c = rx.counters
+    assert c.dropped_radio == expected and 0 < expected < 300 and c.dropped_range == 0, (c.dropped_radio, expected)
+
+
+def test_los_drops_a_frame_from_behind_a_wall_and_not_one_through_a_door():
+    from pherocom.transport.link import Receiver
+
+    free = np.ones((12, 24), bool)
+    free[:, 11] = False
+    free[6, 11] = True  # a door on row 6
+    rx = Receiver(0, free, radius=10, radio=RadioModel.parse("los"))
+    rx.offer(_frame(1, 1, (15, 2), free, 10), now=0.0, my_cell=(6, 2), sender_cell_truth=(15, 2), key_sender=1)
+    rx.offer(_frame(2, 1, (15, 6), free, 10), now=0.0, my_cell=(6, 6), sender_cell_truth=(15, 6), key_sender=2)
+    assert (rx.counters.dropped_radio, len(rx.ready(0.0))) == (1, 1)

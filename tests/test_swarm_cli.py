@@ -69,6 +69,9 @@ def run_cli(capsys, argv):
     (["--steps", "20000000"], ["--steps must be in 1..10,000,000"]),
     (["--steps", "ten"], ["--steps", "'ten'"]),
     (["--steps", "1.5"], ["--steps", "'1.5'"]),
+    (["--radio", "wifi"], ["--radio: radio model must be one of disc, los, multiwall, got 'wifi'"]),
+    (["--radio", "multiwall:wall=x"], ["--radio", "'x' is not a number"]),
+    (["--radio", "multiwall", "--radius", "inf"], ["--radio multiwall needs a radius of 1..20 cells"]),
 ])
 def test_swarm_usage_errors(capsys, tmp_path, args, words):
     out = tmp_path / "never"

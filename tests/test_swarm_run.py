@@ -398,6 +398,17 @@ def _short_run(out: Path, *args: str, steps: int = 150) -> dict:
     return s
 
 
+def test_walls_stop_frames_under_los(tmp_path):
+    """--radio los on E1 (rooms behind walls), r_t 10: frames between robots in range with a wall
+    between them are counted as radio, the rest aggregate, every frame heard lands in one bucket,
+    and the run's config says which radio it had."""
+    s = _short_run(tmp_path / "los", "--radius", "10", "--radio", "los", steps=150)
+    assert s["dropped"]["radio"] > 0 and s["aggregations"] > 0, s["dropped"]
+    for p in s["per_robot"]:
+        check_counters(p)
+    assert json.loads((tmp_path / "los" / "config.json").read_text())["radio"] == "los"
+
+
 @pytest.mark.slow  # 22 s: two swarms at 0 and 50 % loss (make test-slow)
 def test_loss_halves_aggregations(tmp_path):
     """Loss 0.5 drops half of the in-range, fresh messages, and so about halves accepted aggregations."""

@@ -4,7 +4,7 @@ A robot process hands every buffer its subscriber gets to :meth:`Receiver.offer`
 and, at the start of each cycle, takes :meth:`Receiver.ready` messages into the
 model. ``offer`` runs the cheap checks first, then the signature, and decodes the payload last::
 
-    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> newer? -> loss
+    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> radio -> newer? -> loss
     -> signed by the sender? -> decode -> queue(latency)
 
 "Newer" compares (epoch, counter) with the last frame *taken* from that sender (see
@@ -20,7 +20,8 @@ batch has been accounted):
 * Receiver.offer: ``received``; ``dropped_malformed`` (WireError), ``dropped_foreign``
   (other run or map), ``dropped_partition`` (sender on the other side of an
   injected network partition), ``dropped_range`` (out of radio range, judged on the
-  sender's true pose when given, else on its stated cell), ``dropped_stale``
+  sender's true pose when given, else on its stated cell), ``dropped_radio`` (lost to the radio
+  model, agent/radio.py, between the same two positions' cell centres), ``dropped_stale``
   ((epoch, counter) not above the last one queued from that sender), ``dropped_loss``,
   ``dropped_unauthenticated`` (unsigned, signed by another key, or a sender without a
   public key, when ``auth`` is set).
@@ -67,6 +68,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import random
 import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -74,6 +76,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pherocom.agent.params import is_count
+from pherocom.agent.radio import RadioModel
+from pherocom.agent.radio import receives as radio_receives
 from pherocom.agent.vibit import AggregationFilter, Message
 
 from .auth import AuthError, PublicKeys
@@ -243,7 +247,7 @@ class Receiver:
                  cell_size: float = 1.0, loss: LossModel | None = None, latency: Latency | None = None,
                  *, run: str | None = None, range_m: float | None = None,
                  counters: Counters | None = None, max_bytes: int = MAX_MESSAGE_BYTES,
-                 auth: PublicKeys | None = None) -> None:
+                 auth: PublicKeys | None = None, radio: RadioModel | None = None, radio_seed: int = 0) -> None:
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.range = RadioRange(int(radius), metric, cell_size, range_m)
@@ -253,6 +257,9 @@ class Receiver:
         self.counters = counters if counters is not None else Counters()
         self.max_bytes = max_bytes
         self.auth = auth  # None: the insecure mode, nothing verified
+        self.radio = radio if radio is not None and radio.kind != "disc" else None  # None: the disc alone
+        self._radio_args = self.radio.args() if self.radio is not None else ()
+        self._radio_rng = random.Random(radio_seed)
         self.partition: Partition | None = None
         self._queue: list[tuple[float, int, Message, int, int]] = []  # (due, seq, message, nbytes, epoch)
         self._seq = itertools.count()
@@ -295,6 +302,9 @@ class Receiver:
             if not self.range.reaches(where, my_cell):
                 c.dropped_range += 1
                 return
+            if self.radio is not None and not self._radio_passes(where, my_cell, hd.nbytes):
+                c.dropped_radio += 1
+                return
             if hd.freshness <= self._last_in.get(hd.sender, (0, 0)):
                 c.dropped_stale += 1
                 return
@@ -317,6 +327,15 @@ class Receiver:
                 return
             self._last_in[hd.sender] = hd.freshness
             heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
+
+    def _radio_passes(self, a, b, nbytes: int) -> bool:
+        """The radio model between the two cells' centres, on this link's next draws (u, then z
+        when the model shadows)."""
+        kind, radius, n, wall, shadow, ref = self._radio_args
+        u = self._radio_rng.random()
+        z = self._radio_rng.gauss(0.0, 1.0) if shadow else 0.0
+        return bool(radio_receives(kind, self.free, a[0] + 0.5, a[1] + 0.5, b[0] + 0.5, b[1] + 0.5, nbytes, radius, n,
+                                   wall, shadow, ref, u, z))
 
     def flooded(self, n: int) -> None:
         """``n`` frames a :class:`FloodGate` kept out: received, and dropped as flood."""

@@ -101,6 +101,7 @@ class Counters:
     dropped_partition: int = 0
     dropped_unauthenticated: int = 0  # ViBIT frame not signed by the robot it names (transport.auth)
     dropped_flood: int = 0  # a sender's frames beyond what a robot can send (transport.link.FloodGate)
+    dropped_radio: int = 0  # lost to the radio model: a wall in the way, or noise (agent/radio.py)
 
     def as_dict(self) -> dict[str, int]:
         return {k: getattr(self, k) for k in COUNTER_NAMES}  # asdict's deep copy cost ~0.1 ms per status

@@ -123,6 +123,7 @@ class Network:
     sign_frames: bool = False
     steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
     vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta | sync (agent/delta.py)
+    radio: str = "disc"  # radio model: disc (the paper's) | los | multiwall[:n=,wall=,shadow=] (agent/radio.py)
     delta_period: int = 0  # delta: a full window every this many disseminations (0 = never; agent/delta.py)
     delta_gap: int = 50  # delta: steps unheard before a robot counts as a new neighbour
     delta_repeat: int = 2  # delta: messages in a row that carry a rise (and full windows for a new neighbour)
@@ -232,6 +233,17 @@ class SwarmSpec:
         duration = a.duration if a.duration is not None else (0.0 if network.steps else cls.duration)
         return cls(scenario, emulation, network, faults, duration, out=a.out).validate()
 
+    @property
+    def radio_model(self):
+        """The run's agent.radio.RadioModel (its distance scale: the run's r_t); a bad spec is a UsageError."""
+        from pherocom.agent.errors import ModelError
+        from pherocom.agent.radio import RadioModel
+
+        try:
+            return RadioModel.parse(self.network.radio, self.scenario.radius.cells)
+        except ModelError as e:
+            raise UsageError(f"--radio: {e}") from None
+
     def validate(self) -> SwarmSpec:
         """UsageError (or the model's and the map's errors) with the command line's message; self if fine."""
         n = self.scenario.robots
@@ -242,6 +254,7 @@ class SwarmSpec:
             raise UsageError(f"--duration must be >= 0 seconds, got {d}")
         total = self.robots_total
         self.network.validate(n, total)
+        self.radio_model  # a bad --radio, named
         if total > MAX_ROBOTS:
             raise UsageError(f"--robots and --add make {total} robots; a run has at most {MAX_ROBOTS}")
         first_remote = n - self.network.remote
