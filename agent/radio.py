@@ -72,9 +72,10 @@ def reference_snr_db(nbytes: int) -> float:
 
 
 @njit(cache=True, nogil=True)
-def walls_crossed(free, ax, ay, bx, by):
-    """Walls (runs of wall cells) the segment from (ax, ay) to (bx, by) crosses the interior of;
-    positions in cell units (cell (x, y) spans [x, x+1) x [y, y+1)); outside the map counts as wall."""
+def _traverse(free, ax, ay, bx, by, out):
+    """Walls (runs of wall cells) the segment from (ax, ay) to (bx, by) crosses the interior of,
+    writing the first ``len(out)`` wall cells it enters into ``out`` as (x, y); positions in cell
+    units (cell (x, y) spans [x, x+1) x [y, y+1)); outside the map counts as wall."""
     h, w = free.shape
     x, y = int(math.floor(ax)), int(math.floor(ay))
     ex, ey = int(math.floor(bx)), int(math.floor(by))
@@ -86,13 +87,16 @@ def walls_crossed(free, ax, ay, bx, by):
     tdy = abs(1.0 / dy) if dy != 0 else inf
     tx = ((x + 1 - ax) if dx > 0 else (ax - x)) * tdx if dx != 0 else inf
     ty = ((y + 1 - ay) if dy > 0 else (ay - y)) * tdy if dy != 0 else inf
-    walls = 0
+    walls = cells = 0
     inside = False
     n = abs(ex - x) + abs(ey - y) + 2
     for _ in range(n):
         wall = not (0 <= x < w and 0 <= y < h) or not free[y, x]
         if wall and not inside:
             walls += 1
+        if wall and cells < out.shape[0]:
+            out[cells, 0], out[cells, 1] = x, y
+            cells += 1
         inside = wall
         if x == ex and y == ey:
             break
@@ -107,7 +111,26 @@ def walls_crossed(free, ax, ay, bx, by):
             y += sy
             tx += tdx
             ty += tdy
-    return walls
+    return walls, cells
+
+
+@njit(cache=True, nogil=True)
+def walls_crossed(free, ax, ay, bx, by):
+    """Walls (runs of wall cells) the segment from (ax, ay) to (bx, by) crosses (see :func:`_traverse`)."""
+    return _traverse(free, ax, ay, bx, by, np.zeros((0, 2), np.int64))[0]
+
+
+def wall_cells_on(free: np.ndarray, a, b) -> np.ndarray:
+    """The wall cells (x, y) the segment from ``a`` to ``b`` enters, in order (what the viewer marks
+    for a frame the radio lost).
+
+    >>> free = np.ones((3, 5), bool); free[:, 2] = False
+    >>> wall_cells_on(free, (0.5, 1.5), (4.5, 1.5)).tolist()
+    [[2, 1]]
+    """
+    out = np.zeros((sum(free.shape) + 2, 2), np.int64)
+    _, n = _traverse(np.ascontiguousarray(free, dtype=np.bool_), float(a[0]), float(a[1]), float(b[0]), float(b[1]), out)
+    return out[:n]
 
 
 @njit(cache=True, nogil=True)

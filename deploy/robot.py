@@ -334,8 +334,9 @@ class RobotProcess:
                                signer=self.signer)
             self.radio.publisher(msg.cell).put(buf)
             self.rx.counters.sent(len(buf))
-        if accepted and self._agg_pub.matching_status.matching:  # for viewers: none, no put (1.6 us to ask)
-            self._agg_pub.put(AggEvent(self.id, m.steps, accepted).encode())
+        lost = self.rx.take_radio_lost() if self.rx.radio is not None else []
+        if (accepted or lost) and self._agg_pub.matching_status.matching:  # for viewers: none, no put (1.6 us)
+            self._agg_pub.put(AggEvent(self.id, m.steps, accepted, sorted(set(lost))).encode())
         if self.think_s > 0:
             self.stop.wait(self.clock.wall(self.think_s))
         self._move(target)

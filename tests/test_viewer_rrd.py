@@ -160,3 +160,49 @@ def test_bridge_drops_and_counts_garbage_on_every_key(tmp_path):
     assert linked
     assert counted == [True] * len(garbage), list(zip([k for k, _ in garbage], counted))
     assert map_logged and bridge.errors == 0  # nothing escaped a tick as an exception
+
+
+def test_a_frame_the_radio_lost_is_drawn_with_the_walls_it_crossed(tmp_path):
+    """An aggregation event of robot 1 naming robot 0 as lost to the radio (``--radio``): the bridge
+    draws a line between them under world/radio_lost and outlines the wall cells that line crossed
+    under world/radio_lost/walls (its own entity: the viewer's toggle); accepted frames stay under
+    world/vibit."""
+    import time
+
+    import zenoh
+
+    from pherocom.agent.radio import wall_cells_on
+    from pherocom.transport import protocol as proto
+    from pherocom.tools.viewer import Bridge
+    from pherocom.transport.keys import Keys
+    from pherocom.transport.zconf import free_tcp_port, loopback_endpoint, zenoh_config
+
+    ep = loopback_endpoint(free_tcp_port())
+    keys = Keys("vradio")
+    free = np.ones((5, 9), bool)
+    free[:, 4] = False  # a wall between the two robots
+    cell = 0.1  # metres per cell of the poses below
+    xy = np.array([[1.5, 2.5], [7.5, 2.5]]) * cell
+    poses = proto.Poses(1.0, 1, True, [0, 1], xy, [0.0, 0.0], np.array([[1, 2], [7, 2]]),
+                        np.array([[-1, -1], [-1, -1]]), 0).encode()
+    path = tmp_path / "radio.rrd"
+    rec, _ = rl.open_recording(path, n_robots=2)
+    with zenoh.open(zenoh_config(listen=[ep])) as pub_s, zenoh.open(zenoh_config(connect=[ep])) as sub_s:
+        bridge = Bridge(sub_s, keys.run, rec, free, pose_hz=50, map_hz=50, log=lambda m: None, cell_size=cell).start()
+        deadline = time.monotonic() + 20
+        while bridge.poses_logged == 0 and time.monotonic() < deadline:
+            pub_s.put(keys.poses, poses)
+            time.sleep(0.1)
+        pub_s.put(keys.agg(1), proto.AggEvent(1, 5, [], [0]).encode())
+        while bridge.events_received == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)  # one more tick of the bridge logs what it took
+        bridge.stop()
+    rec.flush()
+    assert bridge.events_received == 1 and bridge.errors == 0
+    got, _ = rrd_contents(path)
+    assert got.get("world/radio_lost", {}).get("rows", 0) >= 1, sorted(got)
+    assert got.get("world/radio_lost/walls", {}).get("rows", 0) >= 1, sorted(got)
+    centres = [c for c in column(path, "world/radio_lost/walls", "Boxes2D:centers") if c]
+    assert [4.5, 2.5] in [[round(v, 3) for v in xy] for batch in centres for xy in batch], centres  # cell (4, 2)
+    assert wall_cells_on(free, (1.5, 2.5), (7.5, 2.5)).tolist() == [[4, 2]]

@@ -59,6 +59,8 @@ ROBOTS = "world/robots"
 HEADINGS = "world/robots/heading"
 TRAILS = "world/trails"
 VIBIT = "world/vibit"
+RADIO_LOST = "world/radio_lost"  # frames the radio model lost: lines, and the walls they crossed below
+RADIO_LOST_WALLS = "world/radio_lost/walls"  # its own entity: the viewer's toggle for the crossed walls
 CELLSTEPS = "cellsteps"
 TASK_POINTS = "stats/task_points"
 SUMMARY = "summary"
@@ -373,6 +375,17 @@ def log_transmissions(rec, segments, *, sender_ids: Sequence[int] = (), alphas=N
     else:
         rgba = np.zeros((0, 4), np.uint8)
     rec.log(VIBIT, rr.LineStrips2D(list(seg), colors=rgba, radii=0.08, draw_order=_Z_VIBIT))
+
+
+def log_radio_losses(rec, segments, walls) -> None:
+    """Frames the radio model lost ((M, 2, 2) sender -> receiver lines in cell units, red) and the
+    wall cells those lines crossed ((K, 2) cells (x, y), outlined). Empty batches clear both."""
+    rr = _rr()
+    seg = np.asarray(segments, np.float32).reshape(-1, 2, 2)
+    rec.log(RADIO_LOST, rr.LineStrips2D(list(seg), colors=(230, 60, 60, 200), radii=0.05, draw_order=_Z_VIBIT))
+    cells = np.asarray(walls, np.float32).reshape(-1, 2)
+    rec.log(RADIO_LOST_WALLS, rr.Boxes2D(mins=cells, sizes=np.ones_like(cells), colors=(230, 60, 60),
+                                          radii=0.04, draw_order=_Z_VIBIT))
 
 
 def log_scalar(rec, path: str, value: float) -> None:

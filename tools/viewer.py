@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.radio import wall_cells_on
 from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.protocol import (
     DROP_CAUSES, INVALID, AggEvent, Arrival, NotOwned, PheromoneMap, Poses, ProtocolError, RobotStatus, WorldStatus,
@@ -132,6 +133,8 @@ class Bridge:
         self.pos: dict[int, np.ndarray] = {}  # robot id -> (x, y) in cells
         self.trails: dict[int, collections.deque] = {}
         self.lines: collections.deque = collections.deque()  # (wall time, sender, receiver, p0, p1)
+        self.lost_lines: collections.deque = collections.deque()  # (wall time, p0, p1, wall cells crossed)
+        self._lost_shown = 0
         self.status: dict[int, RobotStatus] = {}
         self.map_logged: dict[int, float] = {}
         self.maps_logged = collections.Counter()
@@ -354,7 +357,7 @@ class Bridge:
         rl.log_trails(self.rec, strips, ids=ids)
 
     def _log_events(self, now: float) -> None:
-        fresh = 0
+        fresh = lost = 0
         while self._events:
             e = self._decode(AggEvent, *self._events.popleft()[::-1])
             if e is None:
@@ -366,6 +369,12 @@ class Bridge:
                 if p0 is not None and p1 is not None:
                     self.lines.append((now, s, r, p0.copy(), p1.copy()))
                     fresh += 1
+            for s in e.lost:  # the radio model's losses (--radio): a red line, and the walls it crossed
+                p0 = self.pos.get(s)
+                if p0 is not None and p1 is not None:
+                    self.lost_lines.append((now, p0.copy(), p1.copy(), wall_cells_on(self.free, p0, p1)))
+                    lost += 1
+        self._log_radio_losses(now, lost)
         while self.lines and now - self.lines[0][0] > self.vibit_ttl:
             self.lines.popleft()
         if not fresh and not self.lines and self._lines_shown == 0:
@@ -375,6 +384,17 @@ class Bridge:
         alphas = [1.0 - (now - t) / self.vibit_ttl for t, *_ in self.lines]
         rl.log_transmissions(self.rec, seg, sender_ids=[s for _, s, *_ in self.lines], alphas=alphas)
         self._lines_shown = len(self.lines)
+
+    def _log_radio_losses(self, now: float, fresh: int) -> None:
+        while self.lost_lines and now - self.lost_lines[0][0] > self.vibit_ttl:
+            self.lost_lines.popleft()
+        if not fresh and not self.lost_lines and self._lost_shown == 0:
+            return
+        self._at()
+        seg = [[p0, p1] for _, p0, p1, _ in self.lost_lines]
+        walls = np.unique(np.concatenate([w for *_, w in self.lost_lines] or [np.zeros((0, 2), np.int64)]), axis=0)
+        rl.log_radio_losses(self.rec, seg, walls)
+        self._lost_shown = len(self.lost_lines)
 
     def _log_clock(self, rid: int, st: RobotStatus) -> None:
         self._at(st.steps)

@@ -240,6 +240,9 @@ class FloodGate:
         return kept, len(items) - len(kept)
 
 
+RADIO_LOST_KEPT = 64  # radio losses a receiver remembers between two aggregation events
+
+
 class Receiver:
     """One robot's receiving side; thread-safe (Zenoh callbacks call offer)."""
 
@@ -260,6 +263,7 @@ class Receiver:
         self.radio = radio if radio is not None and radio.kind != "disc" else None  # None: the disc alone
         self._radio_args = self.radio.args() if self.radio is not None else ()
         self._radio_rng = random.Random(radio_seed)
+        self.radio_lost: list[int] = []  # senders the radio lost a frame of, since take_radio_lost()
         self.partition: Partition | None = None
         self._queue: list[tuple[float, int, Message, int, int]] = []  # (due, seq, message, nbytes, epoch)
         self._seq = itertools.count()
@@ -304,6 +308,8 @@ class Receiver:
                 return
             if self.radio is not None and not self._radio_passes(where, my_cell, hd.nbytes):
                 c.dropped_radio += 1
+                if len(self.radio_lost) < RADIO_LOST_KEPT:
+                    self.radio_lost.append(hd.sender)
                 return
             if hd.freshness <= self._last_in.get(hd.sender, (0, 0)):
                 c.dropped_stale += 1
@@ -336,6 +342,12 @@ class Receiver:
         z = self._radio_rng.gauss(0.0, 1.0) if shadow else 0.0
         return bool(radio_receives(kind, self.free, a[0] + 0.5, a[1] + 0.5, b[0] + 0.5, b[1] + 0.5, nbytes, radius, n,
                                    wall, shadow, ref, u, z))
+
+    def take_radio_lost(self) -> list[int]:
+        """The senders the radio model lost a frame of since the last call (for the viewer)."""
+        with self._lock:
+            out, self.radio_lost = self.radio_lost, []
+        return out
 
     def flooded(self, n: int) -> None:
         """``n`` frames a :class:`FloodGate` kept out: received, and dropped as flood."""

@@ -64,7 +64,7 @@ import math
 import types
 import typing
 import zlib
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import ClassVar
 
 import msgpack
@@ -457,26 +457,36 @@ class PheromoneMap(_Payload):
 @dataclass(frozen=True, slots=True)
 class AggEvent(_Payload):
     """The ViBIT messages robot ``receiver`` aggregated in its step ``step``: ``(sender, counter)``
-    pairs. Wire: ``{r: receiver, k: step, from: [[sender, counter], ...]}``.
+    pairs, and the senders whose frames the radio model lost since its last event (``--radio``).
+    Wire: ``{r: receiver, k: step, from: [[sender, counter], ...], lost: [sender, ...]}`` (``lost``
+    only when some are).
 
-    >>> AggEvent.decode(AggEvent(1, 9, [(0, 12), (2, 7)]).encode()).senders
-    [0, 2]
+    >>> e = AggEvent.decode(AggEvent(1, 9, [(0, 12), (2, 7)], [3]).encode())
+    >>> e.senders, e.lost, AggEvent.decode(AggEvent(1, 9, [(0, 12)]).encode()).lost
+    ([0, 2], [3], [])
     """
 
     receiver: int
     step: int
     accepted: list[tuple[int, int]]
+    lost: list[int] = field(default_factory=list)
     WHAT: ClassVar[str] = "agg"
 
     def _out(self) -> dict:
-        return {"r": int(self.receiver), "k": int(self.step), "from": [[int(s), int(c)] for s, c in self.accepted]}
+        d = {"r": int(self.receiver), "k": int(self.step), "from": [[int(s), int(c)] for s, c in self.accepted]}
+        if self.lost:
+            d["lost"] = [int(s) for s in self.lost]
+        return d
 
     @classmethod
     def _read(cls, d) -> AggEvent:
         pairs = d["from"]
         if type(pairs) is not list:
             raise TypeError("from")
-        return cls(_int(d["r"]), _int(d["k"]), [_cell(p) for p in pairs])
+        lost = d.get("lost", [])
+        if type(lost) is not list:
+            raise TypeError("lost")
+        return cls(_int(d["r"]), _int(d["k"]), [_cell(p) for p in pairs], [_int(v) for v in lost])
 
     @property
     def senders(self) -> list[int]:
