@@ -49,7 +49,9 @@ import numpy as np
 from numba import njit
 
 from .errors import ModelError
+from .rng import hash_uniform, make_state
 
+RADIO_STREAM = 0x4AD10  # the link draws' hash stream, apart from the loss's (world/faults.py)
 KINDS = ("disc", "los", "multiwall")
 DISC, LOS, MULTIWALL = range(3)
 HEADER_BYTES = 32  # a frame's fixed part, for the reference length (transport/wire.py: 24-40 bytes)
@@ -63,6 +65,39 @@ def reference_bytes(radius: int) -> int:
     (201, 761)
     """
     return HEADER_BYTES + (2 * int(radius) + 1) ** 2
+
+
+def on_air_bytes(n_cells: int) -> int:
+    """A frame's length on the radio: its header and one byte per cell it carries (an uncompressed
+    radio frame of that window; both engines know it without encoding the frame, and a delta or
+    sync frame that carries fewer cells is shorter). :func:`reference_bytes` is the full window's.
+
+    >>> on_air_bytes(169), on_air_bytes(0)
+    (201, 32)
+    """
+    return HEADER_BYTES + int(n_cells)
+
+
+def radio_key(seed: int) -> np.uint64:
+    """The hash key of a run's link draws: one per seed, in both engines."""
+    return np.uint64(make_state(int(seed), RADIO_STREAM)[0])
+
+
+@njit(cache=True, nogil=True)
+def link_draws(key, sender, counter, receiver):
+    """The draws of one (sender, message, receiver) link: ``u`` uniform in [0, 1) for the frame's
+    fate, ``z`` standard normal for its shadowing (Box-Muller), each a hash of the four, so any
+    engine visiting links in any order draws the same (agent/rng.hash_uniform; salts 4-6, the
+    loss uses 0-2).
+
+    >>> u, z = link_draws(radio_key(3), 1, 7, 2)
+    >>> 0.0 <= u < 1.0, (u, z) == link_draws(radio_key(3), 1, 7, 2), (u, z) == link_draws(radio_key(3), 2, 7, 1)
+    (True, True, False)
+    """
+    u = hash_uniform(key, sender, counter, receiver, 4)
+    u1 = hash_uniform(key, sender, counter, receiver, 5)
+    u2 = hash_uniform(key, sender, counter, receiver, 6)
+    return u, math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
 def reference_snr_db(nbytes: int) -> float:

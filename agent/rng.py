@@ -52,3 +52,31 @@ def make_state(seed: int, stream: int = 0) -> np.ndarray:
     for _ in range(4):  # decorrelate nearby seeds
         next_u64(st)
     return st
+
+
+_K1 = np.uint64(0x9E3779B97F4A7C15)
+_K2 = np.uint64(0xD6E8FEB86659FD93)
+_K3 = np.uint64(0xA0761D6478BD642F)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mix(z):
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True, nogil=True)
+def hash_uniform(key, sender, counter, receiver, salt):
+    """A uniform float in [0, 1) determined by its arguments (splitmix64 finalizer, chained): the
+    draw of one (sender, message, receiver) link whatever order a run visits links in, so two
+    engines draw alike (the mass engine's loss, world/faults.py; the radio, agent/radio.py).
+
+    >>> a = hash_uniform(np.uint64(7), 1, 5, 2, 0)
+    >>> 0.0 <= a < 1.0, a == hash_uniform(np.uint64(7), 1, 5, 2, 0), a == hash_uniform(np.uint64(7), 1, 5, 2, 1)
+    (True, True, False)
+    """
+    z = _mix(key + np.uint64(sender) * _K1)
+    z = _mix(z ^ (np.uint64(counter) * _K2))
+    z = _mix(z ^ (np.uint64(receiver) * _K3 + np.uint64(salt)))
+    return float(z >> _S11) * (1.0 / 9007199254740992.0)

@@ -126,7 +126,7 @@ class RobotProcess:
         self.rx = Receiver(self.id, self.free, radius=self.k_radius, metric=net.metric, cell_size=em.cell_size,
                            loss=parse_loss(net.loss, seed=rng.randrange(1 << 30)),
                            latency=parse_latency(net.latency, seed=rng.randrange(1 << 30)), run=self.run_id, auth=auth,
-                           radio=spec.radio_model, radio_seed=rng.randrange(1 << 30))
+                           radio=spec.radio_model, radio_seed=seed)
         self.rx.partition = parse_partition(net.partition)  # a restarted robot starts inside it
         self._encode = encode
         self.qbits = net.qbits or qbits_for(self.params.beta)

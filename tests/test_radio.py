@@ -12,6 +12,7 @@ import pytest
 
 from pherocom.agent.errors import ModelError
 from pherocom.agent.radio import RadioModel, reference_bytes, walls_crossed
+from pherocom.transport.wire import decode, encode
 from pherocom.world.maps import load_env
 
 
@@ -132,7 +133,6 @@ def test_bad_radio_specs_are_named(spec, radius, message):
 
 def _frame(sender: int, counter: int, cell, free, radius: int) -> bytes:
     from pherocom.agent.vibit import Message
-    from pherocom.transport.wire import encode
 
     x, y = cell
     x0, y0 = max(0, x - radius), max(0, y - radius)
@@ -141,11 +141,11 @@ def _frame(sender: int, counter: int, cell, free, radius: int) -> bytes:
 
 
 def test_the_swarms_receiver_decides_as_the_function_on_the_same_draws():
-    """The receiver's radio check is agent.radio's function between the two cells' centres, on its
-    own draws (u, then z when it shadows): replaying the seed replays every verdict; a frame the
-    radio loses is counted as radio, apart from range and loss."""
-    import random
-
+    """The receiver's radio check is agent.radio's function between the two cells' centres, for
+    the frame's length on air (its cells), on the link's hash draws (sender, message, receiver: what
+    the mass engine draws for the same link); a frame the radio loses counts as radio, apart from
+    range and loss."""
+    from pherocom.agent.radio import link_draws, on_air_bytes, radio_key
     from pherocom.transport.link import Receiver
 
     free = np.ones((12, 24), bool)
@@ -153,7 +153,6 @@ def test_the_swarms_receiver_decides_as_the_function_on_the_same_draws():
     free[6, 11] = True
     model = RadioModel.parse("multiwall:shadow=4", radius=10)
     rx = Receiver(0, free, radius=10, radio=model, radio_seed=5)
-    draws = random.Random(5)
     rng = np.random.default_rng(1)
     me = (6, 6)
     expected = 0
@@ -161,11 +160,14 @@ def test_the_swarms_receiver_decides_as_the_function_on_the_same_draws():
         sender = 1 + k % 7
         cell = (int(rng.integers(2, 17)), int(rng.integers(1, 11)))
         buf = _frame(sender, 1 + k, cell, free, 10)
-        u, z = draws.random(), draws.gauss(0.0, 1.0)
-        expected += not model.receives(free, (cell[0] + 0.5, cell[1] + 0.5), (me[0] + 0.5, me[1] + 0.5), len(buf), u, z)
+        n_cells = decode(buf, free).n_cells
+        u, z = link_draws(radio_key(5), sender, 1 + k, 0)
+        expected += not model.receives(free, (cell[0] + 0.5, cell[1] + 0.5), (me[0] + 0.5, me[1] + 0.5),
+                                       on_air_bytes(n_cells), u, z)
         rx.offer(buf, now=0.0, my_cell=me, sender_cell_truth=cell, key_sender=sender)
     c = rx.counters
     assert c.dropped_radio == expected and 0 < expected < 300 and c.dropped_range == 0, (c.dropped_radio, expected)
+    assert len(rx.take_radio_lost()) == min(expected, 64) and rx.take_radio_lost() == []
 
 
 def test_los_drops_a_frame_from_behind_a_wall_and_not_one_through_a_door():

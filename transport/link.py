@@ -4,8 +4,8 @@ A robot process hands every buffer its subscriber gets to :meth:`Receiver.offer`
 and, at the start of each cycle, takes :meth:`Receiver.ready` messages into the
 model. ``offer`` runs the cheap checks first, then the signature, and decodes the payload last::
 
-    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> radio -> newer? -> loss
-    -> signed by the sender? -> decode -> queue(latency)
+    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> newer? -> loss
+    -> signed by the sender? -> decode -> window within r_t? -> radio -> queue(latency)
 
 "Newer" compares (epoch, counter) with the last frame *taken* from that sender (see
 transport.wire): only a frame that passed the signature check and decoded moves that state,
@@ -21,7 +21,8 @@ batch has been accounted):
   (other run or map), ``dropped_partition`` (sender on the other side of an
   injected network partition), ``dropped_range`` (out of radio range, judged on the
   sender's true pose when given, else on its stated cell), ``dropped_radio`` (lost to the radio
-  model, agent/radio.py, between the same two positions' cell centres), ``dropped_stale``
+  model, agent/radio.py, between the same two positions' cell centres; judged once the frame is
+  decoded, on its cells), ``dropped_stale``
   ((epoch, counter) not above the last one queued from that sender), ``dropped_loss``,
   ``dropped_unauthenticated`` (unsigned, signed by another key, or a sender without a
   public key, when ``auth`` is set).
@@ -68,7 +69,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-import random
 import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -76,7 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pherocom.agent.params import is_count
-from pherocom.agent.radio import RadioModel
+from pherocom.agent.radio import RadioModel, link_draws, on_air_bytes, radio_key
 from pherocom.agent.radio import receives as radio_receives
 from pherocom.agent.vibit import AggregationFilter, Message
 
@@ -262,7 +262,7 @@ class Receiver:
         self.auth = auth  # None: the insecure mode, nothing verified
         self.radio = radio if radio is not None and radio.kind != "disc" else None  # None: the disc alone
         self._radio_args = self.radio.args() if self.radio is not None else ()
-        self._radio_rng = random.Random(radio_seed)
+        self.radio_key = radio_key(radio_seed)  # the run's seed: the same link draws as the mass engine's
         self.radio_lost: list[int] = []  # senders the radio lost a frame of, since take_radio_lost()
         self.partition: Partition | None = None
         self._queue: list[tuple[float, int, Message, int, int]] = []  # (due, seq, message, nbytes, epoch)
@@ -306,11 +306,6 @@ class Receiver:
             if not self.range.reaches(where, my_cell):
                 c.dropped_range += 1
                 return
-            if self.radio is not None and not self._radio_passes(where, my_cell, hd.nbytes):
-                c.dropped_radio += 1
-                if len(self.radio_lost) < RADIO_LOST_KEPT:
-                    self.radio_lost.append(hd.sender)
-                return
             if hd.freshness <= self._last_in.get(hd.sender, (0, 0)):
                 c.dropped_stale += 1
                 return
@@ -331,17 +326,22 @@ class Receiver:
             if not self._window_fits(msg):  # e.g. the whole map stated at a victim's cell
                 c.dropped_malformed += 1
                 return
+            if self.radio is not None and not self._radio_passes(where, my_cell, msg, hd.epoch):
+                c.dropped_radio += 1
+                if len(self.radio_lost) < RADIO_LOST_KEPT:
+                    self.radio_lost.append(hd.sender)
+                return
             self._last_in[hd.sender] = hd.freshness
             heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
 
-    def _radio_passes(self, a, b, nbytes: int) -> bool:
-        """The radio model between the two cells' centres, on this link's next draws (u, then z
-        when the model shadows)."""
+    def _radio_passes(self, a, b, m: Message, epoch: int) -> bool:
+        """The radio model between the two cells' centres, for the frame's length on air and on the
+        link's own draws (agent/radio.link_draws of sender, message and receiver: the mass engine
+        draws the same for the same link)."""
         kind, radius, n, wall, shadow, ref = self._radio_args
-        u = self._radio_rng.random()
-        z = self._radio_rng.gauss(0.0, 1.0) if shadow else 0.0
-        return bool(radio_receives(kind, self.free, a[0] + 0.5, a[1] + 0.5, b[0] + 0.5, b[1] + 0.5, nbytes, radius, n,
-                                   wall, shadow, ref, u, z))
+        u, z = link_draws(self.radio_key, m.sender, (m.counter ^ (epoch << 44)) & 0xFFFF_FFFF_FFFF_FFFF, self.id)
+        return bool(radio_receives(kind, self.free, a[0] + 0.5, a[1] + 0.5, b[0] + 0.5, b[1] + 0.5,
+                                   on_air_bytes(m.n_cells), radius, n, wall, shadow, ref, u, z))
 
     def take_radio_lost(self) -> list[int]:
         """The senders the radio model lost a frame of since the last call (for the viewer)."""

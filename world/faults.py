@@ -48,20 +48,13 @@ from numba import njit
 
 from pherocom.agent.errors import UsageError
 from pherocom.agent.pheromone import snapshot
-from pherocom.agent.rng import make_state
+from pherocom.agent.rng import hash_uniform, make_state
 from pherocom.transport.loss import Bernoulli, GilbertElliott, parse_loss
 
 NONE, BERNOULLI, GE = 0, 1, 2  # loss modes (FaultState.opt[0])
 LOSS_STREAM = 0x10557  # the hash key's stream, apart from the model's generator
 MAX_LATENCY = 10_000  # steps
 RING_MAX_BYTES = 2 << 30  # latency snapshots per run
-
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_K1 = np.uint64(0x9E3779B97F4A7C15)
-_K2 = np.uint64(0xD6E8FEB86659FD93)
-_K3 = np.uint64(0xA0761D6478BD642F)
-_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 
 
 # ---------------------------------------------------------------------------
@@ -227,22 +220,6 @@ def _ge_start(ge_bad, key, p_bad):
 # ---------------------------------------------------------------------------
 # kernels (called from world.lockstep.advance)
 # ---------------------------------------------------------------------------
-@njit(cache=True, nogil=True, inline="always")
-def _mix(z):
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
-
-
-@njit(cache=True, nogil=True)
-def hash_uniform(key, sender, counter, receiver, salt):
-    """A uniform float in [0, 1) determined by its arguments (splitmix64 finalizer, chained)."""
-    z = _mix(key + np.uint64(sender) * _K1)
-    z = _mix(z ^ (np.uint64(counter) * _K2))
-    z = _mix(z ^ (np.uint64(receiver) * _K3 + np.uint64(salt)))
-    return float(z >> _S11) * (1.0 / 9007199254740992.0)
-
-
 @njit(cache=True, nogil=True)
 def lost(fx, i, j, c):
     """Does receiver ``i`` lose message ``c`` of sender ``j``? Asked once per message and receiver
