@@ -67,6 +67,7 @@ def reference_bytes(radius: int) -> int:
     return HEADER_BYTES + (2 * int(radius) + 1) ** 2
 
 
+@njit(cache=True, nogil=True)
 def on_air_bytes(n_cells: int) -> int:
     """A frame's length on the radio: its header and one byte per cell it carries (an uncompressed
     radio frame of that window; both engines know it without encoding the frame, and a delta or
@@ -75,7 +76,7 @@ def on_air_bytes(n_cells: int) -> int:
     >>> on_air_bytes(169), on_air_bytes(0)
     (201, 32)
     """
-    return HEADER_BYTES + int(n_cells)
+    return HEADER_BYTES + n_cells
 
 
 def radio_key(seed: int) -> np.uint64:
@@ -189,6 +190,19 @@ def receives(kind, free, ax, ay, bx, by, nbytes, radius, n, wall_db, shadow_db, 
     if kind == DISC:
         return True
     return u < probability(kind, free, ax, ay, bx, by, nbytes, radius, n, wall_db, shadow_db, snr_ref_db, z)
+
+
+@njit(cache=True, nogil=True)
+def link_ok(kind, radius, n, wall_db, shadow_db, snr_ref_db, free, key, sender, counter, receiver,
+            sx, sy, rx, ry, n_cells):
+    """One link's verdict as both engines ask it: the frame ``counter`` of ``sender`` on cell
+    (sx, sy), carrying ``n_cells`` cells, heard by ``receiver`` on cell (rx, ry); between the cells'
+    centres, on :func:`link_draws` (the first six arguments: :meth:`RadioModel.args`)."""
+    if kind == DISC:
+        return True
+    u, z = link_draws(key, sender, counter, receiver)
+    return receives(kind, free, sx + 0.5, sy + 0.5, rx + 0.5, ry + 0.5, on_air_bytes(n_cells), radius, n, wall_db,
+                    shadow_db, snr_ref_db, u, z)
 
 
 @dataclass(frozen=True)

@@ -76,8 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pherocom.agent.params import is_count
-from pherocom.agent.radio import RadioModel, link_draws, on_air_bytes, radio_key
-from pherocom.agent.radio import receives as radio_receives
+from pherocom.agent.radio import RadioModel, link_ok, radio_key
 from pherocom.agent.vibit import AggregationFilter, Message
 
 from .auth import AuthError, PublicKeys
@@ -335,13 +334,11 @@ class Receiver:
             heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
 
     def _radio_passes(self, a, b, m: Message, epoch: int) -> bool:
-        """The radio model between the two cells' centres, for the frame's length on air and on the
-        link's own draws (agent/radio.link_draws of sender, message and receiver: the mass engine
-        draws the same for the same link)."""
-        kind, radius, n, wall, shadow, ref = self._radio_args
-        u, z = link_draws(self.radio_key, m.sender, (m.counter ^ (epoch << 44)) & 0xFFFF_FFFF_FFFF_FFFF, self.id)
-        return bool(radio_receives(kind, self.free, a[0] + 0.5, a[1] + 0.5, b[0] + 0.5, b[1] + 0.5,
-                                   on_air_bytes(m.n_cells), radius, n, wall, shadow, ref, u, z))
+        """agent/radio.link_ok between the sender's cell and ours, for the frame's cells: what the
+        mass engine asks for the same link (an epoch > 0 keeps a restarted sender's draws apart)."""
+        counter = (m.counter ^ (epoch << 44)) & 0xFFFF_FFFF_FFFF_FFFF
+        return bool(link_ok(*self._radio_args, self.free, self.radio_key, m.sender, counter, self.id,
+                            int(a[0]), int(a[1]), int(b[0]), int(b[1]), m.n_cells))
 
     def take_radio_lost(self) -> list[int]:
         """The senders the radio model lost a frame of since the last call (for the viewer)."""
