@@ -13,6 +13,7 @@ REGISTRY: tuple[tuple[str, str], ...] = (
     ("pherocom.tools.fidelity", "add_fidelity_commands"),
     ("pherocom.tools.study_degradation", "add_degradation_parser"),
     ("pherocom.tools.sweep_cmd", "add_sweep_commands"),
+    ("pherocom.tools.tune_cmd", "add_tune_commands"),
     ("pherocom.tools.study_cmd", "add_study_commands"),
     ("pherocom.tools.viewer_cmd", "add_viewer_commands"),
 )

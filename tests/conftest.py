@@ -49,3 +49,16 @@ def two_hosts():
     finally:
         for ns in made:
             _ip("netns", "del", ns)  # the veth pair goes with its namespaces
+
+
+# -- a Dask scheduler and two workers on loopback (tests/dask_support.py) ---------------------------
+@pytest.fixture(scope="session")
+def dask_cluster(tmp_path_factory):
+    """One cluster for every test of --scheduler (sweep, tune): its start and stop cost seconds."""
+    from dask_support import Cluster
+
+    c = Cluster(tmp_path_factory.mktemp("dask"))
+    try:
+        yield c
+    finally:
+        c.close()

@@ -1,8 +1,8 @@
 """``pherocom sweep --scheduler``: a real Dask scheduler and two workers on loopback.
 
-The test starts ``dask scheduler`` and two ``dask worker --nworkers 1 --nthreads 1``
-processes, each in its own process group, on 127.0.0.1 with explicit ports, and
-stops them (SIGINT, then SIGKILL of the group) at the end. One sweep is
+The ``dask_cluster`` fixture (conftest.py, tests/dask_support.py; one for the whole run,
+shared with tests/test_tune.py) starts ``dask scheduler`` and two ``dask worker --nworkers 1
+--nthreads 1`` processes on 127.0.0.1 and stops them at the end. One sweep is
 interrupted with Ctrl-C and resumed; another loses a worker (SIGKILL of its
 whole group, nanny included, mid-sweep) and must still store every
 (setup, seed) exactly once, with the same results as a local sweep.
@@ -28,9 +28,10 @@ from pherocom.tools import cluster
 from pherocom.tools import sweep as sw
 from pherocom.tools.store import ResultStore
 
+from dask_support import free_ports as _free_ports  # the dask_cluster fixture is in conftest.py
+
 # E1 with 10 robots and 3000 steps: about 0.3 s a run, so a sweep lasts seconds
 SETUP = ["--env", "E1", "--robots", "10", "--steps", "3000", "--radii", "6,inf", "--no-progress"]
-DASK = Path(sys.executable).with_name("dask")
 
 
 # ---------------------------------------------------------------------------
@@ -69,95 +70,6 @@ def test_a_job_is_delivered_once_even_if_its_task_reports_twice():
 # ---------------------------------------------------------------------------
 # on a cluster
 # ---------------------------------------------------------------------------
-def _free_ports(n: int) -> list[int]:
-    socks = [socket.socket() for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
-def _stop_group(p: subprocess.Popen) -> None:
-    for sig, wait in ((signal.SIGINT, 10), (signal.SIGKILL, 5)):
-        try:
-            os.killpg(p.pid, sig)
-        except ProcessLookupError:
-            pass
-        try:
-            p.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
-        try:  # the group's other members (the worker under its nanny)
-            os.killpg(p.pid, 0)
-        except ProcessLookupError:
-            return
-
-
-class Cluster:
-    def __init__(self, tmp: Path) -> None:
-        pytest.importorskip("distributed")
-        sport, *wports = _free_ports(5)
-        self.address = f"tcp://127.0.0.1:{sport}"
-        self.procs: list[subprocess.Popen] = []
-        self.workers: dict[str, subprocess.Popen] = {}  # worker address -> its process group leader
-        self.logs: list[Path] = []
-        log = tmp / "scheduler.log"
-        self._spawn([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(sport), "--no-dashboard"], log)
-        self._wait_line(log, "Scheduler at:", 60)
-        for i in range(2):
-            wport, nport = wports[2 * i], wports[2 * i + 1]
-            p = self._spawn([str(DASK), "worker", self.address, "--nworkers", "1", "--nthreads", "1",
-                             "--host", "127.0.0.1", "--worker-port", str(wport), "--nanny-port", str(nport),
-                             "--no-dashboard", "--death-timeout", "60", "--name", f"w{i}"], tmp / f"worker{i}.log")
-            self.workers[f"tcp://127.0.0.1:{wport}"] = p
-        from distributed import Client
-
-        self.client = Client(self.address, timeout=30, set_as_default=False)
-        self.client.wait_for_workers(2, timeout=90)
-
-    def _spawn(self, cmd: list[str], log: Path) -> subprocess.Popen:
-        self.logs.append(log)
-        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w"), start_new_session=True)
-        self.procs.append(p)
-        return p
-
-    def _wait_line(self, log: Path, text: str, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while text not in log.read_text():
-            if time.monotonic() > deadline or self.procs[-1].poll() is not None:
-                pytest.fail(f"no {text!r} in {log}: {log.read_text()[-2000:]}")
-            time.sleep(0.05)
-
-    def kill_busy_worker(self) -> list[str]:
-        """SIGKILL the process group of a worker that is running a task; the task keys it had."""
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            for addr, keys in self.client.processing().items():
-                if keys and addr in self.workers:
-                    os.killpg(self.workers[addr].pid, signal.SIGKILL)
-                    return list(keys)
-            time.sleep(0.02)
-        pytest.fail("no worker was running a task")
-
-    def close(self) -> None:
-        try:
-            self.client.close(timeout=5)
-        finally:
-            for p in reversed(self.procs):
-                _stop_group(p)
-
-
-@pytest.fixture(scope="module")
-def dask_cluster(tmp_path_factory):
-    c = Cluster(tmp_path_factory.mktemp("dask"))
-    try:
-        yield c
-    finally:
-        c.close()
-
-
 def _rows(store: Path) -> int:
     try:
         with sqlite3.connect(str(store), timeout=5) as db:

@@ -303,14 +303,17 @@ def _kernel_args(cfg: MassConfig):
 
 
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
-            stop: threading.Event | None = None, max_seconds: float | None = None) -> RunResult:
+            stop: threading.Event | None = None, max_seconds: float | None = None,
+            on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None) -> RunResult:
     """One seeded run (releases the GIL: call it from threads for parallelism).
 
     The lockstep engine advances in chunks of about CHUNK_SECONDS (results identical to one
-    call): after each, ``on_steps(k)`` hears the k steps just done, and a set ``stop`` event
-    raises Stopped. ``max_seconds`` ends the run after the first chunk that reaches it (timing
-    runs): its result then covers the steps done (``RunResult.steps``), not ``cfg.n_steps``.
-    A replay (``cfg.replay``) runs in one piece."""
+    call): after each, ``on_steps(k)`` hears the k steps just done, ``on_chunk(done, tp)`` the
+    steps done so far and the task-points scored in them (it may raise to end the run), and a
+    set ``stop`` event raises Stopped. ``check_at``: a chunk ends exactly at that step too (the
+    tuner's pruning looks at a quarter of the steps). ``max_seconds`` ends the run after the
+    first chunk that reaches it (timing runs): its result then covers the steps done
+    (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece."""
     m, p, n, strat, starts, radius = _kernel_args(cfg)
     steps = cfg.n_steps
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
@@ -342,12 +345,16 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
                 raise Stopped(seed)
             c0 = time.perf_counter()
             t1 = min(steps, done + chunk)
+            if check_at is not None and done < check_at < t1:
+                t1 = check_at
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
                     p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
                     cfg.exclusive)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
+            if on_chunk is not None:
+                on_chunk(t1, int(st.scalars[0]))
             chunk = max(1, min(4 * chunk, int((t1 - done) * CHUNK_SECONDS / dt) if dt > 0 else 4 * chunk))
             done = t1
             if max_seconds is not None and time.perf_counter() - t0 >= max_seconds:
