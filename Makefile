@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-study bench bench-swarm reproduce clean
+.PHONY: demo test test-slow test-study tune-study bench bench-swarm reproduce clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,11 @@ test-slow: $(STAMP)
 # The cross-engine check of issue 11 (20 swarm runs of 10,000 steps): its own command, not in CI.
 test-study: $(STAMP)
 	$(BIN)/python -m pytest -q -m study
+
+# The report section of issue 23: team size and beta tuned per environment (21 Optuna studies,
+# ~30-40 min on this 2-core box; resumable). Writes runs/tune-study/STUDY.md and its figure.
+tune-study: $(STAMP)
+	$(BIN)/pherocom study tune --out runs/tune-study
 
 bench: $(STAMP)
 	$(BIN)/pherocom bench

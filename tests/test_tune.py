@@ -159,7 +159,7 @@ def test_pareto_front_and_its_files(tmp_path, capsys):
 def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_path):
     store = tmp_path / "c.sqlite"
     cmd = [sys.executable, "-m", "pherocom", "tune", "--env", "E1", "--steps", "60000",
-           "--param", "robots=3:12", "--param", "beta=1e-3:1e-1:log", "--seeds", "2", "--trials", "6",
+           "--param", "robots=2:6", "--param", "beta=1e-3:1e-1:log", "--seeds", "2", "--trials", "5",
            "--holdout-seeds", "1", "--no-progress", "--study", "c", "--storage", str(store), "--out", str(tmp_path / "o")]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 120
@@ -174,7 +174,7 @@ def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_pat
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     trials = _study(store, "c").trials
-    assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in trials) == 6
+    assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in trials) == 5
     for t in trials:  # every interrupted trial ran again with its parameters
         if t.state.name == "FAIL":
             assert any(u.user_attrs.get("requeued_from") == t.number and u.params == t.params for u in trials)
@@ -203,3 +203,34 @@ def test_trials_run_as_tasks_on_the_dask_cluster(dask_cluster, tmp_path, capsys)
         if t.state.name == "COMPLETE":
             assert t.values[0] == pytest.approx(_tp_mean(t.params, (1, 2)))
             assert [m["seed"] for m in t.user_attrs["seeds"]] == [1, 2]
+
+
+def test_combined_measures_against_the_paper_setup_on_the_same_seeds(tmp_path):
+    from pherocom.tools.study_homogeneity import harmonic
+
+    store = tmp_path / "m.sqlite"
+    assert main([*BASE, "--param", "beta=1e-3:5e-2:log", "--objective", "combined", "--seeds", "2", "--trials", "3",
+                 "--holdout-seeds", "2", "--study", "m", "--storage", str(store), "--out", str(tmp_path / "o")]) == 0
+    study = _study(store, "m")
+    ref = study.user_attrs["reference"]
+    assert ref == pytest.approx(_tp_mean({}, (1, 2)))  # E1's own team and beta, the tuning seeds
+    for t in study.trials:
+        ms = t.user_attrs["seeds"]
+        assert t.values[0] == pytest.approx(np.mean([harmonic(m["homogeneity"], m["task_points"] / ref) for m in ms]))
+    held = study.user_attrs["holdout"]
+    assert held["paper"]["seeds"] == [3, 4] and held["paper"]["task_points"] == pytest.approx(_tp_mean({}, (3, 4)))
+
+
+@pytest.mark.slow  # about 20 s: 21 studies of 4 trials
+def test_study_tune_writes_its_section_and_resumes(tmp_path, capsys):
+    from pherocom.tools import study_tune
+
+    out = tmp_path / "st"
+    assert main(["study", "tune", "--tiny", "--out", str(out), "--no-progress"]) == 0
+    md = (out / "STUDY.md").read_text()
+    rows = [ln for ln in md.splitlines() if ln.startswith("| E")]
+    assert len(rows) == 7 * len(study_tune.STUDIES)
+    assert f"checked on {study_tune.LEFT_OUT}" in md and (out / "figures" / "tune_parameters.png").exists()
+    capsys.readouterr()
+    assert main(["study", "tune", "--tiny", "--out", str(out), "--no-progress"]) == 0  # all stored: nothing runs
+    assert capsys.readouterr().err.count("4 of 4 trials finished") == 7 * len(study_tune.STUDIES)

@@ -106,7 +106,12 @@ def _mean_se(values: Sequence[float]) -> tuple[float, float]:
 
 
 def per_seed_values(objective: str, m: dict, reference: float | None) -> tuple[float, ...]:
-    """The objective's value(s) of one run's measures (tools/tune_eval.measure)."""
+    """The objective's value(s) of one run's measures (tools/tune_eval.measure).
+
+    >>> m = {"task_points": 80, "homogeneity": 0.5, "kb": 40.0, "bytes_per_dissemination": 120.0}
+    >>> [per_seed_values(o, m, 100.0) for o in ("task-points", "combined", "task-points-per-kb", "pareto")]
+    [(80.0,), (0.6153846153846154,), (2.0,), (80.0, 120.0)]
+    """
     if objective == "task-points":
         return (float(m["task_points"]),)
     if objective == "combined":

@@ -133,7 +133,8 @@ def _run(args, spec, name: str, out: Path, pool) -> int:
         print(json.dumps(doc, indent=1))
     else:
         print_best(doc)
-    _err("pherocom tune: wrote " + ", ".join(str(p) for p in paths))
+    _err("pherocom tune: wrote " + ", ".join(str(p) for p in paths)
+         + f"; the study in a browser: optuna-dashboard {tune.storage_url(str(Path(args.storage).resolve()))}")
     return 0
 
 
