@@ -893,6 +893,10 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     study_homogeneity.write_section(d, [s.key for g in plan.groups for s in g.setups])  # figure 6's setups
     if plan.mode in ("quick", "full"):  # issue 12's ViBIT variants; 'tiny' (tests) skips it
         d.md += study_bytes.write_section(d.figs, quick=plan.mode == "quick", seeds=2 if plan.mode == "quick" else 30, log=d.log)
+    if plan.mode in ("quick", "full"):
+        from . import study_tune
+
+        d.md += study_tune.report_lines(out)
     d.md += ["## Where our numbers differ from the paper", ""]
     d.md += differences(d.gds, d.info)
     if d.problems:

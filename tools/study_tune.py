@@ -215,6 +215,7 @@ def figure(rows: list[dict], path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401 - matplotlib.ticker below
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for objective, colour in zip(OBJECTIVES, ("tab:blue", "tab:orange", "tab:green")):
@@ -232,8 +233,10 @@ def figure(rows: list[dict], path: Path) -> Path:
         ax.set_ylabel(name)
         ax.legend(fontsize=7)
     axes[1].set_yscale("log")
+    for ax in axes:
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     axes[0].axhline(ROBOTS[1], c="0.6", lw=0.8, ls="--")
-    fig.suptitle("Tuned per environment (held-out seeds measured them; code 552, r_t = 6)", fontsize=10)
+    fig.suptitle("Tuned per environment (code 552, r_t = 6; the dashed line is the search's bound)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -309,3 +312,15 @@ def run_command(args, log: Callable[[str], None]) -> int:
     (out / "STUDY.md").write_text("\n".join(md))
     log(f"pherocom study tune: wrote {out / 'STUDY.md'}")
     return 0
+
+
+def report_lines(out_dir: Path) -> list[str]:
+    """REPORT.md's copy of the section when ``pherocom study tune --out OUT/tune-study`` wrote it
+    (its compute, about half an hour, is not part of reproduce), else where to get it."""
+    study = Path(out_dir) / "tune-study" / "STUDY.md"
+    if not study.exists():
+        return ["## Parameters tuned per environment (the paper's future work (ii))", "",
+                f"Not run here: `pherocom study tune --out {Path(out_dir) / 'tune-study'}` (about half an hour on two "
+                "cores, resumable) writes it, and the next report includes it.", ""]
+    text = study.read_text().replace("](figures/", "](tune-study/figures/")
+    return text.splitlines() + [""]

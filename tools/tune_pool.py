@@ -40,6 +40,7 @@ class LocalPool:
             f.cancel()
 
     def close(self) -> None:
+        self.stop.set()  # a run still going (an interrupt outside the trial loop) ends within a chunk
         self._ex.shutdown(wait=True, cancel_futures=True)
 
 
