@@ -156,7 +156,7 @@ def test_pareto_front_and_its_files(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 # Ctrl-C and resume
 # ---------------------------------------------------------------------------
-def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_path):
+def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_path, capsys):
     store = tmp_path / "c.sqlite"
     cmd = [sys.executable, "-m", "pherocom", "tune", "--env", "E1", "--steps", "60000",
            "--param", "robots=2:6", "--param", "beta=1e-3:1e-1:log", "--seeds", "2", "--trials", "5",
@@ -171,8 +171,7 @@ def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_pat
     assert p.returncode == 130 and "run the same command again to resume" in err and "Traceback" not in err, err
     states = [t.state.name for t in _study(store, "c").trials]
     assert "RUNNING" not in states and "FAIL" in states and states.count("WAITING") == states.count("FAIL"), states
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    assert main(cmd[3:]) == 0  # the same command, resumed (in this process: one interpreter start less)
     trials = _study(store, "c").trials
     assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in trials) == 5
     for t in trials:  # every interrupted trial ran again with its parameters
@@ -234,3 +233,17 @@ def test_study_tune_writes_its_section_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     assert main(["study", "tune", "--tiny", "--out", str(out), "--no-progress"]) == 0  # all stored: nothing runs
     assert capsys.readouterr().err.count("4 of 4 trials finished") == 7 * len(study_tune.STUDIES)
+
+
+def test_a_map_file_is_tuned_like_an_environment(tmp_path, capsys):
+    from pherocom.world.maps import load_env
+
+    m = tmp_path / "two_rooms.txt"
+    m.write_text(load_env("E1").to_text())  # rooms found by world/rooms.py, as `pherocom mass --map`
+    assert main(["tune", "--map", str(m), "--steps", "800", "--param", "robots=2:4", "--seeds", "1", "--trials", "2",
+                 "--holdout-seeds", "1", "--no-progress", "--storage", str(tmp_path / "m.sqlite"),
+                 "--out", str(tmp_path / "o"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["study"] == "two_rooms-task-points" and doc["where"] == "two_rooms.txt" and doc["steps"] == 800
+    cfg = trial_config({"map_path": str(m), "env": None, "steps": 800}, {"robots": doc["best"][0]["params"]["robots"]})
+    assert doc["best"][0]["holdout"]["values"][0] == run_one(cfg, 2).task_points
