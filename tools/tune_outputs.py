@@ -36,7 +36,18 @@ def chosen_trials(study, spec: TuneSpec) -> list:
         return []
     if spec.objective != "pareto":
         return [study.best_trial]
-    return spread(sorted(study.best_trials, key=lambda t: t.values[0]), MAX_FRONT)
+    return spread(front(study), MAX_FRONT)
+
+
+def front(study) -> list:
+    """The Pareto front by task-points, one trial per parameter set (a sampler may propose one twice)."""
+    seen, out = set(), []
+    for t in sorted(study.best_trials, key=lambda t: (t.values[0], t.number)):
+        key = tuple(sorted(t.params.items()))
+        if key not in seen:
+            seen.add(key)
+            out.append(t)
+    return out
 
 
 def holdout(study, spec: TuneSpec, pool) -> dict:
@@ -100,14 +111,14 @@ def write_pareto(study, spec: TuneSpec, held: dict, out: Path) -> list[Path]:
     """pareto.csv (the whole front with the held-out values of the measured points) and pareto.png."""
     from optuna.trial import TrialState
 
-    front = sorted(study.best_trials, key=lambda t: t.values[0])
+    points = front(study)
     names = [p.name for p in spec.space.searched]
     csv_path = out / "pareto.csv"
     with csv_path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["number", *names, "task_points", "task_points_se", "bytes_per_dissemination", "bytes_se",
                     "holdout_task_points", "holdout_task_points_se", "holdout_bytes", "holdout_bytes_se"])
-        for t in front:
+        for t in points:
             h = held.get(str(t.number))
             hv = [*h["values"], *h["se"]] if h else ["", "", "", ""]
             se = t.user_attrs.get("se") or ["", ""]
@@ -121,8 +132,8 @@ def write_pareto(study, spec: TuneSpec, held: dict, out: Path) -> list[Path]:
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     ax.scatter([t.values[1] for t in done], [t.values[0] for t in done], s=12, c="0.7", label="trials (tuning seeds)")
-    ax.plot([t.values[1] for t in front], [t.values[0] for t in front], "o-", c="tab:red", ms=4, label="Pareto front")
-    pts = [(held[str(t.number)]) for t in front if str(t.number) in held]
+    ax.plot([t.values[1] for t in points], [t.values[0] for t in points], "o-", c="tab:red", ms=4, label="Pareto front")
+    pts = [(held[str(t.number)]) for t in points if str(t.number) in held]
     if pts:
         ax.errorbar([p["values"][1] for p in pts], [p["values"][0] for p in pts], xerr=[p["se"][1] for p in pts],
                     yerr=[p["se"][0] for p in pts], fmt="s", c="tab:blue", ms=4, capsize=2, label="held-out seeds")
