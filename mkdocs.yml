@@ -12,5 +12,6 @@ nav:
   - Viewer: viewer.md
   - Reproduction: reproduction.md
   - Cluster: cluster.md
+  - Tuning: tune.md
   - Tests: tests.md
   - Data provenance: provenance.md
