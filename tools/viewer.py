@@ -89,6 +89,30 @@ class _Latest:
         return d
 
 
+class RadioLosses:
+    """The frames the radio model lost lately (``--radio``), as the viewer draws them: each a line
+    and the wall cells it crossed, shown for ``ttl`` wall seconds."""
+
+    def __init__(self, free: np.ndarray, ttl: float) -> None:
+        self.free, self.ttl = free, ttl
+        self.lines: collections.deque = collections.deque()  # (wall time, p0, p1, wall cells crossed)
+        self._shown = 0
+
+    def add(self, now: float, p0: np.ndarray, p1: np.ndarray) -> None:
+        self.lines.append((now, p0.copy(), p1.copy(), wall_cells_on(self.free, p0, p1)))
+
+    def due(self, now: float, fresh: int) -> bool:
+        """Expire old lines; whether there is something to draw (or to clear)."""
+        while self.lines and now - self.lines[0][0] > self.ttl:
+            self.lines.popleft()
+        return bool(fresh or self.lines or self._shown)
+
+    def log(self, rec) -> None:
+        walls = [w for *_, w in self.lines] or [np.zeros((0, 2), np.int64)]
+        rl.log_radio_losses(rec, [[p0, p1] for _, p0, p1, _ in self.lines], np.unique(np.concatenate(walls), axis=0))
+        self._shown = len(self.lines)
+
+
 class Bridge:
     """Subscribe to one run and log it to ``rec`` (a rerun RecordingStream) until :meth:`stop`."""
 
@@ -133,8 +157,7 @@ class Bridge:
         self.pos: dict[int, np.ndarray] = {}  # robot id -> (x, y) in cells
         self.trails: dict[int, collections.deque] = {}
         self.lines: collections.deque = collections.deque()  # (wall time, sender, receiver, p0, p1)
-        self.lost_lines: collections.deque = collections.deque()  # (wall time, p0, p1, wall cells crossed)
-        self._lost_shown = 0
+        self.radio_losses = RadioLosses(self.free, self.vibit_ttl)
         self.status: dict[int, RobotStatus] = {}
         self.map_logged: dict[int, float] = {}
         self.maps_logged = collections.Counter()
@@ -372,9 +395,11 @@ class Bridge:
             for s in e.lost:  # the radio model's losses (--radio): a red line, and the walls it crossed
                 p0 = self.pos.get(s)
                 if p0 is not None and p1 is not None:
-                    self.lost_lines.append((now, p0.copy(), p1.copy(), wall_cells_on(self.free, p0, p1)))
+                    self.radio_losses.add(now, p0, p1)
                     lost += 1
-        self._log_radio_losses(now, lost)
+        if self.radio_losses.due(now, lost):
+            self._at()
+            self.radio_losses.log(self.rec)
         while self.lines and now - self.lines[0][0] > self.vibit_ttl:
             self.lines.popleft()
         if not fresh and not self.lines and self._lines_shown == 0:
@@ -384,17 +409,6 @@ class Bridge:
         alphas = [1.0 - (now - t) / self.vibit_ttl for t, *_ in self.lines]
         rl.log_transmissions(self.rec, seg, sender_ids=[s for _, s, *_ in self.lines], alphas=alphas)
         self._lines_shown = len(self.lines)
-
-    def _log_radio_losses(self, now: float, fresh: int) -> None:
-        while self.lost_lines and now - self.lost_lines[0][0] > self.vibit_ttl:
-            self.lost_lines.popleft()
-        if not fresh and not self.lost_lines and self._lost_shown == 0:
-            return
-        self._at()
-        seg = [[p0, p1] for _, p0, p1, _ in self.lost_lines]
-        walls = np.unique(np.concatenate([w for *_, w in self.lost_lines] or [np.zeros((0, 2), np.int64)]), axis=0)
-        rl.log_radio_losses(self.rec, seg, walls)
-        self._lost_shown = len(self.lost_lines)
 
     def _log_clock(self, rid: int, st: RobotStatus) -> None:
         self._at(st.steps)
