@@ -86,12 +86,26 @@ def status_gap(period: float, step_s: float, remote_timeout: float) -> float:
     return max(period, min(step_s, STATUS_MAX_GAP_S, remote_timeout / 3))
 
 
+def _receiver(spec: SwarmSpec, rid: int, k_radius: int, rng: random.Random, auth):
+    """Robot ``rid``'s receiving side (transport/link.py) as the run's spec says: range, loss and
+    latency (on the robot's own draws), radio model, partition (a restarted robot starts inside it)."""
+    from pherocom.transport.link import Receiver, parse_partition
+    from pherocom.transport.loss import parse_latency, parse_loss
+
+    net, em = spec.network, spec.emulation
+    rx = Receiver(rid, spec.scenario.gridmap.free, radius=k_radius, metric=net.metric, cell_size=em.cell_size,
+                  loss=parse_loss(net.loss, seed=rng.randrange(1 << 30)),
+                  latency=parse_latency(net.latency, seed=rng.randrange(1 << 30)), run=spec.run, auth=auth,
+                  radio=spec.radio_model, radio_seed=spec.scenario.seed)
+    rx.partition = parse_partition(net.partition)
+    return rx
+
+
 class RobotProcess:
     def __init__(self, spec: SwarmSpec, rid: int, session, incarnation: int = 0, log=print,
                  give_up_s: float = 0.0, key_file=None) -> None:
         from pherocom.transport.keys import Keys
-        from pherocom.transport.link import Receiver, max_step_hz, parse_partition
-        from pherocom.transport.loss import parse_latency, parse_loss
+        from pherocom.transport.link import max_step_hz
         from pherocom.transport.wire import encode, qbits_for
 
         scn, em, net = spec.scenario, spec.emulation, spec.network
@@ -123,11 +137,7 @@ class RobotProcess:
         # (None, None): an unsigned run
         self.signer, auth = robot_auth({"vibit_keys": spec.vibit_keys, "vibit_key_dir": spec.vibit_key_dir}, self.id,
                                        key_file)
-        self.rx = Receiver(self.id, self.free, radius=self.k_radius, metric=net.metric, cell_size=em.cell_size,
-                           loss=parse_loss(net.loss, seed=rng.randrange(1 << 30)),
-                           latency=parse_latency(net.latency, seed=rng.randrange(1 << 30)), run=self.run_id, auth=auth,
-                           radio=spec.radio_model, radio_seed=seed)
-        self.rx.partition = parse_partition(net.partition)  # a restarted robot starts inside it
+        self.rx = _receiver(spec, self.id, self.k_radius, rng, auth)
         self._encode = encode
         self.qbits = net.qbits or qbits_for(self.params.beta)
         self.think_s = em.think
