@@ -144,7 +144,7 @@ def print_best(doc: dict) -> None:
     paper = doc.get("paper")
     print(f"{doc['where']}, objective {doc['objective']}: {doc['trials']}")
     for b in doc["best"]:
-        params = " ".join(f"{k}={v}" for k, v in b["params"].items())
+        params = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in b["params"].items())
         for i, lab in enumerate(labels):
             t, h = b["tuning"], b["holdout"]
             print(f"  trial {b['trial']:4d} {params:48s} {lab}: tuning {t['values'][i]:.4g} ± {t['se'][i]:.2g}, "
