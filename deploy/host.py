@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pherocom.agent.errors import UsageError
+from pherocom.transport.node import GIVE_UP_S
 
 READY_STATES = ("ready", "running")
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
@@ -174,7 +175,7 @@ class _Robot:
 class Host:
     """Starts, watches and stops the block's robot processes (see the module's docstring)."""
 
-    def __init__(self, plan: HostPlan, out: Path | None = None, give_up: float = 60.0, quiet: bool = False,
+    def __init__(self, plan: HostPlan, out: Path | None = None, give_up: float = GIVE_UP_S, quiet: bool = False,
                  cfg: str | None = None, log=None) -> None:
         self.plan = plan
         self.give_up = float(give_up)
@@ -504,7 +505,7 @@ def add_host_command(subparsers) -> None:
                    help="without --join: a copy of the launcher's RUN_DIR/keys (an --insecure run that signs frames)")
     h.add_argument("--out", default=None, help="this host's folder: logs, final statuses, host.json "
                                                "(default runs/host-RUN-FIRSTID)")
-    h.add_argument("--give-up", type=float, default=60.0,
+    h.add_argument("--give-up", type=float, default=GIVE_UP_S,
                    help="wall seconds without the world before the block ends (default 60; 0 = never)")
     h.add_argument("--cfg", default=None, help="zenoh JSON5 config file")
     h.add_argument("--json", action="store_true", help="print the block's summary as JSON on stdout")

@@ -474,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--incarnation", type=int, default=0)
     p.add_argument("--key", default=None, help="this robot's ViBIT key file (default: the run directory's)")
     p.add_argument("--out", default=None, help="with --run: write robot_<id>.json and heatmap_<id>.npy here at the end")
-    p.add_argument("--give-up", type=float, default=60.0,
+    p.add_argument("--give-up", type=float, default=node.GIVE_UP_S,
                    help="with --run: wall seconds without the world before ending (0 = never)")
     args = p.parse_args(argv)
     if args.config or args.parent_pid:  # a robot started by hand (nohup, ssh) must outlive its shell

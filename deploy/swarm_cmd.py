@@ -10,6 +10,7 @@ import math
 import sys
 
 from pherocom.agent.errors import UsageError
+from pherocom.transport.node import GIVE_UP_S
 from pherocom.agent.delta import VIBIT_VARIANTS
 from pherocom.transport.control import FLAGS, OPS
 from .swarm import SIGNAL_EXIT, LaunchOptions, Launcher
@@ -295,7 +296,7 @@ def add_swarm_commands(subparsers) -> None:
     r.add_argument("--run", default=None, help="the run id (default: the join file's)")
     r.add_argument("--id", type=int, default=None, help="the robot id, one of the launcher's --remote ids")
     r.add_argument("--out", default=None, help="write robot_<id>.json and heatmap_<id>.npy here at the end")
-    r.add_argument("--give-up", type=float, default=60.0,
+    r.add_argument("--give-up", type=float, default=GIVE_UP_S,
                    help="wall seconds without the world before the robot ends (default 60; 0 = never)")
     r.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode (default client)")
     r.add_argument("--cfg", default=None, help="zenoh JSON5 config file")
