@@ -18,8 +18,8 @@ from typing import NoReturn
 from pherocom.agent.errors import Parser
 from pherocom.transport.keys import Keys
 
-
 GIVE_UP_S = 60.0  # a robot or host started by hand: wall seconds without the world before it ends
+
 
 def set_parent_death_signal(sig: int = signal.SIGTERM) -> None:
     """Linux: have the kernel send ``sig`` to this process when its parent dies."""
