@@ -35,17 +35,22 @@ def _roulette(w, n, rng):
     return n - 1
 
 
-@njit(cache=True, nogil=True)
-def choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force):
-    """Index (into the scan-ordered candidates) of the chosen cell.
+SCRATCH_ROWS = 5  # int rows of a decision's scratch (decide_into): order, kept, rest, cy, cx
 
-    ``scores`` holds s = 1 - psi for n >= 1 candidates; ``ahead`` is the index
-    of the cell straight ahead or -1.
-    """
+
+def new_scratch() -> tuple[np.ndarray, np.ndarray]:
+    """Scratch of ``decide_into``: int64 (SCRATCH_ROWS, 8) and float64 (2, 8) (scores, weights)."""
+    return np.empty((SCRATCH_ROWS, 8), np.int64), np.empty((2, 8), np.float64)
+
+
+@njit(cache=True, nogil=True)
+def choose_into(scores, n, strategy, ahead, rng, mu, nu, inertial_force, iscr, w):
+    """``choose`` on scratch rows (``iscr``: int64 rows order, kept, rest of >= n; ``w``: float64
+    of >= n), so a kernel that decides millions of times allocates nothing."""
     if strategy == RANDOM:
         return randint(rng, n)
     # stable ranking by descending score (insertion sort, n <= 8)
-    order = np.empty(n, np.int64)
+    order = iscr[0]
     for i in range(n):
         j = i
         while j > 0 and scores[order[j - 1]] < scores[i]:
@@ -55,15 +60,13 @@ def choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force):
     if strategy == DETERMINISTIC:
         return order[0]
     if strategy == STOCHASTIC:
-        w = np.empty(n, np.float64)
         for i in range(n):
             w[i] = scores[order[i]]
         return order[_roulette(w, n, rng)]
     # elitist and inertial
     n_elite = int(math.ceil(mu * n - 1e-9))
     n_stoch = int(math.floor(nu * n + 1e-9))
-    kept = np.empty(n, np.int64)
-    w = np.empty(n, np.float64)
+    kept = iscr[1]
     nk = 0
     for i in range(n_elite):
         kept[nk] = order[i]
@@ -71,7 +74,7 @@ def choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force):
         if strategy == INERTIAL and order[i] == ahead:
             w[nk] *= inertial_force
         nk += 1
-    rest = np.empty(n, np.int64)
+    rest = iscr[2]
     nr = 0
     ahead_in_rest = False
     for i in range(n_elite, n):
@@ -98,12 +101,23 @@ def choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force):
 
 
 @njit(cache=True, nogil=True)
-def decide(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, mu, nu, inertial_force):
-    """Detect the neighbourhood, pick the next cell; returns (ny, nx), (y, x) if stuck."""
+def choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force):
+    """Index (into the scan-ordered candidates) of the chosen cell.
+
+    ``scores`` holds s = 1 - psi for n >= 1 candidates; ``ahead`` is the index
+    of the cell straight ahead or -1.
+    """
+    return choose_into(scores, n, strategy, ahead, rng, mu, nu, inertial_force,
+                       np.empty((3, n), np.int64), np.empty(n, np.float64))
+
+
+@njit(cache=True, nogil=True)
+def decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, mu, nu, inertial_force, iscr, fscr):
+    """``decide`` on scratch (``new_scratch``): the lockstep kernel's call, allocation-free."""
     h, w = free.shape
-    scores = np.empty(8, np.float64)
-    cy = np.empty(8, np.int64)
-    cx = np.empty(8, np.int64)
+    scores = fscr[0]
+    cy = iscr[3]
+    cx = iscr[4]
     n = 0
     ahead = -1
     for dy in range(-1, 2):
@@ -124,5 +138,12 @@ def decide(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, mu, nu
             n += 1
     if n == 0:
         return y, x
-    k = choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force)
+    k = choose_into(scores, n, strategy, ahead, rng, mu, nu, inertial_force, iscr, fscr[1])
     return cy[k], cx[k]
+
+
+@njit(cache=True, nogil=True)
+def decide(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, mu, nu, inertial_force):
+    """Detect the neighbourhood, pick the next cell; returns (ny, nx), (y, x) if stuck."""
+    return decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, mu, nu, inertial_force,
+                       np.empty((SCRATCH_ROWS, 8), np.int64), np.empty((2, 8), np.float64))

@@ -149,7 +149,9 @@ def _renormalised(S, P, scale0, pscale):
     Then P becomes S everywhere and the window goes out whole."""
     grew = scale0 > pscale[0]
     if grew:
-        P[:, :] = S
+        for y in range(S.shape[0]):  # a loop: an array assignment may copy (the mass kernel allocates nothing)
+            for x in range(S.shape[1]):
+                P[y, x] = S[y, x]
     pscale[0] = scale0
     return grew
 

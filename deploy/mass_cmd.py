@@ -90,6 +90,17 @@ def add_mass_commands(sub) -> None:
     add_model_args(b, env="E4", robots=12, strategies="552", radius="13", seeds=None,
                    seeds_help="number of seeds (default: 20 at 12 robots; 240 / robots for larger teams, "
                               "at least one per worker)")
+    b.add_argument("--vibit", choices=VIBIT_VARIANTS, default=None,
+                   help="ViBIT variant (default full; with --profile: full and sync)")
+    b.add_argument("--bytes-every", type=int, default=0,
+                   help="count the wire bytes of 1 dissemination in K (default 0 = no count)")
+    b.add_argument("--profile", nargs="?", const="12,100,1000", metavar="TEAMS",
+                   help="cycle counters per phase of the kernel, ns per robot-step, at these team sizes "
+                        "(default 12,100,1000; one seed each, --steps or 240,000 robot-steps)")
+    b.add_argument("--vs-c", metavar="PATH", help="time the authors' C simulator (its binary, or a folder of its "
+                   "sources, built with gcc -O2) and pherocom mass (one core) at equal work, in turn")
+    b.add_argument("--c-args", default="", help="--vs-c: the C binary's arguments, for the same configuration")
+    b.add_argument("--pairs", type=int, default=2, help="--vs-c: C/pherocom pairs timed (default %(default)s)")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
 
@@ -283,10 +294,38 @@ def bench_seeds(robots: int, workers: int) -> int:
     return max(1, min(BENCH_SEEDS, max(workers, round(BENCH_ROBOT_RUNS / max(1, robots)))))
 
 
+def cmd_bench_extra(args: argparse.Namespace) -> int:
+    """``bench --profile`` (tools/bench_mass.py: ns per robot-step per phase) and ``bench --vs-c``."""
+    from pherocom.tools import bench_mass as bm
+    from pherocom.world.mass import MassConfig
+
+    if args.seeds is None:
+        args.seeds = 1 if args.profile else 2
+    variants = (args.vibit,) if args.vibit else bm.PROFILE_VARIANTS
+    args.vibit = args.vibit or "full"
+    cfg = MassConfig.from_args(args)
+    if args.profile:
+        rows = bm.profile_table(cfg, bm.parse_teams(args.profile), variants, args.steps)
+        print(json.dumps(rows) if args.json else bm.format_profile(rows))
+        return 0
+    report = bm.vs_c(cfg, bm.c_command(args.vs_c, args.c_args), max(1, args.pairs))
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"C         {report['c_command']}\npherocom  {report['pherocom_command']}\n"
+              f"robot-steps {report['robot_steps']:,} each")
+        for k, p in enumerate(report["pairs"], 1):
+            print(f"pair {k}: C {p['c_cpu_s']:.2f} s CPU, pherocom {p['pherocom_cpu_s']:.2f} s CPU: ratio {p['ratio']}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Throughput on all cores, then on one core, plus memory."""
     from pherocom.world.mass import MassConfig, Stopped, default_workers, engine_bytes, run_one, summarize
 
+    if args.profile or args.vs_c:
+        return cmd_bench_extra(args)
+    args.vibit = args.vibit or "full"
     workers = args.workers or default_workers()
     if args.seeds is None:
         args.seeds = bench_seeds(args.robots or 12, workers)

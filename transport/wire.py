@@ -642,14 +642,21 @@ def _best_order(vals, n, k_max):
 @njit(cache=True, nogil=True)
 def _pack_log(grid, out):
     """Write the stream for ``grid`` (codes, -1 = not sent) into zeroed ``out``; returns bytes used."""
+    return _pack_log_into(grid, out, np.empty(grid.size + 1, np.int64), np.empty(grid.size + 1, np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _pack_log_into(grid, out, runs, resid):
+    """``_pack_log`` on scratch ``runs`` and ``resid`` (int64, at least grid.size + 1 each): the mass
+    engine's byte count, which allocates nothing (world/delta.py)."""
     h, w = grid.shape
     n = 0
     for y in range(h):
         for x in range(w):
             if grid[y, x] >= 0:
                 n += 1
-    runs = np.zeros(n + 1, np.int64)
-    resid = np.zeros(n, np.int64)
+    runs[:n + 1] = 0
+    resid[:n] = 0
     nr, nz, cur_zero, prev = 1, 0, True, 0
     for y in range(h):
         for x in range(w):
@@ -691,8 +698,15 @@ def _put_runs(out, pos, runs, nr):
 def _pack_delta(flags, grid, out):
     """A CODEC_DELTA payload into zeroed ``out``: the runs of ``flags`` (carried or not, over
     the sent cells in order), then the CODEC_LOG stream of ``grid`` (-1 = not carried)."""
+    m = max(flags.size, grid.size) + 1
+    return _pack_delta_into(flags, grid, out, np.empty(m, np.int64), np.empty(m, np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _pack_delta_into(flags, grid, out, runs, resid):
+    """``_pack_delta`` on scratch (as ``_pack_log_into``; at least max(flags.size, grid.size) + 1)."""
     n = flags.size
-    runs = np.zeros(n + 1, np.int64)
+    runs[:n + 1] = 0
     nr, cur = 1, False
     for i in range(n):
         if flags[i] != cur:
@@ -700,7 +714,7 @@ def _pack_delta(flags, grid, out):
             nr += 1
         runs[nr - 1] += 1
     off = (_put_runs(out, 0, runs, nr if n else 0) + 7) >> 3
-    return off + _pack_log(grid, out[off:])
+    return off + _pack_log_into(grid, out[off:], runs, resid)
 
 
 @njit(cache=True, nogil=True)

@@ -33,7 +33,8 @@ from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, after_send, 
                                   full_now, in_step_after, mark_sent, mark_sync, merge_cells_noting, merge_noting, since,
                                   served, sync_base, sync_excl, whole)
 from pherocom.agent.pheromone import merge_window
-from pherocom.transport.wire import PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta, _pack_log, frame_bytes, log_step
+from pherocom.transport.wire import (PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta_into, _pack_log_into, frame_bytes,
+                                    log_step)
 
 FRAME_BYTES = 100  # payload of one IEEE 802.15.4 frame, about
 MODE_FULL, MODE_DELTA, MODE_SYNC = 0, 1, 2
@@ -90,6 +91,7 @@ class DeltaState(NamedTuple):
     srcval: np.ndarray  # (N, H, W) the stored value it set
     sbuf: np.ndarray  # scratch (4, N): neighbours' peer_heard, peer_step, the bases without each, robot ids
     echo1: np.ndarray  # scratch (1,): cells a message left out as echoes
+    packbuf: np.ndarray  # scratch (2, window + 1) of the wire's packers (runs, residuals)
 
 
 def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, period: int, gap: int,
@@ -125,7 +127,8 @@ def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, p
         ack_step=np.zeros(nn, np.int64), base=np.zeros(n, np.int64), ackbytes=np.zeros(n, np.int64),
         echo=np.zeros(n, np.bool_), ack_served=np.zeros(nn, np.bool_),
         src=np.full(g if sy else (0, 0, 0), -1, np.int64), srcval=np.zeros(g if sy else (0, 0, 0)),
-        sbuf=np.zeros((4, n) if sy else (4, 0), np.int64), echo1=np.zeros(1, np.int64))
+        sbuf=np.zeros((4, n) if sy else (4, 0), np.int64), echo1=np.zeros(1, np.int64),
+        packbuf=np.zeros((2, side * side + 1), np.int64))
 
 
 def delta_bytes(n: int, shape: tuple[int, int], variant: str) -> int:
@@ -185,7 +188,8 @@ def message_bytes(dx, j, c, S, scale0, free, my, mx, y0, x0, hh, ww):
                     grid[a, b] = _code(v, step, qmax)
     out = dx.out
     out[:] = 0
-    used = _pack_log(grid, out) if full else _pack_delta(flags[:nf], grid, out)
+    runs, resid = dx.packbuf[0], dx.packbuf[1]
+    used = _pack_log_into(grid, out, runs, resid) if full else _pack_delta_into(flags[:nf], grid, out, runs, resid)
     if dx.opt[O_MODE] == MODE_SYNC:
         used += dx.ackbytes[j]
     h, w = free.shape
@@ -238,6 +242,11 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
     dx.full[i] = full
     dx.tot[i, T_FULL] += full
     dx.nbytes[i] = -1
+
+
+@njit(cache=True, nogil=True)
+def count_bytes(dx, i, c, S, scale, free, y, x, y0, x0, hh, ww):
+    """The bytes of robot i's message ``c`` (just sent), if it is one of the sampled ones."""
     if sampled(dx.opt[O_SEED], i, c, dx.opt[O_EVERY]):
         nb = message_bytes(dx, i, c, S, scale[0], free, y, x, y0, x0, hh, ww)
         dx.nbytes[i] = nb

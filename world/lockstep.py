@@ -40,12 +40,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.decision import decide
+from pherocom.agent.decision import SCRATCH_ROWS, decide_into
 from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
 
+from . import cycles, faults
 from . import delta as vibit
-from . import faults
 
 
 class LockstepState(NamedTuple):
@@ -74,6 +74,8 @@ class LockstepState(NamedTuple):
     cellsteps: np.ndarray  # (H, W) robot-steps spent on each cell
     tp_steps: np.ndarray  # (steps,) step at which each task-point was scored (first tp entries)
     scalars: np.ndarray  # [task-points so far, rooms visited so far, steps done, bucket side (0: scan)]
+    dscr_i: np.ndarray  # (SCRATCH_ROWS, 8) int64 scratch of the decision (agent.decision.decide_into)
+    dscr_f: np.ndarray  # (2, 8) float64 scratch of the decision
     fx: faults.FaultState  # faults (world/faults.py): empty arrays when there are none
 
 
@@ -113,6 +115,7 @@ def state_layout(n: int, shape: tuple[int, int], n_rooms: int, steps: int, iaca:
         "brow": ((h if b else 0,), i8), "bcol": ((w if b else 0,), i8),
         "claimed": ((h, w), np.bool_), "visited": ((n_rooms + 1,), np.bool_),
         "cellsteps": ((h, w), i8), "tp_steps": ((steps,), i8), "scalars": ((4,), i8),
+        "dscr_i": ((SCRATCH_ROWS, 8), i8), "dscr_f": ((2, 8), f8),
     }
 
 
@@ -227,10 +230,86 @@ def _hold_cells(claimed, pos, active):
             claimed[pos[j, 0], pos[j, 1]] = True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
+def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_rank, aggs, cells,
+               head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0):
+    """Aggregation (state 7) of robot i (``idx``-th in this step's order) on cell (y, x), whose
+    previous message stated (py, px): every fresh message in range, max-merged. The state's
+    arrays come in one by one (taking them from the state tuple on every turn costs reference
+    counts). Returns the cycle counter (``prof``; 0 without)."""
+    lossy, delayed = fx.opt[0] != faults.NONE, fx.opt[1] > 0
+    h, w = free.shape
+    n = msg_pos.shape[0]
+    use_buckets = head.shape[0] > 0
+    nbx = bcol[w - 1] + 1 if use_buckets else 0
+    # the senders whose message cells lie in buckets overlapping the square, or (scan) all
+    by0, by1, bx0, bx1 = 0, 0, 0, 0
+    if use_buckets:
+        by0, by1 = brow[max(0, y - radius)], brow[min(h - 1, y + radius)]
+        bx0, bx1 = bcol[max(0, x - radius)], bcol[min(w - 1, x + radius)]
+    for by in range(by0, by1 + 1):
+        for bx in range(bx0, bx1 + 1):
+            j = head[by * nbx + bx] if use_buckets else 0
+            while 0 <= j < n:
+                my = msg_pos[j, 0]
+                mx = msg_pos[j, 1]
+                c = counter[j]
+                # most senders fail the range test: it goes first
+                if j != i and c > 0 and max(abs(my - y), abs(mx - x)) <= radius:
+                    # stale: sent in the previous step, before i's turn there, and in range of i then
+                    stale = (rank[j] > idx and prev_rank[i] > prev_rank[j]
+                             and max(abs(my - py), abs(mx - px)) <= radius)
+                    # so the last counter i accepted from j is j's current one if stale, else older
+                    if (accepts(radius, my, mx, y, x, c, c if stale else c - 1)
+                            and not (lossy and faults.lost(fx, i, j, c))):
+                        c0 = cycles.lap(prof, cycles.SCAN, c0)
+                        y0, x0, hh, ww = window(my, mx, radius, h, w)
+                        if delayed:  # j's window as it was `latency` steps ago (MassConfig refuses a variant with latency)
+                            merge_window(S[i], scales[i], fx.ring_v[j, faults.slot(fx, t, rank[j] < idx)],
+                                         1.0, y0, x0, 0, 0, hh, ww, psi_min)
+                            got = hh * ww
+                        elif dx is None:
+                            merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
+                            got = hh * ww
+                        else:  # ViBIT variant (world/delta.py)
+                            got = vibit.receive(dx, i, j, c, t, S[i], scales[i], S[j], scales[j, 0], free,
+                                                my, mx, y0, x0, hh, ww, psi_min)
+                        if got >= 0:
+                            aggs[i] += 1
+                            cells[i] += got
+                        c0 = cycles.lap(prof, cycles.MERGE, c0)
+                j = nxt[j] if use_buckets else j + 1
+    return cycles.lap(prof, cycles.SCAN, c0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, bkt, brow, bcol, fx,
+                 free, radius, psi_min, dx, prof, c0):
+    """Dissemination (state 6) of robot i on cell (y, x): its counter, the cell its message
+    states, the variant's rule and byte count, its bucket. Returns the cycle counter."""
+    h, w = free.shape
+    counter[i] += 1
+    msg_pos[i, 0] = y
+    msg_pos[i, 1] = x
+    diss[i] += 1
+    if fx.opt[1] > 0:  # others see i's channel as it was `latency` steps ago
+        faults.send_delayed(fx, i, t, y, x, counter, msg_pos, S[i], scales[i], radius, psi_min, True)
+    if dx is not None:  # ViBIT variant (world/delta.py)
+        c0 = cycles.lap(prof, cycles.BOOK, c0)
+        y0, x0, hh, ww = window(y, x, radius, h, w)
+        vibit.send(dx, i, counter[i], t, S[i], scales[i], free, y, x, y0, x0, hh, ww)
+        c0 = cycles.lap(prof, cycles.RULE, c0)
+        vibit.count_bytes(dx, i, counter[i], S[i], scales[i], free, y, x, y0, x0, hh, ww)
+        c0 = cycles.lap(prof, cycles.BYTES, c0)
+    if head.shape[0] > 0:  # buckets: the message's cell moves i to its bucket
+        _move_to_bucket(i, brow[y] * (bcol[w - 1] + 1) + bcol[x], head, nxt, prv, bkt)
+    return c0
+
+
+@njit(cache=True, nogil=True, _nrt=False)
 def advance(
     st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
-    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, dx=None, exclusive=False,
+    psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, dx=None, exclusive=False, prof=None,
 ):
     """Run steps ``st.scalars[2]`` .. ``t1 - 1`` of a run on its state ``st``. ``radius`` < 0 never
     happens here: unlimited range is passed as a radius covering the whole map. ``trails`` is
@@ -238,28 +317,27 @@ def advance(
     ``dx`` (world.delta.DeltaState, opt-in) runs a ViBIT variant with bytes and per-frame loss;
     None compiles the paper's path alone. ``exclusive`` (opt-in) also keeps robots off the cells
     other robots stand on, as physical robots: the paper's rule excludes only the cells claimed
-    earlier in the step, so robots may swap cells or step onto one about to be left."""
+    earlier in the step, so robots may swap cells or step onto one about to be left. ``prof``
+    (world/cycles.py, opt-in) adds each phase's cycles; None compiles no counter."""
     S, scales, pos, heading, msg_pos = st.S, st.scales, st.pos, st.heading, st.msg_pos
     counter, rank, prev_rank, order = st.counter, st.rank, st.prev_rank, st.order
     aggs, cells, diss, head, nxt, prv, bkt = st.aggs, st.cells, st.diss, st.head, st.nxt, st.prv, st.bkt
     brow, bcol = st.brow, st.bcol
     claimed, visited, cellsteps, tp_steps, sc = st.claimed, st.visited, st.cellsteps, st.tp_steps, st.scalars
     fx, active = st.fx, st.fx.active  # faults: see world/faults.py
-    lossy, delayed = fx.opt[0] != faults.NONE, fx.opt[1] > 0
+    dscr_i, dscr_f = st.dscr_i, st.dscr_f
+    delayed = fx.opt[1] > 0
     own = fx.own_pos if delayed else msg_pos  # each robot's own latest cell (msg_pos: what others see)
-    h, w = free.shape
-    n = pos.shape[0]
     tp = sc[0]
     n_visited = sc[1]
-    use_buckets = sc[3] > 0
-    nbx = bcol[w - 1] + 1 if use_buckets else 0
     communicate = radius > 0 and not iaca
+    c0 = cycles.start(prof)
     for t in range(sc[2], t1):
         faults.apply_events(fx, t, counter)
         _new_order(order, rank, prev_rank, rng, communicate)
         if exclusive:  # every robot holds its cell until its turn moves it (the swarm's discs)
             _hold_cells(claimed, pos, active)
-        for idx in range(n):
+        for idx in range(pos.shape[0]):
             i = order[idx]
             if not active[i]:  # faults: failed or not joined yet
                 if delayed and communicate:
@@ -268,68 +346,25 @@ def advance(
             g = 0 if iaca else i
             y = pos[i, 0]
             x = pos[i, 1]
-            # 1. aggregation
-            if communicate:
-                py = own[i, 0]  # the cell of i's previous turn (its latest message)
-                px = own[i, 1]
-                # the senders whose message cells lie in buckets overlapping the square, or (scan) all
-                by0, by1, bx0, bx1 = 0, 0, 0, 0
-                if use_buckets:
-                    by0, by1 = brow[max(0, y - radius)], brow[min(h - 1, y + radius)]
-                    bx0, bx1 = bcol[max(0, x - radius)], bcol[min(w - 1, x + radius)]
-                for by in range(by0, by1 + 1):
-                    for bx in range(bx0, bx1 + 1):
-                        j = head[by * nbx + bx] if use_buckets else 0
-                        while 0 <= j < n:
-                            my = msg_pos[j, 0]
-                            mx = msg_pos[j, 1]
-                            c = counter[j]
-                            # most senders fail the range test: it goes first
-                            if j != i and c > 0 and max(abs(my - y), abs(mx - x)) <= radius:
-                                # stale: sent in the previous step, before i's turn there, and in range of i then
-                                stale = (rank[j] > idx and prev_rank[i] > prev_rank[j]
-                                         and max(abs(my - py), abs(mx - px)) <= radius)
-                                # so the last counter i accepted from j is j's current one if stale, else older
-                                if (accepts(radius, my, mx, y, x, c, c if stale else c - 1)
-                                        and not (lossy and faults.lost(fx, i, j, c))):
-                                    y0, x0, hh, ww = window(my, mx, radius, h, w)
-                                    if delayed:  # j's window as it was `latency` steps ago (MassConfig refuses a variant with latency)
-                                        merge_window(S[i], scales[i], fx.ring_v[j, faults.slot(fx, t, rank[j] < idx)],
-                                                     1.0, y0, x0, 0, 0, hh, ww, psi_min)
-                                        got = hh * ww
-                                    elif dx is None:
-                                        merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
-                                        got = hh * ww
-                                    else:  # ViBIT variant (world/delta.py)
-                                        got = vibit.receive(dx, i, j, c, t, S[i], scales[i], S[j], scales[j, 0], free,
-                                                            my, mx, y0, x0, hh, ww, psi_min)
-                                    if got >= 0:
-                                        aggs[i] += 1
-                                        cells[i] += got
-                            j = nxt[j] if use_buckets else j + 1
+            c0 = cycles.lap(prof, cycles.BOOK, c0)
+            if communicate:  # 1. aggregation
+                c0 = _aggregate(i, idx, y, x, t, own[i, 0], own[i, 1], S, scales, msg_pos, counter, rank, prev_rank,
+                                aggs, cells, head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0)
             # 2-3. detection and decision
             if exclusive:
                 claimed[y, x] = False  # released for others once i leaves it (claimed again below if i stays)
-            ny, nx = decide(S[g], scales[g], psi_min, free, claimed, y, x,
-                            heading[i, 0], heading[i, 1], strategies[i], rng, mu, nu, inertial_force)
+            ny, nx = decide_into(S[g], scales[g], psi_min, free, claimed, y, x, heading[i, 0], heading[i, 1],
+                                 strategies[i], rng, mu, nu, inertial_force, dscr_i, dscr_f)
+            c0 = cycles.lap(prof, cycles.DECIDE, c0)
             # 4. deposition around the current cell
             deposit(S[g], scales[g], free, rooms, y, x, r_v, gains, psi_min, psi_max)
+            c0 = cycles.lap(prof, cycles.DEPOSIT, c0)
             # 5. evaporation (the shared IACA map evaporates once per global step)
             if not iaca:
                 evaporate(scales[i], beta, S[i], psi_min)
-            # 6. dissemination (with buckets, the message's cell moves i to its bucket)
-            if communicate:
-                counter[i] += 1
-                msg_pos[i, 0] = y
-                msg_pos[i, 1] = x
-                diss[i] += 1
-                if delayed:  # others see i's channel as it was `latency` steps ago
-                    faults.send_delayed(fx, i, t, y, x, counter, msg_pos, S[i], scales[i], radius, psi_min, True)
-                if dx is not None:  # ViBIT variant (world/delta.py)
-                    y0, x0, hh, ww = window(y, x, radius, h, w)
-                    vibit.send(dx, i, counter[i], t, S[i], scales[i], free, y, x, y0, x0, hh, ww)
-                if use_buckets:
-                    _move_to_bucket(i, brow[y] * nbx + bcol[x], head, nxt, prv, bkt)
+            if communicate:  # 6. dissemination
+                c0 = _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, bkt, brow, bcol, fx,
+                                  free, radius, psi_min, dx, prof, c0)
             # 7. movement
             claimed[ny, nx] = True
             if ny != y or nx != x:
@@ -341,6 +376,7 @@ def advance(
             evaporate(scales[0], beta, S[0], psi_min)
         n_visited, tp = _end_step(t, pos, active, claimed, cellsteps, trails, rooms, n_rooms, visited, n_visited,
                                   tp_steps, tp)
+    cycles.lap(prof, cycles.BOOK, c0)
     sc[0] = tp
     sc[1] = n_visited
     sc[2] = max(sc[2], t1)

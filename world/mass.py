@@ -303,14 +303,16 @@ def _kernel_args(cfg: MassConfig):
 
 
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
-            stop: threading.Event | None = None, max_seconds: float | None = None) -> RunResult:
+            stop: threading.Event | None = None, max_seconds: float | None = None,
+            prof: np.ndarray | None = None) -> RunResult:
     """One seeded run (releases the GIL: call it from threads for parallelism).
 
     The lockstep engine advances in chunks of about CHUNK_SECONDS (results identical to one
     call): after each, ``on_steps(k)`` hears the k steps just done, and a set ``stop`` event
     raises Stopped. ``max_seconds`` ends the run after the first chunk that reaches it (timing
     runs): its result then covers the steps done (``RunResult.steps``), not ``cfg.n_steps``.
-    A replay (``cfg.replay``) runs in one piece."""
+    A replay (``cfg.replay``) runs in one piece. ``prof`` (world/cycles.py) adds the cycles of
+    each phase of the kernel (``pherocom bench --profile``)."""
     m, p, n, strat, starts, radius = _kernel_args(cfg)
     steps = cfg.n_steps
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
@@ -344,7 +346,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             t1 = min(steps, done + chunk)
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
                     p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
-                    cfg.exclusive)
+                    cfg.exclusive, prof)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)

@@ -1,0 +1,161 @@
+"""``pherocom bench --profile`` and ``--vs-c``: where the mass engine's time goes, and against what.
+
+``profile_one`` runs one seed of a setup with the kernel's cycle counters on (world/cycles.py)
+and returns the ns per robot-step of each phase, then times the same run again without them
+(thread CPU time): the counters cost a few ns an interval, which the figures take out, and the
+unprofiled total says what the phases add up to in a normal run. ``profile_table`` prints
+several setups side by side (by default E4/552/r_t 13 at 12, 100 and 1,000 robots, full and
+sync windows).
+
+``vs_c`` times a command the user gives (the authors' C simulator, built from the sources at a
+path, or any binary doing the same work) and ``pherocom mass`` on the same configuration in
+turn, in pairs, each a child process measured by its CPU time (user + system): the ratio of
+the two at equal work, which a shared machine's drifting speed moves much less than either
+figure alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from pherocom.agent.errors import UsageError
+from pherocom.world import cycles
+from pherocom.world.mass import MassConfig, run_one, warm_up
+
+PROFILE_TEAMS = (12, 100, 1000)
+PROFILE_VARIANTS = ("full", "sync")
+PROFILE_ROBOT_STEPS = 240_000  # per setup unless --steps: 20,000 steps at 12 robots, 240 at 1,000
+
+
+def profile_steps(robots: int, steps: int | None) -> int:
+    return steps or max(1, PROFILE_ROBOT_STEPS // robots)
+
+
+def profile_one(cfg: MassConfig, seed: int = 1) -> dict:
+    """One run with the counters on, one without: ns per robot-step of each phase and in all."""
+    warm_up(cfg)
+    short = replace(cfg, steps=1, record_trails=False)
+    run_one(short, seed)  # compile (or load) both kernels before anything is timed
+    run_one(short, seed, prof=cycles.new_profile())
+    prof = cycles.new_profile()
+    r = run_one(cfg, seed, prof=prof)
+    robot_steps = r.steps * cfg.n_robots
+    ns_per_cycle, overhead = cycles.calibrate()
+    phases = cycles.per_robot_step(prof, robot_steps, ns_per_cycle, overhead)
+    t0 = time.thread_time()
+    plain = run_one(cfg, seed)
+    cpu = time.thread_time() - t0
+    assert plain.task_points == r.task_points  # the counters change no result
+    return {
+        "robots": cfg.n_robots, "vibit": cfg.vibit, "bytes_every": cfg.bytes_every, "steps": r.steps,
+        "phases_ns": {k: round(v, 1) for k, v in phases.items()},
+        "profiled_ns": round(sum(phases.values()), 1),
+        "unprofiled_ns": round(cpu * 1e9 / robot_steps, 1),
+        "accepted_per_robot_step": round(float(r.aggregations.sum()) / robot_steps, 3),
+        "cells_merged_per_robot_step": round(float(r.cells_received.sum()) / robot_steps, 1),
+        "task_points": r.task_points,
+    }
+
+
+def profile_table(base: MassConfig, teams: tuple[int, ...], variants: tuple[str, ...], steps: int | None) -> list[dict]:
+    rows = []
+    for v in variants:
+        for n in teams:
+            cfg = replace(base, robots=n, vibit=v, steps=profile_steps(n, steps), seeds=(base.seeds[0],)).validate()
+            rows.append(profile_one(cfg, base.seeds[0]))
+    return rows
+
+
+def format_profile(rows: list[dict]) -> str:
+    """The table: one column per setup, one row per phase (ns per robot-step)."""
+    head = ["ns per robot-step"] + [f"{r['vibit']} n={r['robots']}" for r in rows]
+    lines = [head]
+    for p in cycles.PHASES:
+        lines.append([p] + [f"{r['phases_ns'][p]:,.1f}" for r in rows])
+    lines.append(["sum of phases"] + [f"{r['profiled_ns']:,.1f}" for r in rows])
+    lines.append(["run without counters"] + [f"{r['unprofiled_ns']:,.1f}" for r in rows])
+    lines.append(["accepted msgs / robot-step"] + [f"{r['accepted_per_robot_step']:.3f}" for r in rows])
+    lines.append(["cells merged / robot-step"] + [f"{r['cells_merged_per_robot_step']:,.1f}" for r in rows])
+    lines.append(["steps"] + [f"{r['steps']:,}" for r in rows])
+    widths = [max(len(row[k]) for row in lines) for k in range(len(head))]
+    return "\n".join("  ".join(c.ljust(widths[k]) if k == 0 else c.rjust(widths[k]) for k, c in enumerate(row))
+                     for row in lines)
+
+
+def parse_teams(text: str) -> tuple[int, ...]:
+    try:
+        teams = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise UsageError(f"--profile takes team sizes like 12,100,1000, got {text!r}") from None
+    if not teams or min(teams) < 1:
+        raise UsageError(f"--profile takes team sizes like 12,100,1000, got {text!r}")
+    return teams
+
+
+# -- against the authors' C ------------------------------------------------------------------------
+
+def c_command(path: str, c_args: str) -> list[str]:
+    """The command that runs the C simulator: ``path`` is its binary, or a folder of its sources
+    (built once, ``gcc -O2 *.c -lm``, into ``path/mass_c``)."""
+    p = Path(path)
+    if p.is_dir():
+        sources = sorted(str(s) for s in p.glob("*.c"))
+        if not sources:
+            raise UsageError(f"--vs-c {path}: no .c sources in that folder")
+        exe = p / "mass_c"
+        if not exe.exists() or any(Path(s).stat().st_mtime > exe.stat().st_mtime for s in sources):
+            subprocess.run(["gcc", "-O2", "-o", str(exe), *sources, "-lm"], check=True)
+        p = exe
+    if not (p.is_file() and os.access(p, os.X_OK)):
+        raise UsageError(f"--vs-c {path}: not an executable nor a folder of C sources")
+    return [str(p), *shlex.split(c_args)]
+
+
+def _child_cpu(cmd: list[str]) -> tuple[float, float, str]:
+    """(CPU seconds, wall seconds, stdout) of one child process run to its end."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise RuntimeError(f"{shlex.join(cmd)} exited {p.returncode}: {p.stderr[-400:]}")
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), wall, p.stdout
+
+
+def mass_command(cfg: MassConfig) -> list[str]:
+    """``pherocom mass`` on one core for the configuration (as the C runs single-threaded)."""
+    cmd = [sys.executable, "-m", "pherocom", "mass", "--env", cfg.gridmap.name, "--robots", str(cfg.n_robots),
+           "--strategies", cfg.strategies, "--radius", str(cfg.radius_label), "--steps", str(cfg.n_steps),
+           "--seeds", str(len(cfg.seeds)), "--seed-start", str(cfg.seeds[0]), "--workers", "1", "--json"]
+    return cmd + ["--vibit", cfg.vibit] + (["--bytes-every", str(cfg.bytes_every)] if cfg.bytes_every else [])
+
+
+def vs_c(cfg: MassConfig, c_cmd: list[str], pairs: int) -> dict:
+    """C and pherocom in turn, ``pairs`` times: CPU seconds of each and their ratio per pair."""
+    ours = mass_command(cfg)
+    _child_cpu(replace_steps(ours, 10))  # compile (or load) the kernels before the first timing
+    out = []
+    for _ in range(pairs):
+        c_cpu, c_wall, _ = _child_cpu(c_cmd)
+        p_cpu, p_wall, text = _child_cpu(ours)
+        s = json.loads(text)
+        out.append({"c_cpu_s": round(c_cpu, 2), "c_wall_s": round(c_wall, 2), "pherocom_cpu_s": round(p_cpu, 2),
+                    "pherocom_wall_s": round(p_wall, 2), "ratio": round(p_cpu / c_cpu, 4) if c_cpu else None,
+                    "task_points_mean": s["task_points"]["mean"]})
+    robot_steps = cfg.n_robots * cfg.n_steps * len(cfg.seeds)
+    return {"c_command": shlex.join(c_cmd), "pherocom_command": shlex.join(ours), "robot_steps": robot_steps,
+            "pairs": out}
+
+
+def replace_steps(cmd: list[str], steps: int) -> list[str]:
+    k = cmd.index("--steps")
+    return cmd[:k + 1] + [str(steps)] + cmd[k + 2:]
