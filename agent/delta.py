@@ -250,13 +250,17 @@ def sync_excl(c, peer_heard, peer_step, lastfull, out):
     this base only: k has it already (it told me), so it is not sent back to k. Such a message
     is complete only for the neighbours it serves (those that hear me, marked in its acks): it
     says so (``echo``), and a receiver it does not serve is not in step after it."""
+    low, q_low, second = c, -1, c  # the smallest step counter below c among those served, whose, and the next
+    for q in range(peer_heard.size):  # one pass (min without k = the smallest, or the second for its owner)
+        if not served(c, peer_heard[q], peer_step[q], lastfull):
+            continue
+        v = peer_step[q]
+        if v < low:
+            low, q_low, second = v, q, low
+        elif v < second:
+            second = v
     for k in range(peer_heard.size):
-        a = c
-        for q in range(peer_heard.size):
-            if q == k or not served(c, peer_heard[q], peer_step[q], lastfull):
-                continue
-            a = min(a, peer_step[q])
-        out[k] = a
+        out[k] = second if k == q_low else low
 
 
 @njit(cache=True, nogil=True)
@@ -279,15 +283,15 @@ def merge_noting(S, scale, V, v_scale, y0, x0, vy0, vx0, hh, ww, psi_min, src, s
 def merge_cells_noting(S, scale, V, v_scale, cells, psi_min, src, srcval, j):
     """merge_noting on the cells (flat indices of the grid) of a delta read from the sender's grid ``V``."""
     inv = scale[1]
-    w = S.shape[1]
+    sf, vf, rf, tf = S.reshape(-1), V.reshape(-1), src.reshape(-1), srcval.reshape(-1)  # flat: no division a cell
     for k in range(cells.size):
-        yy, xx = cells[k] // w, cells[k] % w
-        v = V[yy, xx] * v_scale
+        c = cells[k]
+        v = vf[c] * v_scale
         nv = v * inv if v > psi_min else 0.0
-        if nv > S[yy, xx]:
-            S[yy, xx] = nv
-            src[yy, xx] = j
-            srcval[yy, xx] = nv
+        if nv > sf[c]:
+            sf[c] = nv
+            rf[c] = j
+            tf[c] = nv
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -298,6 +302,41 @@ def in_step_after(base, full, step, echo, served):
     return full or (0 < base <= step and (served or not echo))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _slot_of(ids, k):
+    """The index q with ids[q] == k in ascending unique ``ids`` (-1: none); O(1) when ids[k] == k."""
+    if k < ids.size and ids[k] == k:
+        return k
+    lo, hi = 0, ids.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ids[mid] < k:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < ids.size and ids[lo] == k else -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, echo):
+    """mark_sync's rule on one cell of the window (``entering``: not in the previous message's
+    window): notes a rise and the start of its stay, and says whether message ``c`` of base
+    ``base`` carries it. A cell whose value came from neighbour ``ids[q]`` needs only base
+    ``excl[q]`` (no echo; ``echo[0]`` counts the cells left out so)."""
+    s = _note_rise(S, P, rose, yy, xx, c)
+    if entering:
+        inwin[yy, xx] = c
+    r, e = rose[yy, xx], inwin[yy, xx]
+    new = full or r > base or e > base
+    k = src[yy, xx]
+    if new and not full and k >= 0 and srcval[yy, xx] == s:
+        q = _slot_of(ids, k)
+        if q >= 0 and r <= excl[q] and e <= excl[q]:
+            new = False
+            echo[0] += 1
+    return new
+
+
 @njit(cache=True, nogil=True)
 def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, present, prev, src, srcval, ids, excl,
               echo):
@@ -305,8 +344,10 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
     ``present[:hh, :ww]``; returns their number (base 0: all). ``rose`` as mark_sent's; ``inwin``:
     the counter of the message from which each cell has been in every window (``prev``: the
     previous message's window, hh = 0 none). A cell whose value came from neighbour ``ids[q]``
-    (``src``/``srcval``, merge_noting) needs only base ``excl[q]`` (sync_excl): no echo;
-    ``echo[0]`` counts the cells left out so. A renormalised grid sends the whole window."""
+    (``src``/``srcval``, merge_noting; ``ids`` ascending, each once) needs only base ``excl[q]``
+    (sync_excl): no echo; ``echo[0]`` counts the cells left out so. A renormalised grid sends
+    the whole window. (The lockstep kernel visits only the cells that can change or be carried,
+    with the same sync_cell: world/delta.py.)"""
     full = base <= 0
     full = _renormalised(S, P, scale0, pscale) or full
     py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]
@@ -317,17 +358,8 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
         row_in = py0 <= yy < py0 + phh
         for j in range(ww):
             xx = x0 + j
-            s = _note_rise(S, P, rose, yy, xx, c)
-            if not (row_in and px0 <= xx < px0 + pww):
-                inwin[yy, xx] = c
-            r, e = rose[yy, xx], inwin[yy, xx]
-            new = full or r > base or e > base
-            k = src[yy, xx]
-            if new and not full and k >= 0 and srcval[yy, xx] == s:
-                for q in range(ids.size):
-                    if ids[q] == k and r <= excl[q] and e <= excl[q]:
-                        new = False
-                        echo[0] += 1
+            new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, not (row_in and px0 <= xx < px0 + pww),
+                            src, srcval, ids, excl, echo)
             present[i, j] = new
             n += new
     return n

@@ -215,3 +215,31 @@ def test_an_interrupted_bench_reports_the_steps_it_ran():
     r = json.loads(out)
     assert p.returncode == 130 and r["interrupted"] and r["runs_finished"] == 0 and r["task_points_mean"] is None
     assert r["robot_steps"] > 0 and r["robot_steps"] % 300 == 0 and r["robot_steps_per_second"] > 0
+
+
+def test_cycle_counters_change_no_result_and_add_up():
+    """bench --profile's counters (world/cycles.py): the same run as without them, and every
+    robot-step's phases add up to a positive time."""
+    from pherocom.world import cycles
+
+    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=300, record_trails=True)
+    prof = cycles.new_profile()
+    a, b = run_one(cfg, 2, prof=prof), run_one(cfg, 2)
+    assert a.task_points == b.task_points
+    np.testing.assert_array_equal(a.trails, b.trails)
+    np.testing.assert_array_equal(a.heatmaps, b.heatmaps)
+    k = len(cycles.PHASES)
+    assert prof[k + cycles.DECIDE] == prof[k + cycles.DEPOSIT] == 900  # one interval a robot-step
+    ns = cycles.per_robot_step(prof, 900, *cycles.calibrate(0.05))
+    assert set(ns) == set(cycles.PHASES) and ns["decision"] > 0 and ns["send_rule"] == ns["bytes"] == 0
+
+
+@pytest.mark.slow
+def test_bench_profile_prints_every_phase():
+    p = subprocess.run([*EXE, "bench", "--profile", "3", "--env", "E1", "--strategies", "552", "--radius", "6",
+                        "--steps", "200", "--json"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    rows = json.loads(p.stdout)
+    assert [(r["vibit"], r["robots"]) for r in rows] == [("full", 3), ("sync", 3)]
+    assert all(r["phases_ns"]["decision"] > 0 and r["unprofiled_ns"] > 0 for r in rows)
+    assert rows[1]["phases_ns"]["send_rule"] > 0

@@ -85,19 +85,36 @@ def test_robot_model_receiver_in_step_lacks_nothing_under_loss(loss):
     assert checked > 100 and in_step > checked * (0.5 if loss < 0.5 else 0.05)
 
 
-def test_robot_model_and_kernel_run_the_same_sync(monkeypatch):
-    """The robot process's model (RobotModel) and the lockstep kernel send and merge the same cells."""
+def _kernel_and_robot_models_agree(cfg, seed, monkeypatch):
+    """The kernel's run and a lockstep loop of RobotModels running 'sync': same trails and counts.
+    Returns the cells the models received."""
     import pherocom.agent.robot as ar
 
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True, vibit="sync")
-    k = run_one(cfg, 11)
+    k = run_one(cfg, seed)
     orig = ar.RobotModel.__init__
     monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=("sync", 0, 0)))
-    trails, aggs, cells = python_lockstep(cfg, 11)
+    trails, aggs, cells = python_lockstep(cfg, seed)
     np.testing.assert_array_equal(k.trails, trails)
     assert k.aggregations.sum() == aggs and k.cells_received.sum() == cells
+    return cells
+
+
+def test_robot_model_and_kernel_run_the_same_sync(monkeypatch):
+    """The robot process's model (RobotModel) and the lockstep kernel send and merge the same cells."""
+    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True, vibit="sync")
+    cells = _kernel_and_robot_models_agree(cfg, 11, monkeypatch)
     full = run_one(MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500), 11)
     assert cells < full.cells_received.sum() / 3  # it does send less
+
+
+def test_kernel_marking_by_events_equals_the_robot_models_scan(monkeypatch):
+    """The kernel visits only the cells that can change or be carried (world/delta.py
+    _mark_sync_events); the robot model scans the whole window (agent.delta.mark_sync). At a high
+    evaporation rate (0.5) the grids renormalise every 500 steps (whole windows), six robots
+    meet and part often (old bases: the logs, and the scan when they do not reach back)."""
+    cfg = MassConfig(env="E1", robots=6, strategies="552", radius=4, steps=1200, beta=0.5, record_trails=True,
+                     vibit="sync")
+    _kernel_and_robot_models_agree(cfg, 5, monkeypatch)
 
 
 def test_alone_nothing_then_a_full_window_then_deltas():

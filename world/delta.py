@@ -29,15 +29,17 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, after_send, alone, ask, catch_up,
-                                  full_now, in_step_after, mark_sent, mark_sync, merge_cells_noting, merge_noting, since,
-                                  served, sync_base, sync_excl, whole)
+from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, _renormalised, after_send, alone, ask, catch_up,
+                                  full_now, in_step_after, mark_sent, merge_cells_noting, merge_noting, since, served,
+                                  sync_base, sync_cell, sync_excl, whole)
 from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import (PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta_into, _pack_log_into, frame_bytes,
                                     log_step)
 
 FRAME_BYTES = 100  # payload of one IEEE 802.15.4 frame, about
 MODE_FULL, MODE_DELTA, MODE_SYNC = 0, 1, 2
+SYNC_LOG = 64  # 'sync': the last sends of each robot whose new cells the kernel keeps (_mark_sync_events)
+SYNC_LOG_CELLS = 4096  # cells those logs hold, per robot (older bases: every cell of the window is visited)
 T_BYTES, T_COUNTED, T_FULL, T_LOST, T_FRAMES, T_SQ = range(6)
 # opt: the integer options
 O_MODE, O_PERIOD, O_GAP, O_QBITS, O_EVERY, O_SEED, O_SIGNED, O_REPEAT, O_DIAG, O_CATCH, O_ENTER, O_QUIET = range(12)
@@ -92,6 +94,18 @@ class DeltaState(NamedTuple):
     sbuf: np.ndarray  # scratch (4, N): neighbours' peer_heard, peer_step, the bases without each, robot ids
     echo1: np.ndarray  # scratch (1,): cells a message left out as echoes
     packbuf: np.ndarray  # scratch (2, window + 1) of the wire's packers (runs, residuals)
+    # 'sync' marking by events (_mark_sync_events; (0, ...) shapes otherwise)
+    seen: np.ndarray  # (H, W) the send that last visited each cell (token[0] = this one)
+    token: np.ndarray  # (1,)
+    lg_cells: np.ndarray  # (N, SYNC_LOG_CELLS) int32 ring: cells whose rise or stay started at a send
+    lg_from: np.ndarray  # (N, SYNC_LOG) where in the ring each of the last sends' cells start (absolute)
+    lg_to: np.ndarray  # (N, SYNC_LOG) and end
+    lg_cnt: np.ndarray  # (N, SYNC_LOG) the counter each slot holds
+    lg_pos: np.ndarray  # (N,) cells written to the ring so far
+    trect: np.ndarray  # (N, 4) this turn's whole windows merged (y0, x0, hh, ww)
+    tsend: np.ndarray  # (N,) this turn's senders of deltas merged
+    ntouch: np.ndarray  # (2,) their numbers
+    winbuf: np.ndarray  # scratch (8,): the window being marked, the deposit's square
 
 
 def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, period: int, gap: int,
@@ -128,14 +142,20 @@ def new_delta_state(n: int, shape: tuple[int, int], radius: int, variant: str, p
         echo=np.zeros(n, np.bool_), ack_served=np.zeros(nn, np.bool_),
         src=np.full(g if sy else (0, 0, 0), -1, np.int64), srcval=np.zeros(g if sy else (0, 0, 0)),
         sbuf=np.zeros((4, n) if sy else (4, 0), np.int64), echo1=np.zeros(1, np.int64),
-        packbuf=np.zeros((2, side * side + 1), np.int64))
+        packbuf=np.zeros((2, side * side + 1), np.int64),
+        seen=np.zeros((h, w) if sy else (0, 0), np.int64), token=np.zeros(1, np.int64),
+        lg_cells=np.zeros((n, SYNC_LOG_CELLS) if sy else (0, 0), np.int32),
+        lg_from=np.zeros((n, SYNC_LOG) if sy else (0, 0), np.int64), lg_to=np.zeros((n, SYNC_LOG) if sy else (0, 0), np.int64),
+        lg_cnt=np.full((n, SYNC_LOG) if sy else (0, 0), -1, np.int64), lg_pos=np.zeros(n, np.int64),
+        trect=np.zeros((n, 4), np.int64), tsend=np.zeros(n, np.int64), ntouch=np.zeros(2, np.int64),
+        winbuf=np.zeros(8, np.int64))
 
 
 def delta_bytes(n: int, shape: tuple[int, int], variant: str) -> int:
     """Bytes the variant's state adds to a run (grids P, stamp and rose, the n x n 'heard' table)."""
     h, w = shape
     if variant == "sync":
-        return n * h * w * 48 + n * n * 56
+        return n * h * w * 48 + n * n * 56 + h * w * 8 + n * (SYNC_LOG_CELLS * 4 + SYNC_LOG * 24)
     return (n * h * w * 24 + n * n * 8) if variant == "delta" else 0
 
 
@@ -217,11 +237,12 @@ def _note_carried(dx, i, c, pres, y0, x0, hh, ww, w):
 
 
 @njit(cache=True, nogil=True)
-def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww):
-    """Dissemination number ``c`` of robot i at step t (after its counter moved on)."""
+def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v=1):
+    """Dissemination number ``c`` of robot i at step t (after its counter moved on); ``r_v``: the
+    radius of its deposit this turn (cells 'sync' must look at)."""
     full = True
     if dx.opt[O_MODE] == MODE_SYNC:
-        full = _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww)
+        full = _send_sync(dx, i, c, t, S, scale, y, x, r_v, y0, x0, hh, ww)
     elif dx.opt[O_MODE] == MODE_DELTA:
         full, dx.fleft[i] = full_now(c, dx.opt[O_PERIOD], dx.met[i], dx.fleft[i], dx.opt[O_REPEAT])
         first = since(c, dx.opt[O_REPEAT], dx.look[i, 0])
@@ -266,8 +287,124 @@ def _uvar(v):
     return n
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw):
+    """One cell of robot i's window that message ``c`` may carry or whose state may change (each
+    once a send: ``tok``): agent.delta.sync_cell, then the log of the send (its rise or stay
+    started now) and the carried list. Returns 1 when carried."""
+    if dx.seen[yy, xx] == tok:
+        return 0
+    dx.seen[yy, xx] = tok
+    entering = not (pw[0] <= yy < pw[0] + pw[2] and pw[1] <= xx < pw[1] + pw[3])
+    new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, dx.echo1)
+    w = S.shape[1]
+    if entering or rose[yy, xx] == c:
+        p = dx.lg_pos[i]
+        dx.lg_cells[i, p % SYNC_LOG_CELLS] = yy * w + xx
+        dx.lg_pos[i] = p + 1
+    if new:
+        k = dx.ncarried[i]
+        dx.carried[i, k] = yy * w + xx
+        dx.ncarried[i] = k + 1
+        dx.stamp[i, yy, xx] = c
+    return 1 if new else 0
+
+
 @njit(cache=True, nogil=True)
-def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
+def _logs_kept(dx, i, base, c, cells):
+    """Are the logs of robot i's sends base + 1 .. c - 1 all in the ring, with room for ``cells`` more?"""
+    if c - 1 - base >= SYNC_LOG:
+        return False
+    for k in range(base + 1, c):
+        s = k % SYNC_LOG
+        if dx.lg_cnt[i, s] != k or dx.lg_pos[i] + cells - dx.lg_from[i, s] > SYNC_LOG_CELLS:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _visit_flat(dx, i, c, base, full, cell, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win):
+    """_visit on a cell given by its flat index, if it lies in the window ``win``."""
+    w = S.shape[1]
+    yy = cell // w
+    xx = cell - yy * w
+    if win[0] <= yy < win[0] + win[2] and win[1] <= xx < win[1] + win[3]:
+        return _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+    return 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win, y, x, r_v):
+    """_visit on the cells entering the window ``win``, those this turn may have raised (the deposit
+    around (y, x), the whole windows and the deltas merged) and, unless ``full``, those in the
+    logs of sends base + 1 .. c - 1. Returns the number carried."""
+    y0, x0, hh, ww = win[0], win[1], win[2], win[3]
+    y1, x1 = y0 + hh, x0 + ww
+    n = 0
+    for yy in range(y0, y1):  # entering: the cells of each row outside the previous window
+        inside = pw[0] <= yy < pw[0] + pw[2]
+        for xx in range(x0, min(x1, pw[1]) if inside else x1):
+            n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+        for xx in range(max(x0, pw[1] + pw[3]) if inside else x1, x1):
+            n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+    for k in range(-1, dx.ntouch[0]):  # the deposit (k = -1), then the whole windows merged
+        r = dx.trect[k] if k >= 0 else dx.winbuf[4:]
+        if k < 0:
+            r[0], r[1], r[2], r[3] = y - r_v, x - r_v, 2 * r_v + 1, 2 * r_v + 1
+        for yy in range(max(y0, r[0]), min(y1, r[0] + r[2])):
+            for xx in range(max(x0, r[1]), min(x1, r[1] + r[3])):
+                n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+    for k in range(dx.ntouch[1]):  # the deltas merged
+        j = dx.tsend[k]
+        for p in range(dx.ncarried[j]):
+            n += _visit_flat(dx, i, c, base, full, dx.carried[j, p], S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win)
+    if not full:  # the cells whose rise or stay started after the base
+        for k in range(base + 1, c):
+            s = k % SYNC_LOG
+            for p in range(dx.lg_from[i, s], dx.lg_to[i, s]):
+                n += _visit_flat(dx, i, c, base, full, np.int64(dx.lg_cells[i, p % SYNC_LOG_CELLS]), S, P, rose, inwin,
+                                 src, srcval, ids, excl, tok, pw, win)
+    return n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids, excl):
+    """agent.delta.mark_sync for robot i's message c, bit for bit, visiting only the cells that can
+    change or be carried: those entering the window, those this turn may have raised (its deposit
+    around (y, x), the windows and deltas it merged: ``trect``, ``tsend``) and those whose rise or
+    stay started after the base (the logs of sends base + 1 .. c - 1). Every other cell of the
+    window was in the previous one and kept its value, so it neither rose nor started a stay, and
+    its rise and stay are not newer than the base: not carried. When the logs do not reach back to
+    the base, every cell is visited. Fills the carried list and stamps; returns the number carried
+    (the whole window when the base or a renormalised grid says so)."""
+    P, rose, inwin, src, srcval, pw = dx.P[i], dx.rose[i], dx.inwin[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
+    full = base <= 0
+    full = _renormalised(S, P, scale0, dx.pscale[i]) or full
+    dx.echo1[0] = 0
+    dx.ncarried[i] = 0
+    dx.token[0] += 1
+    tok = dx.token[0]
+    scan = not full and not _logs_kept(dx, i, base, c, hh * ww)
+    slot = c % SYNC_LOG
+    dx.lg_from[i, slot] = dx.lg_pos[i]
+    dx.lg_cnt[i, slot] = c
+    win = dx.winbuf
+    win[0], win[1], win[2], win[3] = y0, x0, hh, ww
+    if scan:
+        n = 0
+        for yy in range(y0, y0 + hh):
+            for xx in range(x0, x0 + ww):
+                n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+    else:
+        n = _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win, y, x, r_v)
+    dx.lg_to[i, slot] = dx.lg_pos[i]
+    dx.ntouch[0] = 0
+    dx.ntouch[1] = 0
+    return hh * ww if full else n
+
+
+@njit(cache=True, nogil=True)
+def _send_sync(dx, i, c, t, S, scale, y, x, r_v, y0, x0, hh, ww):
     """'sync': the acks of robot i's message c (its neighbours: accepted in the last SYNC_NEAR
     steps), its base from theirs (agent.delta.sync_base), the cells it carries. Returns full?"""
     n = dx.step.shape[0]
@@ -288,19 +425,17 @@ def _send_sync(dx, i, c, t, S, scale, y0, x0, hh, ww):
         ids[k] = k
     a = sync_base(c, ph, ps, dx.lastfull[i])
     sync_excl(c, ph, ps, dx.lastfull[i], excl)
-    pres = dx.present[:hh, :ww]
-    pw = dx.prevwin[i]
-    echo = dx.echo1
-    nc = mark_sync(S, dx.P[i], dx.rose[i], dx.inwin[i], c, a, scale[0], dx.pscale[i], y0, x0, hh, ww, pres, pw,
-                   dx.src[i], dx.srcval[i], ids, excl, echo)
+    nc = _mark_sync_events(dx, i, c, a, S, scale[0], y, x, r_v, y0, x0, hh, ww, ids, excl)
     full = whole(nc, hh * ww)
     if full:
+        pres = dx.present[:hh, :ww]
         pres[:, :] = True
         a = 0
+        _note_carried(dx, i, c, pres, y0, x0, hh, ww, S.shape[1])
+    pw = dx.prevwin[i]
     pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
-    _note_carried(dx, i, c, pres, y0, x0, hh, ww, S.shape[1])
     dx.base[i] = a
-    dx.echo[i] = not full and echo[0] > 0
+    dx.echo[i] = not full and dx.echo1[0] > 0
     dx.ackbytes[i] = _uvar(0 if full else (c - a + 1) * 2 + dx.echo[i]) + _uvar(m) + ab
     if full:
         dx.lastfull[i] = c
@@ -315,8 +450,13 @@ def _receive_sync(dx, i, j, c, t, S, scale, Sj, scale_j, y0, x0, hh, ww, psi_min
     if dx.full[j]:
         merge_noting(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min, dx.src[i], dx.srcval[i], j)
         got = hh * ww
+        r = dx.trect[dx.ntouch[0]]  # cells this turn may have raised, for i's send (_mark_sync_events)
+        r[0], r[1], r[2], r[3] = y0, x0, hh, ww
+        dx.ntouch[0] += 1
     else:
         got = dx.ncarried[j]
+        dx.tsend[dx.ntouch[1]] = j
+        dx.ntouch[1] += 1
         merge_cells_noting(S, scale, Sj, scale_j, dx.carried[j, :got], psi_min, dx.src[i], dx.srcval[i], j)
     served = dx.ack_took[j, i] > 0 and dx.ack_served[j, i]
     if in_step_after(dx.base[j], dx.full[j], dx.step[i, j], dx.echo[j], served):
@@ -410,11 +550,10 @@ def _diagnose(dx, i, j, c, S, scale, Sj, scale_j, free, y0, x0, hh, ww, psi_min)
 def _merge_cells(S, scale, Sj, scale_j, cells, psi_min):
     """Max-merge of the cells (flat indices) of j's latest delta, as merge_window does on them."""
     inv = scale[1]
-    w = S.shape[1]
+    sf, vf = S.reshape(-1), Sj.reshape(-1)  # flat: no division a cell
     for k in range(cells.size):
-        yy, xx = cells[k] // w, cells[k] % w
-        v = Sj[yy, xx] * scale_j
+        v = vf[cells[k]] * scale_j
         nv = v * inv if v > psi_min else 0.0
-        if nv > S[yy, xx]:
-            S[yy, xx] = nv
+        if nv > sf[cells[k]]:
+            sf[cells[k]] = nv
     return cells.size

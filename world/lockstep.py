@@ -284,7 +284,7 @@ def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_
 
 @njit(cache=True, nogil=True, inline="always")
 def _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, bkt, brow, bcol, fx,
-                 free, radius, psi_min, dx, prof, c0):
+                 free, radius, r_v, psi_min, dx, prof, c0):
     """Dissemination (state 6) of robot i on cell (y, x): its counter, the cell its message
     states, the variant's rule and byte count, its bucket. Returns the cycle counter."""
     h, w = free.shape
@@ -297,7 +297,7 @@ def _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, 
     if dx is not None:  # ViBIT variant (world/delta.py)
         c0 = cycles.lap(prof, cycles.BOOK, c0)
         y0, x0, hh, ww = window(y, x, radius, h, w)
-        vibit.send(dx, i, counter[i], t, S[i], scales[i], free, y, x, y0, x0, hh, ww)
+        vibit.send(dx, i, counter[i], t, S[i], scales[i], free, y, x, y0, x0, hh, ww, r_v)
         c0 = cycles.lap(prof, cycles.RULE, c0)
         vibit.count_bytes(dx, i, counter[i], S[i], scales[i], free, y, x, y0, x0, hh, ww)
         c0 = cycles.lap(prof, cycles.BYTES, c0)
@@ -364,7 +364,7 @@ def advance(
                 evaporate(scales[i], beta, S[i], psi_min)
             if communicate:  # 6. dissemination
                 c0 = _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, bkt, brow, bcol, fx,
-                                  free, radius, psi_min, dx, prof, c0)
+                                  free, radius, r_v, psi_min, dx, prof, c0)
             # 7. movement
             claimed[ny, nx] = True
             if ny != y or nx != x:
