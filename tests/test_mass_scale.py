@@ -217,6 +217,7 @@ def test_an_interrupted_bench_reports_the_steps_it_ran():
     assert r["robot_steps"] > 0 and r["robot_steps"] % 300 == 0 and r["robot_steps_per_second"] > 0
 
 
+@pytest.mark.slow  # compiles the counting kernel (10-20 s)
 def test_cycle_counters_change_no_result_and_add_up():
     """bench --profile's counters (world/cycles.py): the same run as without them, and every
     robot-step's phases add up to a positive time."""
