@@ -304,7 +304,8 @@ def _kernel_args(cfg: MassConfig):
 
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
             stop: threading.Event | None = None, max_seconds: float | None = None,
-            on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None) -> RunResult:
+            on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None,
+            prof: np.ndarray | None = None) -> RunResult:
     """One seeded run (releases the GIL: call it from threads for parallelism).
 
     The lockstep engine advances in chunks of about CHUNK_SECONDS (results identical to one
@@ -313,7 +314,8 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     set ``stop`` event raises Stopped. ``check_at``: a chunk ends exactly at that step too (the
     tuner's pruning looks at a quarter of the steps). ``max_seconds`` ends the run after the
     first chunk that reaches it (timing runs): its result then covers the steps done
-    (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece."""
+    (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece.
+    ``prof`` (world/cycles.py) adds the cycles of each phase of the kernel (``pherocom bench --profile``)."""
     m, p, n, strat, starts, radius = _kernel_args(cfg)
     steps = cfg.n_steps
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
@@ -349,7 +351,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
                 t1 = check_at
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
                     p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
-                    cfg.exclusive)
+                    cfg.exclusive, prof)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
