@@ -238,6 +238,11 @@ def _more_steps(out: Path, k: int) -> dict:
 
 
 @pytest.mark.slow  # 12 s; the default run attacks the unsigned default (test_swarm_attacks.py)
+# between two puts of one session on vibit/**: the launcher's router lets each session in at 4x a
+# robot's fastest steps (transport/zconf.cap_vibit: 3,200 frames/s at speed-up 40) and drops the rest
+PUT_GAP_S = 0.002
+
+
 def test_a_member_robot_cannot_speak_for_another(tmp_path):
     """Issue 9's attack by a member: a process holding robot 1's key (from the run directory) sends
     frames naming robots 0 and 2 with huge counters (signed by its key, or unsigned) and replays genuine
@@ -287,6 +292,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
                                 _vibit_frame(run, victim, (1 << 62) + rnd, epoch=1 << 30, signer=rogue),
                                 _vibit_frame(run, victim, (1 << 62) + rnd)):  # unsigned
                         s.put(f"pherocom/{run}/vibit/0_0/{victim}", buf, congestion_control=block)
+                        time.sleep(PUT_GAP_S)
                         for r in aimed:
                             aimed[r] += r != victim
                             own[r] += r == victim
@@ -294,6 +300,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
             replayed = {0: 0, 1: 0, 2: 0}
             for key, buf in genuine:
                 s.put(key, buf, congestion_control=block)
+                time.sleep(PUT_GAP_S)
                 sender = int(key.rsplit("/", 1)[1])
                 for r in replayed:
                     replayed[r] += r != sender
@@ -319,6 +326,7 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
                 time.sleep(0.3)
             for key, buf in first_life:  # its first life, replayed: stale
                 s.put(key, buf, congestion_control=block)
+                time.sleep(PUT_GAP_S)
                 for rr in (0, 1):
                     replayed[rr] += 1
             _more_steps(out, 5)
