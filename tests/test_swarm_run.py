@@ -237,12 +237,12 @@ def _more_steps(out: Path, k: int) -> dict:
     return wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + k for r in st["robots"]), f"{k} more steps each")
 
 
-@pytest.mark.slow  # 12 s; the default run attacks the unsigned default (test_swarm_attacks.py)
 # between two puts of one session on vibit/**: the launcher's router lets each session in at 4x a
 # robot's fastest steps (transport/zconf.cap_vibit: 3,200 frames/s at speed-up 40) and drops the rest
 PUT_GAP_S = 0.002
 
 
+@pytest.mark.slow  # 12 s; the default run attacks the unsigned default (test_swarm_attacks.py)
 def test_a_member_robot_cannot_speak_for_another(tmp_path):
     """Issue 9's attack by a member: a process holding robot 1's key (from the run directory) sends
     frames naming robots 0 and 2 with huge counters (signed by its key, or unsigned) and replays genuine
