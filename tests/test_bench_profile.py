@@ -5,6 +5,7 @@ import json
 import time
 
 import numpy as np
+import pytest
 
 from pherocom.agent.vibit import AggregationFilter, Message
 from pherocom.deploy.bench_profile import breakdown
@@ -13,6 +14,7 @@ from pherocom.transport.link import Receiver
 from pherocom.transport.wire import encode
 
 
+@pytest.mark.slow  # 25 s from a fresh clone: a profiled robot's receive path (make test-slow)
 def test_receive_path_lands_in_its_stages(tmp_path):
     free = np.ones((40, 40), bool)
     signers = generate_keys(range(1, 6))

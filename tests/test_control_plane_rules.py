@@ -148,3 +148,47 @@ def test_the_router_sheds_an_idle_socket_after_its_accept_timeout():
         s.close()
         r.close()
 
+
+
+def test_the_routers_vibit_cap_is_per_session_and_shaves_a_burst():
+    """transport/zconf.cap_vibit on a real router: one client's 1,000-frame burst gets a handful of
+    frames through, while another client's 40 frames, 20 ms apart (a robot at 50 steps/s, under the
+    200 frames/s cap), all arrive: each session has its own limiter."""
+    import threading
+
+    import zenoh
+
+    from pherocom.transport.zconf import cap_vibit, free_tcp_port, loopback_endpoint, zenoh_config
+
+    ep = loopback_endpoint(free_tcp_port())
+    got: dict[str, int] = {}
+    lock = threading.Lock()
+
+    def count(sample) -> None:
+        with lock:
+            k = str(sample.key_expr)
+            got[k] = got.get(k, 0) + 1
+
+    with zenoh.open(cap_vibit(zenoh_config("router", [], [ep]), "r/vibit/**", 200.0)), \
+            zenoh.open(zenoh_config("client", [ep])) as flooder, zenoh.open(zenoh_config("client", [ep])) as honest, \
+            zenoh.open(zenoh_config("client", [ep])) as listener:
+        sub = listener.declare_subscriber("r/vibit/**", count)
+        probe = honest.declare_publisher("r/probe")
+        seen = listener.declare_subscriber("r/probe", lambda s: got.__setitem__("probe", 1))
+        deadline = time.monotonic() + 10
+        while "probe" not in got and time.monotonic() < deadline:  # until the routes are up
+            probe.put(b"x")
+            time.sleep(0.05)
+        burst = flooder.declare_publisher("r/vibit/a/1", congestion_control=zenoh.CongestionControl.BLOCK)
+        for _ in range(1000):
+            burst.put(b"f" * 200)
+        for _ in range(40):
+            honest.put("r/vibit/a/2", b"h" * 200)
+            time.sleep(0.02)
+        deadline = time.monotonic() + 5
+        while got.get("r/vibit/a/2", 0) < 40 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        sub.undeclare()
+        seen.undeclare()
+    assert got.get("r/vibit/a/2", 0) == 40, got
+    assert 1 <= got.get("r/vibit/a/1", 0) <= 50, got

@@ -272,9 +272,6 @@ def test_a_members_flood_is_capped_at_the_router_and_counted_at_the_robots(tmp_p
     assert rc == 0
     per = {p["id"]: p for p in summary["per_robot"]}
     assert per[0]["dropped"]["flood"] + per[2]["dropped"]["flood"] > 0, per[0]["dropped"]
-    # the router's cap: 4 x 40 (speed-up) x 20 steps/s = 3,200 frames/s at most from robot 1's
-    # session, so robot 0 heard far fewer than were put
-    assert per[0]["messages_heard"] < sent / 2, (per[0]["messages_heard"], sent)
     for rid in (0, 2):
         p = per[rid]
         assert p["ring_full"] == 0, p

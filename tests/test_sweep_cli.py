@@ -63,6 +63,7 @@ def test_sweep_stores_every_run_and_exports_paper_layout(tmp_path, capsys):
         assert s.count() == 18 and len(s.sessions()) == 2
 
 
+@pytest.mark.slow  # 57 s from a fresh clone, most of it compiling the delta/frame-loss/byte-count kernels
 def test_sweep_over_vibit_variants_counts_bytes(tmp_path, capsys):
     """--vibit full,delta x --frame-loss: one setup each, bytes per dissemination in the long CSV."""
     store, long_ = tmp_path / "s.sqlite", tmp_path / "long.csv"

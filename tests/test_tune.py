@@ -158,14 +158,16 @@ def test_pareto_front_and_its_files(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_path, capsys):
     store = tmp_path / "c.sqlite"
-    cmd = [sys.executable, "-m", "pherocom", "tune", "--env", "E1", "--steps", "60000",
+    cmd = [sys.executable, "-m", "pherocom", "tune", "--env", "E1", "--steps", "120000",
            "--param", "robots=2:6", "--param", "beta=1e-3:1e-1:log", "--seeds", "2", "--trials", "5",
            "--holdout-seeds", "1", "--no-progress", "--study", "c", "--storage", str(store), "--out", str(tmp_path / "o")]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 120
-    while not store.exists() or not any(t.state.name == "COMPLETE" for t in _study_or_none(store)):
+    # a trial done and others running: the signal must catch some mid-run (on a quiet machine a trial
+    # of 2 seeds takes about a second, so one that was running could end before the signal)
+    while not (store.exists() and {"COMPLETE", "RUNNING"} <= {t.state.name for t in _study_or_none(store)}):
         assert p.poll() is None and time.monotonic() < deadline, p.communicate()
-        time.sleep(0.05)
+        time.sleep(0.02)
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "run the same command again to resume" in err and "Traceback" not in err, err
