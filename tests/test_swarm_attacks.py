@@ -12,6 +12,8 @@ import re
 import signal
 import socket
 
+import pytest
+
 from swarm_support import PHEROCOM, Proc, ctl, status, wait_for
 
 READY = re.compile(r"pherocom swarm: ready:")
@@ -164,6 +166,7 @@ def test_300_idle_connections_starve_neither_ctl_nor_a_world_restart(tmp_path):
     assert rc == 0 and summary["world_restarts"] == 1 and summary["world_back"], summary.get("error")
 
 
+@pytest.mark.slow  # 21 s; the flood test runs in the default suite (make test-slow)
 def test_a_member_cannot_speak_for_another_robot_nor_merge_a_whole_map_without_signatures(tmp_path):
     """The default, unsigned frames (issue 19): robot 1's own credentials put, on its own
     ``vibit/<tile>/1`` key where robot 0 listens, frames whose header names robot 2, and frames of

@@ -105,6 +105,7 @@ def test_remote_robot_joins_then_is_lost(tmp_path):
     assert_no_process_left(run_pids(out))
 
 
+@pytest.mark.slow  # 13 s (make test-slow)
 def test_lost_remote_robot_rejoins(tmp_path):
     """A remote robot stalled (SIGSTOP) for longer than --remote-timeout is counted as lost; heard
     again, the same process rejoins and steps on, and the summary says how long it was gone."""

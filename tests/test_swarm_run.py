@@ -406,6 +406,7 @@ def _short_run(out: Path, *args: str, steps: int = 150) -> dict:
     return s
 
 
+@pytest.mark.slow  # 14 s: a swarm under --radio los (the radio's verdicts are checked in tests/test_radio.py)
 def test_walls_stop_frames_under_los(tmp_path):
     """--radio los on E1 (rooms behind walls), r_t 10: frames between robots in range with a wall
     between them are counted as radio, the rest aggregate, every frame heard lands in one bucket,
@@ -524,6 +525,7 @@ TWO_ROOMS = """\
 """
 
 
+@pytest.mark.slow  # 18 s (make test-slow)
 def test_failures_injected_from_the_command_line_and_ctl_on_a_users_map(tmp_path):
     """On a user's map (rooms found automatically): --restart, --add, --loss-at (Gilbert-Elliott) and a
     --partition that heals itself, then ctl pause/resume/loss/kill while running. Each takes effect and
