@@ -259,14 +259,16 @@ class RadioModel:
             float(self.snr_ref_db)
 
     def probability(self, free: np.ndarray, a, b, nbytes: int, z: float) -> float:
-        kind, radius, n, wall, shadow, ref = self.args()
-        return probability(kind, free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), int(nbytes), radius, n,
-                           wall, shadow, ref, float(z))
+        return probability(*self._link(free, a, b, nbytes), float(z))
 
     def receives(self, free: np.ndarray, a, b, nbytes: int, u: float, z: float) -> bool:
+        return bool(receives(*self._link(free, a, b, nbytes), float(u), float(z)))
+
+    def _link(self, free: np.ndarray, a, b, nbytes: int) -> tuple:
+        """The compiled functions' arguments before the draws, for positions ``a`` -> ``b``."""
         kind, radius, n, wall, shadow, ref = self.args()
-        return bool(receives(kind, free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), int(nbytes), radius, n,
-                             wall, shadow, ref, float(u), float(z)))
+        return (kind, free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), int(nbytes), radius, n, wall, shadow,
+                ref)
 
     def __str__(self) -> str:
         if self.kind != "multiwall":

@@ -254,7 +254,7 @@ class SwarmSpec:
             raise UsageError(f"--duration must be >= 0 seconds, got {d}")
         total = self.robots_total
         self.network.validate(n, total)
-        self.radio_model  # a bad --radio, named
+        _ = self.radio_model  # parsing it names a bad --radio (a UsageError)
         if total > MAX_ROBOTS:
             raise UsageError(f"--robots and --add make {total} robots; a run has at most {MAX_ROBOTS}")
         first_remote = n - self.network.remote
