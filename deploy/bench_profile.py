@@ -18,7 +18,9 @@ from pathlib import Path
 
 _ROBOT, _RADIO, _LINK, _WIRE, _AGENT = "deploy/robot.py", "deploy/robot_radio.py", "transport/link.py", "transport/wire.py", "agent/robot.py"
 _PUT = "<method 'put' of 'builtins.Publisher' objects>"
-_VERIFY, _DECODE = ("transport/auth.py", "verify"), (_WIRE, "decode")
+_FRAMES = "transport/frames.py"
+_VERIFY = ("transport/auth.py", "verify")
+_DECODE = [(_WIRE, "decode"), (_FRAMES, "decode_frame")]  # the Python decoder, and the compiled one
 
 
 def _match(key, fns) -> bool:
@@ -38,18 +40,18 @@ def _cum_from(stats: dict, fn: tuple[str, str], callers: list[tuple[str, str]], 
 
 def _stages(stats: dict) -> dict[str, float]:
     """CPU seconds of each stage of a step, each counted once (nested stages subtracted)."""
-    offer, ready = [(_LINK, "offer")], [(_LINK, "ready"), (_LINK, "_take"), (_LINK, "account")]
+    offer, ready = [(_LINK, "offer_many")], [(_LINK, "ready"), (_LINK, "_take"), (_LINK, "account")]
+    header = [(_WIRE, "decode_header"), (_FRAMES, "scan_joined")]
     reports = [(_ROBOT, "_report"), (_ROBOT, "status"), (_ROBOT, "start")]
-    verify, decode = _cum(stats, _VERIFY), _cum(stats, _DECODE)
+    verify, decode = _cum(stats, _VERIFY), _cum(stats, *_DECODE)
     return {
         "ring drain (zenoh samples to bytes, key parse)": _cum(stats, (_RADIO, "drain")) - _cum(stats, *offer),
-        "header decode": _cum(stats, (_WIRE, "decode_header")),
-        "partition/range/freshness/loss checks": _cum(stats, *offer) - _cum(stats, (_WIRE, "decode_header"))
-        - _cum_from(stats, _VERIFY, offer) - _cum_from(stats, _DECODE, offer),
+        "header decode and stateless checks (compiled)": _cum(stats, *header),
+        "partition/freshness/loss checks, newest per sender": _cum(stats, *offer) - _cum(stats, *header) - verify
+        - decode,
         "signature verify (Ed25519)": verify,
         "payload decode": decode,
-        "latest per sender, model verdicts": _cum(stats, (_LINK, "ready"), (_LINK, "account"))
-        - _cum_from(stats, _VERIFY, ready) - _cum_from(stats, _DECODE, ready),
+        "latest per sender, model verdicts": _cum(stats, *ready),
         "merge (aggregate)": _cum(stats, (_AGENT, "aggregate")),
         "decide, deposit, evaporate, window": _cum(stats, (_AGENT, "cycle")) - _cum(stats, (_AGENT, "aggregate")),
         "occupied cells, pose, subscriptions": _cum(stats, ("deploy/robot_world.py", "occupied"), (_RADIO, "subscribe"),

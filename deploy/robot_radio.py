@@ -120,9 +120,9 @@ class Radio:
         self.bytes_heard += sum(len(g[1]) for g in got)
         got, flood = self.gate.admit(got, now)
         self.rx.flooded(flood)
-        offer, true_cell, range_truth, me = self.rx.offer, self.true_cell, self.range_truth, self.my_cell()
-        for k, buf, at in got:
-            offer(buf, at, me, true_cell(k) if range_truth and k is not None else None, k)
+        true_cell = self.true_cell
+        truth = [true_cell(g[0]) if g[0] is not None else None for g in got] if self.range_truth else None
+        self.rx.offer_many(got, self.my_cell(), truth)
 
     def publisher(self, cell: tuple[int, int]):
         k = self.keys.vibit(cell, self.id, self.tile)

@@ -38,8 +38,8 @@ def test_receive_path_lands_in_its_stages(tmp_path):
     (tmp_path / "robot_0.threads.json").write_text(json.dumps({"main": 1.0, "threads": {"1:rx-0": 0.25}}))
     b = breakdown(tmp_path, robot_steps=40, messages_heard=len(frames) + len(far))
     st = b["stages"]
-    for stage in ("header decode", "signature verify (Ed25519)", "payload decode",
-                  "partition/range/freshness/loss checks", "latest per sender, model verdicts"):
+    for stage in ("header decode and stateless checks (compiled)", "signature verify (Ed25519)", "payload decode",
+                  "partition/freshness/loss checks, newest per sender", "latest per sender, model verdicts"):
         assert st[stage]["cpu_s"] > 0, stage
     assert st["zenoh threads (delivery, world callbacks, send)"]["cpu_s"] == 0.25
     assert st["merge (aggregate)"]["cpu_s"] == 0 and st["encode + sign"]["cpu_s"] == 0  # not run here

@@ -82,7 +82,10 @@ from pherocom.agent.vibit import AggregationFilter, Message
 from .auth import AuthError, PublicKeys
 from .loss import Latency, LossModel, NoLoss
 from .protocol import Counters
-from .wire import MAX_MESSAGE_BYTES, WireError, decode, decode_header
+from .frames import (CODEC, COUNTER, CX, CY, EPOCH, FALLBACK, FITS, FOREIGN, H, IN_RANGE, MALFORMED, MAP_H, MAP_W,
+                     MASKED, METRIC_CODES, NBYTES, OWN, PASS, PAY_LEN, QBITS, RUN_LEN, RUN_OFF, SENDER, SIG_OFF,
+                     SIGNED_LEN, UNAUTHENTICATED, VERDICT, W, X0, Y0, compiled_codec, decode_frame, judge, scan_joined)
+from .wire import MAX_MESSAGE_BYTES, SIGNATURE_BYTES, Header, WireError, decode, decode_header
 
 
 METRICS = ("cells", "metres")
@@ -239,6 +242,127 @@ class FloodGate:
         return kept, len(items) - len(kept)
 
 
+_VERDICT_COUNTER = {MALFORMED: "dropped_malformed", UNAUTHENTICATED: "dropped_unauthenticated",
+                    FOREIGN: "dropped_foreign"}
+
+
+def _as_bytes(buf) -> bytes:
+    """A buffer's bytes; b"" (malformed) for an object that is none."""
+    if type(buf) is bytes:
+        return buf
+    try:
+        return bytes(memoryview(buf).cast("B"))
+    except (TypeError, ValueError):
+        return b""
+
+
+class _Batch:
+    """One :meth:`Receiver.offer_many` call: its frames' rows, and each frame's fate once judged.
+
+    The frames of one sender that pass the cheap checks wait on a stack, newest on top: a frame is
+    stale only against the newest one that is valid, so the top is verified and decoded only when a
+    later frame's verdict depends on it, and at the end only the newest valid one is queued."""
+
+    def __init__(self, rx: Receiver, items, bufs, rows: np.ndarray, data: np.ndarray, truth, my_cell) -> None:
+        self.rx, self.items, self.bufs, self.data, self.truth, self.my_cell = rx, items, bufs, data, truth, my_cell
+        self.rows = rows
+        self.r = rows.tolist()  # Python ints: cheaper to read than numpy scalars
+        self.stacks: dict[int, list[int]] = {}  # sender -> its waiting frames (row indices)
+        self.done: dict[int, Message | None] = {}  # judged frames: the message, or None (counted)
+        self.headers: dict[int, Header] = {}  # frames transport.wire.decode_header read
+
+    def fresh(self, i: int) -> tuple[int, int]:
+        r = self.r[i]
+        return r[EPOCH], r[COUNTER]
+
+    def parse_slow(self, i: int) -> int:
+        """A frame in a form the compiled reader leaves to decode_header: its row and verdict."""
+        rx, row = self.rx, self.rows[i]
+        try:
+            hd = decode_header(self.bufs[i], rx.max_bytes)
+        except WireError:
+            return MALFORMED
+        self.headers[i] = hd
+        row[[SENDER, EPOCH, COUNTER, CX, CY, X0, Y0, W, H, MAP_H, MAP_W, CODEC, QBITS, MASKED, SIGNED_LEN]] = (
+            hd.sender, hd.epoch, hd.counter, hd.cell[0], hd.cell[1], hd.x0, hd.y0, hd.w, hd.h, hd.map_shape[0],
+            hd.map_shape[1], hd.codec, hd.qbits, hd.masked, hd.signed_len)
+        row[VERDICT] = PASS
+        key, t = self.items[i][0], self.truth[i]
+        judge(row, rx.id, -1 if key is None else key, rx.run is None or hd.run == rx.run, rx.free.shape[0],
+              rx.free.shape[1], -1.0 if t is None else float(t[0]), -1.0 if t is None else float(t[1]),
+              float(self.my_cell[0]), float(self.my_cell[1]), rx.range.radius, METRIC_CODES[rx.range.metric],
+              rx.range.cell_size, rx.range_limit)
+        self.r[i] = row.tolist()
+        return self.r[i][VERDICT]
+
+    def stale(self, stack: list[int], sender: int, fresh: tuple[int, int]) -> bool:
+        """Whether a frame of ``fresh`` is not above the newest valid one taken from its sender."""
+        while stack:
+            top = stack[-1]
+            if fresh > self.fresh(top):
+                return False
+            if self.judged(top) is not None:
+                return True
+            stack.pop()  # an invalid frame moves nothing: judge against the one below it
+        return fresh <= self.rx._last_in.get(sender, (0, 0))
+
+    def settle(self, stack: list[int]) -> None:
+        """Queue the newest valid frame of a stack; the older ones are superseded."""
+        rx = self.rx
+        while stack:
+            i = stack.pop()
+            msg = self.judged(i)
+            if msg is not None:
+                fresh = self.fresh(i)
+                rx._last_in[msg.sender] = fresh
+                rx.counters.dropped_superseded += len(stack)
+                stack.clear()
+                due = self.items[i][2] + rx.latency.sample()
+                heapq.heappush(rx._queue, (due, next(rx._seq), msg, self.r[i][NBYTES], fresh[0]))
+
+    def judged(self, i: int) -> Message | None:
+        if i not in self.done:
+            self.done[i] = self._judge(i)
+        return self.done[i]
+
+    def _judge(self, i: int) -> Message | None:
+        """Signature, values, window and radio of a frame, in that order; None (counted) if it fails."""
+        rx, r, c = self.rx, self.r[i], self.rx.counters
+        if rx.auth is not None:
+            try:
+                rx.auth.verify(self.bufs[i], self.headers.get(i) or self.header(i))
+            except AuthError:
+                c.dropped_unauthenticated += 1
+                return None
+        try:
+            if i in self.headers or not compiled_codec(r):
+                msg = decode(self.bufs[i], rx.free, self.headers.get(i) or self.header(i))
+            else:
+                msg = decode_frame(self.data, r, rx.free)
+        except WireError:
+            c.dropped_malformed += 1
+            return None
+        if not r[FITS]:  # e.g. the whole map stated at a victim's cell
+            c.dropped_malformed += 1
+            return None
+        t = self.truth[i]
+        if rx.radio is not None and not rx._radio_passes(t if t is not None else msg.cell, self.my_cell, msg, r[EPOCH]):
+            c.dropped_radio += 1
+            if len(rx.radio_lost) < RADIO_LOST_KEPT:
+                rx.radio_lost.append(msg.sender)
+            return None
+        return msg
+
+    def header(self, i: int) -> Header:
+        """transport.wire's Header of a frame the compiled reader read (for the Python decoder, auth)."""
+        r, buf = self.r[i], self.bufs[i]
+        ro, so = r[RUN_OFF], r[SIG_OFF]
+        return Header(r[SENDER], r[COUNTER], (r[CX], r[CY]), r[X0], r[Y0], r[W], r[H],
+                      buf[ro:ro + r[RUN_LEN]].decode() if ro >= 0 else None, (r[MAP_H], r[MAP_W]), r[CODEC], r[QBITS],
+                      bool(r[MASKED]), len(buf), r[PAY_LEN], r[EPOCH], buf[so:so + SIGNATURE_BYTES] if so >= 0 else None,
+                      r[SIGNED_LEN])
+
+
 RADIO_LOST_KEPT = 64  # radio losses a receiver remembers between two aggregation events
 
 
@@ -277,61 +401,65 @@ class Receiver:
         """Take one received buffer (see the module doc for the order of checks). ``key_sender``:
         the robot id of the key it came on (``vibit/<region>/<id>``), which only that robot's
         credentials may put on (the router's ACL): a frame naming another sender is unauthenticated."""
-        c = self.counters
-        if key_sender == self.id:
+        self.offer_many([(key_sender, buf, now)], my_cell, [sender_cell_truth])
+
+    def offer_many(self, items: list[tuple[int | None, bytes, float]], my_cell: tuple[float, float],
+                   truth: list[tuple[float, float] | None] | None = None) -> None:
+        """Take a drain's buffers, ``(key sender, frame, arrival time)`` in arrival order (``truth``: the
+        sender's true cell per item, or None): every header is read and judged in one compiled call
+        (transport/frames.py), then the checks that need state run in order. Without latency
+        emulation only the newest frame of each sender that survives them is verified and decoded;
+        the older ones are counted as superseded, which is what :meth:`ready` would count them as."""
+        n = len(items)
+        if not n:
             return
-        try:
-            hd = decode_header(buf, self.max_bytes)
-        except WireError:
-            with self._lock:
-                c.received += 1
-                c.dropped_malformed += 1
-            return
-        if key_sender is None and hd.sender == self.id:
-            return
+        bufs = [_as_bytes(it[1]) for it in items]
+        truth = truth if truth is not None else [None] * n
+        rng = self.range
+        rows, data = scan_joined(bufs, my_id=self.id, keys=[it[0] for it in items], run=self.run,
+                                 shape=self.free.shape, truth=truth, my_cell=my_cell, radius=rng.radius,
+                                 metric=rng.metric, cell_size=rng.cell_size, limit=self.range_limit,
+                                 max_bytes=self.max_bytes)
+        batch = _Batch(self, items, bufs, rows, data, truth, my_cell)
+        lazy = getattr(self.latency, "mean_s", None) == 0  # every frame due at once: newest wins now
         with self._lock:
-            c.received += 1
-            if key_sender is not None and hd.sender != key_sender:
-                c.dropped_unauthenticated += 1  # one member speaking for another robot
-                return
-            if (self.run is not None and hd.run != self.run) or hd.map_shape not in ((0, 0), self.free.shape):
-                c.dropped_foreign += 1
-                return
-            part = self.partition
-            if part is not None and part.separates(hd.sender, self.id):
-                c.dropped_partition += 1
-                return
-            where = sender_cell_truth if sender_cell_truth is not None else hd.cell
-            if not self.range.reaches(where, my_cell):
-                c.dropped_range += 1
-                return
-            if hd.freshness <= self._last_in.get(hd.sender, (0, 0)):
-                c.dropped_stale += 1
-                return
-            if self.loss.drop(hd.nbytes):
-                c.dropped_loss += 1
-                return
-            if self.auth is not None:
-                try:
-                    self.auth.verify(buf, hd)
-                except AuthError:
-                    c.dropped_unauthenticated += 1
-                    return
-            try:
-                msg = decode(buf, self.free, hd)
-            except WireError:
-                c.dropped_malformed += 1
-                return
-            if not self._window_fits(msg):  # e.g. the whole map stated at a victim's cell
-                c.dropped_malformed += 1
-                return
-            if self.radio is not None and not self._radio_passes(where, my_cell, msg, hd.epoch):
-                c.dropped_radio += 1
-                if len(self.radio_lost) < RADIO_LOST_KEPT:
-                    self.radio_lost.append(hd.sender)
-                return
-            self._last_in[hd.sender] = hd.freshness
-            heapq.heappush(self._queue, (now + self.latency.sample(), next(self._seq), msg, hd.nbytes, hd.epoch))
+            c, stacks, r = self.counters, batch.stacks, batch.r
+            for i in range(n):
+                v = r[i][VERDICT]
+                if v == FALLBACK:
+                    v = batch.parse_slow(i)
+                if v == OWN:
+                    continue
+                c.received += 1
+                if v != PASS:
+                    setattr(c, _VERDICT_COUNTER[v], getattr(c, _VERDICT_COUNTER[v]) + 1)
+                    continue
+                s = r[i][SENDER]
+                part = self.partition
+                if part is not None and part.separates(s, self.id):
+                    c.dropped_partition += 1
+                    continue
+                if not r[i][IN_RANGE]:
+                    c.dropped_range += 1
+                    continue
+                stack = stacks.setdefault(s, [])
+                if batch.stale(stack, s, batch.fresh(i)):
+                    c.dropped_stale += 1
+                    continue
+                if self.loss.drop(r[i][NBYTES]):
+                    c.dropped_loss += 1
+                    continue
+                stack.append(i)
+                if not lazy:
+                    batch.settle(stack)
+            for stack in stacks.values():
+                batch.settle(stack)
+
+    @property
+    def range_limit(self) -> float:
+        """The Euclidean range in metres (the "metres" metric's limit)."""
+        r = self.range
+        return r.radius * r.cell_size if r.range_m is None else r.range_m
 
     def _radio_passes(self, a, b, m: Message, epoch: int) -> bool:
         """agent/radio.link_ok between the sender's cell and ours, for the frame's cells: what the
@@ -352,16 +480,6 @@ class Receiver:
             with self._lock:
                 self.counters.received += n
                 self.counters.dropped_flood += n
-
-    def _window_fits(self, m: Message) -> bool:
-        """Whether a message's window lies within the run's r_t window around its stated cell (the
-        radius a sender's window has; unlimited runs send the whole map)."""
-        r = self.range.radius
-        if r >= max(self.free.shape):
-            return True
-        h, w = m.values.shape
-        x, y = m.cell
-        return x - r <= m.x0 and m.x0 + w <= x + r + 1 and y - r <= m.y0 and m.y0 + h <= y + r + 1
 
     def ready(self, now: float) -> list[Message]:
         """The latest due message of each sender (by sender id), newer than any handed out before."""
