@@ -277,26 +277,24 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
     _check_header_fields(header)  # the sender's own bugs get the same reasons as a receiver's
     if signer is not None and signer.robot_id != msg.sender:
         raise WireError(f"robot {signer.robot_id}'s key cannot sign robot {msg.sender}'s message")
-    if not np.all(np.isfinite(vals)) or vals.min() < 0:
-        raise WireError("values must be finite and >= 0")
-    if vals.max() > PSI_MAX * (1 + 1e-6):
-        raise WireError(f"values above psi_max={PSI_MAX}")
     sent = _sent_mask(free, msg.x0, msg.y0, w, h)
-    v = np.clip(vals, PSI_MIN, PSI_MAX)
     if codec == CODEC_F32:
+        _check_values(vals)
+        v = np.clip(vals, PSI_MIN, PSI_MAX)
         f = v[sent].astype(np.float32)
         f = np.where(f.astype(np.float64) > v[sent], np.nextafter(f, np.float32(0)), f)  # toward zero
         payload = f.astype("<f4").tobytes()
     else:
-        carried = sent
+        present = sent
         if delta:
             present = np.asarray(msg.present, dtype=np.bool_)
             if present.shape != vals.shape:
                 raise WireError(f"present mask of shape {present.shape}, values {vals.shape}")
-            carried = sent & present
-        grid = np.where(carried, quantise(v, qbits), -1).astype(np.int64)
-        out = np.zeros(16 * grid.size + 32, np.uint8)  # > the 106-bit worst case per cell
-        used = _pack_delta(present[sent], grid, out) if delta else _pack_log(grid, out)
+        out = np.zeros(16 * vals.size + 32, np.uint8)  # > the 106-bit worst case per cell
+        used = _pack_values(vals, sent, present, delta, log_step(qbits), (1 << qbits) - 1, out)
+        if used < 0:
+            _check_values(vals)  # names the problem
+            raise WireError("values must be finite and in [0, psi_max]")
         payload = acks + out[:used].tobytes()
     buf = msgpack.packb(header + [payload, None], use_bin_type=True)
     if signer is not None:  # the trailing nil becomes the signature of everything before it
@@ -308,6 +306,41 @@ def encode(msg: Message, free: np.ndarray | None = None, run: str | None = None,
     if len(buf) > MAX_MESSAGE_BYTES:
         raise WireError(f"message of {len(buf)} bytes exceeds MAX_MESSAGE_BYTES={MAX_MESSAGE_BYTES}")
     return buf
+
+
+def _check_values(vals: np.ndarray) -> None:
+    if not np.all(np.isfinite(vals)) or vals.min() < 0:
+        raise WireError("values must be finite and >= 0")
+    if vals.max() > PSI_MAX * (1 + 1e-6):
+        raise WireError(f"values above psi_max={PSI_MAX}")
+
+
+@njit(cache=True, nogil=True)
+def _pack_values(vals, sent, present, delta, step, qmax, out):
+    """The CODEC_LOG (or, ``delta``, CODEC_DELTA over ``present``) stream of ``vals`` into zeroed
+    ``out``: bytes used, or -1 when a value is not finite, negative or above psi_max (one pass, as
+    :func:`_check_values`, :func:`quantise` and :func:`_pack_log` or :func:`_pack_delta` do in turn)."""
+    h, w = vals.shape
+    top = PSI_MAX * (1 + 1e-6)
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            v = vals[y, x]
+            if not (0.0 <= v <= top):  # NaN fails too; +-inf are outside
+                return -1
+            n += sent[y, x]
+    grid = np.empty((h, w), np.int64)
+    flags = np.zeros(n, np.bool_)
+    j = 0
+    for y in range(h):
+        for x in range(w):
+            s = sent[y, x]
+            c = s and (not delta or present[y, x])
+            grid[y, x] = _code(vals[y, x], step, qmax) if c else -1
+            if s:
+                flags[j] = present[y, x]
+                j += 1
+    return _pack_delta(flags, grid, out) if delta else _pack_log(grid, out)
 
 
 @njit(cache=True, nogil=True, inline="always")
