@@ -169,7 +169,7 @@ class RobotProcess:
         self.refused = False  # the launcher told this process its id belongs to another one
         self.world_waits = 0
         self.nonce = secrets.token_hex(6)  # who this process is, whatever its host's pid space
-        self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, self.world.cell, lambda: self.cell,
+        self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, self.world.arrays, lambda: self.cell,
                            radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
                            range_truth=self.range_truth, max_step_hz=max_step_hz(em.think, em.physics_hz))
         self._next_status = 0.0

@@ -26,14 +26,14 @@ class Radio:
     in an inbox of the same size for the same drain.
     """
 
-    def __init__(self, session, keys: Keys, robot_id: int, rx, clock, true_cell: Callable[[int], object],
+    def __init__(self, session, keys: Keys, robot_id: int, rx, clock, true_cells: Callable[[], tuple],
                  my_cell: Callable[[], object], *,
                  radius: int | None, k_radius: int, tile: int, shape: tuple[int, int], range_truth: bool,
                  max_step_hz: float) -> None:
         from pherocom.transport.link import FloodGate
 
         self.session, self.keys, self.id, self.rx, self.clock = session, keys, robot_id, rx, clock
-        self.true_cell = true_cell  # a robot id's true cell as the world last said (None: unknown)
+        self.true_cells = true_cells  # every robot's (ids, cells) as the world last said
         self.my_cell = my_cell
         self.radius, self.k_radius, self.tile, self.shape, self.range_truth = radius, k_radius, tile, shape, range_truth
         self.use_channels = rx.latency.mean_s == 0
@@ -120,9 +120,7 @@ class Radio:
         self.bytes_heard += sum(len(g[1]) for g in got)
         got, flood = self.gate.admit(got, now)
         self.rx.flooded(flood)
-        true_cell = self.true_cell
-        truth = [true_cell(g[0]) if g[0] is not None else None for g in got] if self.range_truth else None
-        self.rx.offer_many(got, self.my_cell(), truth)
+        self.rx.offer_many(got, self.my_cell(), self.true_cells()[:2] if self.range_truth else None)
 
     def publisher(self, cell: tuple[int, int]):
         k = self.keys.vibit(cell, self.id, self.tile)

@@ -21,6 +21,27 @@ whole model step; these read the same rows.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _mark(occ, ids, cells, targets, me, marks, n):
+    """Unmark the ``n`` cells of ``marks``, then mark (and list in ``marks``) the cells robots other
+    than ``me`` stand on or head to; returns how many are listed. Cells off the map are skipped."""
+    h, w = occ.shape
+    for k in range(n):
+        occ[marks[k, 1], marks[k, 0]] = False
+    n = 0
+    for i in range(ids.size):
+        if ids[i] == me:
+            continue
+        for xy in (cells[i], targets[i]):
+            x, y = xy[0], xy[1]
+            if 0 <= x < w and 0 <= y < h:
+                occ[y, x] = True
+                marks[n, 0], marks[n, 1] = x, y
+                n += 1
+    return n
 
 
 class WorldView:
@@ -30,11 +51,15 @@ class WorldView:
     (the attribute is swapped whole), so a read never mixes two of them.
     """
 
-    __slots__ = ("_w", "_table")
+    __slots__ = ("_w", "_table", "_arrays", "_occ", "_marks", "_n")
 
     def __init__(self) -> None:
         self._w = None
         self._table: tuple[object, dict[int, tuple[int, int]]] | None = None
+        self._arrays: tuple | None = None  # (payload, ids, cells, targets) as int64 arrays
+        self._occ: np.ndarray | None = None  # occupied()'s map, updated in place
+        self._marks = np.empty((0, 2), np.int64)
+        self._n = 0
 
     def take(self, w) -> None:
         self._w = w
@@ -54,16 +79,24 @@ class WorldView:
     def known(self, rid: int) -> bool:
         return rid in self._cells()
 
-    def occupied(self, shape: tuple[int, int], me: int) -> np.ndarray:
-        """The cells other robots stand on or head to (a target's x of -1 means none)."""
-        occ = np.zeros(shape, np.bool_)
-        w = self._w
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The latest payload's ids (N,), cells and targets (N, 2) (x, y) as int64 arrays."""
+        w, a = self._w, self._arrays
         if w is None:
-            return occ
-        others = np.asarray(w.ids) != me
-        c = np.asarray(w.cells)[others]
-        occ[c[:, 1], c[:, 0]] = True
-        t = np.asarray(w.targets)[others]
-        t = t[t[:, 0] >= 0]
-        occ[t[:, 1], t[:, 0]] = True
-        return occ
+            return np.zeros(0, np.int64), np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
+        if a is None or a[0] is not w:
+            a = self._arrays = (w, np.asarray(w.ids, np.int64), np.asarray(w.cells, np.int64).reshape(-1, 2),
+                                np.asarray(w.targets, np.int64).reshape(-1, 2))
+        return a[1], a[2], a[3]
+
+    def occupied(self, shape: tuple[int, int], me: int) -> np.ndarray:
+        """The cells other robots stand on or head to (a target's x of -1 means none). One array,
+        updated in place from call to call: read it before the next call."""
+        ids, cells, targets = self.arrays()
+        if self._occ is None or self._occ.shape != tuple(shape):
+            self._occ, self._n = np.zeros(shape, np.bool_), 0
+        if self._marks.shape[0] < 2 * ids.size:
+            _mark(self._occ, ids[:0], cells, targets, me, self._marks, self._n)  # unmark with the old list
+            self._marks, self._n = np.empty((2 * ids.size, 2), np.int64), 0
+        self._n = _mark(self._occ, ids, cells, targets, me, self._marks, self._n)
+        return self._occ

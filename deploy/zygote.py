@@ -33,7 +33,9 @@ def _warm_on(writable: bool) -> None:
     from pherocom.agent.pheromone import renormalise
     from pherocom.agent.robot import RobotModel
     from pherocom.agent.pheromone import accepts
+    from pherocom.deploy.robot_world import WorldView
     from pherocom.transport.link import Receiver
+    from pherocom.transport.protocol import Arrival
     from pherocom.transport.wire import encode
 
     free = np.ones((7, 9), np.bool_)
@@ -56,6 +58,10 @@ def _warm_on(writable: bool) -> None:
             b.cycle(got)
     for s in Strategy:
         RobotModel(0, free, rooms, p, s, radius=1, cell=(2, 2), seed=2).cycle([])
+    view = WorldView()
+    view.take(Arrival.decode(Arrival(1, 0, (2, 2), 0.0, [0, 1], np.array([[2, 2], [5, 4]]),
+                                     np.array([[-1, -1], [5, 5]])).encode()))
+    view.occupied(free.shape, 0)
     renormalise(a.S, a.scale, p.psi_min)
     accepts(1, 1, 1, 1, 1, 2, 1)
 

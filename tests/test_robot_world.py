@@ -20,6 +20,7 @@ def _reference_occupied(w, shape, me):
 def test_occupied_and_cells_match_the_per_id_tables():
     rng = np.random.default_rng(3)
     shape = (20, 30)
+    view = WorldView()  # one view for every payload: its occupied map is updated in place
     for trial in range(50):
         n = int(rng.integers(0, 40))
         ids = sorted(rng.choice(500, n, replace=False).tolist())
@@ -27,7 +28,6 @@ def test_occupied_and_cells_match_the_per_id_tables():
         targets = np.stack([rng.integers(0, shape[1], n), rng.integers(0, shape[0], n)], axis=1)
         targets[rng.random(n) < 0.3] = -1  # robots with no motion target
         w = Arrival.decode(Arrival(trial, 0, (0, 0), 1.0, ids, cells, targets).encode())
-        view = WorldView()
         view.take(w)
         me = ids[0] if ids and trial % 2 else 999
         assert np.array_equal(view.occupied(shape, me), _reference_occupied(w, shape, me))

@@ -73,7 +73,7 @@ def _long_ints(buf: bytes) -> bytes:
 
 
 def _row(buf: bytes):
-    rows, data = scan_joined([buf], my_id=99, keys=[None], run=None, shape=FREE.shape, truth=[None],
+    rows, data, _ = scan_joined([buf], my_id=99, keys=[None], run=None, shape=FREE.shape, truth=[None],
                                        my_cell=(5, 5), radius=30)
     return rows[0], data
 
@@ -209,3 +209,14 @@ def test_a_forged_newest_frame_silences_nobody_in_a_batch():
     c = rx.counters
     assert (m.sender, m.counter) == (1, 5)  # the forged counter 99 made nobody stale
     assert (c.received, c.dropped_unauthenticated, c.dropped_superseded, c.dropped_stale) == (3, 1, 1, 0)
+
+
+def test_the_true_cells_table_judges_range_as_per_frame_truth_does():
+    """The robot hands its world view's (ids, cells) table; a frame is judged on its key's robot's cell."""
+    far, near = (20, 15), (6, 6)
+    frames = [(1, _buf(1, 3, (6, 5)), 0.0), (2, _buf(2, 3, (8, 8)), 0.0), (None, _buf(3, 3, (3, 3)), 0.0)]
+    per_item, table = _receiver(), _receiver()
+    per_item.offer_many(frames, (5, 5), [far, near, None])
+    table.offer_many(frames, (5, 5), (np.array([3, 2, 1]), np.array([[0, 0], list(near), list(far)])))
+    assert per_item.counters.as_dict() == table.counters.as_dict()
+    assert [m.sender for m in table.ready(1.0)] == [2, 3] and table.counters.dropped_range == 1

@@ -221,10 +221,16 @@ def judge(row, my_id, key, run_ok, map_h, map_w, truth_x, truth_y, mx, my, radiu
 
 
 @njit(cache=True, nogil=True)
-def _scan(d, lens, meta, max_bytes, my_id, run, has_run, map_h, map_w, mx, my, radius, metric, cell_size, limit,
-          out):
+def _scan(d, lens, meta, tids, tcells, max_bytes, my_id, run, has_run, map_h, map_w, mx, my, radius, metric,
+          cell_size, limit, out):
     """Every frame of ``d`` (``lens`` bytes each, back to back); ``meta``: key sender (-1: none) and
-    the sender's true cell (-1: none) per frame."""
+    the sender's true cell (-1: none) per frame, the cell filled in from the table ``tids`` and
+    ``tcells`` (x, y) when it lists the key's robot."""
+    for i in range(lens.size if tids.size else 0):
+        for j in range(tids.size):
+            if meta[i, 0] >= 0 and tids[j] == meta[i, 0]:
+                meta[i, 1], meta[i, 2] = tcells[j, 0], tcells[j, 1]
+                break
     start = 0
     for i in range(lens.size):
         row = out[i]
@@ -265,19 +271,27 @@ def _run_bytes(run: str | None) -> np.ndarray:
     return np.frombuffer(run.encode(), np.uint8) if run is not None else np.zeros(0, np.uint8)
 
 
+_NO_TABLE = (np.zeros(0, np.int64), np.zeros((0, 2), np.int64))
+
+
 def scan_joined(bufs, *, my_id, keys, run, shape, truth, my_cell, radius, metric="cells", cell_size=1.0,
-                limit=0.0, max_bytes=MAX_MESSAGE_BYTES) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`scan_frames`, and the buffer the frames were joined into (row START: each one's first
-    byte in it)."""
+                limit=0.0, max_bytes=MAX_MESSAGE_BYTES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`scan_frames`, the buffer the frames were joined into (row START: each one's first
+    byte in it) and each frame's (key sender, true x, true y) (-1: none). ``truth`` may also be a
+    table ``(ids, cells)`` of int64 arrays (every robot's true cell (x, y)), looked up by key."""
     n = len(bufs)
     lens = np.array([len(b) for b in bufs], np.int64)
-    meta = np.array([(-1 if k is None else k, -1 if t is None else t[0], -1 if t is None else t[1])
-                     for k, t in zip(keys, truth)], np.float64).reshape(n, 3)
+    table = truth if isinstance(truth, tuple) else _NO_TABLE
+    if table is truth:
+        meta = np.array([(-1 if k is None else k, -1, -1) for k in keys], np.float64).reshape(n, 3)
+    else:
+        meta = np.array([(-1 if k is None else k, -1 if t is None else t[0], -1 if t is None else t[1])
+                         for k, t in zip(keys, truth)], np.float64).reshape(n, 3)
     data = np.frombuffer(b"".join(bufs), np.uint8)
     out = np.zeros((n, COLUMNS), np.int64)
-    _scan(data, lens, meta, max_bytes, my_id, _run_bytes(run), run is not None, shape[0], shape[1],
-          float(my_cell[0]), float(my_cell[1]), radius, METRIC_CODES[metric], cell_size, limit, out)
-    return out, data
+    _scan(data, lens, meta, table[0], table[1], max_bytes, my_id, _run_bytes(run), run is not None, shape[0],
+          shape[1], float(my_cell[0]), float(my_cell[1]), radius, METRIC_CODES[metric], cell_size, limit, out)
+    return out, data, meta
 
 
 def compiled_codec(row: np.ndarray) -> bool:

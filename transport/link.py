@@ -263,8 +263,11 @@ class _Batch:
     stale only against the newest one that is valid, so the top is verified and decoded only when a
     later frame's verdict depends on it, and at the end only the newest valid one is queued."""
 
-    def __init__(self, rx: Receiver, items, bufs, rows: np.ndarray, data: np.ndarray, truth, my_cell) -> None:
-        self.rx, self.items, self.bufs, self.data, self.truth, self.my_cell = rx, items, bufs, data, truth, my_cell
+    def __init__(self, rx: Receiver, items, bufs, rows: np.ndarray, data: np.ndarray, meta: np.ndarray,
+                 my_cell) -> None:
+        self.rx, self.items, self.bufs, self.data, self.my_cell = rx, items, bufs, data, my_cell
+        # the sender's true cell per frame (None: judge on the stated one)
+        self.truth = [(x, y) if x >= 0 else None for _, x, y in meta.tolist()]
         self.rows = rows
         self.r = rows.tolist()  # Python ints: cheaper to read than numpy scalars
         self.stacks: dict[int, list[int]] = {}  # sender -> its waiting frames (row indices)
@@ -404,9 +407,10 @@ class Receiver:
         self.offer_many([(key_sender, buf, now)], my_cell, [sender_cell_truth])
 
     def offer_many(self, items: list[tuple[int | None, bytes, float]], my_cell: tuple[float, float],
-                   truth: list[tuple[float, float] | None] | None = None) -> None:
+                   truth: list[tuple[float, float] | None] | tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Take a drain's buffers, ``(key sender, frame, arrival time)`` in arrival order (``truth``: the
-        sender's true cell per item, or None): every header is read and judged in one compiled call
+        sender's true cell per item, or None, or a table ``(ids, cells)`` of every robot's true cell
+        looked up by each item's key sender): every header is read and judged in one compiled call
         (transport/frames.py), then the checks that need state run in order. Without latency
         emulation only the newest frame of each sender that survives them is verified and decoded;
         the older ones are counted as superseded, which is what :meth:`ready` would count them as."""
@@ -416,11 +420,11 @@ class Receiver:
         bufs = [_as_bytes(it[1]) for it in items]
         truth = truth if truth is not None else [None] * n
         rng = self.range
-        rows, data = scan_joined(bufs, my_id=self.id, keys=[it[0] for it in items], run=self.run,
+        rows, data, meta = scan_joined(bufs, my_id=self.id, keys=[it[0] for it in items], run=self.run,
                                  shape=self.free.shape, truth=truth, my_cell=my_cell, radius=rng.radius,
                                  metric=rng.metric, cell_size=rng.cell_size, limit=self.range_limit,
                                  max_bytes=self.max_bytes)
-        batch = _Batch(self, items, bufs, rows, data, truth, my_cell)
+        batch = _Batch(self, items, bufs, rows, data, meta, my_cell)
         lazy = getattr(self.latency, "mean_s", None) == 0  # every frame due at once: newest wins now
         with self._lock:
             c, stacks, r = self.counters, batch.stacks, batch.r
