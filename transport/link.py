@@ -1,11 +1,19 @@
 """Receiver-side link emulation: radio range, freshness, loss and latency (no Zenoh here).
 
-A robot process hands every buffer its subscriber gets to :meth:`Receiver.offer`
-and, at the start of each cycle, takes :meth:`Receiver.ready` messages into the
-model. ``offer`` runs the cheap checks first, then the signature, and decodes the payload last::
+A robot process hands the buffers of one drain to :meth:`Receiver.offer_many` (``offer`` is a
+drain of one) and, at the start of each cycle, takes :meth:`Receiver.ready` messages into the
+model. The cheap checks come first, then the signature, and the payload is decoded last::
 
-    decode_header -> own? -> foreign run/map? -> partitioned? -> in range? -> newer? -> loss
-    -> signed by the sender? -> decode -> window within r_t? -> radio -> queue(latency)
+    read header -> own? -> key's sender? -> foreign run/map? -> partitioned? -> in range? -> newer?
+    -> loss -> signed by the sender? -> decode -> window within r_t? -> radio -> queue(latency)
+
+The header reading and the checks that need no state (up to the range) run for the whole drain in
+one compiled call (transport/frames.py, the same verdicts as transport.wire.decode_header, which
+takes the frames in forms the compiled reader leaves to it); the values of the log-quantised
+codecs decode there too. Without latency emulation a sender's frames of one drain wait, newest on
+top, and only the newest valid one is verified, decoded and queued (a frame's freshness verdict
+that depends on an older frame's validity judges that one first, so a forged newer frame still
+silences nobody).
 
 "Newer" compares (epoch, counter) with the last frame *taken* from that sender (see
 transport.wire): only a frame that passed the signature check and decoded moves that state,
@@ -29,6 +37,8 @@ batch has been accounted):
 * Receiver.flooded (the robot's drain, through a :class:`FloodGate`): ``received`` and
   ``dropped_flood`` for the frames of one sender beyond what a robot can send in the interval,
   never decoded, so one member's burst costs the others nothing but counting.
+* Receiver.offer_many, without latency emulation: ``dropped_superseded`` for a sender's frames
+  of the drain older than the newest valid one (never verified or decoded).
 * Receiver.ready: the latest due message per sender; ``dropped_partition`` for those
   a partition cut while they were in flight; ``dropped_superseded`` for
   the older ones due in the same call (the model only sees a sender's latest
