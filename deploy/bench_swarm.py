@@ -182,7 +182,9 @@ def bench_main(args: argparse.Namespace) -> int:
         runs["scale"] = _spec(args, args.robots, args.radius, args.duration, out / "scale")
     if not args.skip_bytes:
         runs["bytes"] = _spec(args, args.bytes_robots, args.bytes_radius, args.bytes_duration, out / "bytes")
-    results = {"auth": auth_costs()}
+    from .bench_step import step_costs
+
+    results = {"auth": auth_costs(), "step": step_costs()}
     prof_dir = out / "profile" if args.profile else None
     try:
         for name, spec in runs.items():
@@ -205,9 +207,13 @@ def bench_main(args: argparse.Namespace) -> int:
         return 0
     f = lambda v, nd=1: "-" if v is None else f"{v:.{nd}f}"  # noqa: E731
     a, prof, mer = results.pop("auth"), results.pop("profile", None), results.pop("merit", None)
+    st = results.pop("step")
     print(f"[auth] in-process CPU time, best of 5: Ed25519 sign {a['sign_us']:.0f} us, verify {a['verify_us']:.0f} us per "
           f"{a['frame_bytes']}-byte frame (encode {a['encode_unsigned_us']:.0f} us, decode {a['decode_us']:.0f} us); "
           f"load average {a['load_avg_1min'][0]:.1f} -> {a['load_avg_1min'][1]:.1f} on {a['cpu_count']} cores")
+    print(f"[step] a robot's own step work in this process (no zenoh; {st['frames_per_step']} frames of "
+          f"{st['frame_bytes']} bytes heard and aggregated per step, E4, r_t 13): {st['total_us']:.0f} us per robot-step "
+          f"= receive {st['receive_us']:.0f} + model {st['model_us']:.0f} + encode {st['encode_us']:.0f}")
     for name, r in results.items():
         print(f"[{name}] {r['env']}, {r['robots']} robot processes + world, r_t = {r['radius']}, speedup {r['speedup']:g} "
               f"(effective {f(r['effective_speedup'])}), {r['duration_s']:.1f} s wall, {r['sim_seconds']:.0f} s sim, "
