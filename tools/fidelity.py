@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pherocom.agent.radius import Radius
 from pherocom.world.mass import MassConfig, run_many
 from pherocom.world.reference import lookup
+from pherocom.world.stats import spread
 
 E1_CASES = tuple((("E1", 3, code, r, False)) for code in ("222", "555", "552") for r in (0, 3, 6, None)) + tuple(
     ("E1", 3, code, None, True) for code in ("222", "555", "552"))
@@ -56,9 +57,8 @@ def compare(env: str, robots: int, code: str, radius: int | None, iaca: bool, se
     cfg = MassConfig(env=env, robots=robots, strategies=code, radius=radius, iaca=iaca, seeds=seeds)
     res = list(run_many(cfg))
     n = len(res)
-    tps = [r.task_points for r in res]
-    mean = sum(tps) / n
-    sd = math.sqrt(sum((t - mean) ** 2 for t in tps) / (n - 1)) if n > 1 else 0.0
+    tp = spread(r.task_points for r in res)
+    mean, sd = tp.mean, tp.sd
     se = math.sqrt(sd**2 / n + ref.task_points_sd**2 / ref.runs)
 
     def ratio(ours: float, theirs: float) -> float | None:

@@ -34,6 +34,7 @@ import numpy as np
 
 from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
 from pherocom.world.mass import MassConfig, run_many
+from pherocom.world.stats import spread
 
 BYTES_EVERY = 64  # count the bytes of 1 dissemination in 64 (hash-sampled, unbiased)
 FIELDS = ("env", "robots", "strategies", "radius", "steps", "vibit", "delta_period", "delta_gap", "qbits",
@@ -191,8 +192,8 @@ def aggregate(rows: list[dict]) -> dict[tuple, dict]:
         def mean(name):
             v = [float(r[name]) for r in rs if r[name] not in ("", "None")]
             return float(np.mean(v)) if v else math.nan
-        out[key] = {"n": len(rs), "tp": float(tp.mean()), "se": float(tp.std(ddof=1) / math.sqrt(len(tp))) if len(tp) > 1 else 0.0,
-                    "sd": float(tp.std(ddof=1)) if len(tp) > 1 else 0.0,
+        s = spread(tp)
+        out[key] = {"n": len(rs), "tp": s.mean, "se": s.se, "sd": s.sd,
                     "bytes": mean("bytes_per_dissemination"), "unsigned": mean("bytes_per_dissemination_unsigned"),
                     "full_fraction": mean("full_fraction"), "lost": mean("lost_receptions")}
     return out

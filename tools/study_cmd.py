@@ -56,10 +56,10 @@ def add_study_commands(sub) -> None:
 
 
 def _draft(out: Path, store, run_swarm):
-    from .report import _Draft
+    from .report.draft import Draft
 
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    return _Draft(None, store, out, _err, [], run_swarm=run_swarm)
+    return Draft(store, out, _err, run_swarm=run_swarm)
 
 
 def _finish(d) -> int:

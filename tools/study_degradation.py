@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from pherocom.world import rundir
+from pherocom.world.stats import spread
 
 from .sweep import Setup, estimate_seconds as setup_seconds, load_env_cached, make_setup
 
@@ -123,24 +124,16 @@ def estimate_seconds(b: Budget, workers: int = 2, out_dir: Path | None = None, s
 # ---------------------------------------------------------------------------
 # numbers
 # ---------------------------------------------------------------------------
-def _stats(v: Sequence[float]) -> tuple[float, float, float, int]:
-    a = np.asarray(v, np.float64)
-    if a.size == 0:
-        return math.nan, math.nan, math.nan, 0
-    sd = float(a.std(ddof=1)) if a.size > 1 else 0.0
-    return float(a.mean()), sd, sd / math.sqrt(a.size), int(a.size)
-
-
 def curve_rows(store, b: Budget, envs: Sequence[str] | None = None) -> list[dict]:
     """One row per stored setup of the section: env, robots, r_t, fault, loss, n, mean, sd, se, and
     the mean relative to the same env and r_t without faults."""
     rows = []
     for s, _ in mass_runs(b, envs):
         tp = [r["task_points"] for r in store.runs(s.key)]
-        mean, sd, se, n = _stats(tp)
+        s_tp = spread(tp)
         rows.append({"env": s.env, "robots": s.robots + sum(k for k, _ in s.join), "radius": s.radius,
                      "fault": "fail" if s.fail else ("join" if s.join else "loss"), "loss": float(s.loss or 0),
-                     "tag": fault_label(s), "key": s.key, "n": n, "mean": mean, "sd": sd, "se": se})
+                     "tag": fault_label(s), "key": s.key, **s_tp.as_dict()})
     base = {(r["env"], r["radius"]): r["mean"] for r in rows if r["tag"] == "none"}
     for r in rows:
         b0 = base.get((r["env"], r["radius"]))
@@ -244,11 +237,10 @@ def swarm_points(store, dirs: dict[str, list[Path]]) -> list[SwarmPoint]:
         key = make_setup(env, robots, CODE, r, loss=loss).key
         mass = [int(np.sum(a <= s_steps)) for seed in store.array_seeds(key, "tp_steps")
                 if (a := store.get_array(key, seed, "tp_steps")) is not None]
-        sm, _, sse, n = _stats([v for v in sw if v is not None])
-        mm, msd, mse, mn = _stats(mass)
-        if n == 1:  # one swarm run has no spread of its own: a mass run's (one run's sd) stands in
-            sse = msd
-        out.append(SwarmPoint(float(loss), n, s_steps, sm, sse, mm, mse, mn))
+        sw_s, ms = spread([v for v in sw if v is not None]), spread(mass)
+        # one swarm run has no spread of its own: a mass run's (one run's sd) stands in
+        sse = ms.sd if sw_s.n == 1 else sw_s.se
+        out.append(SwarmPoint(float(loss), sw_s.n, s_steps, sw_s.mean, sse, ms.mean, ms.se, ms.n))
     return out
 
 
@@ -364,10 +356,11 @@ def run_swarm_points(run_swarm, out_dir: Path, b: Budget, log) -> dict[str, list
     return dirs
 
 
-def write_section(d, mode: str | None = None, envs: Sequence[str] | None = None,
-                  swarm: bool = True) -> None:
-    """Append the section to a report draft (tools/report._Draft): figure, CSVs, table, swarm points."""
-    b = budget_for(mode or d.plan.mode, None if d.plan is None else d.plan.steps)
+def write_section(d, mode: str, envs: Sequence[str] | None = None, swarm: bool = True,
+                  steps: int | None = None) -> None:
+    """Append the section to a draft (tools/report/draft.Draft): figure, CSVs, table, swarm points;
+    ``steps`` the report's override of every run's steps."""
+    b = budget_for(mode, steps)
     rows = curve_rows(d.store, b, envs)
     if not any(r["n"] for r in rows):
         d.md += ["## Degradation (future work iii)", "", "No runs of this section are stored.", ""]
@@ -412,7 +405,7 @@ def cmd_degradation(args) -> int:
 
     from .paths import make_out_dir
     from .progress import format_duration
-    from .report import _Draft
+    from .report.draft import Draft
     from .store import ResultStore, StoreError
     from .sweep import default_workers, run_sweep
 
@@ -448,7 +441,7 @@ def cmd_degradation(args) -> int:
             log(f"pherocom degradation: interrupted; {res.stored} of {res.planned} runs are stored in "
                 f"{out / 'results.sqlite'}: run the same command again to resume")
             return 130
-        d = _Draft(None, store, out, log, [], run_swarm=run_swarm)
+        d = Draft(store, out, log, run_swarm=run_swarm)
         write_section(d, mode, (args.env,), swarm=swarm)
     path = out / "STUDY.md"
     path.write_text("\n".join(d.md))

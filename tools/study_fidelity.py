@@ -307,7 +307,7 @@ def table(rows: list[Row]) -> list[str]:
 
 
 def write_section(d, b: Budget) -> None:
-    """The report's section (``d`` is tools/report._Draft)."""
+    """The report's section (``d`` is tools/report/draft.Draft)."""
     d.md += ["## The swarm emulation against the mass engine (cross-engine fidelity)", "",
              f"Swarm runs (`pherocom swarm --steps {b.steps}`: robot processes, pymunk, zenoh on loopback, "
              f"no loss, no latency, speed-up {b.speedup:g}) against the lockstep engine at {b.steps} steps. "

@@ -30,12 +30,12 @@ NULL for runs stored before it existed, which this section leaves out).
 from __future__ import annotations
 
 import csv
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pherocom.world.stats import spread
 
 QUICK_SECONDS = 5.0  # the section reads the store and draws one figure per configuration
 
@@ -80,7 +80,7 @@ def rank(store, keys) -> dict[str, list[Ranked]]:
             continue
         tp = float(np.mean([r["task_points"] for r in runs]))
         h = np.asarray(hs, float)
-        se = float(h.std(ddof=1) / math.sqrt(h.size)) if h.size > 1 else 0.0
+        se = spread(h).se
         rows.setdefault(f"{s['env']}/{s['robots']}", []).append((k, s["strategies"], s["radius"], h.size, tp,
                                                                  float(h.mean()), se))
     out = {}
@@ -146,7 +146,7 @@ def estimate_seconds(n_configs: int) -> float:
 
 
 def write_section(d, keys) -> None:
-    """Section (vi) of REPORT.md (``d`` is tools/report._Draft); the ranking goes to d.info too."""
+    """Section (vi) of REPORT.md (``d`` is tools/report/draft.Draft); the ranking goes to d.info too."""
     d.md += ["## Coverage homogeneity and one combined metric (paper's future work vi)", "",
              "**Coverage homogeneity** H of a run = 1 − CV of the free cells' cellsteps (visit counts), clipped to "
              "[0, 1]; CV = population standard deviation / mean. **T** = mean task-points / the best mean among the "

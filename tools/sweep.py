@@ -53,6 +53,7 @@ from pherocom.agent.radius import Radius
 from pherocom.world import faults
 from pherocom.world.maps import ENVIRONMENTS, MapError, load_env
 from pherocom.world.mass import MAX_SEED_COUNT, MassConfig, RunResult, default_workers, run_one, warm_up
+from pherocom.world.stats import spread
 
 from .progress import Progress, format_duration
 from .store import ResultStore
@@ -665,12 +666,8 @@ def interrupted_message(cmd: str, out: SweepOutcome, where: str) -> str:
 # statistics and export
 # ---------------------------------------------------------------------------
 def stats(values: Sequence[float]) -> dict:
-    a = np.asarray(values, dtype=np.float64)
-    n = int(a.size)
-    if n == 0:
-        return {"n": 0, "mean": math.nan, "sd": math.nan, "se": math.nan}
-    sd = float(a.std(ddof=1)) if n > 1 else 0.0
-    return {"n": n, "mean": float(a.mean()), "sd": sd, "se": sd / math.sqrt(n)}
+    """{n, mean, sd, se} of task-points (world/stats.py)."""
+    return spread(values).as_dict()
 
 
 def setup_stats(store: ResultStore, keys: Iterable[str] | None = None) -> dict[str, dict]:

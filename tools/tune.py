@@ -37,6 +37,7 @@ import numpy as np
 
 from pherocom.agent.errors import UsageError
 from pherocom.world.mass import MassConfig, Stopped
+from pherocom.world.stats import spread
 
 from .progress import Progress
 from .study_homogeneity import harmonic
@@ -100,9 +101,8 @@ def make_spec(env: str | None, map_path: str | None, space: Space, objective: st
 # objectives
 # ---------------------------------------------------------------------------
 def _mean_se(values: Sequence[float]) -> tuple[float, float]:
-    a = np.asarray(values, np.float64)
-    sd = float(a.std(ddof=1)) if a.size > 1 else 0.0
-    return float(a.mean()), sd / math.sqrt(a.size)
+    s = spread(values)
+    return s.mean, s.se
 
 
 def per_seed_values(objective: str, m: dict, reference: float | None) -> tuple[float, ...]:

@@ -11,11 +11,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
-from .plots import _finish, _plt, _wall_rgba, plot_heatmaps, plot_trails
+from ..paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
+from ..plots import _finish, _plt, _wall_rgba, plot_heatmaps, plot_trails
 
 if TYPE_CHECKING:
-    from .report import GroupData
+    from .data import GroupData
 
 DPI = 110
 OURS = "#1f77b4"
