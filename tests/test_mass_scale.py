@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-import pherocom.world.mass as mass
+import pherocom.world.mass_run as mass_run
 from pherocom.agent.params import parse_strategy_code
 from pherocom.agent.rng import make_state
 from pherocom.agent.vibit import effective_radius
@@ -115,8 +115,8 @@ def test_scan_any_bucket_side_and_chunks_give_the_same_run(key):
 def test_run_one_in_one_step_chunks_equals_the_whole_run(monkeypatch):
     cfg = MassConfig(env="E4", robots=30, strategies="552", radius=13, steps=120, record_trails=True)
     whole = run_one(cfg, 5)
-    monkeypatch.setattr(mass, "CHUNK_SECONDS", 0.0)  # every chunk one step
-    monkeypatch.setattr(mass, "FIRST_CHUNK_ROBOT_STEPS", 1)
+    monkeypatch.setattr(mass_run, "CHUNK_SECONDS", 0.0)  # every chunk one step
+    monkeypatch.setattr(mass_run, "FIRST_CHUNK_ROBOT_STEPS", 1)
     calls = []
     parts = run_one(cfg, 5, on_steps=calls.append)
     assert calls == [1] * 120 and parts.steps == 120

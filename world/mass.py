@@ -16,12 +16,7 @@ True
 from __future__ import annotations
 
 import math
-import os
-import threading
-import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields
 from functools import cached_property
 
 import numpy as np
@@ -29,16 +24,12 @@ import numpy as np
 from pherocom.agent.cell import Cell
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelError, ModelParams, parse_strategy_code
-from pherocom.agent.pheromone import concentrations
-from pherocom.agent.rng import make_state
 from pherocom.agent.radius import Radius
 
 from . import faults, replay
 from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
-from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, SIGNED_EXTRA_BYTES, qbits_for
+from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, qbits_for
 
-from . import delta as vibit
-from .lockstep import advance, new_state, outputs, state_bytes
 from .maps import GridMap, load_env, load_map_file
 
 
@@ -255,255 +246,14 @@ def seed_range(n: int, start: int) -> tuple[int, ...]:
     return tuple(range(start, start + n))
 
 
-@dataclass(frozen=True, eq=False)
-class RunResult:
-    """Everything one run computed."""
+# The driver, the thread pool, the summary and the memory model have their own modules; their
+# names stay importable from here.
+from .mass_memory import engine_bytes  # noqa: E402
+from .mass_pool import default_workers, run_many  # noqa: E402
+from .mass_run import (  # noqa: E402
+    CHUNK_SECONDS, FIRST_CHUNK_ROBOT_STEPS, RunResult, Stopped, _kernel_args, run_one, vibit_totals, warm_up)
+from .mass_summary import summarize, vibit_summary  # noqa: E402
 
-    seed: int
-    task_points: int
-    tp_steps: np.ndarray  # step at which each task-point was scored
-    cellsteps: np.ndarray  # (H, W) robot-steps spent on each cell
-    heatmaps: np.ndarray  # (N, H, W) final pheromone map per robot (1 map with --iaca)
-    aggregations: np.ndarray  # (N,) accepted aggregations per robot
-    cells_received: np.ndarray  # (N,)
-    disseminations: np.ndarray  # (N,)
-    wall_seconds: float
-    trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
-    steps: int | None = None  # steps run (the config's unless a timing run was cut short)
-    lost: np.ndarray | None = None  # (N,) messages each robot lost to link loss (faults), None without loss
-    vibit: dict | None = None  # world/delta.py's totals (vibit_totals), when the config asks for them
-
-    def as_dict(self) -> dict:
-        return {
-            "seed": self.seed,
-            "task_points": self.task_points,
-            "aggregations": int(self.aggregations.sum()),
-            "cells_received": int(self.cells_received.sum()),
-            "disseminations": int(self.disseminations.sum()),
-            "wall_seconds": round(self.wall_seconds, 4),
-        } | ({} if self.lost is None else {"lost": int(self.lost.sum())}) | ({"vibit": self.vibit} if self.vibit else {})
-
-
-class Stopped(Exception):
-    """A run ended early because its ``stop`` event was set (it keeps no result)."""
-
-
-CHUNK_SECONDS = 0.5  # a run advances in chunks of about this long, to report progress and stop
-FIRST_CHUNK_ROBOT_STEPS = 20_000  # before the pace is known
-
-
-def _kernel_args(cfg: MassConfig):
-    m = cfg.gridmap
-    p = cfg.params
-    n = cfg.n_robots
-    strat = np.array([int(s) for s in parse_strategy_code(cfg.strategies, n)], np.int64)
-    starts = np.array([(y, x) for x, y in cfg.start_cells], np.int64)
-    radius = cfg.rt.kernel(m.shape)
-    return m, p, n, strat, starts, radius
-
-
-def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
-            stop: threading.Event | None = None, max_seconds: float | None = None,
-            on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None,
-            prof: np.ndarray | None = None) -> RunResult:
-    """One seeded run (releases the GIL: call it from threads for parallelism).
-
-    The lockstep engine advances in chunks of about CHUNK_SECONDS (results identical to one
-    call): after each, ``on_steps(k)`` hears the k steps just done, ``on_chunk(done, tp)`` the
-    steps done so far and the task-points scored in them (it may raise to end the run), and a
-    set ``stop`` event raises Stopped. ``check_at``: a chunk ends exactly at that step too (the
-    tuner's pruning looks at a quarter of the steps). ``max_seconds`` ends the run after the
-    first chunk that reaches it (timing runs): its result then covers the steps done
-    (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece.
-    ``prof`` (world/cycles.py) adds the cycles of each phase of the kernel (``pherocom bench --profile``)."""
-    m, p, n, strat, starts, radius = _kernel_args(cfg)
-    steps = cfg.n_steps
-    trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
-    t0 = time.perf_counter()
-    if cfg.replay:
-        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
-        done = steps
-        if on_steps is not None:
-            on_steps(steps)
-    else:
-        fx = None
-        if cfg.fault_tag:
-            fail_at, join_at = cfg.fault_schedule()
-            fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
-        st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min, fx=fx)
-        dx = None
-        if cfg.uses_vibit_state and radius > 0 and not cfg.iaca:
-            dx = vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
-                                       cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
-                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
-                                       diagnose=cfg.diagnose, catch=cfg.delta_catchup,
-                                       enter=cfg.delta_enter, quiet=cfg.delta_quiet)
-        rng = make_state(seed)
-        gains = p.gains()
-        done = 0
-        chunk = max(1, min(steps, FIRST_CHUNK_ROBOT_STEPS // n))  # then sized from the measured pace
-        while done < steps:
-            if stop is not None and stop.is_set():
-                raise Stopped(seed)
-            c0 = time.perf_counter()
-            t1 = min(steps, done + chunk)
-            if check_at is not None and done < check_at < t1:
-                t1 = check_at
-            advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
-                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
-                    cfg.exclusive, prof)
-            dt = time.perf_counter() - c0
-            if on_steps is not None:
-                on_steps(t1 - done)
-            if on_chunk is not None:
-                on_chunk(t1, int(st.scalars[0]))
-            chunk = max(1, min(4 * chunk, int((t1 - done) * CHUNK_SECONDS / dt) if dt > 0 else 4 * chunk))
-            done = t1
-            if max_seconds is not None and time.perf_counter() - t0 >= max_seconds:
-                break
-        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = outputs(st)
-    wall = time.perf_counter() - t0
-    heat = np.empty(S.shape, np.float32)  # one grid at a time: no float64 copy of all of them
-    for g in range(S.shape[0]):
-        heat[g] = concentrations(S[g], scales[g], p.psi_min)
-    lost = None if cfg.replay or not cfg.loss else st.fx.lost.copy()
-    totals = vibit_totals(dx, int(diss.sum())) if not cfg.replay and dx is not None else None
-    return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
-                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals)
-
-
-def vibit_totals(dx, disseminations: int) -> dict:
-    """One run's ViBIT figures: bytes per dissemination (unsigned, and signed: +65 a frame) over
-    the counted disseminations, frames per message, full windows and receptions lost."""
-    t = dx.tot.sum(axis=0)
-    k = int(t[vibit.T_COUNTED])
-    bpd = float(t[vibit.T_BYTES]) / k if k else None
-    return {"counted": k, "bytes": int(t[vibit.T_BYTES]), "bytes_sq": int(t[vibit.T_SQ]), "bytes_per_dissemination_unsigned": bpd,
-            "bytes_per_dissemination": bpd + SIGNED_EXTRA_BYTES if k else None,
-            "frames_per_dissemination": float(t[vibit.T_FRAMES]) / k if k else None,
-            "full_fraction": float(t[vibit.T_FULL]) / disseminations if disseminations else None,
-            "lost_receptions": int(t[vibit.T_LOST]),
-            **({"diagnosis": dx.dg.sum(axis=0).tolist()} if dx.opt[vibit.O_DIAG] else {})}
-
-
-def engine_bytes(cfg: MassConfig) -> dict[str, int]:
-    """Bytes one run allocates, by kind: the engine's state ('grids' = robots x H x W x 8 with
-    gossip, one grid with IACA; 'per_robot'; 'per_cell'), 'heatmaps' (its float32 result),
-    'trails' (int16 (x, y) per robot-step when recorded) and 'total'. Linear in robots: no
-    n x n table."""
-    m = cfg.gridmap
-    radius = cfg.rt.kernel(m.shape)
-    n = cfg.n_robots
-    out = state_bytes(n, m.shape, m.n_rooms, cfg.n_steps, cfg.iaca, radius)
-    out.pop("total")
-    if cfg.fault_tag:  # the Gilbert-Elliott links and the latency ring
-        out["faults"] = (n * n if cfg.loss.startswith("ge:") else 0) + faults.ring_bytes(n, cfg.latency, radius, m.shape)
-    out["heatmaps"] = (1 if cfg.iaca else n) * m.shape[0] * m.shape[1] * 4
-    out["trails"] = cfg.n_steps * n * 4 if cfg.record_trails else 0
-    out["total"] = sum(out.values())
-    return out
-
-
-_warm = False
-
-
-def warm_up(cfg: MassConfig) -> None:
-    """Compile or load the kernels once per process, before threads race to do it."""
-    global _warm
-    if not _warm:
-        run_one(replace(cfg, steps=1, seeds=(1,), record_trails=False, fail=(), join=()), 1)
-        _warm = True
-
-
-def default_workers() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-
-
-def run_many(cfg: MassConfig, workers: int | None = None,
-             on_result: Callable[[RunResult], None] | None = None,
-             on_steps: Callable[[int], None] | None = None,
-             stop: threading.Event | None = None) -> Iterator[RunResult]:
-    """Run every seed of ``cfg`` on ``workers`` threads; yields results in seed order.
-
-    ``on_result`` is called as each run finishes (for progress bars and stores), ``on_steps(k)``
-    as runs advance by k steps. When the caller stops early (an interrupt in the loop), running
-    runs stop within a chunk instead of running to their end. ``stop`` may be set from outside
-    too: the loop then raises Stopped.
-    """
-    workers = workers or default_workers()
-    seeds = list(cfg.seeds)
-    stop = stop or threading.Event()
-    warm_up(cfg)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_one, cfg, s, on_steps, stop) for s in seeds]
-        if on_result:
-            for f in futures:
-                f.add_done_callback(lambda fut: not fut.cancelled() and fut.exception() is None and on_result(fut.result()))
-        try:
-            for k, f in enumerate(futures):
-                yield f.result()
-                futures[k] = None  # the caller has it: drop our reference (memory of many big runs)
-        finally:
-            stop.set()
-            for f in futures:
-                if f is not None:
-                    f.cancel()
-
-
-def _stats(values: list[float]) -> dict:
-    a = np.asarray(values, dtype=np.float64)
-    sd = float(a.std(ddof=1)) if a.size > 1 else 0.0
-    return {"mean": float(a.mean()), "sd": sd, "se": sd / math.sqrt(a.size) if a.size else 0.0}
-
-
-def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) -> dict:
-    """The JSON summary (contract of ``pherocom mass --json``)."""
-    n = cfg.n_robots
-    robot_steps = len(results) * faults.active_robot_steps(*cfg.fault_schedule(), cfg.n_steps)
-    tp = _stats([r.task_points for r in results])
-    summary = {
-        "env": cfg.gridmap.name,
-        "map": cfg.map_path,
-        "robots": n,
-        "strategies": cfg.strategies,
-        "radius": cfg.radius_label,
-        "iaca": cfg.iaca,
-        "steps": cfg.n_steps,
-        "beta": cfg.params.beta,
-        "seeds": [r.seed for r in results],
-        "start_cells": [list(c) for c in cfg.start_cells],
-        "task_points": {**tp, "per_seed": [r.task_points for r in results]},
-        "aggregations": {**_stats([int(r.aggregations.sum()) for r in results]),
-                          "per_seed": [int(r.aggregations.sum()) for r in results]},
-        "cells_received": {**_stats([int(r.cells_received.sum()) for r in results]),
-                            "per_seed": [int(r.cells_received.sum()) for r in results]},
-        "disseminations": {**_stats([int(r.disseminations.sum()) for r in results])},
-        "robot_steps": robot_steps,
-        "robot_steps_per_second": robot_steps / wall_seconds if wall_seconds > 0 else None,
-        "wall_seconds": wall_seconds,
-        "complete": len(results) == len(cfg.seeds),
-    }
-    if cfg.replay:
-        summary.update(replay.summary_fields(cfg, results))
-    if cfg.fault_tag:
-        summary["faults"] = {"loss": cfg.loss, "latency": cfg.latency, "fail": [list(e) for e in cfg.fail],
-                             "join": [list(e) for e in cfg.join], "robots_at_start": cfg.n_start}
-        if cfg.loss:
-            summary["lost"] = _stats([int(r.lost.sum()) for r in results])
-    if cfg.uses_vibit_state:
-        summary["vibit"] = vibit_summary(cfg, results)
-    return summary
-
-
-def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
-    """The variant and its mean figures over the runs that counted them."""
-    out: dict = {"variant": cfg.vibit, "qbits": cfg.wire_qbits, "frame_loss": cfg.frame_loss,
-                 "bytes_every": cfg.bytes_every}
-    if cfg.vibit == "delta":
-        out.update(period=cfg.delta_period, gap=cfg.delta_gap, repeat=cfg.delta_repeat)
-    runs = [r.vibit for r in results if r.vibit]
-    for key in ("bytes_per_dissemination", "bytes_per_dissemination_unsigned", "frames_per_dissemination",
-                "full_fraction", "lost_receptions"):
-        vals = [v[key] for v in runs if v[key] is not None]
-        out[key] = _stats(vals) if vals else None
-    return out
+__all__ = ["CHUNK_SECONDS", "FIRST_CHUNK_ROBOT_STEPS", "MAX_SEED", "MAX_SEED_COUNT", "MAX_STEPS", "TRAILS_MAX_BYTES",
+           "MassConfig", "RunResult", "Stopped", "default_workers", "engine_bytes", "run_many", "run_one",
+           "seed_range", "summarize", "vibit_summary", "vibit_totals", "warm_up"]

@@ -1,0 +1,165 @@
+"""One seeded mass run: the lockstep kernel (or the authors' replay) advanced in chunks, with
+progress, stop and pruning hooks, and what it computed (:class:`RunResult`).
+
+``cfg`` is a world.mass.MassConfig, not imported: world/mass.py re-exports this module's names.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pherocom.agent.params import parse_strategy_code
+from pherocom.agent.pheromone import concentrations
+from pherocom.agent.rng import make_state
+from pherocom.transport.wire import SIGNED_EXTRA_BYTES
+
+from . import delta as vibit
+from . import faults, replay
+from .lockstep import advance, new_state, outputs
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """Everything one run computed."""
+
+    seed: int
+    task_points: int
+    tp_steps: np.ndarray  # step at which each task-point was scored
+    cellsteps: np.ndarray  # (H, W) robot-steps spent on each cell
+    heatmaps: np.ndarray  # (N, H, W) final pheromone map per robot (1 map with --iaca)
+    aggregations: np.ndarray  # (N,) accepted aggregations per robot
+    cells_received: np.ndarray  # (N,)
+    disseminations: np.ndarray  # (N,)
+    wall_seconds: float
+    trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
+    steps: int | None = None  # steps run (the config's unless a timing run was cut short)
+    lost: np.ndarray | None = None  # (N,) messages each robot lost to link loss (faults), None without loss
+    vibit: dict | None = None  # world/delta.py's totals (vibit_totals), when the config asks for them
+
+    def as_dict(self) -> dict:
+        return {
+            "seed": self.seed,
+            "task_points": self.task_points,
+            "aggregations": int(self.aggregations.sum()),
+            "cells_received": int(self.cells_received.sum()),
+            "disseminations": int(self.disseminations.sum()),
+            "wall_seconds": round(self.wall_seconds, 4),
+        } | ({} if self.lost is None else {"lost": int(self.lost.sum())}) | ({"vibit": self.vibit} if self.vibit else {})
+
+
+class Stopped(Exception):
+    """A run ended early because its ``stop`` event was set (it keeps no result)."""
+
+
+CHUNK_SECONDS = 0.5  # a run advances in chunks of about this long, to report progress and stop
+FIRST_CHUNK_ROBOT_STEPS = 20_000  # before the pace is known
+
+
+def _kernel_args(cfg: MassConfig):
+    m = cfg.gridmap
+    p = cfg.params
+    n = cfg.n_robots
+    strat = np.array([int(s) for s in parse_strategy_code(cfg.strategies, n)], np.int64)
+    starts = np.array([(y, x) for x, y in cfg.start_cells], np.int64)
+    radius = cfg.rt.kernel(m.shape)
+    return m, p, n, strat, starts, radius
+
+
+def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
+            stop: threading.Event | None = None, max_seconds: float | None = None,
+            on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None,
+            prof: np.ndarray | None = None) -> RunResult:
+    """One seeded run (releases the GIL: call it from threads for parallelism).
+
+    The lockstep engine advances in chunks of about CHUNK_SECONDS (results identical to one
+    call): after each, ``on_steps(k)`` hears the k steps just done, ``on_chunk(done, tp)`` the
+    steps done so far and the task-points scored in them (it may raise to end the run), and a
+    set ``stop`` event raises Stopped. ``check_at``: a chunk ends exactly at that step too (the
+    tuner's pruning looks at a quarter of the steps). ``max_seconds`` ends the run after the
+    first chunk that reaches it (timing runs): its result then covers the steps done
+    (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece.
+    ``prof`` (world/cycles.py) adds the cycles of each phase of the kernel (``pherocom bench --profile``)."""
+    m, p, n, strat, starts, radius = _kernel_args(cfg)
+    steps = cfg.n_steps
+    trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
+    t0 = time.perf_counter()
+    if cfg.replay:
+        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
+        done = steps
+        if on_steps is not None:
+            on_steps(steps)
+    else:
+        fx = None
+        if cfg.fault_tag:
+            fail_at, join_at = cfg.fault_schedule()
+            fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
+        st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min, fx=fx)
+        dx = None
+        if cfg.uses_vibit_state and radius > 0 and not cfg.iaca:
+            dx = vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
+                                       cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
+                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
+                                       diagnose=cfg.diagnose, catch=cfg.delta_catchup,
+                                       enter=cfg.delta_enter, quiet=cfg.delta_quiet)
+        rng = make_state(seed)
+        gains = p.gains()
+        done = 0
+        chunk = max(1, min(steps, FIRST_CHUNK_ROBOT_STEPS // n))  # then sized from the measured pace
+        while done < steps:
+            if stop is not None and stop.is_set():
+                raise Stopped(seed)
+            c0 = time.perf_counter()
+            t1 = min(steps, done + chunk)
+            if check_at is not None and done < check_at < t1:
+                t1 = check_at
+            advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
+                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
+                    cfg.exclusive, prof)
+            dt = time.perf_counter() - c0
+            if on_steps is not None:
+                on_steps(t1 - done)
+            if on_chunk is not None:
+                on_chunk(t1, int(st.scalars[0]))
+            chunk = max(1, min(4 * chunk, int((t1 - done) * CHUNK_SECONDS / dt) if dt > 0 else 4 * chunk))
+            done = t1
+            if max_seconds is not None and time.perf_counter() - t0 >= max_seconds:
+                break
+        tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = outputs(st)
+    wall = time.perf_counter() - t0
+    heat = np.empty(S.shape, np.float32)  # one grid at a time: no float64 copy of all of them
+    for g in range(S.shape[0]):
+        heat[g] = concentrations(S[g], scales[g], p.psi_min)
+    lost = None if cfg.replay or not cfg.loss else st.fx.lost.copy()
+    totals = vibit_totals(dx, int(diss.sum())) if not cfg.replay and dx is not None else None
+    return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
+                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals)
+
+
+def vibit_totals(dx, disseminations: int) -> dict:
+    """One run's ViBIT figures: bytes per dissemination (unsigned, and signed: +65 a frame) over
+    the counted disseminations, frames per message, full windows and receptions lost."""
+    t = dx.tot.sum(axis=0)
+    k = int(t[vibit.T_COUNTED])
+    bpd = float(t[vibit.T_BYTES]) / k if k else None
+    return {"counted": k, "bytes": int(t[vibit.T_BYTES]), "bytes_sq": int(t[vibit.T_SQ]), "bytes_per_dissemination_unsigned": bpd,
+            "bytes_per_dissemination": bpd + SIGNED_EXTRA_BYTES if k else None,
+            "frames_per_dissemination": float(t[vibit.T_FRAMES]) / k if k else None,
+            "full_fraction": float(t[vibit.T_FULL]) / disseminations if disseminations else None,
+            "lost_receptions": int(t[vibit.T_LOST]),
+            **({"diagnosis": dx.dg.sum(axis=0).tolist()} if dx.opt[vibit.O_DIAG] else {})}
+
+
+_warm = False
+
+
+def warm_up(cfg: MassConfig) -> None:
+    """Compile or load the kernels once per process, before threads race to do it."""
+    global _warm
+    if not _warm:
+        run_one(replace(cfg, steps=1, seeds=(1,), record_trails=False, fail=(), join=()), 1)
+        _warm = True

@@ -1,0 +1,67 @@
+"""The JSON summary of a mass command's runs (the contract of ``pherocom mass --json``).
+
+``cfg`` is a world.mass.MassConfig, not imported: world/mass.py re-exports this module's names.
+"""
+
+from __future__ import annotations
+
+from . import faults, replay
+from .mass_run import RunResult
+from .stats import spread
+
+
+def _stats(values: list[float]) -> dict:
+    return spread(values).mean_sd_se()
+
+
+def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) -> dict:
+    """The JSON summary (contract of ``pherocom mass --json``)."""
+    n = cfg.n_robots
+    robot_steps = len(results) * faults.active_robot_steps(*cfg.fault_schedule(), cfg.n_steps)
+    tp = _stats([r.task_points for r in results])
+    summary = {
+        "env": cfg.gridmap.name,
+        "map": cfg.map_path,
+        "robots": n,
+        "strategies": cfg.strategies,
+        "radius": cfg.radius_label,
+        "iaca": cfg.iaca,
+        "steps": cfg.n_steps,
+        "beta": cfg.params.beta,
+        "seeds": [r.seed for r in results],
+        "start_cells": [list(c) for c in cfg.start_cells],
+        "task_points": {**tp, "per_seed": [r.task_points for r in results]},
+        "aggregations": {**_stats([int(r.aggregations.sum()) for r in results]),
+                          "per_seed": [int(r.aggregations.sum()) for r in results]},
+        "cells_received": {**_stats([int(r.cells_received.sum()) for r in results]),
+                            "per_seed": [int(r.cells_received.sum()) for r in results]},
+        "disseminations": {**_stats([int(r.disseminations.sum()) for r in results])},
+        "robot_steps": robot_steps,
+        "robot_steps_per_second": robot_steps / wall_seconds if wall_seconds > 0 else None,
+        "wall_seconds": wall_seconds,
+        "complete": len(results) == len(cfg.seeds),
+    }
+    if cfg.replay:
+        summary.update(replay.summary_fields(cfg, results))
+    if cfg.fault_tag:
+        summary["faults"] = {"loss": cfg.loss, "latency": cfg.latency, "fail": [list(e) for e in cfg.fail],
+                             "join": [list(e) for e in cfg.join], "robots_at_start": cfg.n_start}
+        if cfg.loss:
+            summary["lost"] = _stats([int(r.lost.sum()) for r in results])
+    if cfg.uses_vibit_state:
+        summary["vibit"] = vibit_summary(cfg, results)
+    return summary
+
+
+def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
+    """The variant and its mean figures over the runs that counted them."""
+    out: dict = {"variant": cfg.vibit, "qbits": cfg.wire_qbits, "frame_loss": cfg.frame_loss,
+                 "bytes_every": cfg.bytes_every}
+    if cfg.vibit == "delta":
+        out.update(period=cfg.delta_period, gap=cfg.delta_gap, repeat=cfg.delta_repeat)
+    runs = [r.vibit for r in results if r.vibit]
+    for key in ("bytes_per_dissemination", "bytes_per_dissemination_unsigned", "frames_per_dissemination",
+                "full_fraction", "lost_receptions"):
+        vals = [v[key] for v in runs if v[key] is not None]
+        out[key] = _stats(vals) if vals else None
+    return out
