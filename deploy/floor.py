@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
             os.nice(spec.emulation.robot_nice)  # as a robot process
         except OSError:
             pass
-    session = node.session_for(args, spec.connect, spec.network.child_mode, auth=node.credential_file(args, spec, user))
+    session = node.child_session(args, spec, node.credential_file(args, spec, user))
     code = 0
     try:
         proc = StubWorld(spec, session) if args.id is None else FloorRobot(spec, args.id, session)

@@ -54,11 +54,14 @@ import signal
 import socket
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
+
+from .robot_options import RobotOptions, id_taken
+from .supervisor import Processes, Signals
 
 READY_STATES = ("ready", "running")
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
@@ -189,10 +192,9 @@ class Host:
         self.world_seen: float | None = None
         self.stop_heard = False
         self._stop_at: float | None = None  # when the stop was first seen on the main thread
-        self.signal_received: int | None = None
-        self._hurry = False
+        self.signals = Signals()  # deploy/supervisor.py, as the launcher's
+        self.procs = Processes()
         self.session = None
-        self._forker = None
         self._subs: list = []
         self.helpers: list[int] = []  # the fork server and resource tracker pids (they end with us)
         self.t0 = time.monotonic()
@@ -234,10 +236,9 @@ class Host:
         if not set(p.ids) <= remote:
             raise UsageError(f"run {p.run} does not wait for robots {id_ranges(set(p.ids) - remote)} from another "
                              f"host (its --remote ids: {id_ranges(remote) or 'none'})")
-        taken = {int(r): t for r, t in (cfg.get("taken") or {}).items() if int(r) in p.ids}
+        taken = id_taken(cfg, p.run, p.ids)
         if taken:
-            rid, t = min(taken.items())
-            raise UsageError(f"robot id {rid} of run {p.run} is taken by pid {t.get('pid')} on {t.get('host') or '?'}")
+            raise UsageError(taken)
         if cfg.get("vibit_keys") is not None and not p.robots and p.keys_dir is None:
             raise UsageError(f"run {p.run} signs its ViBIT frames: give --keys DIR (a copy of the launcher's RUN_DIR/keys)")
         from pherocom.transport.keys import Keys
@@ -277,37 +278,34 @@ class Host:
             self.stop_heard = True
 
     # -- the robots ---------------------------------------------------------------------
-    def _robot_argv(self, rid: int, auth_dir: Path) -> list[str]:
-        """``pherocom robot``'s arguments for ``rid``: its credential and key in a file of its own."""
+    def _robot_options(self, rid: int, auth_dir: Path) -> RobotOptions:
+        """``rid``'s robot process: its credential and key in a file of its own."""
         from pherocom.transport import credentials
 
         p = self.plan
         # The robot's own give-up is a backstop for a host that died: the host decides first, so a
         # run that went away ends the block with exit 3, never as robots that ended on their own.
-        robot_give_up = 0.0 if not self.give_up else self.give_up * 2 + 5
-        argv = ["--run", p.run, "--id", str(rid), "--parent-pid", str(os.getpid()), "--give-up", f"{robot_give_up:g}",
-                "--out", str(self.out)]
-        for ep in p.connect:
-            argv += ["--connect", ep]
-        if self.cfg:
-            argv += ["--cfg", self.cfg]
+        opts = RobotOptions(rid, run=p.run, parent_pid=os.getpid(), give_up=0.0 if not self.give_up else self.give_up * 2 + 5,
+                            out=str(self.out), connect=tuple(p.connect), cfg=self.cfg)
         sec = p.robots.get(str(rid))
         if sec is not None:
             path = credentials.write_join(auth_dir, rid, sec["password"], p.run, list(p.connect), sec.get("key"),
                                           sec.get("tls"))
-            argv += ["--auth", str(path)] + (["--key", str(path)] if sec.get("key") else [])
-        elif p.keys_dir is not None:
+            return replace(opts, auth=str(path), key=str(path) if sec.get("key") else None)
+        if p.keys_dir is not None:
             from pherocom.transport.auth import private_key_path
 
-            argv += ["--key", str(private_key_path(p.keys_dir, rid))]
-        return argv
+            return replace(opts, key=str(private_key_path(p.keys_dir, rid)))
+        return opts
+
+    @property
+    def signal_received(self) -> int | None:
+        return self.signals.received
 
     def start(self) -> None:
         """The warm fork server of this host, then one robot process per id forked from it."""
-        from .children import Child, Forker
-
         t = time.monotonic()
-        self._forker = Forker()  # loads (or compiles) the kernels here first, then preloads them in the server
+        self.procs.start_forker()  # loads (or compiles) the kernels here first, then preloads them in the server
         self.log(f"pherocom host: kernels ready in {time.monotonic() - t:.1f} s; starting {len(self.plan.ids)} robots")
         from pherocom.tools.paths import make_out_dir
 
@@ -320,9 +318,9 @@ class Host:
             if self.signal_received:
                 return
             log = self.out / "logs" / f"robot_{rid}.log"
-            proc = self._forker.spawn("pherocom.deploy.robot", self._robot_argv(rid, auth_dir), log)
-            self.robots[rid] = _Robot(rid, Child(f"robot_{rid}", rid, proc, log))
-            self.helpers = self.helpers or self._forker.helper_pids()
+            argv = self._robot_options(rid, auth_dir).argv()
+            self.robots[rid] = _Robot(rid, self.procs.spawn(f"robot_{rid}", "pherocom.deploy.robot", argv, log, rid))
+            self.helpers = self.helpers or self.procs.helper_pids()
 
     def check(self) -> None:
         """Say each robot that died since the last check, once."""
@@ -361,24 +359,17 @@ class Host:
                 f"{len(self.robots)} {rate}" + (f" dead: {id_ranges(dead)}" if dead else ""))
 
     # -- the host's life ------------------------------------------------------------------
-    def _on_signal(self, signum, _frame) -> None:
-        if self.signal_received:
-            self._hurry = True
-        self.signal_received = signum
-
     def run(self) -> int:
-        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         from pherocom.transport import node
 
-        node.name_process(f"pherocom host {id_ranges(self.plan.ids)} (run {self.plan.run})")
-        try:
-            self.open()
-            self.start()
-            return self.loop()
-        finally:
-            self.shutdown()
-            for s, h in old.items():
-                signal.signal(s, h)
+        with self.signals:
+            node.name_process(f"pherocom host {id_ranges(self.plan.ids)} (run {self.plan.run})")
+            try:
+                self.open()
+                self.start()
+                return self.loop()
+            finally:
+                self.shutdown()
 
     def loop(self) -> int:
         p = self.plan
@@ -422,16 +413,9 @@ class Host:
     def shutdown(self) -> None:
         """Stop and reap every robot of the block (SIGTERM, then SIGKILL), end the fork server,
         remove the credential files, write host.json."""
-        from .children import reap
-
-        procs = [r.child for r in self.alive()]
-        for c in procs:
-            c.signal(signal.SIGTERM)
-        history = [r.child for r in self.robots.values()]
-        reap(procs, history, 0.5 if self._hurry else 8.0)
+        self.procs.stop(self.signals.hurry, lambda procs: [c.signal(signal.SIGTERM) for c in procs])
         self.check()
-        if self._forker is not None:
-            self._forker.stop()
+        self.procs.end()
         shutil.rmtree(self.out / "auth", ignore_errors=True)
         if self.session is not None:
             try:

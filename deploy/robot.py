@@ -65,6 +65,7 @@ from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
 from .robot_clock import RobotClock
+from .robot_options import RobotOptions, id_taken
 from .robot_radio import Radio
 from .robot_world import WorldView
 
@@ -465,22 +466,17 @@ def _stand_done(robot: RobotProcess) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pherocom.transport.node import (
-        child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for,
-    )
+    return run(RobotOptions.parse(argv))
 
-    p = child_parser("pherocom _robot", "one robot of the swarm (started by pherocom swarm)")
-    p.add_argument("--id", type=int, required=True)
-    p.add_argument("--incarnation", type=int, default=0)
-    p.add_argument("--key", default=None, help="this robot's ViBIT key file (default: the run directory's)")
-    p.add_argument("--out", default=None, help="with --run: write robot_<id>.json and heatmap_<id>.npy here at the end")
-    p.add_argument("--give-up", type=float, default=node.GIVE_UP_S,
-                   help="with --run: wall seconds without the world before ending (0 = never)")
-    args = p.parse_args(argv)
-    if args.config or args.parent_pid:  # a robot started by hand (nohup, ssh) must outlive its shell
+
+def run(opts: RobotOptions) -> int:
+    """The robot process: ``pherocom _robot`` (the launcher's or a host's child) or ``pherocom robot``."""
+    from pherocom.transport.node import close_and_exit, report_crash, run_maybe_profiled
+
+    if opts.config or opts.parent_pid:  # a robot started by hand (nohup, ssh) must outlive its shell
         node.set_parent_death_signal()
-    spec = SwarmSpec.from_json(node.load_config(args.config)) if args.config else None
-    if spec is None and not args.run:
+    spec = SwarmSpec.from_json(node.load_config(opts.config)) if opts.config else None
+    if spec is None and not opts.run:
         print("pherocom _robot: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
     # Robots yield the CPU to the world server and the router: on a shared machine the world's
@@ -494,9 +490,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from pherocom.transport.acl import robot_user
 
-        auth = node.credential_file(args, spec, robot_user(args.id))  # the run's zenoh user robot-<id>
-        session = (session_for(args, spec.connect, spec.network.child_mode, auth=auth) if spec
-                   else session_for(args, auth=auth))
+        auth = node.credential_file(opts, spec, robot_user(opts.id))  # the run's zenoh user robot-<id>
+        session = node.child_session(opts, spec, auth)
     except Exception as e:  # noqa: BLE001 - a bad endpoint or zenoh config: one line
         from pherocom.transport.zconf import zenoh_message
 
@@ -504,56 +499,60 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pherocom robot: error: cannot open the zenoh session: {zenoh_message(e)}{why}", file=sys.stderr)
         return 2
     code = 0
-    robot = None
     try:
         out = Path(spec.out) if spec and spec.out else None
         give_up = 0.0
         if spec is None:  # started by hand, maybe on another host: the launcher's paths mean nothing here
-            try:
-                cfg = fetch_config(session, args.run)
-            except ValueError as e:
-                print(f"pherocom robot: error: {e} (check --connect and --run)", file=sys.stderr)
+            spec, why = _remote_spec(session, opts)
+            if spec is None:
+                print(f"pherocom robot: error: {why}", file=sys.stderr)
                 code = 2
                 return code
-            spec = SwarmSpec.from_json(cfg)
-            remote = spec.remote_ids
-            if args.id not in remote:
-                print(f"pherocom robot: error: run {args.run} does not wait for robot {args.id} from another host "
-                      f"(its --remote ids: {', '.join(map(str, remote)) or 'none'})", file=sys.stderr)
-                code = 2
-                return code
-            taken = (cfg.get("taken") or {}).get(str(args.id))  # the config reply's, not the spec's
-            if taken:  # checked before anything is sent: a second claimant must not disturb the first
-                print(f"pherocom robot: error: robot id {args.id} of run {args.run} is taken by pid {taken.get('pid')} "
-                      f"on {taken.get('host') or '?'}", file=sys.stderr)
-                code = 2
-                return code
-            out = Path(args.out) if args.out else None
-            give_up = max(0.0, args.give_up)
+            out = Path(opts.out) if opts.out else None
+            give_up = max(0.0, opts.give_up)
         from pherocom.transport.auth import AuthError
 
-        node.name_process(f"pherocom robot {args.id} (run {spec.run})")
+        node.name_process(f"pherocom robot {opts.id} (run {spec.run})")
         try:
-            robot = RobotProcess(spec, args.id, session, args.incarnation,
+            robot = RobotProcess(spec, opts.id, session, opts.incarnation,
                                  log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up,
-                                 key_file=args.key)
+                                 key_file=opts.key)
         except AuthError as e:
             print(f"pherocom robot: error: {e}", file=sys.stderr)
             code = 2
             return code
         signal.signal(signal.SIGTERM, lambda *_: robot.request_stop())
         signal.signal(signal.SIGINT, lambda *_: robot.request_stop())
-        node.watch_parent(args.parent_pid, robot.request_stop)
+        node.watch_parent(opts.parent_pid, robot.request_stop)
         robot.attach()
-        run_maybe_profiled(robot.live, f"robot_{args.id}")
+        run_maybe_profiled(robot.live, f"robot_{opts.id}")
         robot.finish(out)
         if robot.refused:
             code = 2
         time.sleep(0.05)
     except Exception as e:  # noqa: BLE001 - one line on stderr, traceback in the log
-        code = report_crash(f"pherocom _robot {args.id}", e)
+        code = report_crash(f"pherocom _robot {opts.id}", e)
     finally:
         close_and_exit(session, code)
+
+
+def _remote_spec(session, opts: RobotOptions) -> tuple[SwarmSpec | None, str]:
+    """A robot started by hand: the run's spec from the launcher, or why it cannot join (no launcher,
+    not one of the run's --remote ids, its id taken); checked before anything is sent, so a second
+    claimant does not disturb the first."""
+    from pherocom.transport.node import fetch_config
+
+    try:
+        cfg = fetch_config(session, opts.run)
+    except ValueError as e:
+        return None, f"{e} (check --connect and --run)"
+    spec = SwarmSpec.from_json(cfg)
+    remote = spec.remote_ids
+    if opts.id not in remote:
+        return None, (f"run {opts.run} does not wait for robot {opts.id} from another host "
+                      f"(its --remote ids: {', '.join(map(str, remote)) or 'none'})")
+    taken = id_taken(cfg, opts.run, (opts.id,))  # the config reply's, not the spec's
+    return (None, taken) if taken else (spec, "")
 
 
 if __name__ == "__main__":

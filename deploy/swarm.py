@@ -127,7 +127,9 @@ from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
 from . import zenoh_auth
-from .children import Child, Forker, RemoteProc, exec_child, pids_record, reap
+from .children import Child, RemoteProc
+from .robot_options import RobotOptions
+from .supervisor import Processes, Signals
 from .swarm_control import Control, live_status
 from .swarm_inbox import Inbox
 from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line, world_steps
@@ -190,11 +192,11 @@ class Launcher:
         self.quiet = launch.quiet
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.children: dict[int, Child] = {}  # robot id -> its current process
-        self.history: list[Child] = []  # every process ever started
+        self.procs = Processes(lambda record: rundir.write_pids(self.out, record))  # deploy/supervisor.py
+        self.history = self.procs.history  # every process ever started
         self.world: Child | None = None
         self.previous: dict[int, list[dict]] = {}  # robot id -> final statuses of older incarnations
-        self.signal_received: int | None = None
-        self._hurry = False  # a second signal: stop without waiting for the children's goodbyes
+        self.signals = Signals()  # a second signal: stop without waiting for the children's goodbyes
         self.stop_requested = False
         self.events_done: list[dict] = []
         self.session = None
@@ -204,7 +206,6 @@ class Launcher:
         self.resources: dict = {}
         self.next_id = 0
         self.error: str | None = None
-        self._forker: Forker | None = None
         # the units it composes (deploy/swarm_*.py): each testable without a process
         self.control = Control(self)
         self.events = EventSchedule()
@@ -225,6 +226,10 @@ class Launcher:
         self._viewer = None  # --viewer: the rerun bridge's process
         self.security = zenoh_auth.RunSecurity()  # set by prepare()
         self.keeper = WorldKeeper(self, self.spawn_world)  # a world that dies mid-run is restarted
+
+    @property
+    def signal_received(self) -> int | None:
+        return self.signals.received
 
     @property
     def world_status(self) -> dict:
@@ -288,10 +293,7 @@ class Launcher:
 
         listen = _router_listen(self.launch)
         self.session = _open_router(self.launch, self.config, self.security, listen)
-        ep = listen[0]
-        self.endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", ep)
-        # what other hosts dial: the address as listened on (a wildcard means "this host's address")
-        self.join_endpoint = re.sub(r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])", r"\1/<this host's address>", ep)
+        self.endpoint, self.join_endpoint = _endpoints(listen[0])
         self.config = replace(self.config, connect=(self.endpoint,))
         self.keys = Keys(self.run_id)
         s = self.session
@@ -314,33 +316,18 @@ class Launcher:
             q.reply(self.keys.config, json.dumps({**self.config.to_json(), "taken": self.inbox.taken()}))
 
     # -- children ----------------------------------------------------------------
-    def _spawn(self, name: str, module: str, extra: list[str], rid: int | None, incarnation: int = 0) -> Child:
-        log = rundir.log_path(self.out, name)
-        argv = ["--config", str(rundir.config_path(self.out)), "--parent-pid", str(os.getpid())] + extra
-        if self.spec.emulation.spawn == "fork":
-            p = self._forker.spawn(module, argv, log)
-        else:
-            p = exec_child(module, argv, log)
-        c = Child(name, rid, p, log, incarnation)
-        self.history.append(c)
-        self._write_pids()
-        return c
-
-    def _write_pids(self) -> None:
-        try:
-            rundir.write_pids(self.out, pids_record(self.history, self._forker.helper_pids() if self._forker else []))
-        except OSError:
-            pass
-
     def spawn_world(self, restart: int = 0) -> Child:
         """The world process (``restart`` > 0: resumed from its checkpoint, deploy/world_keeper.py)."""
-        self.world = self._spawn(f"world.{restart}" if restart else "world", _modules(self.spec)[0],
-                                 ["--resume"] if restart else [], None, restart)
+        name = f"world.{restart}" if restart else "world"
+        argv = ["--config", str(rundir.config_path(self.out)), "--parent-pid", str(os.getpid())]
+        self.world = self.procs.spawn(name, _modules(self.spec)[0], argv + (["--resume"] if restart else []),
+                                      rundir.log_path(self.out, name), None, restart)
         return self.world
 
     def spawn_robot(self, rid: int, incarnation: int = 0) -> Child:
-        c = self._spawn(f"robot_{rid}" + (f".{incarnation}" if incarnation else ""), _modules(self.spec)[1],
-                        ["--id", str(rid), "--incarnation", str(incarnation)], rid, incarnation)
+        name = f"robot_{rid}" + (f".{incarnation}" if incarnation else "")
+        opts = RobotOptions(rid, config=str(rundir.config_path(self.out)), parent_pid=os.getpid(), incarnation=incarnation)
+        c = self.procs.spawn(name, _modules(self.spec)[1], opts.argv(), rundir.log_path(self.out, name), rid, incarnation)
         self.children[rid] = c
         self.status.pop(rid, None)
         return c
@@ -350,10 +337,9 @@ class Launcher:
         stop = lambda: self.session.put(self.keys.cmd_robot(rid), CmdStop().encode())  # noqa: E731
         c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, self.spec.network.remote_timeout),
                   rundir.log_path(self.out, f"robot_{rid}"))
-        self.history.append(c)
+        self.procs.add(c)
         self.children[rid] = c
         self.status.pop(rid, None)
-        self._write_pids()
         return c
 
     def wait_ready(self, timeout: float) -> None:
@@ -401,13 +387,17 @@ class Launcher:
         self.prepare()
         for f in spec.faults:
             self.schedule(f.at, f.command)
-        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        with self.signals:
+            return self._run()
+
+    def _run(self) -> dict | None:
+        spec = self.spec
         summary = None
         try:
             t0 = time.monotonic()
             self.log("pherocom swarm: compiling / loading kernels ...")
             if spec.emulation.spawn == "fork":
-                self._forker = Forker()
+                self.procs.start_forker()
             else:
                 from . import zygote  # noqa: F401 - warms the numba disk cache before children start
             self.open_zenoh()
@@ -421,19 +411,15 @@ class Launcher:
                     self.add_remote(rid)
                 else:
                     self.spawn_robot(rid)
-            if self.remote_ids:
-                self.say(_remote_join_hint(self))
-                for line in zenoh_auth.host_hint(self):
-                    self.say(line)
+            for line in [_remote_join_hint(self), *zenoh_auth.host_hint(self)] if self.remote_ids else []:
+                self.say(line)
             self.wait_ready(spec.emulation.ready_timeout
                             or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
                 self.meter.mark(self.history, self.status)
                 if self.remote_ids:
-                    self._write_pids()  # now with the remote robots' pids and hosts
-                self.say(f"pherocom swarm: ready: run {self.run_id}, world pid {self.world.pid}, "
-                         f"{len(self.children)} robots (pids {' '.join(str(c.pid) for c in self.children.values())}) "
-                         f"in {time.monotonic() - t0:.1f} s; connect {self.endpoint}; out {self.out}")
+                    self.procs.write_pids()  # now with the remote robots' pids and hosts
+                self.say(_ready_line(self, time.monotonic() - t0))
                 self._cmd_world.put(CmdStart().encode())
                 self.t_start = time.monotonic()
                 self.loop()
@@ -441,17 +427,8 @@ class Launcher:
             self.error = str(e)
             self.say(f"pherocom swarm: error: {e}")
         finally:
-            try:
-                summary = self.shutdown()
-            finally:
-                for s, h in old.items():
-                    signal.signal(s, h)
+            summary = self.shutdown()
         return summary
-
-    def _on_signal(self, signum, _frame) -> None:
-        if self.signal_received:  # a second one: hurry
-            self._hurry = True
-        self.signal_received = signum
 
     def loop(self) -> None:
         duration, budget = self.spec.duration, self.spec.network.steps
@@ -481,32 +458,18 @@ class Launcher:
     def shutdown(self) -> dict | None:
         """Stop everything and write the results; None when nothing ever started (no session, no child)."""
         if self.session is None and not self.history:
-            if self._forker is not None:
-                self._forker.stop()
+            self.procs.end()
             return None
         self.t_end = time.monotonic()
         self.liveness.end(self.children)
         self.alive_at_end = {rid: c.alive() for rid, c in self.children.items()}
         world_alive = bool(self.world and self.world.alive())
         self.resources = self.meter.measure(self.children, self.world, self.status)
-        hurry = self._hurry
-        procs = [c for c in self.history if c.alive()]
-        for c in procs:
-            if c.paused:
-                c.signal(signal.SIGCONT)
-                c.paused = False
-        if self.session is not None and procs and not hurry:
-            try:
-                self._cmd_robots.put(CmdStop().encode())
-                self._cmd_world.put(CmdStop().encode())
-            except Exception:  # noqa: BLE001
-                pass
-        reap(procs, self.history, 0.5 if hurry else 8.0)
+        self.procs.stop(self.signals.hurry, lambda _procs: _ask_to_stop(self))
         _viewer_hook_stop(self)
-        summary = self.write_results(world_alive)
+        summary = _write_results(self, world_alive)
         zenoh_auth.end_secrets(self.out, self.launch.keep_secrets, self.say)
-        if self._forker is not None:
-            self._forker.stop()
+        self.procs.end()
         _pictures_hook(self)
         if self.session is not None:
             try:
@@ -520,17 +483,43 @@ class Launcher:
         st = rundir.read_robot_status(self.out, rid)
         return st if st is not None and st.get("pid") == c.pid else self.status.get(rid)
 
-    def write_results(self, world_alive: bool) -> dict:
-        """summary.json, robots.csv and the arrays (deploy/swarm_results.py) from what the run kept."""
-        truth = rundir.read_world_truth(self.out)
-        duration = (self.t_end - self.t_start) if self.t_start is not None else 0.0
-        run = RunEnd(self.spec, self.config, self.gridmap.name, self.run_id, self.out, duration, truth,
-                     self.world_status, self.world.pid if self.world else None, world_alive, self.events_done,
-                     self.endpoint, self.signal_received, self.error,
-                     extra=_summary_extra(self, truth))
-        robots = robot_ends(self.children, self.history, self.previous, self.final_status, self.alive_at_end)
-        return write_results(run, robots, self.resources, lambda tot: _vibit_summary_hook(self, tot),
-                             self.gridmap, self.maps)
+
+def _ask_to_stop(launcher: Launcher) -> None:
+    """The run's stop command to every robot and the world (not when hurried: reap signals them)."""
+    if launcher.session is None or launcher.signals.hurry:
+        return
+    try:
+        launcher.tell_robots(CmdStop().encode())
+        launcher.tell_world(CmdStop().encode())
+    except Exception:  # noqa: BLE001
+        pass
+
+
+def _write_results(launcher: Launcher, world_alive: bool) -> dict:
+    """summary.json, robots.csv and the arrays (deploy/swarm_results.py) from what the run kept."""
+    truth = rundir.read_world_truth(launcher.out)
+    duration = (launcher.t_end - launcher.t_start) if launcher.t_start is not None else 0.0
+    run = RunEnd(launcher.spec, launcher.config, launcher.gridmap.name, launcher.run_id, launcher.out, duration, truth,
+                 launcher.world_status, launcher.world.pid if launcher.world else None, world_alive, launcher.events_done,
+                 launcher.endpoint, launcher.signal_received, launcher.error,
+                 extra=_summary_extra(launcher, truth))
+    robots = robot_ends(launcher.children, launcher.history, launcher.previous, launcher.final_status, launcher.alive_at_end)
+    return write_results(run, robots, launcher.resources, lambda tot: _vibit_summary_hook(launcher, tot),
+                         launcher.gridmap, launcher.maps)
+
+
+def _ready_line(launcher: Launcher, took: float) -> str:
+    c = launcher.children
+    return (f"pherocom swarm: ready: run {launcher.run_id}, world pid {launcher.world.pid}, "
+            f"{len(c)} robots (pids {' '.join(str(k.pid) for k in c.values())}) "
+            f"in {took:.1f} s; connect {launcher.endpoint}; out {launcher.out}")
+
+
+def _endpoints(ep: str) -> tuple[str, str]:
+    """What children here dial, and what other hosts dial: the address as listened on (a wildcard
+    means 127.0.0.1 here, "this host's address" there)."""
+    wild = r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])"
+    return re.sub(wild, r"\1/127.0.0.1", ep), re.sub(wild, r"\1/<this host's address>", ep)
 
 
 def _modules(spec: SwarmSpec) -> tuple[str, str]:

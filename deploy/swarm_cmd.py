@@ -13,6 +13,7 @@ from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 from pherocom.agent.delta import VIBIT_VARIANTS
 from pherocom.transport.control import FLAGS, OPS
+from .robot_options import RobotOptions
 from .swarm import SIGNAL_EXIT, LaunchOptions, Launcher
 
 
@@ -29,10 +30,20 @@ def _radius(text: str):
 def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of a SwarmSpec (world/specs.py: defaults and bounds live there) and the launcher's."""
     from pherocom.transport.zconf import add_zenoh_args
-    from pherocom.world.specs import Emulation, Network, Scenario, SwarmSpec
+    from pherocom.world.specs import Emulation, Network, Scenario
 
     s, e, n = Scenario(), Emulation(), Network()
-    g = p.add_argument_group("swarm")
+    _add_run_flags(p.add_argument_group("swarm"), s, n, e)
+    _add_fault_flags(p.add_argument_group("failure injection (times in wall seconds after the start)"))
+    _add_emulation_flags(p.add_argument_group("emulation"), n, e)
+    _add_remote_flags(p.add_argument_group("robots on other hosts"), n)
+    add_zenoh_args(p)
+
+
+def _add_run_flags(g, s, n, e) -> None:
+    """What runs, for how long, and where its results go."""
+    from pherocom.world.specs import SwarmSpec
+
     src = g.add_mutually_exclusive_group()
     src.add_argument("--env", default=s.env, help="environment E1 E2 E3 E1x2 E2x2 E3x2 E4 (default %(default)s)")
     src.add_argument("--map", dest="map_path", metavar="FILE", help="a map file ('#' wall, '.' free) instead of --env")
@@ -60,14 +71,20 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--viewer", default=None, metavar="SPEC",
                    help="watch live in rerun: spawn | web (prints the address) | rrd:PATH | grpc:URL")
     g.add_argument("--no-plots", action="store_true", help="skip the PNG pictures in the run directory")
-    f = p.add_argument_group("failure injection (times in wall seconds after the start)")
+
+
+def _add_fault_flags(f) -> None:
+    """The scheduled faults (transport/control.py's flags)."""
     for flag, what in (("--kill", "SIGKILL a robot"), ("--restart", "restart a robot's process"),
                        ("--add", "add N robots"), ("--pause", "SIGSTOP a robot for a while"),
                        ("--loss-at", "change the loss model"),
                        ("--partition", "split the radio network, e.g. 0,1/2@10:30: robots in different groups (the "
                                        "unlisted ones form one more) stop hearing each other, healed after DURATION")):
         f.add_argument(flag, action="append", default=[], metavar=OPS[FLAGS[flag]].flag_syntax, help=what)
-    m = p.add_argument_group("emulation")
+
+
+def _add_emulation_flags(m, n, e) -> None:
+    """The emulated robots' physics and clocks, the radio and ViBIT, and the run's security."""
     for name, what in (("cell_size", "metres per cell"), ("robot_speed", "robot speed m/s, e-puck"),
                        ("physics_hz", "physics steps per simulated second"), ("pose_hz", "pose broadcasts per wall second"),
                        ("think", "robot think time per cycle, sim seconds"),
@@ -119,7 +136,9 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                    help="children forked from a warm fork server (default) or started as fresh interpreters")
     m.add_argument("--ready-timeout", type=float, default=e.ready_timeout,
                    help="seconds to wait for every process (default 30 + 1.5 N, plus 300 with --remote)")
-    h = p.add_argument_group("robots on other hosts")
+
+
+def _add_remote_flags(h, n) -> None:
     h.add_argument("--remote", type=int, default=n.remote, metavar="K",
                    help="the last K robot ids are not started here: each joins with `pherocom robot --join "
                         "FILE` on its own host, FILE a copy of RUN_DIR/auth/join_robot_ID.json (the launcher prints the line; use --listen "
@@ -133,7 +152,6 @@ def add_swarm_arguments(p: argparse.ArgumentParser) -> None:
                         "(in its credential and join file) and checks the router's (needs the secure mode)")
     h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
                    help="wall seconds without a status message before a remote robot counts as lost (default %(default)g)")
-    add_zenoh_args(p)
 
 
 def print_summary(s: dict, file=sys.stdout) -> None:
@@ -194,7 +212,7 @@ def swarm_main(args: argparse.Namespace) -> int:
 
 
 def run_swarm_quietly(spec) -> dict:
-    """One swarm run in this process for ``pherocom reproduce`` (tools/report.py): no progress lines;
+    """One swarm run in this process for ``pherocom reproduce`` (tools/report/): no progress lines;
     a failure is its SwarmError. In-process is safe: the children are forked from a fresh fork server
     (or exec'd), not from this process and its threads, and the launcher restores the signal handlers
     it sets."""
@@ -242,20 +260,10 @@ def _robot_main(a: argparse.Namespace) -> int:
 
         make_out_dir(Path(a.out))  # a bad --out is found now, not after the run
     join = _read_join(a)  # --join FILE: run, endpoint, id, zenoh credential and ViBIT key in one file
-    argv = ["--run", a.run, "--id", str(a.id), "--mode", a.mode, "--give-up", str(a.give_up)]
-    if join:
-        argv += ["--auth", a.auth or a.join] + ([] if a.key or "seed" not in join else ["--key", a.join])
-    elif a.auth:
-        argv += ["--auth", a.auth]
-    for ep in a.connect:
-        argv += ["--connect", ep]
-    if a.out:
-        argv += ["--out", a.out]
-    if a.cfg:
-        argv += ["--cfg", a.cfg]
-    if a.key:
-        argv += ["--key", a.key]
-    return process.main(argv)
+    auth = (a.auth or a.join) if join else a.auth
+    key = a.key or (a.join if join and "seed" in join else None)
+    return process.run(RobotOptions(a.id, run=a.run, mode=a.mode, give_up=a.give_up, auth=auth, connect=tuple(a.connect),
+                                    out=a.out, cfg=a.cfg, key=key))
 
 
 def _child(module: str):

@@ -131,6 +131,14 @@ def session_for(args, connect: Sequence[str] = (), mode: str = "client", auth: s
     return zenoh.open(conf)
 
 
+def child_session(args, spec, auth: str | None):
+    """The session of a world, robot or floor process: with a spec (the launcher's child) the run's
+    endpoints and child mode, else (started by hand) only what its command line says."""
+    if spec is None:
+        return session_for(args, auth=auth)
+    return session_for(args, spec.connect, spec.network.child_mode, auth=auth)
+
+
 def fetch_config(session, run: str, timeout: float = 10.0) -> dict:
     """The run's configuration from the launcher's queryable (for children started by hand)."""
     deadline = time.monotonic() + timeout
