@@ -40,15 +40,12 @@ def _query(session, key: str, payload: dict, timeout: float) -> list[dict]:
     return out
 
 
-def ctl_main(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from pherocom.transport.keys import check_run, ctl_key
-    from pherocom.transport.zconf import patient_client, zenoh_config
+def _target(args: argparse.Namespace) -> tuple[list[str], str | None, str | None]:
+    """(endpoints, run, operator credential file) from --connect/--run/--auth, else the run
+    directory's config (--out), else PHEROCOM_CONNECT."""
+    from pherocom.transport.keys import check_run
 
     connect, run, auth = list(args.connect), args.run, getattr(args, "auth", None)
-    if not (math.isfinite(args.timeout) and args.timeout > 0):
-        raise UsageError(f"--timeout must be a number of seconds > 0, got {args.timeout}")
     if args.out:
         from pherocom.world import rundir
 
@@ -74,6 +71,40 @@ def ctl_main(args: argparse.Namespace) -> int:
             check_run(run, "--run")
         except ValueError as e:
             raise UsageError(str(e)) from None
+    return connect, run, auth
+
+
+def _print_replies(replies: list[dict], cmd: str, as_json: bool) -> int:
+    """Each run's answer on stdout (its error on stderr); 2 when any refused."""
+    code = 0
+    for r in replies:
+        if as_json:
+            print(json.dumps(r, indent=1))
+        elif not r.get("ok"):
+            print(f"pherocom ctl: error: {r.get('error')}", file=sys.stderr)
+        elif cmd == "status":
+            print(f"run {r['run']} ({r['env']}): {r['elapsed_s']:.1f} s, sim {r.get('sim_seconds') or 0:.1f} s, "
+                  f"task-points {r.get('task_points')}, world pid {r.get('world_pid')}")
+            for x in r["robots"]:
+                state = "dead" if not x["alive"] else ("paused" if x["paused"] else x.get("state") or "?")
+                print(f"  robot {x['id']:>3}  pid {str(x['pid']):>7}  {state:<13} steps {x['steps']:>6}  "
+                      f"aggregations {x['aggregations']:>6}  cell {x.get('cell')}")
+        else:
+            print(r.get("message"))
+        if not r.get("ok"):
+            code = 2
+    return code
+
+
+def ctl_main(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from pherocom.transport.keys import ctl_key
+    from pherocom.transport.zconf import patient_client, zenoh_config
+
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise UsageError(f"--timeout must be a number of seconds > 0, got {args.timeout}")
+    connect, run, auth = _target(args)
     op = OPS[args.ctl_command]
     command = Command.from_ctl([op.name] + [v for a in op.args if (v := getattr(args, a.rstrip("?"))) is not None])
     cmd, payload = command.op, command.payload()  # heal is a partition with no groups
@@ -115,24 +146,7 @@ def ctl_main(args: argparse.Namespace) -> int:
             return 1
     finally:
         session.close()
-    code = 0
-    for r in replies:
-        if args.json:
-            print(json.dumps(r, indent=1))
-        elif not r.get("ok"):
-            print(f"pherocom ctl: error: {r.get('error')}", file=sys.stderr)
-        elif cmd == "status":
-            print(f"run {r['run']} ({r['env']}): {r['elapsed_s']:.1f} s, sim {r.get('sim_seconds') or 0:.1f} s, "
-                  f"task-points {r.get('task_points')}, world pid {r.get('world_pid')}")
-            for x in r["robots"]:
-                state = "dead" if not x["alive"] else ("paused" if x["paused"] else x.get("state") or "?")
-                print(f"  robot {x['id']:>3}  pid {str(x['pid']):>7}  {state:<13} steps {x['steps']:>6}  "
-                      f"aggregations {x['aggregations']:>6}  cell {x.get('cell')}")
-        else:
-            print(r.get("message"))
-        if not r.get("ok"):
-            code = 2
-    return code
+    return _print_replies(replies, cmd, args.json)
 
 
 def add_ctl_command(subparsers) -> None:

@@ -113,6 +113,67 @@ class RadioLosses:
         self._shown = len(self.lines)
 
 
+class _Inbox:
+    """The bridge's Zenoh side: each callback only stores bytes (the newest pose, world status,
+    status and map of each robot; aggregation events and arrivals in bounded queues), for the
+    logging thread to take."""
+
+    def __init__(self, max_events: int) -> None:
+        self.poses = _Latest()
+        self.world = _Latest()
+        self.statuses = _Latest()
+        self.maps = _Latest()
+        self.events: collections.deque = collections.deque(maxlen=int(max_events))
+        self.events_dropped = 0
+        self.events_received = 0
+        self.arrivals: collections.deque = collections.deque(maxlen=int(max_events))
+        self.arrivals_dropped = 0
+
+    def on_poses(self, sample) -> None:
+        self.poses.put(0, sample.payload.to_bytes())
+
+    def on_world(self, sample) -> None:
+        self.world.put(0, sample.payload.to_bytes())
+
+    @staticmethod
+    def _rid(sample) -> int | None:
+        try:
+            return parse_robot_key(str(sample.key_expr)).robot_id
+        except ValueError:
+            return None
+
+    def on_status(self, sample) -> None:
+        rid = self._rid(sample)
+        if rid is not None:
+            self.statuses.put(rid, sample.payload.to_bytes())
+
+    def on_map(self, sample) -> None:
+        rid = self._rid(sample)
+        if rid is not None:
+            self.maps.put(rid, sample.payload.to_bytes())
+
+    def on_agg(self, sample) -> None:
+        rid = self._rid(sample)
+        if rid is None:
+            return
+        self.events_received += 1
+        if len(self.events) == self.events.maxlen:
+            self.events_dropped += 1
+        self.events.append((rid, sample.payload.to_bytes()))
+
+    def on_arrival(self, sample) -> None:
+        if len(self.arrivals) == self.arrivals.maxlen:
+            self.arrivals_dropped += 1
+        self.arrivals.append(sample.payload.to_bytes())
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """What the bridge skipped to keep up (never what the robots did)."""
+        return {"poses": self.poses.overwritten, "maps": self.maps.overwritten,
+                "statuses": self.statuses.overwritten, "events": self.events_dropped,
+                "arrivals": self.arrivals_dropped}
+
+
 class Bridge:
     """Subscribe to one run and log it to ``rec`` (a rerun RecordingStream) until :meth:`stop`."""
 
@@ -137,16 +198,7 @@ class Bridge:
         self.stats_period = 1.0 / float(stats_hz) if stats_hz else math.inf
         self.name = name or f"swarm {run}"
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-        # written by Zenoh callbacks
-        self._poses = _Latest()
-        self._world = _Latest()
-        self._status = _Latest()
-        self._maps = _Latest()
-        self._events: collections.deque = collections.deque(maxlen=int(max_events))
-        self.events_dropped = 0
-        self.events_received = 0
-        self._arrivals: collections.deque = collections.deque(maxlen=int(max_events))
-        self.arrivals_dropped = 0
+        self.inbox = _Inbox(max_events)  # written by Zenoh callbacks
         self.cellsteps = np.zeros(self.free.shape, np.int64)
         # logging-thread state
         self._stop = threading.Event()
@@ -173,50 +225,9 @@ class Bridge:
         self.bad_payloads = 0  # undecodable messages on the run's key space: dropped
         self.forged_payloads = 0  # a status, map or aggregation on robot k's key naming another robot: dropped
 
-    # -- Zenoh side: store bytes only ------------------------------------------------------
-    def _on_poses(self, sample) -> None:
-        self._poses.put(0, sample.payload.to_bytes())
-
-    def _on_world(self, sample) -> None:
-        self._world.put(0, sample.payload.to_bytes())
-
-    @staticmethod
-    def _rid(sample) -> int | None:
-        try:
-            return parse_robot_key(str(sample.key_expr)).robot_id
-        except ValueError:
-            return None
-
-    def _on_status(self, sample) -> None:
-        rid = self._rid(sample)
-        if rid is not None:
-            self._status.put(rid, sample.payload.to_bytes())
-
-    def _on_map(self, sample) -> None:
-        rid = self._rid(sample)
-        if rid is not None:
-            self._maps.put(rid, sample.payload.to_bytes())
-
-    def _on_agg(self, sample) -> None:
-        rid = self._rid(sample)
-        if rid is None:
-            return
-        self.events_received += 1
-        if len(self._events) == self._events.maxlen:
-            self.events_dropped += 1
-        self._events.append((rid, sample.payload.to_bytes()))
-
-    def _on_arrival(self, sample) -> None:
-        if len(self._arrivals) == self._arrivals.maxlen:
-            self.arrivals_dropped += 1
-        self._arrivals.append(sample.payload.to_bytes())
-
     @property
-    def dropped(self) -> dict[str, int]:
-        """What the bridge skipped to keep up (never what the robots did)."""
-        return {"poses": self._poses.overwritten, "maps": self._maps.overwritten,
-                "statuses": self._status.overwritten, "events": self.events_dropped,
-                "arrivals": self.arrivals_dropped}
+    def events_received(self) -> int:
+        return self.inbox.events_received
 
     # -- lifecycle -----------------------------------------------------------------------
     def start(self) -> "Bridge":
@@ -225,12 +236,12 @@ class Bridge:
         rl.set_series_style(self.rec, rl.TASK_POINTS, "task-points", (31, 119, 180))
         s = self.session
         self._subs = [
-            s.declare_subscriber(self.keys.poses, self._on_poses),
-            s.declare_subscriber(self.keys.world_status, self._on_world),
-            s.declare_subscriber(self.keys.status_all, self._on_status),
-            s.declare_subscriber(self.keys.robots_all("map"), self._on_map),
-            s.declare_subscriber(self.keys.robots_all("agg"), self._on_agg),
-            s.declare_subscriber(self.keys.robots_all("arrival"), self._on_arrival),
+            s.declare_subscriber(self.keys.poses, self.inbox.on_poses),
+            s.declare_subscriber(self.keys.world_status, self.inbox.on_world),
+            s.declare_subscriber(self.keys.status_all, self.inbox.on_status),
+            s.declare_subscriber(self.keys.robots_all("map"), self.inbox.on_map),
+            s.declare_subscriber(self.keys.robots_all("agg"), self.inbox.on_agg),
+            s.declare_subscriber(self.keys.robots_all("arrival"), self.inbox.on_arrival),
         ]
         self._thread = threading.Thread(target=self._loop, name="rerun-bridge", daemon=True)
         self._thread.start()
@@ -277,7 +288,7 @@ class Bridge:
     def tick(self, final: bool = False) -> None:
         """One round: take what arrived, log it (decimated)."""
         now = time.monotonic()
-        world = self._world.take().get(0)
+        world = self.inbox.world.take().get(0)
         w = None if world is None else self._decode(WorldStatus, world)
         if w is not None:
             self.world_state = w.state
@@ -286,7 +297,7 @@ class Bridge:
             if w.effective_speedup is not None:
                 rl.log_scalar(self.rec, "stats/world/effective_speedup", w.effective_speedup)
             rl.log_scalar(self.rec, "stats/world/lag_dropped_s", w.lag_dropped_s)
-        poses = self._poses.take().get(0)
+        poses = self.inbox.poses.take().get(0)
         p = None if poses is None else self._decode(Poses, poses)
         if p is not None:
             self._log_poses(p, now)
@@ -294,7 +305,7 @@ class Bridge:
         if now >= self._next_trail or final:
             self._next_trail = now + self.trail_period
             self._log_trails()
-        for rid, buf in sorted(self._status.take().items()):
+        for rid, buf in sorted(self.inbox.statuses.take().items()):
             st = self._decode(RobotStatus, buf, rid)
             if st is not None:
                 self.status[rid] = st
@@ -307,7 +318,7 @@ class Bridge:
             rl.log_cellsteps(self.rec, self.cellsteps)
             if self.task_points >= 0:  # keep the series going between task-points
                 rl.log_scalar(self.rec, rl.TASK_POINTS, self.task_points)
-        for rid, buf in self._maps.take().items():  # newer replaces older: decimation
+        for rid, buf in self.inbox.maps.take().items():  # newer replaces older: decimation
             m = self._decode(PheromoneMap, buf, rid)  # decoded once, as it arrives
             if m is not None:
                 self._pending_maps[rid] = m
@@ -358,8 +369,8 @@ class Bridge:
 
     def _count_arrivals(self) -> None:
         h, w = self.free.shape
-        while self._arrivals:
-            a = self._decode(Arrival, self._arrivals.popleft())
+        while self.inbox.arrivals:
+            a = self._decode(Arrival, self.inbox.arrivals.popleft())
             if a is None or a.status == INVALID:
                 continue
             x, y = a.cell
@@ -381,8 +392,8 @@ class Bridge:
 
     def _log_events(self, now: float) -> None:
         fresh = lost = 0
-        while self._events:
-            e = self._decode(AggEvent, *self._events.popleft()[::-1])
+        while self.inbox.events:
+            e = self._decode(AggEvent, *self.inbox.events.popleft()[::-1])
             if e is None:
                 continue
             r = e.receiver
@@ -426,7 +437,7 @@ class Bridge:
         import resource
 
         cpu = resource.getrusage(resource.RUSAGE_SELF)
-        skipped = ", ".join(f"{k} {v}" for k, v in self.dropped.items() if v) or "nothing"
+        skipped = ", ".join(f"{k} {v}" for k, v in self.inbox.dropped.items() if v) or "nothing"
         return (f"viewer: logged {self.poses_logged} pose updates, {sum(self.maps_logged.values())} maps, "
                 f"{self.events_received} aggregation events up to sim time {self.sim_time:.1f} s; "
                 f"skipped {skipped}; " + (f"dropped {self.bad_payloads} undecodable payloads; " if self.bad_payloads else "")
@@ -549,31 +560,13 @@ def run_viewer(spec: str, run: str, *, connect=(), mode: str = "client", cfg_fil
         old = None
         if threading.current_thread() is threading.main_thread():
             old = signal.signal(signal.SIGTERM, _term)
-        t0 = time.monotonic()
-        silent_after = max(10.0, float(config_timeout))
-        try:
-            while not stop.is_set():
-                if duration is not None and time.monotonic() - t0 >= duration:
-                    break
-                if bridge.world_state is None and bridge.poses_logged == 0 and time.monotonic() - t0 > silent_after:
-                    raise ViewerError(f"run {run} is not running at {', '.join(connect)}: no word from its world "
-                                      f"in {silent_after:g} s")
-                if bridge.world_state == "stopped":
-                    time.sleep(0.3)  # last maps and statuses
-                    break
-                stop.wait(0.2)
-        except KeyboardInterrupt:
-            stop.set()
+        _follow(bridge, stop, run, connect, duration, max(10.0, float(config_timeout)))
         bridge.stop()
         out(bridge.report())
         bridge = None
         if linger and not stop.is_set() and kind == "web":
             out(f"run {run} ended; the web viewer is still served at {address} (Ctrl-C to quit)")
-            try:
-                while not stop.is_set():
-                    stop.wait(0.5)
-            except KeyboardInterrupt:
-                pass
+            _wait_for(stop)
         if old is not None:
             signal.signal(signal.SIGTERM, old)
         _flush(rec, 10.0, out)
@@ -586,6 +579,34 @@ def run_viewer(spec: str, run: str, *, connect=(), mode: str = "client", cfg_fil
             session.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def _follow(bridge: Bridge, stop: threading.Event, run: str, connect, duration: float | None,
+            silent_after: float) -> None:
+    """Until the world stops, ``duration`` passes or ``stop`` is set; a world that never spoke in
+    ``silent_after`` seconds is a run that is not there."""
+    t0 = time.monotonic()
+    try:
+        while not stop.is_set():
+            if duration is not None and time.monotonic() - t0 >= duration:
+                break
+            if bridge.world_state is None and bridge.poses_logged == 0 and time.monotonic() - t0 > silent_after:
+                raise ViewerError(f"run {run} is not running at {', '.join(connect)}: no word from its world "
+                                  f"in {silent_after:g} s")
+            if bridge.world_state == "stopped":
+                time.sleep(0.3)  # last maps and statuses
+                break
+            stop.wait(0.2)
+    except KeyboardInterrupt:
+        stop.set()
+
+
+def _wait_for(stop: threading.Event) -> None:
+    try:
+        while not stop.is_set():
+            stop.wait(0.5)
+    except KeyboardInterrupt:
+        pass
 
 
 def viewer_command(spec: str, run: str, connect, *, config: str | Path | None = None, python: str | None = None,

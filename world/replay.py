@@ -177,6 +177,28 @@ def _evaporate(psi, beta):
 
 
 @njit(cache=True, nogil=True)
+def _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells):
+    """Robot ``r`` at (y, x) takes every newer message within ``radius``. Max-merge commutes, so the
+    order of the senders does not matter; a sender's grid only changes in its own turn, so its last
+    message is its grid's window now."""
+    n, h, w = psi.shape
+    for s in range(n):
+        if s == r or counter[s] == 0 or counter[s] <= last[r, s]:
+            continue
+        my = msg_pos[s, 0]
+        mx = msg_pos[s, 1]
+        if max(abs(my - y), abs(mx - x)) > radius:
+            continue
+        last[r, s] = counter[s]
+        y0, x0, hh, ww = window(my, mx, radius, h, w)
+        for yy in range(y0, y0 + hh):
+            for xx in range(x0, x0 + ww):
+                psi[r, yy, xx] = max(psi[r, yy, xx], psi[s, yy, xx])
+        aggs[r] += 1
+        cells[r] += hh * ww
+
+
+@njit(cache=True, nogil=True)
 def run_replay(free, rooms, n_rooms, starts_yx, strategies, radius, steps, beta, state, trails):
     """One of the authors' runs. ``radius`` is 0..20 or one covering the map (unlimited range);
     ``state`` is the generator seeded with the run number. Returns what ``run_lockstep`` returns
@@ -207,23 +229,9 @@ def run_replay(free, rooms, n_rooms, starts_yx, strategies, radius, steps, beta,
             r = order[idx]
             y = pos[r, 0]
             x = pos[r, 1]
-            # 1. receive: max-merge commutes, so the order of the senders does not matter. A sender's
-            # grid only changes in its own turn, so its last message is its grid's window now.
+            # 1. receive
             if radius > 0:
-                for s in range(n):
-                    if s == r or counter[s] == 0 or counter[s] <= last[r, s]:
-                        continue
-                    my = msg_pos[s, 0]
-                    mx = msg_pos[s, 1]
-                    if max(abs(my - y), abs(mx - x)) > radius:
-                        continue
-                    last[r, s] = counter[s]
-                    y0, x0, hh, ww = window(my, mx, radius, h, w)
-                    for yy in range(y0, y0 + hh):
-                        for xx in range(x0, x0 + ww):
-                            psi[r, yy, xx] = max(psi[r, yy, xx], psi[s, yy, xx])
-                    aggs[r] += 1
-                    cells[r] += hh * ww
+                _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells)
             # 2-3. detect and decide
             ny, nx = _decide(psi[r], free, blocked, y, x, heading[r, 0], heading[r, 1], strategies[r], state)
             # 4-5. deposit, evaporate

@@ -56,7 +56,7 @@ from pherocom.agent.cell import Cell
 from pherocom.transport import node
 from pherocom.transport.acl import WORLD as WORLD_USER
 from pherocom.transport.keys import parse_robot_key
-from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled, session_for
+from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled
 from pherocom.transport.protocol import (
     ARRIVED, BLOCKED, INVALID, Arrival, Cmd, CmdAdd, CmdStart, CmdStop, Poses, ProtocolError, Target, WorldStatus,
 )
@@ -140,31 +140,10 @@ class WorldServer:
         self.m_inc = np.append(self.m_inc, 0)
 
     def _place(self, rid: int) -> Cell:
-        """A start cell for a robot added at run time: the spread start of its index, or the
-        nearest free cell that no robot stands on or heads to."""
+        """A start cell for a robot added at run time (:func:`start_cell_for`)."""
         taken = {Cell.of(c) for c in self.world.cells()}
         taken |= {t for t in self.world.targets.values() if t is not None}
-        n = len(self.ids) + 1
-        try:
-            pref = list(spread_starts(self.map.free, self.map.rooms, n))
-        except Exception:  # noqa: BLE001 - fewer free cells than robots: handled below
-            pref = []
-        for c in pref:
-            if c not in taken:
-                return c
-        ys, xs = np.nonzero(self.map.free)
-        best, bd = None, math.inf
-        ref = pref[-1] if pref else Cell(0, 0)
-        for y, x in zip(ys.tolist(), xs.tolist()):
-            c = Cell(x, y)
-            if c in taken:
-                continue
-            d = c.chebyshev(ref)
-            if d < bd:
-                best, bd = c, d
-        if best is None:
-            raise ValueError(f"no free cell left for robot {rid}")
-        return best
+        return start_cell_for(self.map, taken, len(self.ids) + 1, rid)
 
     # -- zenoh -----------------------------------------------------------------------
     def attach(self) -> None:
@@ -327,18 +306,8 @@ class WorldServer:
                                  self.truth.task_points, self.truth.steps).encode())
         self.pose_seq += 1
 
-    def status(self, state: str) -> WorldStatus:
-        wall = (time.time() - self._wall_start) if self._wall_start else 0.0
-        return WorldStatus(state=state, pid=os.getpid(), sim_time=self.sim_time, task_points=self.truth.task_points,
-                           steps=self.truth.steps, robots=list(self.ids), physics_steps=self.physics_steps,
-                           lag_dropped_s=self.lag_dropped, wall_s=wall,
-                           effective_speedup=(self.sim_time / wall) if wall > 0 else None,
-                           cpu_s=node.cpu_seconds(), rss=node.rss_bytes(),
-                           robot_steps=[self.truth.steps_by_robot.get(r, 0) for r in self.ids],
-                           refused=self.refused)
-
     def publish_status(self, state: str) -> None:
-        self._status_pub.put(self.status(state).encode())
+        self._status_pub.put(world_status(self, state).encode())
 
     # -- crash recovery: checkpoint, journal, resume -------------------------------------
     def open_recovery(self) -> None:
@@ -397,29 +366,74 @@ class WorldServer:
     # -- results ---------------------------------------------------------------------
     def write_results(self, out: Path) -> None:
         tr = self.truth
-        wall = ((self._wall_end or time.time()) - self._wall_start) if self._wall_start else 0.0
-        info = {
-            "sim_seconds": self.sim_time, "task_points": tr.task_points, "tp_times": tr.tp_times,
-            "robot_steps": tr.steps, "steps_by_robot": {str(k): v for k, v in sorted(tr.steps_by_robot.items())},
-            "robots": list(self.ids), "wall_seconds": wall,
-            "effective_speedup": self.sim_time / wall if wall > 0 else None,
-            "physics": {"hz": 1.0 / self.dt, "steps": self.physics_steps, "lag_dropped_s": self.lag_dropped,
-                        "mean_step_us": 1e6 * self.physics_seconds / self.physics_steps if self.physics_steps else None,
-                        "walls": self.world.n_walls, "cell_size": self.world.c, "robot_radius": self.world.r,
-                        "speed": self.world.speed, "block_s": self.block_s},
-            "targets_received": self.targets_received, "arrivals_sent": self.arrivals_sent,
-            "bad_targets": self.bad_targets, "refused_targets": self.refused,
-            "bad_cmds": self.bad_cmds, "pid": os.getpid(),
-            "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(),
-            "final_cells": {str(r): list(self.world.cell_of(r)) for r in self.ids},
-            "checkpoints": {"count": self.checkpoints, "period_s": self.checkpoint_period,
-                            "mean_ms": 1000 * self.checkpoint_seconds / self.checkpoints if self.checkpoints else None},
-            "restarts": len(self.recovery), "recovery": self.recovery,
-        }
+        info = results_info(self)
         if tr.budget is not None:
             info["steps_budget"] = budget_summary(tr.reached, tr.budget)
         t, pos = tr.trails(self.ids)
         rundir.write_world_results(out, info, tr.timeline, tr.cellsteps, t, pos, self.ids, self.world.c)
+
+
+def world_status(s: WorldServer, state: str) -> WorldStatus:
+    """What the world says twice a second on ``world/status``."""
+    wall = (time.time() - s._wall_start) if s._wall_start else 0.0
+    return WorldStatus(state=state, pid=os.getpid(), sim_time=s.sim_time, task_points=s.truth.task_points,
+                       steps=s.truth.steps, robots=list(s.ids), physics_steps=s.physics_steps,
+                       lag_dropped_s=s.lag_dropped, wall_s=wall,
+                       effective_speedup=(s.sim_time / wall) if wall > 0 else None,
+                       cpu_s=node.cpu_seconds(), rss=node.rss_bytes(),
+                       robot_steps=[s.truth.steps_by_robot.get(r, 0) for r in s.ids],
+                       refused=s.refused)
+
+
+def results_info(s: WorldServer) -> dict:
+    """world_truth.json: the ground truth's totals, the physics' figures and the recovery's."""
+    tr = s.truth
+    wall = ((s._wall_end or time.time()) - s._wall_start) if s._wall_start else 0.0
+    info = {
+        "sim_seconds": s.sim_time, "task_points": tr.task_points, "tp_times": tr.tp_times,
+        "robot_steps": tr.steps, "steps_by_robot": {str(k): v for k, v in sorted(tr.steps_by_robot.items())},
+        "robots": list(s.ids), "wall_seconds": wall,
+        "effective_speedup": s.sim_time / wall if wall > 0 else None,
+        "physics": {"hz": 1.0 / s.dt, "steps": s.physics_steps, "lag_dropped_s": s.lag_dropped,
+                    "mean_step_us": 1e6 * s.physics_seconds / s.physics_steps if s.physics_steps else None,
+                    "walls": s.world.n_walls, "cell_size": s.world.c, "robot_radius": s.world.r,
+                    "speed": s.world.speed, "block_s": s.block_s},
+        "targets_received": s.targets_received, "arrivals_sent": s.arrivals_sent,
+        "bad_targets": s.bad_targets, "refused_targets": s.refused,
+        "bad_cmds": s.bad_cmds, "pid": os.getpid(),
+        "cpu_s": node.cpu_seconds(), "rss": node.rss_bytes(),
+        "final_cells": {str(r): list(s.world.cell_of(r)) for r in s.ids},
+        "checkpoints": {"count": s.checkpoints, "period_s": s.checkpoint_period,
+                        "mean_ms": 1000 * s.checkpoint_seconds / s.checkpoints if s.checkpoints else None},
+        "restarts": len(s.recovery), "recovery": s.recovery,
+    }
+    return info
+
+
+def start_cell_for(m, taken: set[Cell], n: int, rid: int) -> Cell:
+    """Robot ``rid``'s start cell when it joins as the ``n``-th robot of map ``m``: the spread start
+    of its index, or the free cell nearest the last spread start that no robot stands on or heads
+    to (``taken``)."""
+    try:
+        pref = list(spread_starts(m.free, m.rooms, n))
+    except Exception:  # noqa: BLE001 - fewer free cells than robots: handled below
+        pref = []
+    for c in pref:
+        if c not in taken:
+            return c
+    ys, xs = np.nonzero(m.free)
+    best, bd = None, math.inf
+    ref = pref[-1] if pref else Cell(0, 0)
+    for y, x in zip(ys.tolist(), xs.tolist()):
+        c = Cell(x, y)
+        if c in taken:
+            continue
+        d = c.chebyshev(ref)
+        if d < bd:
+            best, bd = c, d
+    if best is None:
+        raise ValueError(f"no free cell left for robot {rid}")
+    return best
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -433,8 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         print("pherocom _world: error: need --config FILE or --run NAME", file=sys.stderr)
         return 2
     auth = node.credential_file(args, spec, WORLD_USER)  # the run's zenoh user "world" (transport/acl.py)
-    session = (session_for(args, spec.connect, spec.network.child_mode, auth=auth) if spec
-               else session_for(args, auth=auth))
+    session = node.child_session(args, spec, auth)
     code = 0
     try:
         if spec is None:
