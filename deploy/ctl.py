@@ -97,10 +97,8 @@ def _print_replies(replies: list[dict], cmd: str, as_json: bool) -> int:
 
 
 def ctl_main(args: argparse.Namespace) -> int:
-    import zenoh
-
     from pherocom.transport.keys import ctl_key
-    from pherocom.transport.zconf import patient_client, zenoh_config
+    from pherocom.transport.node import open_session
 
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise UsageError(f"--timeout must be a number of seconds > 0, got {args.timeout}")
@@ -109,14 +107,9 @@ def ctl_main(args: argparse.Namespace) -> int:
     command = Command.from_ctl([op.name] + [v for a in op.args if (v := getattr(args, a.rstrip("?"))) is not None])
     cmd, payload = command.op, command.payload()  # heal is a partition with no groups
     try:
-        conf = zenoh_config(args.mode or "client", connect, args.listen, args.cfg, False)
-        if (args.mode or "client") == "client":
-            patient_client(conf, CTL_CONNECT_TIMEOUT_MS)
-        if auth:
-            from pherocom.transport import credentials
-
-            credentials.apply_to_config(conf, credentials.load(auth))
-        session = zenoh.open(conf)
+        mode = args.mode or "client"
+        session = open_session(mode, connect, args.listen, args.cfg, auth or None,
+                               CTL_CONNECT_TIMEOUT_MS if mode == "client" else None)
     except ValueError as e:  # a bad endpoint or config, or an unreadable credential file
         raise UsageError(str(e)) from None
     except Exception as e:  # noqa: BLE001 - zenoh.ZError: nothing listening there, or refused

@@ -212,17 +212,14 @@ class Host:
     def open(self) -> dict:
         """The session (as the host's zenoh user) and the run's configuration; UsageError if refused."""
         from pherocom.transport import credentials
-        from pherocom.transport.node import fetch_config
-        from pherocom.transport.zconf import zenoh_config, zenoh_message
-        import zenoh
+        from pherocom.transport.node import fetch_config, open_session
+        from pherocom.transport.zconf import zenoh_message
 
         p = self.plan
         try:
-            conf = zenoh_config("client", list(p.connect), [], self.cfg, False)
-            if p.user:
-                cred = credentials.Credential(p.user, p.password, credentials.tls_of({"user": p.user, "tls": p.tls}))
-                credentials.apply_to_config(conf, cred)
-            self.session = zenoh.open(conf)
+            cred = (credentials.Credential(p.user, p.password, credentials.tls_of({"user": p.user, "tls": p.tls}))
+                    if p.user else None)
+            self.session = open_session("client", p.connect, (), self.cfg, cred)
         except Exception as e:  # noqa: BLE001 - zenoh.ZError or a bad config: one line
             why = "" if p.user else " (a secure run refuses a host without its join file: give --join FILE)"
             raise UsageError(f"cannot open the zenoh session on {', '.join(p.connect)}: {zenoh_message(e)}{why}") from None

@@ -566,3 +566,31 @@ def test_the_pids_record_separates_local_and_remote_processes(clock):
     rec = pids_record([local(0, 500), far], [11, 12])
     assert rec == {"launcher": os.getpid(), "children": [{"name": "robot_0", "pid": 500}],
                    "remote": [{"name": "robot_1", "pid": 70, "host": "b"}], "helpers": [11, 12]}
+
+
+# -- deploy/supervisor.py: what the launcher and pherocom host share -----------------------
+def test_a_second_signal_hurries_and_the_old_handlers_come_back():
+    from pherocom.deploy.supervisor import Signals
+
+    before = signal.getsignal(signal.SIGTERM)
+    with Signals() as s:
+        signal.raise_signal(signal.SIGTERM)
+        assert s.received == signal.SIGTERM and not s.hurry
+        signal.raise_signal(signal.SIGINT)
+        assert s.received == signal.SIGINT and s.hurry
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
+def test_the_stop_resumes_the_paused_asks_the_live_and_reaps_every_child(tmp_path):
+    from pherocom.deploy.supervisor import Processes
+
+    records = []
+    procs = Processes(records.append)
+    paused, live, dead = (procs.add(local(k, 500 + k, tmp_path / f"{k}.log")) for k in range(3))
+    paused.paused = True
+    dead.proc.returncode = 0
+    assert [c["pid"] for c in records[-1]["children"]] == [500, 501, 502]
+    asked = []
+    procs.stop(hurry=True, ask=asked.append)
+    assert asked == [[paused, live]] and paused.signals[0] == signal.SIGCONT and not paused.paused
+    assert all(c.proc.returncode is not None for c in procs.history)  # reaped: none left running

@@ -483,16 +483,9 @@ def _flush(rec, timeout: float, log) -> None:
 
 def zenoh_session(connect=(), mode: str = "client", listen=(), cfg_file=None, auth=None):
     """``auth``: the viewer's zenoh credential file (a secure run's RUN_DIR/auth/viewer.json)."""
-    import zenoh
+    from pherocom.transport.node import open_session
 
-    from pherocom.transport.zconf import zenoh_config
-
-    conf = zenoh_config(mode, list(connect), list(listen), cfg_file, False)
-    if auth:
-        from pherocom.transport import credentials
-
-        credentials.apply_to_config(conf, credentials.load(auth))
-    return zenoh.open(conf)
+    return open_session(mode, connect, listen, cfg_file, str(auth) if auth else None)
 
 
 def fetch_run_config(session, run: str, timeout: float = 10.0) -> dict:

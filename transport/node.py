@@ -106,29 +106,41 @@ def credential_file(args, spec, user: str) -> str | None:
     return str(user_path(d, user))
 
 
+def open_session(mode: str, connect: Sequence[str], listen: Sequence[str] = (), cfg_file: str | None = None,
+                 credential=None, patient_ms: int | None = None, secure_client: bool = False):
+    """A zenoh session of a member of a run (a child, a host, ctl, a viewer). ``credential`` (a
+    transport/credentials.Credential, or the path of its file) authenticates it to the launcher's
+    router; ``secure_client``: with a credential it must be a client (a peer would bypass the
+    router's access control); ``patient_ms`` lets a client retry its connection that long (a router
+    busy shedding a stranger's sockets is waited for, not a crash). Raises ValueError for a bad
+    endpoint, config or credential file, zenoh's error when nothing answers."""
+    import zenoh
+
+    from pherocom.transport.zconf import patient_client, zenoh_config
+
+    conf = zenoh_config(mode, list(connect), list(listen), cfg_file, False)
+    if patient_ms is not None:
+        patient_client(conf, patient_ms)
+    if credential is not None:
+        from pherocom.transport import credentials
+
+        if secure_client and mode == "peer":
+            raise ValueError("a secure run's processes are zenoh clients: peers would bypass the router's access control")
+        credentials.apply_to_config(conf, credentials.load(credential) if isinstance(credential, str) else credential)
+    return zenoh.open(conf)
+
+
 def session_for(args, connect: Sequence[str] = (), mode: str = "client", auth: str | None = None):
     """A zenoh session for a child: the run's endpoints and child mode (its spec's), unless its
     command line says otherwise; with ``auth`` (a credential file, transport/credentials.py) a
     client authenticated to the launcher's router."""
-    import zenoh
+    from pherocom.transport.zconf import CLIENT_CONNECT_TIMEOUT_MS
 
-    from pherocom.transport.zconf import zenoh_config
-
-    connect = args.connect or list(connect)
     mode = args.mode or mode
     listen = args.listen or (["tcp/127.0.0.1:0"] if mode == "peer" else [])
-    conf = zenoh_config(mode, connect, listen, args.cfg, False)
-    if mode == "client" and getattr(args, "config", None):  # the launcher's own child: its router is there
-        from pherocom.transport.zconf import patient_client
-
-        patient_client(conf)  # a router busy shedding a stranger's sockets is waited for, not a crash
-    if auth:
-        from pherocom.transport import credentials
-
-        if mode == "peer":
-            raise ValueError("a secure run's processes are zenoh clients: peers would bypass the router's access control")
-        credentials.apply_to_config(conf, credentials.load(auth))
-    return zenoh.open(conf)
+    patient = mode == "client" and getattr(args, "config", None)  # the launcher's own child: its router is there
+    return open_session(mode, args.connect or list(connect), listen, args.cfg, auth or None,
+                        CLIENT_CONNECT_TIMEOUT_MS if patient else None, secure_client=True)
 
 
 def child_session(args, spec, auth: str | None):
