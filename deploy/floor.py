@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import random
-import signal
 import sys
 import threading
 import time
@@ -207,21 +206,17 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
     session = node.child_session(args, spec, node.credential_file(args, spec, user))
-    code = 0
-    try:
-        proc = StubWorld(spec, session) if args.id is None else FloorRobot(spec, args.id, session)
-        node.name_process(f"pherocom floor {'world' if args.id is None else f'robot {args.id}'} (run {spec.run})")
-        stop = (proc.stopping.set if args.id is None else proc.request_stop)
-        signal.signal(signal.SIGTERM, lambda *_: stop())
-        signal.signal(signal.SIGINT, lambda *_: stop())
-        node.watch_parent(args.parent_pid, stop)
-        proc.attach()
-        proc.loop() if args.id is None else proc.live()
-        time.sleep(0.05)
-    except Exception as e:  # noqa: BLE001 - one line, the traceback in the log
-        code = node.report_crash("pherocom _floor", e)
-    finally:
-        node.close_and_exit(session, code)
+    return node.run_child(session, "pherocom _floor", lambda: _serve(session, args, spec))
+
+
+def _serve(session, args, spec: SwarmSpec) -> int:
+    proc = StubWorld(spec, session) if args.id is None else FloorRobot(spec, args.id, session)
+    node.name_process(f"pherocom floor {'world' if args.id is None else f'robot {args.id}'} (run {spec.run})")
+    node.stop_on_signals(proc.stopping.set if args.id is None else proc.request_stop, args.parent_pid)
+    proc.attach()
+    proc.loop() if args.id is None else proc.live()
+    time.sleep(0.05)
+    return 0
 
 
 if __name__ == "__main__":

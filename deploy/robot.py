@@ -471,8 +471,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(opts: RobotOptions) -> int:
     """The robot process: ``pherocom _robot`` (the launcher's or a host's child) or ``pherocom robot``."""
-    from pherocom.transport.node import close_and_exit, report_crash, run_maybe_profiled
-
     if opts.config or opts.parent_pid:  # a robot started by hand (nohup, ssh) must outlive its shell
         node.set_parent_death_signal()
     spec = SwarmSpec.from_json(node.load_config(opts.config)) if opts.config else None
@@ -498,42 +496,38 @@ def run(opts: RobotOptions) -> int:
         why = "" if auth else " (a secure run refuses a robot without its credentials: give --join FILE)"
         print(f"pherocom robot: error: cannot open the zenoh session: {zenoh_message(e)}{why}", file=sys.stderr)
         return 2
-    code = 0
-    try:
-        out = Path(spec.out) if spec and spec.out else None
-        give_up = 0.0
-        if spec is None:  # started by hand, maybe on another host: the launcher's paths mean nothing here
-            spec, why = _remote_spec(session, opts)
-            if spec is None:
-                print(f"pherocom robot: error: {why}", file=sys.stderr)
-                code = 2
-                return code
-            out = Path(opts.out) if opts.out else None
-            give_up = max(0.0, opts.give_up)
-        from pherocom.transport.auth import AuthError
+    return node.run_child(session, f"pherocom _robot {opts.id}", lambda: _live(session, opts, spec))
 
-        node.name_process(f"pherocom robot {opts.id} (run {spec.run})")
-        try:
-            robot = RobotProcess(spec, opts.id, session, opts.incarnation,
-                                 log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up,
-                                 key_file=opts.key)
-        except AuthError as e:
-            print(f"pherocom robot: error: {e}", file=sys.stderr)
-            code = 2
-            return code
-        signal.signal(signal.SIGTERM, lambda *_: robot.request_stop())
-        signal.signal(signal.SIGINT, lambda *_: robot.request_stop())
-        node.watch_parent(opts.parent_pid, robot.request_stop)
-        robot.attach()
-        run_maybe_profiled(robot.live, f"robot_{opts.id}")
-        robot.finish(out)
-        if robot.refused:
-            code = 2
-        time.sleep(0.05)
-    except Exception as e:  # noqa: BLE001 - one line on stderr, traceback in the log
-        code = report_crash(f"pherocom _robot {opts.id}", e)
-    finally:
-        close_and_exit(session, code)
+
+def _live(session, opts: RobotOptions, spec: SwarmSpec | None) -> int:
+    """The robot's life on its open session (started by hand: the run's spec from the launcher first)."""
+    from pherocom.transport.auth import AuthError
+    from pherocom.transport.node import run_maybe_profiled
+
+    out = Path(spec.out) if spec and spec.out else None
+    give_up = 0.0
+    if spec is None:  # started by hand, maybe on another host: the launcher's paths mean nothing here
+        spec, why = _remote_spec(session, opts)
+        if spec is None:
+            print(f"pherocom robot: error: {why}", file=sys.stderr)
+            return 2
+        out = Path(opts.out) if opts.out else None
+        give_up = max(0.0, opts.give_up)
+    node.name_process(f"pherocom robot {opts.id} (run {spec.run})")
+    try:
+        robot = RobotProcess(spec, opts.id, session, opts.incarnation,
+                             log=lambda msg: print(msg, file=sys.stderr, flush=True), give_up_s=give_up,
+                             key_file=opts.key)
+    except AuthError as e:
+        print(f"pherocom robot: error: {e}", file=sys.stderr)
+        return 2
+    node.stop_on_signals(robot.request_stop, opts.parent_pid)
+    robot.attach()
+    run_maybe_profiled(robot.live, f"robot_{opts.id}")
+    robot.finish(out)
+    code = 2 if robot.refused else 0
+    time.sleep(0.05)
+    return code
 
 
 def _remote_spec(session, opts: RobotOptions) -> tuple[SwarmSpec | None, str]:

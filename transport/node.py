@@ -193,6 +193,27 @@ def run_maybe_profiled(fn: Callable[[], None], name: str) -> None:
         json.dump({"main": main, "threads": threads}, f)
 
 
+def stop_on_signals(stop: Callable[[], None], parent_pid: int | None) -> None:
+    """SIGTERM, SIGINT and the end of the launcher that started us (``parent_pid``) all ``stop`` a
+    child: it ends its loop and writes its part of the run."""
+    signal.signal(signal.SIGTERM, lambda *_: stop())
+    signal.signal(signal.SIGINT, lambda *_: stop())
+    watch_parent(parent_pid, stop)
+
+
+def run_child(session, label: str, body: Callable[[], int]) -> NoReturn:
+    """A world, robot or floor process's life on its open session: ``body``'s exit status, or one
+    line naming an unexpected error (its traceback in the log) and 1; then the session is closed
+    and the process leaves at once."""
+    code = 0
+    try:
+        code = body()
+    except Exception as e:  # noqa: BLE001 - one line on stderr, the traceback in the log
+        code = report_crash(label, e)
+    finally:
+        close_and_exit(session, code)
+
+
 def close_and_exit(session, code: int) -> NoReturn:
     """Close the zenoh session and leave at once: zenoh's threads must not hold up
     interpreter shutdown."""

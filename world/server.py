@@ -44,7 +44,6 @@ from __future__ import annotations
 import collections
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -56,7 +55,7 @@ from pherocom.agent.cell import Cell
 from pherocom.transport import node
 from pherocom.transport.acl import WORLD as WORLD_USER
 from pherocom.transport.keys import parse_robot_key
-from pherocom.transport.node import child_parser, close_and_exit, fetch_config, report_crash, run_maybe_profiled
+from pherocom.transport.node import child_parser, fetch_config, run_child, run_maybe_profiled
 from pherocom.transport.protocol import (
     ARRIVED, BLOCKED, INVALID, Arrival, Cmd, CmdAdd, CmdStart, CmdStop, Poses, ProtocolError, Target, WorldStatus,
 )
@@ -448,43 +447,42 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     auth = node.credential_file(args, spec, WORLD_USER)  # the run's zenoh user "world" (transport/acl.py)
     session = node.child_session(args, spec, auth)
-    code = 0
-    try:
-        if spec is None:
-            spec = SwarmSpec.from_json(fetch_config(session, args.run))
-        node.name_process(f"pherocom world (run {spec.run})")
-        server = WorldServer(spec, session, log=lambda m: print(m, file=sys.stderr, flush=True))
+    return run_child(session, "pherocom _world", lambda: _serve(session, args, spec))
 
-        def stop(*_a) -> None:
-            server.stopping.set()
-            server.wake.set()
 
-        signal.signal(signal.SIGTERM, stop)
-        signal.signal(signal.SIGINT, stop)
-        node.watch_parent(args.parent_pid, stop)
-        if args.resume:
-            info = server.resume()
-            server.log(f"world: resumed from {'a checkpoint' if info['checkpoint'] else 'the start'} at sim "
-                       f"{info['checkpoint_sim_time']:.2f} s, {info['replayed_steps']} step ends replayed from the "
-                       f"journal; sim time now {info['resumed_sim_time']:.2f} s, {server.truth.task_points} task-points")
-        server.open_recovery()
-        if args.resume:
-            server.checkpoint()  # the replayed journal folded into a new checkpoint
-        server.attach()
-        server.publish_status("running" if server.running else "ready")
-        server.publish_poses()
-        run_maybe_profiled(server.loop, "world")
-        if spec.out:
-            server.write_results(Path(spec.out))
-            if server.journal is not None:
-                server.journal.close()
-                rundir.remove_world_recovery(Path(spec.out))  # a finished world is not resumed
-        server.publish_status("stopped")
-        time.sleep(0.05)
-    except Exception as e:  # noqa: BLE001 - report one line, keep the traceback in the log
-        code = report_crash("pherocom _world", e)
-    finally:
-        close_and_exit(session, code)
+def _serve(session, args, spec: SwarmSpec | None) -> int:
+    """The world's life on its open session: resumed (``--resume``) or fresh, until stopped; then
+    its part of the run directory."""
+    if spec is None:
+        spec = SwarmSpec.from_json(fetch_config(session, args.run))
+    node.name_process(f"pherocom world (run {spec.run})")
+    server = WorldServer(spec, session, log=lambda m: print(m, file=sys.stderr, flush=True))
+
+    def stop() -> None:
+        server.stopping.set()
+        server.wake.set()
+
+    node.stop_on_signals(stop, args.parent_pid)
+    if args.resume:
+        info = server.resume()
+        server.log(f"world: resumed from {'a checkpoint' if info['checkpoint'] else 'the start'} at sim "
+                   f"{info['checkpoint_sim_time']:.2f} s, {info['replayed_steps']} step ends replayed from the "
+                   f"journal; sim time now {info['resumed_sim_time']:.2f} s, {server.truth.task_points} task-points")
+    server.open_recovery()
+    if args.resume:
+        server.checkpoint()  # the replayed journal folded into a new checkpoint
+    server.attach()
+    server.publish_status("running" if server.running else "ready")
+    server.publish_poses()
+    run_maybe_profiled(server.loop, "world")
+    if spec.out:
+        server.write_results(Path(spec.out))
+        if server.journal is not None:
+            server.journal.close()
+            rundir.remove_world_recovery(Path(spec.out))  # a finished world is not resumed
+    server.publish_status("stopped")
+    time.sleep(0.05)
+    return 0
 
 
 if __name__ == "__main__":
