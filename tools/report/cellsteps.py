@@ -8,6 +8,7 @@ from .data import ReportDraft
 from .e4_maps import E4Maps
 from .figures import fig_cellsteps
 
+
 def write_section(d: ReportDraft, m: E4Maps) -> None:
     d.md += ["## Cellsteps of PheroCom and IACA-DI (paper's figure 10)", ""]
     if m.ph_setup is None or m.ia_setup is None:

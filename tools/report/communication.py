@@ -8,6 +8,7 @@ from ..paper import PAPER_HEADLINE
 from .data import ReportDraft, iaca_equivalent_comm
 from .figures import fig_communication
 
+
 def write_section(d: ReportDraft) -> None:
     d.md += ["## Communication cost per r_t against IACA-DI (paper's figure 7)", "",
              "Transmissions = accepted aggregations, data = cells received (the paper's convention), as a percentage "

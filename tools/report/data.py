@@ -26,6 +26,7 @@ from ..sweep import setup_stats
 from .draft import Draft
 from .plan import R_ALL, Group, Plan
 
+
 def reach_radius(means: dict[int, float], iaca_mean: float, iaca_se: float) -> int | None:
     """Smallest finite radius whose mean task-points >= iaca_mean - iaca_se (None: never)."""
     for r in sorted(means):

@@ -11,6 +11,7 @@ from ..store import ResultStore
 from ..sweep import Setup
 from .plan import Plan
 
+
 @dataclass(frozen=True)
 class E4Maps:
     """The stored arrays figures 8-10 draw: E4/12/552 near r_t = 13 (first seed) and its IACA-DI."""

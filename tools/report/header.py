@@ -7,6 +7,7 @@ from datetime import datetime, timezone
 from ..progress import format_duration
 from .data import ReportDraft
 
+
 def write_section(d: ReportDraft, workers: int | None) -> None:
     plan, store = d.plan, d.store
     missing = [s.key for s in plan.setups if len(store.done_seeds(s.key)) < len(plan.seeds_for(s))]

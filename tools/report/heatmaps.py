@@ -6,6 +6,7 @@ from .data import ReportDraft
 from .e4_maps import E4Maps
 from .figures import fig_heatmaps
 
+
 def write_section(d: ReportDraft, m: E4Maps) -> None:
     d.md += ["## Final pheromone maps of the 12 robots on E4 (paper's figure 9)", ""]
     if m.heat is None:

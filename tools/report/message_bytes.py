@@ -14,6 +14,7 @@ from .draft import fmt
 from .e4_maps import E4Maps
 from .figures import fig_boxes
 
+
 def sampled_wire_bytes(heat: np.ndarray, cellsteps: np.ndarray, free: np.ndarray, radius: int,
                        samples: int = 60, seed: int = 0) -> dict[str, list[float]]:
     """Mean encoded bytes per dissemination and per aggregation of each robot, sampled.

@@ -6,6 +6,7 @@ from ..paper import PAPER_READING
 from .data import ReportDraft
 from .draft import fmt_reach
 
+
 def write_section(d: ReportDraft) -> None:
     d.md += ["## Radius at which PheroCom reaches IACA-DI", "",
              "Rule: the smallest finite r_t whose mean task-points ≥ IACA-DI mean − SE(IACA-DI mean). "

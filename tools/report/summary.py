@@ -12,6 +12,7 @@ from .data import GroupData, ReportDraft, z_score
 from .draft import fmt, fmt_pm, fmt_reach
 from .plan import Plan
 
+
 def summary_row(gd: GroupData) -> dict:
     """Numbers of the summary table for one group."""
     ia, ref_ia = gd.our_iaca, gd.ref.get("iaca")

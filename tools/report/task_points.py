@@ -5,6 +5,7 @@ from __future__ import annotations
 from .data import GroupData, ReportDraft, z_score
 from .figures import fig_task_points
 
+
 def radius_table(gd: GroupData) -> list[str]:
     lines = ["| r_t | runs | ours mean ± SE | paper mean ± SE | Δ | Δ/SE | transmissions ours / paper | data (cells) ours / paper |",
              "|---|---:|---:|---:|---:|---:|---:|---:|"]

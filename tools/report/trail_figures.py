@@ -18,6 +18,7 @@ from .data import ReportDraft
 from .draft import SwarmRunner
 from .figures import fig_boxes, fig_trails
 
+
 def _load_swarm_dir(d: Path) -> rundir.SwarmRun | None:
     """A ``pherocom swarm --out DIR`` run with trails; None if it has none or is unreadable."""
     try:
