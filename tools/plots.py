@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pherocom.world import rundir
+from pherocom.world.stats import spread
 
 __all__ = [
     "robot_colors", "colors_of", "png_size", "plot_task_points", "plot_cellsteps", "plot_heatmaps",
@@ -198,8 +199,8 @@ def plot_task_points(tp_times, path: str | Path, *, total: float | None = None, 
         lab = labels[k] if labels is not None and k < len(labels) else (None if many or len(runs) == 1 else f"run {k + 1}")
         ax.step(xs, ys, where="post", label=lab, **kw)
     if many:
-        counts = np.array([t.size for t in runs])
-        ax.set_title(title or f"task-points over {len(runs)} runs: mean {counts.mean():.1f} ± {counts.std(ddof=1):.1f}")
+        s = spread([t.size for t in runs])
+        ax.set_title(title or f"task-points over {len(runs)} runs: mean {s.mean:.1f} ± {s.sd:.1f}")
     else:
         ax.set_title(title or ("task-points: " + ", ".join(str(int(t.size)) for t in runs)))
         if len(runs) > 1 or labels:
