@@ -106,29 +106,49 @@ def credential_file(args, spec, user: str) -> str | None:
     return str(user_path(d, user))
 
 
+def open_session(mode: str, connect: Sequence[str], listen: Sequence[str] = (), cfg_file: str | None = None,
+                 credential=None, patient_ms: int | None = None, secure_client: bool = False):
+    """A zenoh session of a member of a run (a child, a host, ctl, a viewer). ``credential`` (a
+    transport/credentials.Credential, or the path of its file) authenticates it to the launcher's
+    router; ``secure_client``: with a credential it must be a client (a peer would bypass the
+    router's access control); ``patient_ms`` lets a client retry its connection that long (a router
+    busy shedding a stranger's sockets is waited for, not a crash). Raises ValueError for a bad
+    endpoint, config or credential file, zenoh's error when nothing answers."""
+    import zenoh
+
+    from pherocom.transport.zconf import patient_client, zenoh_config
+
+    conf = zenoh_config(mode, list(connect), list(listen), cfg_file, False)
+    if patient_ms is not None:
+        patient_client(conf, patient_ms)
+    if credential is not None:
+        from pherocom.transport import credentials
+
+        if secure_client and mode == "peer":
+            raise ValueError("a secure run's processes are zenoh clients: peers would bypass the router's access control")
+        credentials.apply_to_config(conf, credentials.load(credential) if isinstance(credential, str) else credential)
+    return zenoh.open(conf)
+
+
 def session_for(args, connect: Sequence[str] = (), mode: str = "client", auth: str | None = None):
     """A zenoh session for a child: the run's endpoints and child mode (its spec's), unless its
     command line says otherwise; with ``auth`` (a credential file, transport/credentials.py) a
     client authenticated to the launcher's router."""
-    import zenoh
+    from pherocom.transport.zconf import CLIENT_CONNECT_TIMEOUT_MS
 
-    from pherocom.transport.zconf import zenoh_config
-
-    connect = args.connect or list(connect)
     mode = args.mode or mode
     listen = args.listen or (["tcp/127.0.0.1:0"] if mode == "peer" else [])
-    conf = zenoh_config(mode, connect, listen, args.cfg, False)
-    if mode == "client" and getattr(args, "config", None):  # the launcher's own child: its router is there
-        from pherocom.transport.zconf import patient_client
+    patient = mode == "client" and getattr(args, "config", None)  # the launcher's own child: its router is there
+    return open_session(mode, args.connect or list(connect), listen, args.cfg, auth or None,
+                        CLIENT_CONNECT_TIMEOUT_MS if patient else None, secure_client=True)
 
-        patient_client(conf)  # a router busy shedding a stranger's sockets is waited for, not a crash
-    if auth:
-        from pherocom.transport import credentials
 
-        if mode == "peer":
-            raise ValueError("a secure run's processes are zenoh clients: peers would bypass the router's access control")
-        credentials.apply_to_config(conf, credentials.load(auth))
-    return zenoh.open(conf)
+def child_session(args, spec, auth: str | None):
+    """The session of a world, robot or floor process: with a spec (the launcher's child) the run's
+    endpoints and child mode, else (started by hand) only what its command line says."""
+    if spec is None:
+        return session_for(args, auth=auth)
+    return session_for(args, spec.connect, spec.network.child_mode, auth=auth)
 
 
 def fetch_config(session, run: str, timeout: float = 10.0) -> dict:
@@ -171,6 +191,27 @@ def run_maybe_profiled(fn: Callable[[], None], name: str) -> None:
             threads[f"{t}:{parts[0].split('(', 1)[1]}"] = cpu
     with open(os.path.join(prof_dir, f"{name}.threads.json"), "w") as f:
         json.dump({"main": main, "threads": threads}, f)
+
+
+def stop_on_signals(stop: Callable[[], None], parent_pid: int | None) -> None:
+    """SIGTERM, SIGINT and the end of the launcher that started us (``parent_pid``) all ``stop`` a
+    child: it ends its loop and writes its part of the run."""
+    signal.signal(signal.SIGTERM, lambda *_: stop())
+    signal.signal(signal.SIGINT, lambda *_: stop())
+    watch_parent(parent_pid, stop)
+
+
+def run_child(session, label: str, body: Callable[[], int]) -> NoReturn:
+    """A world, robot or floor process's life on its open session: ``body``'s exit status, or one
+    line naming an unexpected error (its traceback in the log) and 1; then the session is closed
+    and the process leaves at once."""
+    code = 0
+    try:
+        code = body()
+    except Exception as e:  # noqa: BLE001 - one line on stderr, the traceback in the log
+        code = report_crash(label, e)
+    finally:
+        close_and_exit(session, code)
 
 
 def close_and_exit(session, code: int) -> NoReturn:
