@@ -95,10 +95,15 @@ def link_draws(key, sender, counter, receiver):
     >>> 0.0 <= u < 1.0, (u, z) == link_draws(radio_key(3), 1, 7, 2), (u, z) == link_draws(radio_key(3), 2, 7, 1)
     (True, True, False)
     """
-    u = hash_uniform(key, sender, counter, receiver, 4)
+    return hash_uniform(key, sender, counter, receiver, 4), _shadow_draw(key, sender, counter, receiver)
+
+
+@njit(cache=True, nogil=True)
+def _shadow_draw(key, sender, counter, receiver):
+    """The link's standard normal draw (Box-Muller on salts 5 and 6)."""
     u1 = hash_uniform(key, sender, counter, receiver, 5)
     u2 = hash_uniform(key, sender, counter, receiver, 6)
-    return u, math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
+    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
 def reference_snr_db(nbytes: int) -> float:
@@ -111,7 +116,9 @@ def reference_snr_db(nbytes: int) -> float:
 def _traverse(free, ax, ay, bx, by, out):
     """Walls (runs of wall cells) the segment from (ax, ay) to (bx, by) crosses the interior of,
     writing the first ``len(out)`` wall cells it enters into ``out`` as (x, y); positions in cell
-    units (cell (x, y) spans [x, x+1) x [y, y+1)); outside the map counts as wall."""
+    units (cell (x, y) spans [x, x+1) x [y, y+1)); outside the map counts as wall. ``out=None``
+    counts only: numba compiles that call without the writes and without allocating (the
+    engines' hot path)."""
     h, w = free.shape
     x, y = int(math.floor(ax)), int(math.floor(ay))
     ex, ey = int(math.floor(bx)), int(math.floor(by))
@@ -130,9 +137,10 @@ def _traverse(free, ax, ay, bx, by, out):
         wall = not (0 <= x < w and 0 <= y < h) or not free[y, x]
         if wall and not inside:
             walls += 1
-        if wall and cells < out.shape[0]:
-            out[cells, 0], out[cells, 1] = x, y
-            cells += 1
+        if out is not None:
+            if wall and cells < out.shape[0]:
+                out[cells, 0], out[cells, 1] = x, y
+                cells += 1
         inside = wall
         if x == ex and y == ey:
             break
@@ -153,7 +161,7 @@ def _traverse(free, ax, ay, bx, by, out):
 @njit(cache=True, nogil=True)
 def walls_crossed(free, ax, ay, bx, by):
     """Walls (runs of wall cells) the segment from (ax, ay) to (bx, by) crosses (see :func:`_traverse`)."""
-    return _traverse(free, ax, ay, bx, by, np.zeros((0, 2), np.int64))[0]
+    return _traverse(free, ax, ay, bx, by, None)[0]
 
 
 def wall_cells_on(free: np.ndarray, a, b) -> np.ndarray:
@@ -197,10 +205,15 @@ def link_ok(kind, radius, n, wall_db, shadow_db, snr_ref_db, free, key, sender, 
             sx, sy, rx, ry, n_cells):
     """One link's verdict as both engines ask it: the frame ``counter`` of ``sender`` on cell
     (sx, sy), carrying ``n_cells`` cells, heard by ``receiver`` on cell (rx, ry); between the cells'
-    centres, on :func:`link_draws` (the first six arguments: :meth:`RadioModel.args`)."""
+    centres, on :func:`link_draws` (the first six arguments: :meth:`RadioModel.args`). Allocation-free;
+    ``los`` needs no draw (its probability is 0 or 1) and ``multiwall`` without shadowing no normal
+    one, so neither is computed there (the verdict is the same)."""
     if kind == DISC:
         return True
-    u, z = link_draws(key, sender, counter, receiver)
+    if kind == LOS:
+        return walls_crossed(free, sx + 0.5, sy + 0.5, rx + 0.5, ry + 0.5) == 0
+    u = hash_uniform(key, sender, counter, receiver, 4)
+    z = _shadow_draw(key, sender, counter, receiver) if shadow_db > 0.0 else 0.0
     return receives(kind, free, sx + 0.5, sy + 0.5, rx + 0.5, ry + 0.5, on_air_bytes(n_cells), radius, n, wall_db,
                     shadow_db, snr_ref_db, u, z)
 

@@ -44,6 +44,10 @@ def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int |
     g.add_argument("--exclusive-cells", action="store_true",
                    help="robots also avoid the cells other robots stand on, as the swarm's discs do (the paper's "
                    "rule excludes only cells claimed earlier in the step, so robots may swap or pass through)")
+    g.add_argument("--radio", default="disc", metavar="MODEL",
+                   help="radio model (agent/radio.py): disc (the paper's, default), los (no wall between the two "
+                        "robots) or multiwall[:n=2,wall=6.9,shadow=0] (path loss per distance and wall, longer frames "
+                        "lost more often); a frame the radio loses counts as dropped.radio")
     add_fault_args(p)
 
 

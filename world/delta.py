@@ -36,6 +36,8 @@ from pherocom.agent.pheromone import merge_window
 from pherocom.transport.wire import (PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta_into, _pack_log_into, frame_bytes,
                                     log_step)
 
+from . import radio_link
+
 FRAME_BYTES = 100  # payload of one IEEE 802.15.4 frame, about
 MODE_FULL, MODE_DELTA, MODE_SYNC = 0, 1, 2
 SYNC_LOG = 64  # 'sync': the last sends of each robot whose new cells the kernel keeps (_mark_sync_events)
@@ -467,16 +469,32 @@ def _receive_sync(dx, i, j, c, t, S, scale, Sj, scale_j, y0, x0, hh, ww, psi_min
 
 
 @njit(cache=True, nogil=True)
-def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww, psi_min):
-    """Receiver i takes sender j's latest message (counter c) that the aggregation rule accepted:
-    per-frame loss, the new-neighbour bookkeeping, the max-merge of the cells it carries.
-    Returns the cells merged, or -1 when the message was lost."""
+def frame_cells(dx, j, free, hh, ww):
+    """Cells of sender j's latest message on the wire: its whole window, or the free cells its delta
+    carries (the wire sends no wall cell of a delta: transport.wire, as message_bytes counts)."""
+    if dx.full[j]:
+        return hh * ww
+    ff = free.reshape(-1)
+    k = 0
+    for p in range(dx.ncarried[j]):
+        k += ff[dx.carried[j, p]]
+    return k
+
+
+@njit(cache=True, nogil=True)
+def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww, psi_min, rl=None, y=0, x=0):
+    """Receiver i (on cell (y, x)) takes sender j's latest message (counter c) that the aggregation
+    rule accepted: per-frame loss, the radio model ``rl`` (world/radio_link.py, on the cells the
+    frame carries; None: the disc), the new-neighbour bookkeeping, the max-merge of the cells it
+    carries. Returns the cells merged, or -1 when the message was lost."""
     if dx.fopt[1] > 0.0:
         if dx.nbytes[j] < 0:  # not counted at its send: size it now (its grid is as it sent it)
             dx.nbytes[j] = message_bytes(dx, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww)
         if lost(dx.opt[O_SEED], j, c, i, _frames(dx, dx.nbytes[j]), dx.fopt[1]):
             dx.tot[i, T_LOST] += 1
             return -1
+    if rl is not None and not radio_link.passes(rl, free, i, j, c, my, mx, y, x, frame_cells(dx, j, free, hh, ww)):
+        return -1
     if dx.opt[O_MODE] == MODE_FULL:
         merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
         return hh * ww

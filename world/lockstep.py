@@ -44,7 +44,7 @@ from pherocom.agent.decision import SCRATCH_ROWS, decide_into
 from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
 
-from . import cycles, faults
+from . import cycles, faults, radio_link
 from . import delta as vibit
 
 
@@ -232,9 +232,10 @@ def _hold_cells(claimed, pos, active):
 
 @njit(cache=True, nogil=True, inline="always")
 def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_rank, aggs, cells,
-               head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0):
+               head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0, rl):
     """Aggregation (state 7) of robot i (``idx``-th in this step's order) on cell (y, x), whose
-    previous message stated (py, px): every fresh message in range, max-merged. The state's
+    previous message stated (py, px): every fresh message in range that the radio model ``rl``
+    (world/radio_link.py; None: the disc) lets through, max-merged. The state's
     arrays come in one by one (taking them from the state tuple on every turn costs reference
     counts). Returns the cycle counter (``prof``; 0 without)."""
     lossy, delayed = fx.opt[0] != faults.NONE, fx.opt[1] > 0
@@ -264,16 +265,18 @@ def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_
                             and not (lossy and faults.lost(fx, i, j, c))):
                         c0 = cycles.lap(prof, cycles.SCAN, c0)
                         y0, x0, hh, ww = window(my, mx, radius, h, w)
-                        if delayed:  # j's window as it was `latency` steps ago (MassConfig refuses a variant with latency)
+                        if dx is not None:  # ViBIT variant (world/delta.py; the radio there, on the cells carried)
+                            got = vibit.receive(dx, i, j, c, t, S[i], scales[i], S[j], scales[j, 0], free,
+                                                my, mx, y0, x0, hh, ww, psi_min, rl, y, x)
+                        elif rl is not None and not radio_link.passes(rl, free, i, j, c, my, mx, y, x, hh * ww):
+                            got = -1  # the radio lost the frame (the whole window)
+                        elif delayed:  # j's window as it was `latency` steps ago (MassConfig refuses a variant with latency)
                             merge_window(S[i], scales[i], fx.ring_v[j, faults.slot(fx, t, rank[j] < idx)],
                                          1.0, y0, x0, 0, 0, hh, ww, psi_min)
                             got = hh * ww
-                        elif dx is None:
+                        else:
                             merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
                             got = hh * ww
-                        else:  # ViBIT variant (world/delta.py)
-                            got = vibit.receive(dx, i, j, c, t, S[i], scales[i], S[j], scales[j, 0], free,
-                                                my, mx, y0, x0, hh, ww, psi_min)
                         if got >= 0:
                             aggs[i] += 1
                             cells[i] += got
@@ -310,6 +313,7 @@ def _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, 
 def advance(
     st, free, rooms, n_rooms, strategies, radius, iaca, t1, beta,
     psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, dx=None, exclusive=False, prof=None,
+    radio=None,
 ):
     """Run steps ``st.scalars[2]`` .. ``t1 - 1`` of a run on its state ``st``. ``radius`` < 0 never
     happens here: unlimited range is passed as a radius covering the whole map. ``trails`` is
@@ -318,7 +322,9 @@ def advance(
     None compiles the paper's path alone. ``exclusive`` (opt-in) also keeps robots off the cells
     other robots stand on, as physical robots: the paper's rule excludes only the cells claimed
     earlier in the step, so robots may swap cells or step onto one about to be left. ``prof``
-    (world/cycles.py, opt-in) adds each phase's cycles; None compiles no counter."""
+    (world/cycles.py, opt-in) adds each phase's cycles; None compiles no counter. ``radio``
+    (world.radio_link.RadioLink, opt-in) runs a radio model after the range and loss checks;
+    None compiles the disc (the paper's) alone."""
     S, scales, pos, heading, msg_pos = st.S, st.scales, st.pos, st.heading, st.msg_pos
     counter, rank, prev_rank, order = st.counter, st.rank, st.prev_rank, st.order
     aggs, cells, diss, head, nxt, prv, bkt = st.aggs, st.cells, st.diss, st.head, st.nxt, st.prv, st.bkt
@@ -349,7 +355,7 @@ def advance(
             c0 = cycles.lap(prof, cycles.BOOK, c0)
             if communicate:  # 1. aggregation
                 c0 = _aggregate(i, idx, y, x, t, own[i, 0], own[i, 1], S, scales, msg_pos, counter, rank, prev_rank,
-                                aggs, cells, head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0)
+                                aggs, cells, head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0, radio)
             # 2-3. detection and decision
             if exclusive:
                 claimed[y, x] = False  # released for others once i leaves it (claimed again below if i stays)

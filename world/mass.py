@@ -30,10 +30,11 @@ from pherocom.agent.cell import Cell
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelError, ModelParams, parse_strategy_code
 from pherocom.agent.pheromone import concentrations
+from pherocom.agent.radio import RadioModel
 from pherocom.agent.rng import make_state
 from pherocom.agent.radius import Radius
 
-from . import faults, replay
+from . import faults, radio_link, replay
 from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
 from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, SIGNED_EXTRA_BYTES, qbits_for
 
@@ -88,6 +89,7 @@ class MassConfig:
     frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
     unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
     exclusive: bool = False  # robots also avoid the cells others stand on, as the swarm's discs (not the paper's rule)
+    radio: str = "disc"  # radio model (agent/radio.py; world/radio_link.py): disc (the paper's) | los | multiwall[:...]
 
     def __post_init__(self) -> None:
         Radius(self.radius)  # 0..20 or None
@@ -114,12 +116,15 @@ class MassConfig:
             raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
         if self.latency and self.uses_vibit_state:
             raise ModelError("a ViBIT variant, byte count or frame loss cannot be combined with latency (not modelled together)")
+        object.__setattr__(self, "radio", str(self.radio_model))  # canonical: 'multiwall:n=2' names its defaults too
         if self.replay is not None and self.exclusive:
             raise ModelError("--exclusive-cells cannot replay the authors' runs (their engine lets robots share cells)")
         if self.replay is not None:
             replay.check(self)
             if self.fault_tag:
                 raise ModelError("--replay authors replays the authors' runs: it takes no faults")
+            if self.radio != "disc":
+                raise ModelError("--replay authors replays the authors' runs: their radio is the disc (no --radio)")
 
     @classmethod
     def from_args(cls, args) -> MassConfig:
@@ -139,7 +144,7 @@ class MassConfig:
                    iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
                    record_trails=getattr(args, "trails", False), replay=args.replay,
                    loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
-                   exclusive=getattr(args, "exclusive_cells", False),
+                   exclusive=getattr(args, "exclusive_cells", False), radio=getattr(args, "radio", None) or "disc",
                    **events, **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "delta_repeat", "bytes_every",
                                                                "frame_loss", "qbits") if hasattr(args, k)}).validate()
 
@@ -187,6 +192,14 @@ class MassConfig:
     def uses_vibit_state(self) -> bool:
         """A variant, a byte count or a frame loss: the engine runs world/delta.py's path."""
         return self.vibit != "full" or self.bytes_every > 0 or self.frame_loss > 0
+
+    @property
+    def radio_model(self) -> RadioModel:
+        """The run's radio model; multiwall's distance scale is r_t (no communication: any scale)."""
+        radius = 1 if self.iaca or self.radius == 0 else self.radius
+        if radius is None and str(self.radio).strip().lower().startswith("multiwall"):
+            raise ModelError("--radio multiwall needs a radius of 1..20 cells (its distance scale), got inf")
+        return RadioModel.parse(self.radio, radius)
 
     @property
     def wire_qbits(self) -> int:
@@ -272,6 +285,7 @@ class RunResult:
     steps: int | None = None  # steps run (the config's unless a timing run was cut short)
     lost: np.ndarray | None = None  # (N,) messages each robot lost to link loss (faults), None without loss
     vibit: dict | None = None  # world/delta.py's totals (vibit_totals), when the config asks for them
+    radio_lost: np.ndarray | None = None  # (N,) frames each robot lost to the radio model, None with the disc
 
     def as_dict(self) -> dict:
         return {
@@ -281,7 +295,8 @@ class RunResult:
             "cells_received": int(self.cells_received.sum()),
             "disseminations": int(self.disseminations.sum()),
             "wall_seconds": round(self.wall_seconds, 4),
-        } | ({} if self.lost is None else {"lost": int(self.lost.sum())}) | ({"vibit": self.vibit} if self.vibit else {})
+        } | ({} if self.lost is None else {"lost": int(self.lost.sum())}) | ({"vibit": self.vibit} if self.vibit else {}) \
+          | ({} if self.radio_lost is None else {"dropped_radio": int(self.radio_lost.sum())})
 
 
 class Stopped(Exception):
@@ -302,6 +317,18 @@ def _kernel_args(cfg: MassConfig):
     return m, p, n, strat, starts, radius
 
 
+def delta_state(cfg: MassConfig, seed: int) -> vibit.DeltaState | None:
+    """The run's ViBIT variant state (world/delta.py), or None on the paper's path."""
+    m, p, n, _, _, radius = _kernel_args(cfg)
+    if not (cfg.uses_vibit_state and radius > 0 and not cfg.iaca):
+        return None
+    return vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
+                                 cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
+                                 signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
+                                 diagnose=cfg.diagnose, catch=cfg.delta_catchup,
+                                 enter=cfg.delta_enter, quiet=cfg.delta_quiet)
+
+
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
             stop: threading.Event | None = None, max_seconds: float | None = None,
             on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None,
@@ -320,6 +347,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     steps = cfg.n_steps
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
+    rl = None
     if cfg.replay:
         tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
         done = steps
@@ -331,13 +359,8 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             fail_at, join_at = cfg.fault_schedule()
             fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
         st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min, fx=fx)
-        dx = None
-        if cfg.uses_vibit_state and radius > 0 and not cfg.iaca:
-            dx = vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
-                                       cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
-                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
-                                       diagnose=cfg.diagnose, catch=cfg.delta_catchup,
-                                       enter=cfg.delta_enter, quiet=cfg.delta_quiet)
+        dx = delta_state(cfg, seed)
+        rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not cfg.iaca else None
         rng = make_state(seed)
         gains = p.gains()
         done = 0
@@ -351,7 +374,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
                 t1 = check_at
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
                     p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
-                    cfg.exclusive, prof)
+                    cfg.exclusive, prof, rl)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
@@ -368,8 +391,10 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
         heat[g] = concentrations(S[g], scales[g], p.psi_min)
     lost = None if cfg.replay or not cfg.loss else st.fx.lost.copy()
     totals = vibit_totals(dx, int(diss.sum())) if not cfg.replay and dx is not None else None
+    radio_lost = rl.lost.copy() if rl is not None else None if cfg.radio == "disc" else np.zeros(n, np.int64)
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
-                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals)
+                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals,
+                     radio_lost=radio_lost)
 
 
 def vibit_totals(dx, disseminations: int) -> dict:
@@ -492,6 +517,10 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
             summary["lost"] = _stats([int(r.lost.sum()) for r in results])
     if cfg.uses_vibit_state:
         summary["vibit"] = vibit_summary(cfg, results)
+    if cfg.radio != "disc":  # the swarm's summary counts the same frames as dropped.radio
+        summary["radio"] = cfg.radio
+        per_seed = [int(r.radio_lost.sum()) for r in results]
+        summary["dropped"] = {"radio": {**_stats(per_seed), "per_seed": per_seed}}
     return summary
 
 
