@@ -58,6 +58,23 @@ HEADER_BYTES = 32  # a frame's fixed part, for the reference length (transport/w
 DEFAULT_N, DEFAULT_WALL_DB, DEFAULT_SHADOW_DB = 2.0, 6.9, 0.0
 
 
+def split_specs(text: str | None) -> list[str]:
+    """A comma-separated list of models (a sweep axis): a ``k=v`` item after a multiwall belongs to it.
+
+    >>> split_specs("disc,los,multiwall:n=3,wall=3.4,multiwall")
+    ['disc', 'los', 'multiwall:n=3,wall=3.4', 'multiwall']
+    """
+    out: list[str] = []
+    for item in (t.strip() for t in (text or "disc").split(",")):
+        if out and "=" in item and ":" not in item and out[-1].startswith("multiwall"):
+            out[-1] += "," + item
+        elif item:
+            out.append(item)
+    if not out:
+        raise ModelError(f"--radio takes models like disc,los,multiwall, got {text!r}")
+    return out
+
+
 def reference_bytes(radius: int) -> int:
     """The full window frame r_t is calibrated on: (2 r_t + 1)^2 cells at one byte each, plus a header.
 
@@ -282,6 +299,16 @@ class RadioModel:
         kind, radius, n, wall, shadow, ref = self.args()
         return (kind, free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), int(nbytes), radius, n, wall, shadow,
                 ref)
+
+    @property
+    def tag(self) -> str:
+        """The model as a setup-key part: '' for the disc, 'los', 'multiwall' with its defaults, else
+        'multiwall-n3-wall3.4-shadow4' (the parameters that differ)."""
+        if self.kind != "multiwall":
+            return "" if self.kind == "disc" else self.kind
+        parts = [f"{k}{v:g}" for k, v, d in (("n", self.n, DEFAULT_N), ("wall", self.wall_db, DEFAULT_WALL_DB),
+                                             ("shadow", self.shadow_db, DEFAULT_SHADOW_DB)) if v != d]
+        return "-".join(["multiwall", *parts])
 
     def __str__(self) -> str:
         if self.kind != "multiwall":

@@ -323,12 +323,37 @@ def cmd_bench_extra(args: argparse.Namespace) -> int:
     return 0
 
 
+def radio_list(args: argparse.Namespace) -> list[str]:
+    from pherocom.agent.radio import split_specs
+
+    return split_specs(getattr(args, "radio", None))
+
+
+def cmd_bench_radio(args: argparse.Namespace) -> int:
+    """``bench --radio disc,los,multiwall``: ns per robot-step of each model, in turn (tools/bench_mass.py)."""
+    from pherocom.tools import bench_mass as bm
+    from pherocom.tools.progress import Progress
+    from pherocom.world.mass import MassConfig
+
+    specs = radio_list(args)
+    args.radio, args.vibit = specs[0], args.vibit or "full"
+    args.seeds = args.seeds or 1
+    cfg = MassConfig.from_args(args)
+    _ = [replace(cfg, radio=spec) for spec in specs]  # a bad model is named before any work
+    with Progress(bm.RADIO_ROUNDS * len(specs), "bench --radio") as bar:
+        report = bm.radio_table(cfg, specs, args.steps, on_run=bar.advance)
+    print(json.dumps(report) if args.json else bm.format_radio(report))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Throughput on all cores, then on one core, plus memory."""
     from pherocom.world.mass import MassConfig, Stopped, default_workers, engine_bytes, run_one, summarize
 
     if args.profile or args.vs_c:
         return cmd_bench_extra(args)
+    if len(radio_list(args)) > 1:
+        return cmd_bench_radio(args)
     args.vibit = args.vibit or "full"
     workers = args.workers or default_workers()
     if args.seeds is None:

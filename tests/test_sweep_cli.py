@@ -89,6 +89,23 @@ def test_steps_override_is_part_of_the_key(tmp_path, capsys):
     assert list(csv.reader((tmp_path / "w.csv").open()))[0] == ["seed", "E4_12_552_r3_T200"]
 
 
+def test_sweep_over_radio_models_keeps_the_discs_keys(tmp_path, capsys):
+    """--radio is an axis: one setup per model; the disc's key is the one stores always had (an old
+    store resumes), the others add their tag; each run stores the frames its radio lost."""
+    store = tmp_path / "s.sqlite"
+    assert main(["sweep", "--env", "E1", "--radii", "6", "--seeds", "2", "--steps", "300", "--store", str(store),
+                 "--radio", "disc,los,multiwall:shadow=4", "--no-progress"]) == 0
+    assert "6 to run" in capsys.readouterr().err
+    keys = ["E1_3_552_r6_T300", "E1_3_552_r6_T300_los", "E1_3_552_r6_T300_multiwall-shadow4"]
+    with ResultStore(store) as st:
+        assert sorted(s["key"] for s in st.setups()) == sorted(keys)
+        lost = {k: [r["per_robot"].get("dropped_radio") for r in st.runs(k)] for k in keys}
+    assert lost[keys[0]] == [None, None] and all(v > 0 for k in keys[1:] for v in lost[k])
+    assert main(["sweep", "--env", "E1", "--radii", "6", "--seeds", "2", "--steps", "300", "--store", str(store),
+                 "--no-progress"]) == 0
+    assert "(2 were already stored)" in capsys.readouterr().err
+
+
 BAD = [
     (["--env", "E9"], "unknown environment"),
     (["--env", "E1", "--robots", "1000", "--dry-run"], "E1 has 443 free cells, fewer than 1000 robots"),
@@ -107,6 +124,8 @@ BAD = [
     (["--env", "E1", "--frame-loss", "0.1,1.5"], "--frame-loss: each loss must be in [0, 1)"),
     (["--env", "E1", "--frame-loss", "x"], "--frame-loss: 'x' is not a list"),
     (["--env", "E1", "--vibit", "delta", "--delta-repeat", "0"], "delta_repeat >= 1"),
+    (["--env", "E1", "--radio", "disc,wifi"], "radio model must be one of disc, los, multiwall, got 'wifi'"),
+    (["--env", "E1", "--radii", "inf", "--radio", "multiwall"], "--radio multiwall needs a radius of 1..20 cells"),
 ]
 
 

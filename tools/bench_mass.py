@@ -100,6 +100,49 @@ def parse_teams(text: str) -> tuple[int, ...]:
     return teams
 
 
+# -- radio models against the disc ----------------------------------------------------------------
+
+RADIO_ROUNDS = 5  # rounds of one run per model, the models in turn, each round on its own seed
+
+
+def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: int = RADIO_ROUNDS,
+                on_run=None) -> dict:
+    """ns per robot-step (thread CPU time, one core) of each radio model on ``base``'s setup, the
+    models timed in turn within each round (a shared machine's drift hits them alike), and each
+    model's ratio to the first: the median over rounds of the ratios within a round."""
+    cfgs = [replace(base, radio=r, steps=profile_steps(base.n_robots, steps), seeds=(base.seeds[0],)).validate()
+            for r in specs]
+    for cfg in cfgs:
+        warm_up(cfg)
+        run_one(replace(cfg, steps=1), 1)  # compile (or load) before anything is timed
+    ns = [[0.0] * rounds for _ in cfgs]
+    lost = [[0] * rounds for _ in cfgs]
+    for k in range(rounds):
+        for m, cfg in enumerate(cfgs):
+            t0 = time.thread_time()
+            r = run_one(cfg, base.seeds[0] + k)
+            ns[m][k] = (time.thread_time() - t0) * 1e9 / (r.steps * cfg.n_robots)
+            lost[m][k] = int(r.radio_lost.sum()) if r.radio_lost is not None else 0
+            if on_run is not None:
+                on_run()
+    med = lambda v: float(sorted(v)[len(v) // 2])  # noqa: E731
+    rows = [{"radio": cfg.radio, "ns_per_robot_step": round(med(ns[m]), 1),
+             "ratio_to_first": round(med([a / b for a, b in zip(ns[m], ns[0])]), 3),
+             "radio_lost_per_robot_step": round(sum(lost[m]) / (rounds * cfg.n_steps * cfg.n_robots), 4)}
+            for m, cfg in enumerate(cfgs)]
+    return {"config": f"{base.gridmap.name} robots={base.n_robots} strategies={base.strategies} "
+                      f"radius={base.radius_label} vibit={base.vibit} steps={cfgs[0].n_steps} rounds={rounds}",
+            "rows": rows, "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
+
+
+def format_radio(report: dict) -> str:
+    lines = [report["config"] + f"  (load {report['load_average_1min']} on {report['cpus']} CPUs)",
+             f"{'radio':36s} {'ns/robot-step':>14s} {'x first':>8s} {'radio-lost/robot-step':>22s}"]
+    lines += [f"{r['radio']:36s} {r['ns_per_robot_step']:14,.1f} {r['ratio_to_first']:8.3f} "
+              f"{r['radio_lost_per_robot_step']:22.4f}" for r in report["rows"]]
+    return "\n".join(lines)
+
+
 # -- against the authors' C ------------------------------------------------------------------------
 
 def c_command(path: str, c_args: str) -> list[str]:

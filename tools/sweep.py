@@ -26,6 +26,8 @@ faults (world/faults.py) append their tag, e.g. ``_loss0.5`` or ``_fail4@20000``
 'E1_3_222_iaca_T500'
 >>> make_setup("E1", 3, "552", "6", loss="0.50", fail=((1, 5000),)).key
 'E1_3_552_r6_loss0.5_fail1@5000'
+>>> make_setup("E1", 3, "552", "6", radio="los").key, make_setup("E1", 3, "552", "6", radio="disc").key
+('E1_3_552_r6_los', 'E1_3_552_r6')
 >>> parse_losses(["0,0.1", "ge:0.01,0.1"])
 ['', '0.1', 'ge:0.01,0.1,0,1']
 """
@@ -49,6 +51,7 @@ import numpy as np
 
 from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
 from pherocom.agent.params import RADIUS_MAX, ModelError, is_count, parse_strategy_code
+from pherocom.agent.radio import RadioModel
 from pherocom.agent.radius import Radius
 from pherocom.world import faults
 from pherocom.world.maps import ENVIRONMENTS, MapError, load_env
@@ -177,6 +180,7 @@ class Setup:
     delta_gap: int = DEFAULT_GAP
     delta_repeat: int = DEFAULT_REPEAT
     count_bytes: bool = False  # count bytes per dissemination (hash-sampled; the run is the same, the key too)
+    radio: str = "disc"  # radio model, canonical (agent/radio.py); the disc adds nothing to the key
 
     @property
     def fault_tag(self) -> str:
@@ -207,6 +211,8 @@ class Setup:
             k += f"_q{self.qbits}"
         if self.frame_loss:
             k += f"_fl{self.frame_loss:g}"
+        if self.radio != "disc":
+            k += f"_{RadioModel.parse(self.radio, 1).tag}"
         return k
 
     @property
@@ -217,8 +223,9 @@ class Setup:
     def as_dict(self) -> dict:
         return {"env": self.env, "robots": self.robots, "strategies": self.strategies,
                 "radius": self.radius, "steps": self.steps, "beta": self.beta,
-                **{k: v for k, v in (("vibit", self.vibit), ("qbits", self.qbits), ("frame_loss", self.frame_loss))
-                   if v != {"vibit": "full", "qbits": None, "frame_loss": 0.0}[k]}}
+                **{k: v for k, v in (("vibit", self.vibit), ("qbits", self.qbits), ("frame_loss", self.frame_loss),
+                                     ("radio", self.radio))
+                   if v != {"vibit": "full", "qbits": None, "frame_loss": 0.0, "radio": "disc"}[k]}}
 
     def config(self, record_trails: bool = False) -> MassConfig:
         r = Radius.parse(self.radius)
@@ -227,7 +234,7 @@ class Setup:
                           record_trails=record_trails, replay=self.replay, loss=self.loss, latency=self.latency,
                           fail=self.fail, join=self.join, vibit=self.vibit, qbits=self.qbits,
                           frame_loss=self.frame_loss, delta_period=self.delta_period, delta_gap=self.delta_gap,
-                          delta_repeat=self.delta_repeat,
+                          delta_repeat=self.delta_repeat, radio=self.radio,
                           bytes_every=64 if self.count_bytes or (self.vibit, self.qbits, self.frame_loss) != ("full", None, 0.0)
                           else 0)
 
@@ -240,7 +247,7 @@ def load_env_cached(env: str):
 def make_setup(env: str, robots: int | None, strategies: str, radius: str,
                steps: int | None = None, beta: float | None = None, replay: str | None = None,
                loss: str = "", latency: int = 0, fail: tuple = (), join: tuple = (),
-               vibit: Vibit | None = None) -> Setup:
+               vibit: Vibit | None = None, radio: str = "disc") -> Setup:
     d = load_env_cached(env).defaults
     parse_strategy_code(strategies, robots or d.robots)
     if radius not in RADIUS_ORDER:
@@ -251,7 +258,9 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
               tuple((int(n), int(k)) for n, k in fail), tuple((int(n), int(k)) for n, k in join),
               v.variant, v.qbits, float(v.frame_loss),
               *((v.period, v.gap, v.repeat) if v.variant == "delta" else (DEFAULT_PERIOD, DEFAULT_GAP, DEFAULT_REPEAT)),
-              v.count_bytes)
+              v.count_bytes, "disc")
+    cfg = MassConfig(radio=radio, radius=None if radius in ("inf", "iaca") else int(radius), iaca=radius == "iaca")
+    s = replace(s, radio=cfg.radio)  # canonical; a bad model (or multiwall without a radius) is named here
     MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta,
                iaca=radius == "iaca", replay=replay, loss=s.loss, latency=s.latency, fail=s.fail,
                join=s.join, vibit=s.vibit, qbits=s.qbits, frame_loss=s.frame_loss, delta_period=s.delta_period,
@@ -280,8 +289,8 @@ class Vibit:
 def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str], radii: Sequence[str],
          steps: int | None = None, beta: float | None = None, replay: str | None = None,
          losses: Sequence[str] = ("",), latencies: Sequence[int] = (0,), fail: tuple = (),
-         join: tuple = (), vibits: Sequence[Vibit] = (Vibit(),)) -> list[Setup]:
-    """The cross product, in a stable order (env, robots, code, radius, loss, latency, variant);
+         join: tuple = (), vibits: Sequence[Vibit] = (Vibit(),), radios: Sequence[str] = ("disc",)) -> list[Setup]:
+    """The cross product, in a stable order (env, robots, code, radius, loss, latency, variant, radio);
     ``fail`` and ``join`` (one schedule) apply to every setup."""
     out = []
     for e in envs:
@@ -291,7 +300,8 @@ def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str]
                     for lo in losses:
                         for la in latencies:
                             for v in vibits:
-                                out.append(make_setup(e, n, c, r, steps, beta, replay, lo, la, fail, join, v))
+                                out += [make_setup(e, n, c, r, steps, beta, replay, lo, la, fail, join, v, ro)
+                                        for ro in radios]
     return list(dict.fromkeys(out))
 
 
@@ -652,8 +662,16 @@ def _handle(store, job, res, err, session, arrays_for, errors) -> int:
     ok = store.add_run(job.setup.key, job.setup.as_dict(), job.seed, res.task_points, res.aggregations,
                        res.cells_received, res.disseminations, res.wall_seconds, session=session,
                        arrays=_arrays(res, kinds), homogeneity=hom,
-                       extra={"vibit": {k: res.vibit[k] for k in VIBIT_COLUMNS}} if res.vibit else None)
+                       extra=_extra(res))
     return int(ok)
+
+
+def _extra(res: RunResult) -> dict | None:
+    """A run's stored extras: its ViBIT figures, the frames the radio model lost."""
+    out = {"vibit": {k: res.vibit[k] for k in VIBIT_COLUMNS}} if res.vibit else {}
+    if res.radio_lost is not None:
+        out["dropped_radio"] = int(res.radio_lost.sum())
+    return out or None
 
 
 def interrupted_message(cmd: str, out: SweepOutcome, where: str) -> str:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from pherocom.agent.errors import UsageError
 from pherocom.agent.delta import VIBIT_VARIANTS
+from pherocom.agent.radio import split_specs
 
 from .paths import check_writable_file, make_out_dir
 
@@ -61,6 +62,9 @@ def add_sweep_commands(subparsers) -> None:
                        ("gap", "steps unheard before a robot is a new neighbour (a full window)"),
                        ("repeat", "messages in a row that carry a cell that rose")):
         v.add_argument(f"--delta-{flag}", type=int, help=f"delta: {what} (default {sw.Vibit.__dataclass_fields__[flag].default})")
+    p.add_argument("--radio", default="disc", metavar="disc,los,multiwall[:n=,wall=,shadow=]",
+                   help="radio models (agent/radio.py), one setup each (default disc, the paper's; others add "
+                        "_los, _multiwall... to the setup key)")
     p.add_argument("--store", default="sweep.sqlite", help="results store (SQLite; default sweep.sqlite)")
     p.add_argument("--workers", type=int, help="worker threads (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:8786", help=SCHEDULER_HELP)
@@ -151,7 +155,7 @@ def _sweep_setups(args) -> tuple[list[sw.Setup], tuple[int, ...]]:
     fail = tuple(parse_event(e, "--fail") for e in getattr(args, "fail", ()))
     join = tuple(parse_event(e, "--join") for e in getattr(args, "join", ()))
     return sw.grid(envs, robots, codes, radii, args.steps, args.beta, args.replay, losses, latencies, fail, join,
-                   _vibits(args)), seeds
+                   _vibits(args), split_specs(getattr(args, "radio", None))), seeds
 
 
 def _vibits(args) -> list[sw.Vibit]:
