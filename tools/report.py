@@ -41,7 +41,7 @@ from pherocom.world import reference, rundir
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
-from . import study_bytes, study_degradation, study_fidelity, study_homogeneity, study_scale
+from . import study_bytes, study_degradation, study_fidelity, study_homogeneity, study_radio, study_scale
 from .paper import CODE_NAMES, PAPER_HEADLINE, PAPER_READING
 from .progress import format_duration
 from .report_figures import fig_boxes, fig_cellsteps, fig_communication, fig_heatmaps, fig_task_points, fig_trails
@@ -386,6 +386,7 @@ def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | No
         ("homogeneity", study_homogeneity.estimate_seconds(n_configs)),
         ("ViBIT bytes", study_bytes.estimate_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30)
          if plan.mode in ("quick", "full") else 0.0),
+        ("radio models", study_radio.estimate_seconds(plan.mode) if plan.mode in ("quick", "full") else 0.0),
     ]
 
 
@@ -893,6 +894,8 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     study_homogeneity.write_section(d, [s.key for g in plan.groups for s in g.setups])  # figure 6's setups
     if plan.mode in ("quick", "full"):  # issue 12's ViBIT variants; 'tiny' (tests) skips it
         d.md += study_bytes.write_section(d.figs, quick=plan.mode == "quick", seeds=2 if plan.mode == "quick" else 30, log=d.log)
+    if plan.mode in ("quick", "full"):  # issue 22's radio models; 'tiny' (tests) skips it
+        d.md += study_radio.write_section(d.out / "radio", plan.mode, log=d.log)
     if plan.mode in ("quick", "full"):
         from . import study_tune
 

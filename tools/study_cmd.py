@@ -4,6 +4,7 @@
     pherocom study scale --out runs/scale [--full] [--swarm]  # E4 with 12-200 robots (+ a 100-robot swarm)
     pherocom study homogeneity --store reproduce/results.sqlite --out runs/hom   # rank a store's setups
     pherocom study tune --out runs/tune-study                 # team size and beta tuned per environment
+    pherocom study radio --out runs/radio-study               # walls and path loss (agent/radio.py)
 
 Each writes its figure (PNG + CSV) and a STUDY.md into ``--out``.
 """
@@ -20,7 +21,7 @@ def _err(msg: str) -> None:
 
 
 def add_study_commands(sub) -> None:
-    p = sub.add_parser("study", help="one study section of the report (fidelity, scale, homogeneity, tune) on its own",
+    p = sub.add_parser("study", help="one study section of the report (fidelity, scale, homogeneity, tune, radio) on its own",
                        description=__doc__.split("\n\n")[0])
     ss = p.add_subparsers(dest="study", metavar="STUDY")
     ss.required = True
@@ -40,19 +41,30 @@ def add_study_commands(sub) -> None:
     s.add_argument("--swarm", action="store_true", help="run the 100-robot swarm point (quick mode skips it)")
     s.add_argument("--out", default="runs/scale", help="folder (results.sqlite, the swarm runs, the figure)")
     s.set_defaults(func=cmd_study)
-    t = ss.add_parser("tune", help="team size and beta tuned per environment (pherocom tune), a rule from its features")
-    mode = t.add_mutually_exclusive_group()
-    mode.add_argument("--full", action="store_true", help="more trials and seeds (hours; default quick, ~30 min)")
-    mode.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # tests: seconds
-    t.add_argument("--out", default="runs/tune-study", help="folder (tune.sqlite, one folder per study, STUDY.md)")
-    t.add_argument("--workers", type=int, help="trials at once on local threads (default: all cores)")
+    t = _moded(ss, "tune", "team size and beta tuned per environment (pherocom tune), a rule from its features",
+               "more trials and seeds (hours; default quick, ~30 min)", "runs/tune-study",
+               "folder (tune.sqlite, one folder per study, STUDY.md)", "trials at once on local threads (default: all cores)")
     t.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the trials as tasks on this Dask scheduler")
-    t.add_argument("--no-progress", action="store_true", help="no progress bar")
-    t.set_defaults(func=cmd_study)
+    _moded(ss, "radio", "the radio models (disc, los, multiwall) against strategies, rules and radii",
+           "more seeds and radii (hours; default quick, ~15 min)", "runs/radio-study",
+           "folder (radio/radio_study.csv, the figure, STUDY.md)", "threads (default: all cores)")
     h = ss.add_parser("homogeneity", help="coverage homogeneity and the combined metric of a store's setups")
     h.add_argument("--store", required=True, help="a results store (sweep --store or reproduce's results.sqlite)")
     h.add_argument("--out", default="runs/homogeneity", help="folder for the figure, CSV and STUDY.md")
     h.set_defaults(func=cmd_study)
+
+
+def _moded(ss, name: str, help_: str, full_help: str, out: str, out_help: str, workers_help: str):
+    """A study with quick (default), --full and the tests' hidden --tiny mode, --out, --workers, --no-progress."""
+    p = ss.add_parser(name, help=help_)
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--full", action="store_true", help=full_help)
+    mode.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # tests: seconds
+    p.add_argument("--out", default=out, help=out_help)
+    p.add_argument("--workers", type=int, help=workers_help)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_study)
+    return p
 
 
 def _draft(out: Path, store, run_swarm):
@@ -81,6 +93,10 @@ def cmd_study(args) -> int:
     out = Path(args.out)
     if args.study == "fidelity":
         return study_fidelity.run_command(args, _err)
+    if args.study == "radio":
+        from . import study_radio
+
+        return study_radio.run_command(args, _err)
     if args.study == "tune":
         from . import study_tune
 
