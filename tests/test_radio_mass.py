@@ -126,3 +126,13 @@ def test_mass_json_names_the_radio_and_its_losses(capsys):
     assert main(["mass", "--env", "E1", "--steps", "300", "--seeds", "2", "--radio", "multiwall", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["radio"] == str(RadioModel.parse("multiwall", 6)) and len(s["dropped"]["radio"]["per_seed"]) == 2
+
+
+def test_bench_times_each_radio_model_in_turn_against_the_first(capsys):
+    assert main(["bench", "--env", "E1", "--robots", "3", "--radius", "6", "--steps", "200",
+                 "--radio", "disc,los,multiwall:shadow=4", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    rows = {r["radio"]: r for r in rep["rows"]}
+    assert list(rows) == ["disc", "los", "multiwall:n=2,wall=6.9,shadow=4"] and rows["disc"]["ratio_to_first"] == 1.0
+    assert all(r["ns_per_robot_step"] > 0 for r in rows.values()) and rows["disc"]["radio_lost_per_robot_step"] == 0
+    assert rows["los"]["radio_lost_per_robot_step"] > 0 and "rounds=5" in rep["config"]
