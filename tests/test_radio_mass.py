@@ -136,3 +136,4 @@ def test_bench_times_each_radio_model_in_turn_against_the_first(capsys):
     assert list(rows) == ["disc", "los", "multiwall:n=2,wall=6.9,shadow=4"] and rows["disc"]["ratio_to_first"] == 1.0
     assert all(r["ns_per_robot_step"] > 0 for r in rows.values()) and rows["disc"]["radio_lost_per_robot_step"] == 0
     assert rows["los"]["radio_lost_per_robot_step"] > 0 and "rounds=5" in rep["config"]
+    assert rows["disc"]["ns_per_verdict"] is None and rows["los"]["ns_per_verdict"] > 0

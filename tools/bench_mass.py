@@ -109,7 +109,9 @@ def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: i
                 on_run=None) -> dict:
     """ns per robot-step (thread CPU time, one core) of each radio model on ``base``'s setup, the
     models timed in turn within each round (a shared machine's drift hits them alike), and each
-    model's ratio to the first: the median over rounds of the ratios within a round."""
+    model's ratio to the first: the median over rounds of the ratios within a round. A model that
+    loses frames also merges fewer (``merged_per_robot_step``): its runs are other runs, cheaper
+    there, dearer by the verdicts (``merged + radio_lost`` per robot-step)."""
     cfgs = [replace(base, radio=r, steps=profile_steps(base.n_robots, steps), seeds=(base.seeds[0],)).validate()
             for r in specs]
     for cfg in cfgs:
@@ -117,29 +119,52 @@ def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: i
         run_one(replace(cfg, steps=1), 1)  # compile (or load) before anything is timed
     ns = [[0.0] * rounds for _ in cfgs]
     lost = [[0] * rounds for _ in cfgs]
+    merged = [[0] * rounds for _ in cfgs]
     for k in range(rounds):
         for m, cfg in enumerate(cfgs):
             t0 = time.thread_time()
             r = run_one(cfg, base.seeds[0] + k)
             ns[m][k] = (time.thread_time() - t0) * 1e9 / (r.steps * cfg.n_robots)
             lost[m][k] = int(r.radio_lost.sum()) if r.radio_lost is not None else 0
+            merged[m][k] = int(r.aggregations.sum())
             if on_run is not None:
                 on_run()
+    verdict = [_verdict_ns(cfg) for cfg in cfgs]
     med = lambda v: float(sorted(v)[len(v) // 2])  # noqa: E731
     rows = [{"radio": cfg.radio, "ns_per_robot_step": round(med(ns[m]), 1),
              "ratio_to_first": round(med([a / b for a, b in zip(ns[m], ns[0])]), 3),
-             "radio_lost_per_robot_step": round(sum(lost[m]) / (rounds * cfg.n_steps * cfg.n_robots), 4)}
+             "radio_lost_per_robot_step": round(sum(lost[m]) / (rounds * cfg.n_steps * cfg.n_robots), 4),
+             "merged_per_robot_step": round(sum(merged[m]) / (rounds * cfg.n_steps * cfg.n_robots), 4),
+             "ns_per_verdict": verdict[m]}
             for m, cfg in enumerate(cfgs)]
     return {"config": f"{base.gridmap.name} robots={base.n_robots} strategies={base.strategies} "
                       f"radius={base.radius_label} vibit={base.vibit} steps={cfgs[0].n_steps} rounds={rounds}",
             "rows": rows, "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
 
 
+def _verdict_ns(cfg: MassConfig, links: int = 20_000, reps: int = 10) -> float | None:
+    """ns of one radio verdict (agent.radio.link_ok through the kernel's call) on random in-range
+    links of the map, full windows; None for the disc (no verdict)."""
+    from pherocom.world import radio_link
+
+    rl = radio_link.new_link(cfg.radio_model, 2, 1)
+    if rl is None:
+        return None
+    free = cfg.gridmap.free
+    q = radio_link.in_range_links(free, cfg.rt.kernel(free.shape), links)
+    radio_link.verdict_loop(rl, free, q[:2], 1)  # compile (or load)
+    t0 = time.thread_time()
+    radio_link.verdict_loop(rl, free, q, reps)
+    return round((time.thread_time() - t0) * 1e9 / (reps * len(q)), 1)
+
+
 def format_radio(report: dict) -> str:
     lines = [report["config"] + f"  (load {report['load_average_1min']} on {report['cpus']} CPUs)",
-             f"{'radio':36s} {'ns/robot-step':>14s} {'x first':>8s} {'radio-lost/robot-step':>22s}"]
+             f"{'radio':36s} {'ns/robot-step':>14s} {'x first':>8s} {'merged/robot-step':>18s} "
+             f"{'radio-lost/robot-step':>22s} {'ns/verdict':>11s}"]
     lines += [f"{r['radio']:36s} {r['ns_per_robot_step']:14,.1f} {r['ratio_to_first']:8.3f} "
-              f"{r['radio_lost_per_robot_step']:22.4f}" for r in report["rows"]]
+              f"{r['merged_per_robot_step']:18.4f} {r['radio_lost_per_robot_step']:22.4f} "
+              f"{'-' if r['ns_per_verdict'] is None else format(r['ns_per_verdict'], ',.1f'):>11s}" for r in report["rows"]]
     return "\n".join(lines)
 
 

@@ -57,3 +57,30 @@ def passes(rl, free, i, j, c, my, mx, y, x, n_cells):
         row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8] = i, j, c, my, mx, y, x, n_cells, ok
     rl.nlog[0] = k + 1
     return ok
+
+
+@njit(cache=True, nogil=True)
+def verdict_loop(rl, free, links, reps):
+    """``reps`` passes of :func:`passes` over ``links`` (rows: receiver, sender, sender's cell y, x,
+    receiver's cell y, x, cells), the counter moving on each pass; returns the verdicts that passed
+    (``pherocom bench --radio``: the check's own cost, apart from what it saves in merges)."""
+    ok = 0
+    for r in range(reps):
+        for k in range(links.shape[0]):
+            q = links[k]
+            ok += passes(rl, free, q[0], q[1], r + 1, q[2], q[3], q[4], q[5], q[6])
+    return ok
+
+
+def in_range_links(free: np.ndarray, radius: int, count: int, seed: int = 1) -> np.ndarray:
+    """``count`` random (receiver, sender) links between free cells within Chebyshev ``radius``, each
+    carrying the full window: the rows :func:`verdict_loop` takes."""
+    ys, xs = np.nonzero(free)
+    rng = np.random.default_rng(seed)
+    a, b = rng.integers(len(xs), size=(2, 40 * count))
+    near = np.maximum(np.abs(xs[a] - xs[b]), np.abs(ys[a] - ys[b])) <= radius
+    a, b = a[near][:count], b[near][:count]
+    h, w = free.shape
+    cells = (np.minimum(h, ys[b] + radius + 1) - np.maximum(0, ys[b] - radius)) * \
+        (np.minimum(w, xs[b] + radius + 1) - np.maximum(0, xs[b] - radius))
+    return np.stack([np.zeros_like(a), np.ones_like(a), ys[b], xs[b], ys[a], xs[a], cells], axis=1).astype(np.int64)
