@@ -65,6 +65,7 @@ def test_the_section_ranks_searches_and_writes_from_cached_rows(tmp_path, monkey
     assert (rec[("E3", "555", "los")], rec[("E3", "552", "los")], rec[("E3", "555", "multiwall")]) == ("6", "8", "none")
     assert rec[("E1", "555", "disc")] == ""
     assert (out / "radio_study.png").stat().st_size > 10_000
+    assert "](radio/radio_study.png)" in md and "](radio/radio_points.csv)" in md  # links from the folder above
 
 
 def test_recovery_is_within_two_standard_errors_and_tau_handles_ties():

@@ -895,7 +895,7 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     if plan.mode in ("quick", "full"):  # issue 12's ViBIT variants; 'tiny' (tests) skips it
         d.md += study_bytes.write_section(d.figs, quick=plan.mode == "quick", seeds=2 if plan.mode == "quick" else 30, log=d.log)
     if plan.mode in ("quick", "full"):  # issue 22's radio models; 'tiny' (tests) skips it
-        d.md += study_radio.write_section(d.out / "radio", plan.mode, log=d.log)
+        d.md += study_radio.write_section(d.figs / "radio", plan.mode, log=d.log, rel="figures/radio")
     if plan.mode in ("quick", "full"):
         from . import study_tune
 

@@ -318,8 +318,9 @@ def survival(rows: list[dict]) -> list[str]:
 
 
 def write_section(out: Path, mode: str, workers: int | None = None, log: Callable[[str], None] = print,
-                  progress: bool = True) -> list[str]:
-    """Run what is missing, draw the figure and CSV into ``out``; returns the report's markdown lines."""
+                  progress: bool = True, rel: str = "radio") -> list[str]:
+    """Run what is missing, draw the figure and CSV into ``out``; returns the report's markdown lines,
+    whose links reach ``out`` as ``rel`` (the folder seen from the markdown file)."""
     out.mkdir(parents=True, exist_ok=True)
     agg, radii = measure(out, mode, workers, log, progress)
     png = figure(agg, out / "radio_study.png")
@@ -335,9 +336,9 @@ def write_section(out: Path, mode: str, workers: int | None = None, log: Callabl
             "docs/radio.md). Mass runs at the headline radii (r_t 6 on E1-E3, 13 on E4), the environments' robots, "
             f"seeds per point: {seeds}; bytes: the wire's encoder on 1 dissemination in {BYTES_EVERY} (signed "
             "frames). 'radio-lost': the share of frames in range, fresh and not otherwise lost that the radio "
-            f"model lost. Rows: [radio_study.csv](radio/radio_study.csv), points: "
-            f"[radio_points.csv](radio/radio_points.csv).", "",
-            f"![task-points per strategy and radio model](radio/{png.name})", "", *table(agg), "",
+            f"model lost. Rows: [radio_study.csv]({rel}/radio_study.csv), points: "
+            f"[radio_points.csv]({rel}/radio_points.csv).", "",
+            f"![task-points per strategy and radio model]({rel}/{png.name})", "", *table(agg), "",
             "### How much of the ranking survives", "",
             "Kendall's tau between the strategies' order by task-points under each model and the disc's (same "
             "rule), and the paper's published means at the same radius (E1, E4); tau-b: +1 the same order, -1 "
