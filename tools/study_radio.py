@@ -360,7 +360,7 @@ def run_command(args, log: Callable[[str], None]) -> int:
     out = Path(args.out)
     mode = "full" if args.full else "tiny" if getattr(args, "tiny", False) else "quick"
     log(f"pherocom study radio: {mode} mode, about {estimate_seconds(mode) / 60:.0f} min of runs on 2 cores "
-        "(rows already in the CSV are not run again)")
+        "when none is cached (rows already in the CSV are not run again)")
     md = write_section(out / "radio", mode, args.workers, log, progress=not args.no_progress)
     path = out / "STUDY.md"
     path.write_text("\n".join(md) + "\n")
