@@ -251,6 +251,8 @@ def _human(s: dict, out: Path | None) -> str:
         f"aggregations  {s['aggregations']['mean']:.1f}    cells received {s['cells_received']['mean']:.1f}",
         f"speed         {s['robot_steps_per_second'] or 0:,.0f} robot-steps/s, {s['wall_seconds']:.2f} s wall",
     ]
+    if "radio" in s:
+        lines.append(f"radio         {s['radio']}: {s['dropped']['radio']['mean']:,.1f} frames lost per run (dropped.radio)")
     pub = s.get("published")
     if pub:
         lines.append(f"replay        {pub['matches']} of {pub['compared']} seeds equal the authors' published task-points")

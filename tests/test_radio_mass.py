@@ -126,6 +126,8 @@ def test_mass_json_names_the_radio_and_its_losses(capsys):
     assert main(["mass", "--env", "E1", "--steps", "300", "--seeds", "2", "--radio", "multiwall", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["radio"] == str(RadioModel.parse("multiwall", 6)) and len(s["dropped"]["radio"]["per_seed"]) == 2
+    assert main(["mass", "--env", "E1", "--steps", "300", "--seeds", "1", "--radio", "los"]) == 0
+    assert "radio         los: " in capsys.readouterr().out
 
 
 def test_bench_times_each_radio_model_in_turn_against_the_first(capsys):
