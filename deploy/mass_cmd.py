@@ -390,6 +390,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     report = {
         "config": f"{cfg.gridmap.name} robots={n} strategies={cfg.strategies} radius={cfg.radius_label}"
                   f"{' iaca' if cfg.iaca else ''}{f' replay={cfg.replay}' if cfg.replay else ''}"
+                  f"{f' radio={cfg.radio}' if cfg.radio != 'disc' else ''}"
                   f" steps={cfg.n_steps} seeds={len(results)}",
         "workers": workers,
         "cpus": os.cpu_count(),
