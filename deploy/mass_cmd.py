@@ -44,6 +44,10 @@ def add_model_args(p: argparse.ArgumentParser, *, env: str = "E1", robots: int |
     g.add_argument("--exclusive-cells", action="store_true",
                    help="robots also avoid the cells other robots stand on, as the swarm's discs do (the paper's "
                    "rule excludes only cells claimed earlier in the step, so robots may swap or pass through)")
+    g.add_argument("--radio", default="disc", metavar="MODEL",
+                   help="radio model (agent/radio.py): disc (the paper's, default), los (no wall between the two "
+                        "robots) or multiwall[:n=2,wall=6.9,shadow=0] (path loss per distance and wall, longer frames "
+                        "lost more often); a frame the radio loses counts as dropped.radio")
     add_fault_args(p)
 
 
@@ -247,6 +251,8 @@ def _human(s: dict, out: Path | None) -> str:
         f"aggregations  {s['aggregations']['mean']:.1f}    cells received {s['cells_received']['mean']:.1f}",
         f"speed         {s['robot_steps_per_second'] or 0:,.0f} robot-steps/s, {s['wall_seconds']:.2f} s wall",
     ]
+    if "radio" in s:
+        lines.append(f"radio         {s['radio']}: {s['dropped']['radio']['mean']:,.1f} frames lost per run (dropped.radio)")
     pub = s.get("published")
     if pub:
         lines.append(f"replay        {pub['matches']} of {pub['compared']} seeds equal the authors' published task-points")
@@ -319,12 +325,37 @@ def cmd_bench_extra(args: argparse.Namespace) -> int:
     return 0
 
 
+def radio_list(args: argparse.Namespace) -> list[str]:
+    from pherocom.agent.radio import split_specs
+
+    return split_specs(getattr(args, "radio", None))
+
+
+def cmd_bench_radio(args: argparse.Namespace) -> int:
+    """``bench --radio disc,los,multiwall``: ns per robot-step of each model, in turn (tools/bench_mass.py)."""
+    from pherocom.tools import bench_mass as bm
+    from pherocom.tools.progress import Progress
+    from pherocom.world.mass import MassConfig
+
+    specs = radio_list(args)
+    args.radio, args.vibit = specs[0], args.vibit or "full"
+    args.seeds = args.seeds or 1
+    cfg = MassConfig.from_args(args)
+    _ = [replace(cfg, radio=spec) for spec in specs]  # a bad model is named before any work
+    with Progress(bm.RADIO_ROUNDS * len(specs), "bench --radio") as bar:
+        report = bm.radio_table(cfg, specs, args.steps, on_run=bar.advance)
+    print(json.dumps(report) if args.json else bm.format_radio(report))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Throughput on all cores, then on one core, plus memory."""
     from pherocom.world.mass import MassConfig, Stopped, default_workers, engine_bytes, run_one, summarize
 
     if args.profile or args.vs_c:
         return cmd_bench_extra(args)
+    if len(radio_list(args)) > 1:
+        return cmd_bench_radio(args)
     args.vibit = args.vibit or "full"
     workers = args.workers or default_workers()
     if args.seeds is None:
@@ -359,6 +390,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     report = {
         "config": f"{cfg.gridmap.name} robots={n} strategies={cfg.strategies} radius={cfg.radius_label}"
                   f"{' iaca' if cfg.iaca else ''}{f' replay={cfg.replay}' if cfg.replay else ''}"
+                  f"{f' radio={cfg.radio}' if cfg.radio != 'disc' else ''}"
                   f" steps={cfg.n_steps} seeds={len(results)}",
         "workers": workers,
         "cpus": os.cpu_count(),

@@ -24,6 +24,7 @@ import numpy as np
 from pherocom.agent.cell import Cell
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelError, ModelParams, parse_strategy_code
+from pherocom.agent.radio import RadioModel
 from pherocom.agent.radius import Radius
 
 from . import faults, replay
@@ -79,6 +80,7 @@ class MassConfig:
     frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
     unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
     exclusive: bool = False  # robots also avoid the cells others stand on, as the swarm's discs (not the paper's rule)
+    radio: str = "disc"  # radio model (agent/radio.py; world/radio_link.py): disc (the paper's) | los | multiwall[:...]
 
     def __post_init__(self) -> None:
         Radius(self.radius)  # 0..20 or None
@@ -105,12 +107,15 @@ class MassConfig:
             raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
         if self.latency and self.uses_vibit_state:
             raise ModelError("a ViBIT variant, byte count or frame loss cannot be combined with latency (not modelled together)")
+        object.__setattr__(self, "radio", str(self.radio_model))  # canonical: 'multiwall:n=2' names its defaults too
         if self.replay is not None and self.exclusive:
             raise ModelError("--exclusive-cells cannot replay the authors' runs (their engine lets robots share cells)")
         if self.replay is not None:
             replay.check(self)
             if self.fault_tag:
                 raise ModelError("--replay authors replays the authors' runs: it takes no faults")
+            if self.radio != "disc":
+                raise ModelError("--replay authors replays the authors' runs: their radio is the disc (no --radio)")
 
     @classmethod
     def from_args(cls, args) -> MassConfig:
@@ -130,7 +135,7 @@ class MassConfig:
                    iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
                    record_trails=getattr(args, "trails", False), replay=args.replay,
                    loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
-                   exclusive=getattr(args, "exclusive_cells", False),
+                   exclusive=getattr(args, "exclusive_cells", False), radio=getattr(args, "radio", None) or "disc",
                    **events, **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "delta_repeat", "bytes_every",
                                                                "frame_loss", "qbits") if hasattr(args, k)}).validate()
 
@@ -178,6 +183,14 @@ class MassConfig:
     def uses_vibit_state(self) -> bool:
         """A variant, a byte count or a frame loss: the engine runs world/delta.py's path."""
         return self.vibit != "full" or self.bytes_every > 0 or self.frame_loss > 0
+
+    @property
+    def radio_model(self) -> RadioModel:
+        """The run's radio model; multiwall's distance scale is r_t (no communication: any scale)."""
+        radius = 1 if self.iaca or self.radius == 0 else self.radius
+        if radius is None and str(self.radio).strip().lower().startswith("multiwall"):
+            raise ModelError("--radio multiwall needs a radius of 1..20 cells (its distance scale), got inf")
+        return RadioModel.parse(self.radio, radius)
 
     @property
     def wire_qbits(self) -> int:
@@ -251,9 +264,10 @@ def seed_range(n: int, start: int) -> tuple[int, ...]:
 from .mass_memory import engine_bytes  # noqa: E402
 from .mass_pool import default_workers, run_many  # noqa: E402
 from .mass_run import (  # noqa: E402
-    CHUNK_SECONDS, FIRST_CHUNK_ROBOT_STEPS, RunResult, Stopped, _kernel_args, run_one, vibit_totals, warm_up)
+    CHUNK_SECONDS, FIRST_CHUNK_ROBOT_STEPS, RunResult, Stopped, _kernel_args, delta_state, run_one, vibit_totals,
+    warm_up)
 from .mass_summary import summarize, vibit_summary  # noqa: E402
 
 __all__ = ["CHUNK_SECONDS", "FIRST_CHUNK_ROBOT_STEPS", "MAX_SEED", "MAX_SEED_COUNT", "MAX_STEPS", "TRAILS_MAX_BYTES",
-           "MassConfig", "RunResult", "Stopped", "default_workers", "engine_bytes", "run_many", "run_one",
+           "MassConfig", "RunResult", "Stopped", "default_workers", "delta_state", "engine_bytes", "run_many", "run_one",
            "seed_range", "summarize", "vibit_summary", "vibit_totals", "warm_up"]

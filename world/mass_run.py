@@ -19,7 +19,7 @@ from pherocom.agent.rng import make_state
 from pherocom.transport.wire import SIGNED_EXTRA_BYTES
 
 from . import delta as vibit
-from . import faults, replay
+from . import faults, radio_link, replay
 from .lockstep import advance, new_state, outputs
 
 
@@ -40,6 +40,7 @@ class RunResult:
     steps: int | None = None  # steps run (the config's unless a timing run was cut short)
     lost: np.ndarray | None = None  # (N,) messages each robot lost to link loss (faults), None without loss
     vibit: dict | None = None  # world/delta.py's totals (vibit_totals), when the config asks for them
+    radio_lost: np.ndarray | None = None  # (N,) frames each robot lost to the radio model, None with the disc
 
     def as_dict(self) -> dict:
         return {
@@ -49,7 +50,8 @@ class RunResult:
             "cells_received": int(self.cells_received.sum()),
             "disseminations": int(self.disseminations.sum()),
             "wall_seconds": round(self.wall_seconds, 4),
-        } | ({} if self.lost is None else {"lost": int(self.lost.sum())}) | ({"vibit": self.vibit} if self.vibit else {})
+        } | ({} if self.lost is None else {"lost": int(self.lost.sum())}) | ({"vibit": self.vibit} if self.vibit else {}) \
+          | ({} if self.radio_lost is None else {"dropped_radio": int(self.radio_lost.sum())})
 
 
 class Stopped(Exception):
@@ -70,6 +72,18 @@ def _kernel_args(cfg: MassConfig):
     return m, p, n, strat, starts, radius
 
 
+def delta_state(cfg: MassConfig, seed: int) -> vibit.DeltaState | None:
+    """The run's ViBIT variant state (world/delta.py), or None on the paper's path."""
+    m, p, n, _, _, radius = _kernel_args(cfg)
+    if not (cfg.uses_vibit_state and radius > 0 and not cfg.iaca):
+        return None
+    return vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
+                                 cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
+                                 signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
+                                 diagnose=cfg.diagnose, catch=cfg.delta_catchup,
+                                 enter=cfg.delta_enter, quiet=cfg.delta_quiet)
+
+
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
             stop: threading.Event | None = None, max_seconds: float | None = None,
             on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None,
@@ -88,6 +102,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     steps = cfg.n_steps
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
+    rl = None
     if cfg.replay:
         tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
         done = steps
@@ -99,13 +114,8 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             fail_at, join_at = cfg.fault_schedule()
             fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
         st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min, fx=fx)
-        dx = None
-        if cfg.uses_vibit_state and radius > 0 and not cfg.iaca:
-            dx = vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
-                                       cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
-                                       signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
-                                       diagnose=cfg.diagnose, catch=cfg.delta_catchup,
-                                       enter=cfg.delta_enter, quiet=cfg.delta_quiet)
+        dx = delta_state(cfg, seed)
+        rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not cfg.iaca else None
         rng = make_state(seed)
         gains = p.gains()
         done = 0
@@ -119,7 +129,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
                 t1 = check_at
             advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
                     p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
-                    cfg.exclusive, prof)
+                    cfg.exclusive, prof, rl)
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
@@ -136,8 +146,10 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
         heat[g] = concentrations(S[g], scales[g], p.psi_min)
     lost = None if cfg.replay or not cfg.loss else st.fx.lost.copy()
     totals = vibit_totals(dx, int(diss.sum())) if not cfg.replay and dx is not None else None
+    radio_lost = rl.lost.copy() if rl is not None else None if cfg.radio == "disc" else np.zeros(n, np.int64)
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
-                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals)
+                     trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals,
+                     radio_lost=radio_lost)
 
 
 def vibit_totals(dx, disseminations: int) -> dict:

@@ -48,6 +48,10 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
                              "join": [list(e) for e in cfg.join], "robots_at_start": cfg.n_start}
         if cfg.loss:
             summary["lost"] = _stats([int(r.lost.sum()) for r in results])
+    if cfg.radio != "disc":  # the swarm's summary counts the same frames as dropped.radio
+        summary["radio"] = cfg.radio
+        per_seed = [int(r.radio_lost.sum()) for r in results]
+        summary["dropped"] = {"radio": {**_stats(per_seed), "per_seed": per_seed}}
     if cfg.uses_vibit_state:
         summary["vibit"] = vibit_summary(cfg, results)
     return summary

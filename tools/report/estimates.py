@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from pherocom.world import rundir
 
-from .. import study_bytes, study_degradation, study_fidelity, study_homogeneity, study_scale
+from .. import study_bytes, study_degradation, study_fidelity, study_homogeneity, study_radio, study_scale
 from .plan import Plan
 
 # Figures 6-10 and REPORT.md from the store, in units of one reference figure (reference_figure_seconds),
@@ -71,4 +71,5 @@ def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | No
         ("homogeneity", study_homogeneity.estimate_seconds(n_configs)),
         ("ViBIT bytes", study_bytes.estimate_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30)
          if plan.mode in ("quick", "full") else 0.0),
+        ("radio models", study_radio.estimate_seconds(plan.mode) if plan.mode in ("quick", "full") else 0.0),
     ]

@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .. import study_bytes, study_degradation, study_fidelity, study_homogeneity, study_scale
+from .. import study_bytes, study_degradation, study_fidelity, study_homogeneity, study_radio, study_scale
 from ..progress import format_duration
 from ..store import ResultStore
 from . import cellsteps, communication, header, heatmaps, message_bytes, reach, summary, task_points, trail_figures
@@ -44,6 +44,8 @@ def write_report(plan: Plan, store: ResultStore, out_dir: str | Path, *, trails:
     study_homogeneity.write_section(d, [s.key for g in plan.groups for s in g.setups])  # figure 6's setups
     if plan.mode in ("quick", "full"):  # issue 12's ViBIT variants; 'tiny' (tests) skips it
         d.md += study_bytes.write_section(d.figs, quick=plan.mode == "quick", seeds=2 if plan.mode == "quick" else 30, log=d.log)
+    if plan.mode in ("quick", "full"):  # issue 22's radio models; 'tiny' (tests) skips it
+        d.md += study_radio.write_section(d.figs / "radio", plan.mode, log=d.log, rel="figures/radio")
     if plan.mode in ("quick", "full"):
         from .. import study_tune
 
