@@ -219,9 +219,10 @@ def _drain_only_radio(ring: int, sender_of=lambda i: i + 1):
         def __init__(self):
             self.got, self.flood = [], 0
 
-        def offer(self, buf, now, my_cell, where, key_sender):
-            assert key_sender == sender_of(buf[0])  # the key's robot id goes with every frame
-            self.got.append(buf[0])
+        def offer_many(self, items, my_cell, truth):
+            for key_sender, buf, _ in items:
+                assert key_sender == sender_of(buf[0])  # the key's robot id goes with every frame
+                self.got.append(buf[0])
 
         def flooded(self, n):
             self.flood += n
@@ -234,7 +235,7 @@ def _drain_only_radio(ring: int, sender_of=lambda i: i + 1):
 
     rp = Radio.__new__(Radio)
     rp.ring, rp.ring_full, rp.heard, rp.bytes_heard, rp.range_truth, rp.rx = ring, 0, 0, 0, False, Rx()
-    rp.true_cell, rp.my_cell, rp.clock, rp._inbox = (lambda rid: None), (lambda: (0, 0)), Clock(), deque(maxlen=ring)
+    rp.true_cells, rp.my_cell, rp.clock, rp._inbox = (lambda: None), (lambda: (0, 0)), Clock(), deque(maxlen=ring)
     rp.gate = FloodGate(20.0, 0.0)
     return rp, Sub
 
