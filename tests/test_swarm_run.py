@@ -119,23 +119,35 @@ def forged_payloads(run: str) -> tuple[list[bytes], list[bytes], list[bytes]]:
     return malformed, foreign, [frame(f17=b"\x01\x02")]
 
 
+# between two puts of one session on vibit/**: the launcher's router lets each session in at 4x a
+# robot's fastest steps (transport/zconf.cap_vibit: 3,200 frames/s at speed-up 40) and drops the rest
+PUT_GAP_S = 0.002
+
+
 def inject(endpoint: str, run: str, rounds: int = 4) -> tuple[int, int]:
-    """Publish garbage and forged buffers on every ViBIT region of E1; returns (malformed, foreign) per round."""
+    """Publish garbage and forged buffers on every ViBIT region of E1; returns (malformed, foreign) per round.
+
+    Paced (the router lets a session in at a robot's rate, transport/zconf.cap_vibit), and each
+    garbage buffer on a key of its own: one key's burst beyond a robot's rate would be counted as
+    flood, never read (transport/link.FloodGate), and this checks what reading them does. The
+    forged frames name robot 99 in their header, so they come on its key."""
     import zenoh
 
     from pherocom.transport.zconf import zenoh_config
 
     malformed, foreign, corrupt = forged_payloads(run)
+    keyed = [(100 + j, b) for j, b in enumerate(malformed)] + [(99, b) for b in foreign + corrupt]
     regions = [f"{tx}_{ty}" for tx in range(3) for ty in range(2)]
     s = zenoh.open(zenoh_config("client", [endpoint], [], None, False))
     try:
         time.sleep(0.5)
         for _ in range(rounds):
             for reg in regions:
-                for buf in malformed + foreign + corrupt:
+                for key, buf in keyed:
                     # BLOCK: the garbage itself must not be shed by a congested router queue on a
                     # busy machine (robots' own ViBIT puts keep zenoh's default, DROP)
-                    s.put(f"pherocom/{run}/vibit/{reg}/99", buf, congestion_control=zenoh.CongestionControl.BLOCK)
+                    s.put(f"pherocom/{run}/vibit/{reg}/{key}", buf, congestion_control=zenoh.CongestionControl.BLOCK)
+                    time.sleep(PUT_GAP_S)
             time.sleep(0.4)
     finally:
         s.close()
@@ -235,11 +247,6 @@ def _more_steps(out: Path, k: int) -> dict:
     """Wait until every robot made ``k`` more steps than now."""
     k0 = {r["id"]: r["steps"] for r in status(out)["robots"]}
     return wait_for(out, lambda st: all(r["steps"] > k0[r["id"]] + k for r in st["robots"]), f"{k} more steps each")
-
-
-# between two puts of one session on vibit/**: the launcher's router lets each session in at 4x a
-# robot's fastest steps (transport/zconf.cap_vibit: 3,200 frames/s at speed-up 40) and drops the rest
-PUT_GAP_S = 0.002
 
 
 @pytest.mark.slow  # 12 s; the default run attacks the unsigned default (test_swarm_attacks.py)
