@@ -11,6 +11,8 @@ same kernels (decide, deposit, evaporate, merge_window, window) in its loop.
 >>> target, msg = a.cycle([])
 >>> b.aggregate([msg])
 {'accept': 1, 'range': 0, 'stale': 0}
+>>> [(m.sender, v) for m, v in b.verdicts]  # what a robot process counts (transport.link.Receiver.account)
+[(0, 'accept')]
 >>> bool(b.psi()[2, 2] > 0.4)   # a's deposit reached b
 True
 """
@@ -53,6 +55,7 @@ class RobotModel:
         self.counter = 0
         self.steps = 0
         self.filter = AggregationFilter(self.radius)
+        self.verdicts: list[tuple[Message, str]] = []  # each message of the latest aggregate() and its verdict
         self.rng = make_state(seed, stream=robot_id + 1)
         self.aggregations = 0
         self.cells_received = 0
@@ -84,15 +87,23 @@ class RobotModel:
             self.last_any = NEVER  # the latest step at which a message was accepted
 
     # -- FSM states -------------------------------------------------------
+    def forget(self, sender: int) -> None:
+        """Forget the last counter accepted from ``sender`` (it restarted: its counter may begin again)."""
+        self.filter.last.pop(sender, None)
+
     def aggregate(self, messages: Iterable[Message]) -> dict[str, int]:
-        """State 7 over the latest message per sender; returns verdict counts."""
+        """State 7 over the latest message per sender; returns verdict counts. Each message judged
+        (own ones are skipped) and its verdict are kept in :attr:`verdicts` until the next call: the
+        model is the only judge, and a robot process counts from these."""
         out = {"accept": 0, "range": 0, "stale": 0}
         h, w = self.free.shape
+        self.verdicts = judged = []
         for m in messages:
             if m.sender == self.id:
                 continue
             v = self.filter.verdict(m, self.cell)
             out[v] += 1
+            judged.append((m, v))
             if v != "accept":
                 continue
             self.filter.mark(m)

@@ -6,7 +6,8 @@ Five robots of the model walk E4 for 3,000 steps (maps with a history), then sta
 within r_t 13 of each other; four of them send
 their real window every step, and the fifth takes those four frames per step through the robot
 process's path: one drain into ``Receiver.offer_many`` (the senders' true cells from a world
-view), ``ready``, ``account``, ``RobotModel.cycle`` with the occupied cells, and ``encode``.
+view), ``ready``, ``RobotModel.cycle`` with the occupied cells, ``account`` (counting the model's
+verdicts: receive path) and ``encode``.
 
 >>> r = step_costs(steps=20)
 >>> r["frames_per_step"], r["aggregations"] == 4 * 20, r["receive_us"] > 0
@@ -70,17 +71,20 @@ def step_costs(steps: int = 400) -> dict:
         t0 = clock()
         rx.offer_many(step, me.cell, world.arrays()[:2])
         msgs = rx.ready(1.0 + t)
-        rx.account(msgs, me.filter, me.cell, [])
+        for s in rx.take_new_epochs():
+            me.forget(s)
         t1 = clock()
         target, msg = me.cycle(msgs, world.occupied(free.shape, 0))
         t2 = clock()
-        encode(msg, free, RUN)
+        rx.account(me.verdicts, [])
         t3 = clock()
+        encode(msg, free, RUN)
+        t4 = clock()
         me.move(target)
         me.cell = home[0]
-        spent["receive_us"] += t1 - t0
+        spent["receive_us"] += (t1 - t0) + (t3 - t2)
         spent["model_us"] += t2 - t1
-        spent["encode_us"] += t3 - t2
+        spent["encode_us"] += t4 - t3
     out = {k: v / steps * 1e6 for k, v in spent.items()}
     out["total_us"] = sum(out.values())
     out.update(frames_per_step=4, frame_bytes=round(float(np.mean([len(b) for _, b, _ in frames[-1]]))),

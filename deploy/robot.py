@@ -14,9 +14,10 @@ What the robot knows and when:
 
 Each FSM cycle (RobotModel.cycle, never re-implemented here): take the due ViBIT messages
 (transport.link.Receiver: header, range, freshness and loss checks before any payload is
-decoded), count the model's verdicts, aggregate, detect, decide (the cells other robots stand
-on or head to are ``occupied``), deposit, evaporate, disseminate (wire-encoded, published on the
-key of the region of its cell), then think for ``Emulation.think``, send the target cell to the
+decoded; a sender heard in a new epoch is forgotten by the model, RobotModel.forget), aggregate,
+detect, decide (the cells other robots stand on or head to are ``occupied``), deposit, evaporate,
+disseminate (wire-encoded, published on the key of the region of its cell), count the model's
+verdicts (Receiver.account: the model is the only judge), then think for ``Emulation.think``, send the target cell to the
 world and wait for the world's word that the motion ended (arrived or blocked). The step counter
 is the model's. If the world goes silent, the robot waits (re-sending its target every second)
 and resumes when the world is back; it never busy-loops. A world that came back as a new process
@@ -251,8 +252,12 @@ class RobotProcess:
                     self.log(f"pherocom robot: error: robot {self.id} stopped by the launcher: {why}")
                     self.refused = True
                 self.request_stop()
-            case CmdLoss() | CmdPartition() | CmdForget():
-                self.radio.retune(cmd, self.log, self.model.filter if self.model is not None else None)
+            case CmdLoss() | CmdPartition():
+                self.radio.retune(cmd, self.log)
+            case CmdForget(sender=sid):
+                self.radio.retune(cmd, self.log)
+                if self.model is not None:
+                    self.model.forget(sid)
 
     # -- reporting -------------------------------------------------------------------
     def status(self, final: bool = False) -> RobotStatus:
@@ -337,9 +342,11 @@ class RobotProcess:
         self.cell = cell
         self.radio.drain()
         msgs = self.rx.ready(self.clock.now())
-        accepted: list[tuple[int, int]] = []
-        self.rx.account(msgs, m.filter, cell, accepted)
+        for s in self.rx.take_new_epochs():  # restarted: its counter may have begun again
+            m.forget(s)
         target, msg = m.cycle(msgs, self.world.occupied(self.shape, self.id))
+        accepted: list[tuple[int, int]] = []
+        self.rx.account(m.verdicts, accepted)
         if msg is not None:
             buf = self._encode(msg, self.free, self.run_id, qbits=self.qbits, epoch=self.incarnation,
                                signer=self.signer)

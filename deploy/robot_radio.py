@@ -129,8 +129,9 @@ class Radio:
             p = self.pubs[k] = self.session.declare_publisher(k, allowed_destination=self._zenoh.Locality.REMOTE)
         return p
 
-    def retune(self, cmd: CmdLoss | CmdPartition | CmdForget, log: Callable[[str], None], model_filter=None) -> None:
-        """The launcher changed the radio: a new loss model or partition, or a sender to forget."""
+    def retune(self, cmd: CmdLoss | CmdPartition | CmdForget, log: Callable[[str], None]) -> None:
+        """The launcher changed the radio: a new loss model or partition, or a sender to forget (the
+        receiver's side; the robot process has the model forget it too, RobotModel.forget)."""
         from pherocom.transport.link import parse_partition
         from pherocom.transport.loss import parse_loss
 
@@ -149,5 +150,3 @@ class Radio:
                     log(f"robot {self.id}: ignored partition spec: {e}")
             case CmdForget(sender=sid):
                 self.rx.forget(sid)
-                if model_filter is not None:
-                    model_filter.last.pop(sid, None)

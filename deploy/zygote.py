@@ -54,8 +54,10 @@ def _warm_on(writable: bool) -> None:
             rx = Receiver(1, free, radius=9, run="warm")
             rx.offer(encode(msg, masked, "warm"), 0.0, b.cell)
             got = rx.ready(1.0)
-            rx.account(got, b.filter, b.cell)
+            for s in rx.take_new_epochs():
+                b.forget(s)
             b.cycle(got)
+            rx.account(b.verdicts)
     for s in Strategy:
         RobotModel(0, free, rooms, p, s, radius=1, cell=(2, 2), seed=2).cycle([])
     view = WorldView()

@@ -30,7 +30,12 @@ def test_receive_path_lands_in_its_stages(tmp_path):
             for buf in frames[5 * i:5 * i + 5] + far[5 * i:5 * i + 5]:
                 rx.offer(buf, 0.0, (10, 10))
             msgs = rx.ready(1.0)
-            rx.account(msgs, filt, (10, 10))
+            verdicts = []  # the model's verdicts (its merge is not profiled here)
+            for m in msgs:
+                verdicts.append((m, filt.verdict(m, (10, 10))))
+                if verdicts[-1][1] == "accept":
+                    filt.mark(m)
+            rx.account(verdicts)
 
     prof = cProfile.Profile(time.thread_time)
     prof.runcall(steps)

@@ -11,7 +11,7 @@ import pytest
 
 from pherocom.agent.params import ModelParams, Strategy
 from pherocom.agent.robot import RobotModel
-from pherocom.agent.vibit import AggregationFilter, Message
+from pherocom.agent.vibit import Message
 from pherocom.transport import auth
 from pherocom.transport.auth import AuthError, PublicKeys, Signer, generate_keys, load_signer, robot_auth
 from pherocom.transport.link import Receiver
@@ -42,6 +42,11 @@ def frame(sender, counter, cell=(6, 5), *, epoch=0, signer="own", run="r", value
 
 def receiver(**kw):
     return Receiver(0, FREE, radius=3, run="r", auth=TABLE, **kw)
+
+
+def model(cell=ME):
+    """The receiving robot's model: the one judge of what it aggregates."""
+    return RobotModel(0, FREE, FREE.astype(np.int32), ModelParams(), Strategy.INERTIAL, radius=3, cell=cell, seed=1)
 
 
 def state(rx):
@@ -127,22 +132,27 @@ def test_replayed_genuine_frame_is_stale():
 
 
 def test_restarted_robot_is_heard_and_its_old_frames_are_stale():
-    """Epoch 1 beats epoch 0 whatever the counter; the model's filter forgets the old counter."""
+    """Epoch 1 beats epoch 0 whatever the counter; the receiver names the restarted sender and the
+    model forgets the old counter (RobotModel.forget), so it judges the new life's first message fresh."""
     rx = receiver()
-    filt = AggregationFilter(3)
+    me = model()
     old = frame(2, 500, epoch=0)
     rx.offer(old, 0.0, ME)
     batch = rx.ready(0.0)
-    assert rx.account(batch, filt, ME) == {"accept": 1, "range": 0, "stale": 0}
-    for m in batch:
-        filt.mark(m)
+    assert rx.take_new_epochs() == []
+    me.aggregate(batch)
+    assert rx.account(me.verdicts) == {"accept": 1, "range": 0, "stale": 0}
     rx.offer(frame(2, 1, epoch=1), 1.0, ME)  # its counter started again
     rx.offer(old, 1.0, ME)  # the old life replayed
     rx.offer(frame(2, 1 << 40, epoch=0, signer=KEYS[1]), 1.0, ME)  # forged, old life: stale, never verified
     rx.offer(frame(2, 1, epoch=7, signer=KEYS[1]), 1.0, ME)  # forged, a later life: unauthenticated
     batch = rx.ready(1.0)
     assert [(m.sender, m.counter) for m in batch] == [(2, 1)]
-    assert rx.account(batch, filt, ME) == {"accept": 1, "range": 0, "stale": 0}
+    assert me.filter.verdict(batch[0], ME) == "stale"  # counter 1 <= 500: stale, unless the model forgets
+    assert rx.take_new_epochs() == [2] and rx.take_new_epochs() == []
+    me.forget(2)
+    me.aggregate(batch)
+    assert rx.account(me.verdicts) == {"accept": 1, "range": 0, "stale": 0}
     c = rx.counters
     assert (c.dropped_stale, c.dropped_unauthenticated) == (2, 1)
     assert rx._last_in[2] == (1, 1)
@@ -161,8 +171,11 @@ def test_restart_through_the_model():
         buf = encode(Message(1, counter, (3, 3), 1, 1, vals), m.free, "r", epoch=epoch, signer=KEYS[1])
         rx.offer(buf, float(epoch), a.cell)
         batch = rx.ready(float(epoch))
-        rx.account(batch, a.filter, a.cell)
-        return a.aggregate(batch)
+        for s in rx.take_new_epochs():
+            a.forget(s)
+        out = a.aggregate(batch)
+        assert rx.account(a.verdicts) == out
+        return out
 
     assert send(900, 0)["accept"] == 1
     assert send(1, 1) == {"accept": 1, "range": 0, "stale": 0}
@@ -209,7 +222,7 @@ def test_unknown_sender_and_insecure_mode():
 
 def test_counting_invariant_with_forgers_and_latency():
     rx = receiver(latency=Latency(0.05, 0.03, seed=2))
-    filt = AggregationFilter(3)
+    me = model()
     t = 0.0
     for k in range(1, 60):
         t += 0.01
@@ -218,11 +231,10 @@ def test_counting_invariant_with_forgers_and_latency():
         rx.offer(frame(3, 1 << 50, signer=None), t, ME)
         rx.offer(frame(1, max(1, k - 3)), t, ME)  # replay
         if k % 5 == 0:
-            batch = rx.ready(t)
-            rx.account(batch, filt, ME)
-            for m in batch:
-                filt.mark(m)
-    rx.account(rx.ready(t + 1.0), filt, ME)
+            me.aggregate(rx.ready(t))
+            rx.account(me.verdicts)
+    me.aggregate(rx.ready(t + 1.0))
+    rx.account(me.verdicts)
     c = rx.counters
     drops = sum(v for k, v in c.as_dict().items() if k.startswith("dropped_"))
     assert c.received == drops + c.aggregations + rx.pending

@@ -8,7 +8,7 @@ import pytest
 
 from pherocom.agent.params import ModelParams, Strategy
 from pherocom.agent.robot import RobotModel
-from pherocom.agent.vibit import AggregationFilter, Message, effective_radius
+from pherocom.agent.vibit import Message, effective_radius
 from pherocom.transport.link import Counters, RadioRange, Receiver, parse_partition
 from pherocom.transport.loss import Bernoulli, GilbertElliott, Latency
 from pherocom.transport.wire import encode
@@ -130,12 +130,15 @@ def test_account_counts_model_verdicts_once():
     for s, b in bufs.items():
         rx.offer(b, 0.0, (5, 5))
     msgs = rx.ready(0.0)
-    filt = AggregationFilter(3)
-    filt.mark(Message(2, 9, (0, 0), 0, 0, np.zeros((1, 1))))  # the model already has a newer one from 2
-    out = rx.account(msgs, filt, my_cell=(4, 5))  # moved: sender 3 (stated cell 8,5) now out of range
-    assert out == {"accept": 1, "range": 1, "stale": 1}
+    # moved: sender 3 (stated cell 8,5) now out of range
+    model = RobotModel(0, FREE, FREE.astype(np.int32), ModelParams(), Strategy.INERTIAL, 3, (4, 5), seed=1)
+    model.filter.mark(Message(2, 9, (0, 0), 0, 0, np.zeros((1, 1))))  # the model already has a newer one from 2
+    verdicts = model.aggregate(msgs)  # the model judges once ...
+    assert [(m.sender, v) for m, v in model.verdicts] == [(1, "accept"), (2, "stale"), (3, "range")]
+    out = rx.account(model.verdicts)  # ... and the receiver counts its verdicts
+    assert out == verdicts == {"accept": 1, "range": 1, "stale": 1}
     c = rx.counters
-    assert (c.aggregations, c.dropped_range, c.dropped_stale) == (1, 1, 1)
+    assert (c.aggregations, c.dropped_range, c.dropped_stale) == (1, 1, 1) and model.aggregations == 1
     assert c.bytes_aggregated == len(bufs[1]) and c.cells_received == msgs[0].n_cells
     assert c.received == _dropped(c) + c.aggregations + rx.pending
     with pytest.raises(KeyError):
@@ -169,8 +172,10 @@ def test_swarm_through_receivers_matches_invariant_and_spreads_pheromone():
         for i in rnd.sample(range(4), 4):
             rob, rx = robots[i], rxs[i]
             msgs = rx.ready(t)
-            rx.account(msgs, rob.filter, rob.cell)
+            for s in rx.take_new_epochs():
+                rob.forget(s)
             target, out = rob.cycle(msgs, occupied)
+            rx.account(rob.verdicts)
             occupied[target[1], target[0]] = True
             rob.move(target)
             if out is not None:
@@ -213,7 +218,9 @@ def test_the_key_names_the_sender_and_a_window_stays_within_its_radius():
     assert (c.received, c.dropped_unauthenticated, c.dropped_malformed) == (5, 2, 2)
     got = rx.ready(1.0)
     assert [(m.sender, m.counter) for m in got] == [(1, 4)]
-    assert rx.account(got, AggregationFilter(3), me)["accept"] == 1
+    model = RobotModel(0, FREE, FREE.astype(np.int32), ModelParams(), Strategy.INERTIAL, 3, me, seed=1)
+    model.aggregate(got)
+    assert rx.account(model.verdicts)["accept"] == 1
     # a window clipped by the map's edge still fits
     rx2 = Receiver(0, FREE, radius=3)
     rx2.offer(_buf(1, 1, (0, 0), r=3), 0.0, (1, 1), key_sender=1)

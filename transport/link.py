@@ -43,31 +43,38 @@ batch has been accounted):
   a partition cut while they were in flight; ``dropped_superseded`` for
   the older ones due in the same call (the model only sees a sender's latest
   message) and ``dropped_stale`` for those overtaken by a newer one (latency jitter).
-* Receiver.account, called with the model's AggregationFilter BEFORE the model
-  aggregates the batch: ``aggregations``, ``cells_received`` (the paper's data:
-  the message's cells, walls included), ``bytes_aggregated``; a message the
-  model rejects (the receiver moved out of the stated cell's range since it
-  arrived) adds to ``dropped_range``, and ``dropped_stale`` likewise. Those
-  messages never reached these buckets in offer, so nothing is counted twice.
+* Receiver.account, called with the model's verdicts AFTER the model aggregated the batch
+  (agent.robot.RobotModel.verdicts: the model is the only judge, transport replays nothing):
+  ``aggregations``, ``cells_received`` (the paper's data: the message's cells, walls included),
+  ``bytes_aggregated`` for each message it accepted; one it rejected (the receiver moved out of
+  the stated cell's range since it arrived) adds to ``dropped_range``, and ``dropped_stale``
+  likewise. Those messages never reached these buckets in offer, so nothing is counted twice.
 * The sender (robot process): ``disseminations`` and ``bytes_sent`` via
   :meth:`Counters.sent`.
 
 Own messages (Zenoh delivers a session's publications to its own subscribers)
 are ignored and not counted. A restarted robot sends a higher epoch, so it is heard at
-once even if its counter started again; its first message handed out also clears the
-model's filter entry for it (in :meth:`Receiver.account`). :meth:`Receiver.forget` drops
-what is known of a sender.
+once even if its counter started again; :meth:`Receiver.take_new_epochs` names the senders
+handed out in a new epoch, and the robot process hands each to the model
+(agent.robot.RobotModel.forget) before the model aggregates: transport never touches the
+model's state. :meth:`Receiver.forget` drops what is known of a sender.
 
 >>> import numpy as np
->>> from pherocom.agent.vibit import AggregationFilter, Message
+>>> from pherocom.agent.params import ModelParams, Strategy
+>>> from pherocom.agent.robot import RobotModel
+>>> from pherocom.agent.vibit import Message
 >>> from pherocom.transport.wire import encode
 >>> free = np.ones((10, 10), bool)
+>>> me = RobotModel(0, free, free.astype(np.int32), ModelParams(), Strategy.DETERMINISTIC, radius=2, cell=(4, 4), seed=1)
 >>> rx = Receiver(0, free, radius=2)
 >>> buf = encode(Message(1, 1, (3, 3), 1, 1, np.full((5, 5), 0.5)), free)
 >>> rx.offer(buf, now=0.0, my_cell=(4, 4)); rx.offer(buf, now=0.1, my_cell=(4, 4))
 >>> rx.offer(buf, now=0.2, my_cell=(4, 4), sender_cell_truth=(9, 9))
 >>> msgs = rx.ready(now=0.3)
->>> [m.sender for m in msgs], rx.account(msgs, AggregationFilter(2), my_cell=(4, 4))
+>>> rx.take_new_epochs()  # senders the model forgets first (RobotModel.forget): none restarted
+[]
+>>> _ = me.aggregate(msgs)  # the model judges
+>>> [m.sender for m in msgs], rx.account(me.verdicts)  # the receiver counts its verdicts
 ([1], {'accept': 1, 'range': 0, 'stale': 0})
 >>> c = rx.counters
 >>> c.received, c.dropped_stale, c.dropped_range, c.aggregations, c.bytes_aggregated == len(buf)
@@ -87,7 +94,7 @@ import numpy as np
 
 from pherocom.agent.params import is_count
 from pherocom.agent.radio import RadioModel, link_ok, radio_key
-from pherocom.agent.vibit import AggregationFilter, Message
+from pherocom.agent.vibit import Message
 
 from .auth import AuthError, PublicKeys
 from .loss import Latency, LossModel, NoLoss
@@ -405,7 +412,7 @@ class Receiver:
         self._seq = itertools.count()
         self._last_in: dict[int, tuple[int, int]] = {}  # highest (epoch, counter) queued per sender
         self._last_out: dict[int, tuple[int, int]] = {}  # highest (epoch, counter) handed out per sender
-        self._new_epoch: set[int] = set()  # senders handed out in a new epoch, for account()
+        self._new_epoch: set[int] = set()  # senders handed out in a new epoch, for take_new_epochs()
         self._out_bytes: dict[int, tuple[int, int]] = {}  # sender -> (counter, nbytes) last handed out
         self._lock = threading.Lock()
 
@@ -532,18 +539,24 @@ class Receiver:
             raise KeyError(f"message {m.sender}/{m.counter} was not handed out by ready()")
         return n
 
-    def account(self, messages: Iterable[Message], filt: AggregationFilter,
-                my_cell: tuple[int, int], accepted: list[tuple[int, int]] | None = None) -> dict[str, int]:
-        """Count the model's verdicts on a ready() batch; call BEFORE the model aggregates it.
-        ``accepted``, if given, gets the (sender, counter) of each message the model will merge."""
+    def take_new_epochs(self) -> list[int]:
+        """The senders :meth:`ready` handed out in a new epoch (restarted: their counter may have
+        started again) since the last call, ascending; the caller has the model forget each
+        (agent.robot.RobotModel.forget) before the model aggregates the batch."""
+        with self._lock:
+            out = sorted(self._new_epoch)
+            self._new_epoch.clear()
+        return out
+
+    def account(self, verdicts: Iterable[tuple[Message, str]],
+                accepted: list[tuple[int, int]] | None = None) -> dict[str, int]:
+        """Count the model's verdicts on a ready() batch, ``(message, verdict)`` pairs as the model
+        judged them (agent.robot.RobotModel.verdicts); call AFTER the model aggregated it.
+        ``accepted``, if given, gets the (sender, counter) of each message the model merged."""
         out = {"accept": 0, "range": 0, "stale": 0}
         with self._lock:
-            for s in self._new_epoch:  # a restarted sender may have started its counter again
-                filt.last.pop(s, None)
-            self._new_epoch.clear()
             c = self.counters
-            for m in messages:
-                v = filt.verdict(m, my_cell)
+            for m, v in verdicts:
                 out[v] += 1
                 if v == "accept":
                     if accepted is not None:
@@ -560,7 +573,8 @@ class Receiver:
     def forget(self, sender: int) -> None:
         """Forget a sender's counters (e.g. it restarted from counter 1).
 
-        The model's AggregationFilter keeps its own ``last[sender]``: drop that too.
+        The model keeps its own last counter accepted from it: the caller has it forget that too
+        (agent.robot.RobotModel.forget).
         """
         with self._lock:
             self._last_in.pop(sender, None)
