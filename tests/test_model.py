@@ -11,6 +11,8 @@ from pherocom.agent.pheromone import (
     concentrations, deposit, evaporate, merge_window, new_grid, read, snapshot,
 )
 from pherocom.agent.rng import make_state, randint, uniform
+from pherocom.agent.robot import RobotModel
+from pherocom.agent.vibit import Message
 
 P = ModelParams()
 
@@ -168,3 +170,21 @@ def test_rng_streams_are_reproducible_and_uniform():
 def test_params_reject_bad_rates(kw):
     with pytest.raises(ModelError):
         ModelParams(**kw)
+
+
+def test_the_model_is_the_only_judge_of_what_it_aggregates():
+    """RobotModel.aggregate keeps each message's verdict (what a robot process counts), skips its own,
+    and forget() lets a restarted sender's counter begin again."""
+    free = np.ones((12, 12), np.bool_)
+    me = RobotModel(0, free, free.astype(np.int32), P, Strategy.INERTIAL, radius=2, cell=(5, 5), seed=1)
+
+    def msg(sender, counter, cell):
+        return Message(sender, counter, cell, cell[0] - 1, cell[1] - 1, np.full((3, 3), 0.5))
+
+    batch = [msg(0, 9, (5, 5)), msg(1, 7, (6, 5)), msg(2, 3, (9, 9))]
+    assert me.aggregate(batch) == {"accept": 1, "range": 1, "stale": 0}
+    assert [(m.sender, v) for m, v in me.verdicts] == [(1, "accept"), (2, "range")]  # its own: skipped
+    assert me.aggregate([msg(1, 1, (6, 5))])["stale"] == 1 and me.verdicts[0][1] == "stale"
+    me.forget(1)  # robot 1 restarted: its counter began again
+    assert me.aggregate([msg(1, 1, (6, 5))])["accept"] == 1 and me.aggregations == 2
+    assert me.aggregate([]) == {"accept": 0, "range": 0, "stale": 0} and me.verdicts == []
