@@ -40,7 +40,8 @@ def _cum_from(stats: dict, fn: tuple[str, str], callers: list[tuple[str, str]], 
 
 def _stages(stats: dict) -> dict[str, float]:
     """CPU seconds of each stage of a step, each counted once (nested stages subtracted)."""
-    offer, ready = [(_LINK, "offer_many")], [(_LINK, "ready"), (_LINK, "_take"), (_LINK, "take_new_epochs"), (_LINK, "account")]
+    offer = [(_LINK, "offer_many")]
+    ready = [(_LINK, "ready"), (_LINK, "_take"), (_LINK, "take_new_epochs"), (_LINK, "account")]
     header = [(_WIRE, "decode_header"), (_FRAMES, "scan_joined")]
     reports = [(_ROBOT, "_report"), (_ROBOT, "status"), (_ROBOT, "start")]
     verify, decode = _cum(stats, _VERIFY), _cum(stats, *_DECODE)

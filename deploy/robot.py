@@ -13,19 +13,20 @@ What the robot knows and when:
   seconds pass ``speedup`` times faster than wall seconds.
 
 Each FSM cycle (RobotModel.cycle, never re-implemented here): take the due ViBIT messages
-(transport.link.Receiver: header, range, freshness and loss checks before any payload is
-decoded; a sender heard in a new epoch is forgotten by the model, RobotModel.forget), aggregate,
-detect, decide (the cells other robots stand on or head to are ``occupied``), deposit, evaporate,
+(transport.link.Receiver: header, range, freshness and loss checks before any payload is decoded; a
+sender heard in a new epoch is forgotten by the model, RobotModel.forget), aggregate, detect,
+decide (the cells other robots stand on or head to are ``occupied``), deposit, evaporate,
 disseminate (wire-encoded, published on the key of the region of its cell), count the model's
-verdicts (Receiver.account: the model is the only judge), then think for ``Emulation.think``, send the target cell to the
-world and wait for the world's word that the motion ended (arrived or blocked). The step counter
-is the model's. If the world goes silent, the robot waits (re-sending its target every second)
-and resumes when the world is back; it never busy-loops. A world that came back as a new process
-(its status names another pid: the launcher restarted it from its checkpoint) is sent the target
-again at once, even if the robot did not yet count it as silent. After ``Emulation.step_timeout`` of robot
-time with the world alive but no word on the step, it decides again from its last true cell.
-With a step budget (``--steps N``) it stops once its N-th step ended: state ``done``, its disc
-standing, still reporting, until the launcher (which ends the run when all are done) stops it.
+verdicts (Receiver.account: the model is the only judge), then think for ``Emulation.think``, send
+the target cell to the world and wait for the world's word that the motion ended (arrived or
+blocked). The step counter is the model's. If the world goes silent, the robot waits (re-sending
+its target every second) and resumes when the world is back; it never busy-loops. A world that came
+back as a new process (its status names another pid: the launcher restarted it from its checkpoint)
+is sent the target again at once, even if the robot did not yet count it as silent. After
+``Emulation.step_timeout`` of robot time with the world alive but no word on the step, it decides
+again from its last true cell. With a step budget (``--steps N``) it stops once its N-th step
+ended: state ``done``, its disc standing, still reporting, until the launcher (which ends the run
+when all are done) stops it.
 
 Every setting comes from the run's spec (world/specs.SwarmSpec, read from config.json or the
 launcher's config reply); the process has no defaults of its own.

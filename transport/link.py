@@ -65,7 +65,7 @@ model's state. :meth:`Receiver.forget` drops what is known of a sender.
 >>> from pherocom.agent.vibit import Message
 >>> from pherocom.transport.wire import encode
 >>> free = np.ones((10, 10), bool)
->>> me = RobotModel(0, free, free.astype(np.int32), ModelParams(), Strategy.DETERMINISTIC, radius=2, cell=(4, 4), seed=1)
+>>> me = RobotModel(0, free, free.astype(np.int32), ModelParams(), Strategy.DETERMINISTIC, 2, (4, 4), seed=1)
 >>> rx = Receiver(0, free, radius=2)
 >>> buf = encode(Message(1, 1, (3, 3), 1, 1, np.full((5, 5), 0.5)), free)
 >>> rx.offer(buf, now=0.0, my_cell=(4, 4)); rx.offer(buf, now=0.1, my_cell=(4, 4))
