@@ -262,18 +262,7 @@ class RobotProcess:
 
     # -- reporting -------------------------------------------------------------------
     def status(self, final: bool = False) -> RobotStatus:
-        m = self.model
-        return RobotStatus(
-            id=self.id, pid=os.getpid(), incarnation=self.incarnation, state=self.state,
-            final=final, steps=m.steps if m else 0, cell=list(m.cell) if m else None,
-            strategy=int(self.strategy), counters=self.rx.counters.as_dict(),
-            heard=self.radio.heard, bytes_heard=self.radio.bytes_heard, pending=self.rx.pending,
-            blocked=self.blocked, invalid=self.invalid, step_timeouts=self.step_timeouts,
-            world_waits=self.world_waits, clock=self.clock.now(), clock_rate=self.clock.current_rate(),
-            subscriptions=len(self.radio.subs), qbits=self.qbits, ring_full=self.radio.ring_full,
-            cpu_s=node.cpu_seconds(), rss=node.rss_bytes(), time=time.time(), host=_HOST,
-            nonce=self.nonce,
-        )
+        return robot_status(self, final)
 
     def _map(self, final: bool = False) -> bytes:
         return PheromoneMap(self.id, self.model.steps, self.model.psi(), final).encode()
@@ -457,6 +446,22 @@ class RobotProcess:
             pass
         if out is not None:
             rundir.write_robot_final(out, self.id, st.as_dict(), self.model.psi() if self.model is not None else None)
+
+
+def robot_status(rp: RobotProcess, final: bool = False) -> RobotStatus:
+    """A robot process's state and counters, as it reports them."""
+    m = rp.model
+    return RobotStatus(
+        id=rp.id, pid=os.getpid(), incarnation=rp.incarnation, state=rp.state,
+        final=final, steps=m.steps if m else 0, cell=list(m.cell) if m else None,
+        strategy=int(rp.strategy), counters=rp.rx.counters.as_dict(),
+        heard=rp.radio.heard, bytes_heard=rp.radio.bytes_heard, pending=rp.rx.pending,
+        blocked=rp.blocked, invalid=rp.invalid, step_timeouts=rp.step_timeouts,
+        world_waits=rp.world_waits, clock=rp.clock.now(), clock_rate=rp.clock.current_rate(),
+        subscriptions=len(rp.radio.subs), qbits=rp.qbits, ring_full=rp.radio.ring_full,
+        cpu_s=node.cpu_seconds(), rss=node.rss_bytes(), time=time.time(), host=_HOST,
+        nonce=rp.nonce,
+    )
 
 
 def _budget_spent(steps: int, budget: int | None) -> bool:
