@@ -18,7 +18,7 @@ from pherocom.agent.vibit import Message
 from pherocom.transport.auth import PublicKeys, generate_keys, public_table
 from pherocom.transport.frames import (FALLBACK, FOREIGN, MALFORMED, PASS, VERDICT, compiled_codec, decode_frame,
                                        scan_joined, table)
-from pherocom.transport.link import Receiver
+from pherocom.transport.link import RadioRange, Receiver
 from pherocom.transport.wire import (CODEC_F32, PSI_MIN, WireError, decode, decode_header, dequantise, encode)
 from pherocom.world.maps import load_env
 
@@ -74,7 +74,7 @@ def _long_ints(buf: bytes) -> bytes:
 
 def _row(buf: bytes):
     rows, data, _ = scan_joined([buf], my_id=99, keys=[None], run=None, shape=FREE.shape, truth=[None],
-                                       my_cell=(5, 5), radius=30)
+                                    my_cell=(5, 5), reach=RadioRange(30).reach())
     return rows[0], data
 
 

@@ -17,8 +17,8 @@ acknowledgements) into the message's arrays, with the dequantised values of a ta
 >>> from pherocom.transport.wire import encode
 >>> free = np.ones((10, 10), bool)
 >>> bufs = [encode(Message(1, 7, (3, 3), 1, 1, np.full((5, 5), 0.5)), free, run="r1"), b"junk"]
->>> rows = scan_frames(bufs, my_id=0, keys=[1, 1], run="r1", shape=free.shape, truth=[None, None],
-...                    my_cell=(4, 4), radius=2)
+>>> rows = scan_joined(bufs, my_id=0, keys=[1, 1], run="r1", shape=free.shape, truth=[None, None],
+...                    my_cell=(4, 4), reach=(2, 0, 1.0, 2.0))[0]
 >>> rows[:, VERDICT].tolist(), rows[0, [SENDER, COUNTER, CX, CY, X0, W]].tolist()
 ([0, 1], [1, 7, 3, 3, 1, 5])
 """
@@ -257,15 +257,6 @@ def _scan(d, lens, meta, tids, tcells, max_bytes, my_id, run, has_run, map_h, ma
         start = end
 
 
-def scan_frames(bufs: list[bytes], *, my_id: int, keys, run: str | None, shape: tuple[int, int], truth,
-                my_cell, radius: int, metric: str = "cells", cell_size: float = 1.0, limit: float = 0.0,
-                max_bytes: int = MAX_MESSAGE_BYTES) -> np.ndarray:
-    """Rows (one per buffer, ``COLUMNS`` wide) of ``bufs``; ``keys``: the key's robot id per buffer
-    (None: not known); ``truth``: the sender's true cell (x, y) per buffer, or None."""
-    return scan_joined(bufs, my_id=my_id, keys=keys, run=run, shape=shape, truth=truth, my_cell=my_cell,
-                       radius=radius, metric=metric, cell_size=cell_size, limit=limit, max_bytes=max_bytes)[0]
-
-
 @functools.lru_cache(maxsize=8)
 def _run_bytes(run: str | None) -> np.ndarray:
     return np.frombuffer(run.encode(), np.uint8) if run is not None else np.zeros(0, np.uint8)
@@ -274,11 +265,14 @@ def _run_bytes(run: str | None) -> np.ndarray:
 _NO_TABLE = (np.zeros(0, np.int64), np.zeros((0, 2), np.int64))
 
 
-def scan_joined(bufs, *, my_id, keys, run, shape, truth, my_cell, radius, metric="cells", cell_size=1.0,
-                limit=0.0, max_bytes=MAX_MESSAGE_BYTES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`scan_frames`, the buffer the frames were joined into (row START: each one's first
-    byte in it) and each frame's (key sender, true x, true y) (-1: none). ``truth`` may also be a
-    table ``(ids, cells)`` of int64 arrays (every robot's true cell (x, y)), looked up by key."""
+def scan_joined(bufs, *, my_id, keys, run, shape, truth, my_cell, reach, max_bytes=MAX_MESSAGE_BYTES
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows (one per buffer, ``COLUMNS`` wide) of ``bufs``, the buffer they were joined into (row
+    START: each frame's first byte in it) and each frame's (key sender, true x, true y) (-1: none).
+    ``keys``: the key's robot id per buffer (None: not known); ``truth``: the sender's true cell
+    (x, y) per buffer, or None, or a table ``(ids, cells)`` of int64 arrays (every robot's true cell),
+    looked up by key; ``reach``: transport.link.RadioRange.reach(), (radius, metric code, cell size,
+    metres limit)."""
     n = len(bufs)
     lens = np.array([len(b) for b in bufs], np.int64)
     table = truth if isinstance(truth, tuple) else _NO_TABLE
@@ -290,7 +284,7 @@ def scan_joined(bufs, *, my_id, keys, run, shape, truth, my_cell, radius, metric
     data = np.frombuffer(b"".join(bufs), np.uint8)
     out = np.zeros((n, COLUMNS), np.int64)
     _scan(data, lens, meta, table[0], table[1], max_bytes, my_id, _run_bytes(run), run is not None, shape[0],
-          shape[1], float(my_cell[0]), float(my_cell[1]), radius, METRIC_CODES[metric], cell_size, limit, out)
+          shape[1], float(my_cell[0]), float(my_cell[1]), *reach, out)
     return out, data, meta
 
 

@@ -195,8 +195,17 @@ class RadioRange:
         dx, dy = float(a[0]) - float(b[0]), float(a[1]) - float(b[1])
         if self.metric == "cells":
             return max(abs(dx), abs(dy)) <= self.radius
-        limit = self.radius * self.cell_size if self.range_m is None else self.range_m
-        return math.hypot(dx, dy) * self.cell_size <= limit
+        return math.hypot(dx, dy) * self.cell_size <= self.limit_m
+
+    @property
+    def limit_m(self) -> float:
+        """The Euclidean range in metres of the "metres" metric."""
+        return self.radius * self.cell_size if self.range_m is None else self.range_m
+
+    def reach(self) -> tuple[int, int, float, float]:
+        """This range as transport/frames.py's compiled check takes it: (radius, metric code,
+        cell size, metres limit)."""
+        return self.radius, METRIC_CODES[self.metric], self.cell_size, self.limit_m
 
 
 FLOOD_SLACK = 8  # frames of one sender a drain takes beyond its step rate (batching, a late drain)
@@ -310,8 +319,7 @@ class _Batch:
         key, t = self.items[i][0], self.truth[i]
         judge(row, rx.id, -1 if key is None else key, rx.run is None or hd.run == rx.run, rx.free.shape[0],
               rx.free.shape[1], -1.0 if t is None else float(t[0]), -1.0 if t is None else float(t[1]),
-              float(self.my_cell[0]), float(self.my_cell[1]), rx.range.radius, METRIC_CODES[rx.range.metric],
-              rx.range.cell_size, rx.range_limit)
+              float(self.my_cell[0]), float(self.my_cell[1]), *rx.range.reach())
         self.r[i] = row.tolist()
         return self.r[i][VERDICT]
 
@@ -436,11 +444,9 @@ class Receiver:
             return
         bufs = [_as_bytes(it[1]) for it in items]
         truth = truth if truth is not None else [None] * n
-        rng = self.range
         rows, data, meta = scan_joined(bufs, my_id=self.id, keys=[it[0] for it in items], run=self.run,
-                                 shape=self.free.shape, truth=truth, my_cell=my_cell, radius=rng.radius,
-                                 metric=rng.metric, cell_size=rng.cell_size, limit=self.range_limit,
-                                 max_bytes=self.max_bytes)
+                                       shape=self.free.shape, truth=truth, my_cell=my_cell, reach=self.range.reach(),
+                                       max_bytes=self.max_bytes)
         batch = _Batch(self, items, bufs, rows, data, meta, my_cell)
         lazy = getattr(self.latency, "mean_s", None) == 0  # every frame due at once: newest wins now
         with self._lock:
@@ -475,12 +481,6 @@ class Receiver:
                     batch.settle(stack)
             for stack in stacks.values():
                 batch.settle(stack)
-
-    @property
-    def range_limit(self) -> float:
-        """The Euclidean range in metres (the "metres" metric's limit)."""
-        r = self.range
-        return r.radius * r.cell_size if r.range_m is None else r.range_m
 
     def _radio_passes(self, a, b, m: Message, epoch: int) -> bool:
         """agent/radio.link_ok between the sender's cell and ours, for the frame's cells: what the
