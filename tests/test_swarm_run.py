@@ -255,7 +255,12 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
     frames naming robots 0 and 2 with huge counters (signed by its key, or unsigned) and replays genuine
     frames it recorded. Every attempt is counted (unauthenticated or stale) and changes nobody's state:
     robots 0 and 2 are still heard by every robot afterwards. Then robot 2 restarts (epoch 1): heard at
-    once, and its first life's frames replayed are stale. No private key is on a command line."""
+    once, and its first life's frames replayed are stale. No private key is on a command line.
+
+    The counts a robot must reach are those of the frames the router forwarded, as a second session
+    sees them: the router's per-session ViBIT cap (zenoh's downsampling, a minimum interval) takes a
+    put that reaches it in the same batch as the one before, which a loaded machine makes happen to
+    frames 2 ms apart."""
     import zenoh
 
     from pherocom.transport.protocol import AggEvent
@@ -282,36 +287,33 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
         assert not any(sd in (out / "config.json").read_text() for sd in seeds)
         rogue = load_signer(keys / "robot_1.key", 1)  # a member's own credentials
         s = zenoh.open(zenoh_config("client", [cfg["connect"][0]], [], None, False))
+        obs = zenoh.open(zenoh_config("client", [cfg["connect"][0]], [], None, False))
+        forwarded: list[tuple[float, bytes]] = []  # what the router passed on, as another session hears it
         block = zenoh.CongestionControl.BLOCK
         try:
             subs = [s.declare_subscriber(f"pherocom/{run}/vibit/**",
                                          lambda x: recorded.append((str(x.key_expr), x.payload.to_bytes()))),
+                    obs.declare_subscriber(f"pherocom/{run}/vibit/**",
+                                           lambda x: forwarded.append((time.monotonic(), x.payload.to_bytes()))),
                     s.declare_subscriber(f"pherocom/{run}/robot/*/agg",
                                          lambda x: aggs.append((time.monotonic(), AggEvent.decode(x.payload.to_bytes()))))]
             wait_for(out, lambda st: all(r["steps"] > 30 for r in st["robots"]), "30 steps per robot")
             genuine = [(k, b) for k, b in list(recorded) if not k.endswith("/1")][:20]  # robots 0 and 2
             assert len(genuine) == 20
-            aimed = {0: 0, 1: 0, 2: 0}  # forged frames each robot hears (a robot ignores its own id)
-            own = {0: 0, 1: 0, 2: 0}  # frames naming the robot itself: heard, ignored, not counted
+            forged: dict[bytes, int] = {}  # each forged frame: the robot it names
             for rnd in range(8):
                 for victim in (0, 2):
                     for buf in (_vibit_frame(run, victim, (1 << 62) + rnd, signer=rogue),
                                 _vibit_frame(run, victim, (1 << 62) + rnd, epoch=1 << 30, signer=rogue),
                                 _vibit_frame(run, victim, (1 << 62) + rnd)):  # unsigned
                         s.put(f"pherocom/{run}/vibit/0_0/{victim}", buf, congestion_control=block)
+                        forged[buf] = victim
                         time.sleep(PUT_GAP_S)
-                        for r in aimed:
-                            aimed[r] += r != victim
-                            own[r] += r == victim
                 time.sleep(0.15)
-            replayed = {0: 0, 1: 0, 2: 0}
+            t_replay = time.monotonic()
             for key, buf in genuine:
                 s.put(key, buf, congestion_control=block)
                 time.sleep(PUT_GAP_S)
-                sender = int(key.rsplit("/", 1)[1])
-                for r in replayed:
-                    replayed[r] += r != sender
-                    own[r] += r == sender
             t_attack = time.monotonic()
             _more_steps(out, 20)
             heard = {r: set() for r in range(3)}
@@ -334,13 +336,27 @@ def test_a_member_robot_cannot_speak_for_another(tmp_path):
             for key, buf in first_life:  # its first life, replayed: stale
                 s.put(key, buf, congestion_control=block)
                 time.sleep(PUT_GAP_S)
-                for rr in (0, 1):
-                    replayed[rr] += 1
             _more_steps(out, 5)
             for sub in subs:
                 sub.undeclare()
         finally:
             s.close()
+            obs.close()
+        sender_of = {buf: int(key.rsplit("/", 1)[1]) for key, buf in genuine}
+        aimed = {0: 0, 1: 0, 2: 0}  # forged frames each robot heard (a robot ignores its own id)
+        own = {0: 0, 1: 0, 2: 0}  # frames naming the robot itself: heard, ignored, not counted
+        replayed = {0: 0, 1: 0, 2: 0}
+        for t, buf in forwarded:
+            if buf in forged:
+                for r in aimed:
+                    aimed[r] += r != forged[buf]
+                    own[r] += r == forged[buf]
+            elif t >= t_replay and buf in sender_of:  # a genuine frame heard again: a replay
+                for r in replayed:  # (robot 2's first life, replayed to its second, is its own)
+                    replayed[r] += r != sender_of[buf]
+                    own[r] += r == sender_of[buf]
+        passed = sum(buf in forged for _, buf in forwarded)
+        assert passed >= len(forged) // 2, f"the router passed on {passed} of {len(forged)} forged frames"
         assert ctl(out, "stop").returncode == 0
         rc, summary = sw.finish()
     finally:
