@@ -72,7 +72,9 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
   per robot FSM cycle), ``dropped`` {``loss``, ``range``, ``stale``, ``malformed``,
   ``foreign``, ``superseded``, ``partition``, ``unauthenticated``}, ``vibit_auth`` (``signed``,
   ``bytes_per_frame`` a signature adds, ``bytes_per_dissemination_unsigned``,
-  ``signature_share``), ``ring_full`` per robot, rates and resources.
+  ``signature_share``), ``ring_full`` per robot, rates and resources; ``metrics`` (world/metrics.py:
+  task-points, robot-steps, disseminations, aggregations, cells received, radio drops as
+  ``{n, mean, sd, se, per_seed}``, the shape ``pherocom mass --json`` gives them).
 
   Why two aggregation figures: an accepted message is somebody's dissemination, so per accepted
   message the paper's "about 306 bytes per aggregation" would have to be near its 644 bytes per

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from pherocom.transport.protocol import Counters, PheromoneMap
-from pherocom.world import rundir
+from pherocom.world import metrics, rundir
 from pherocom.world.specs import SwarmSpec
 
 from .children import Child, Ending
@@ -119,13 +119,18 @@ def summarise(run: RunEnd, robots: list[RobotEnd], resources: dict,
     steps_total = sum(p["steps"] for p in per_robot)
     alive_rates = [p["steps_per_s"] for p in per_robot if p["alive"] and p["steps_per_s"] is not None]
     scn, spec = run.spec.scenario, run.spec
+    task_points = truth.get("task_points", ws.get("task_points", 0))
+    world_steps = truth.get("robot_steps", ws.get("steps"))
+    m = metrics.record(task_points=task_points, robot_steps=steps_total if world_steps is None else world_steps,
+                       disseminations=tot["disseminations"], aggregations=tot["aggregations"],
+                       cells_received=tot["cells_received"], dropped_radio=tot["dropped_radio"])
     return {
         "env": run.env, "robots": scn.robots, "robots_total": len(per_robot),
         "strategies": scn.strategies, "radius": scn.radius.label, "speedup": spec.emulation.speedup,
         "loss": spec.network.loss, "loss_final": run.config.network.loss, "seed": scn.seed,
         "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.get("sim_time", 0.0)),
-        "task_points": truth.get("task_points", ws.get("task_points", 0)), "tp_times": truth.get("tp_times"),
-        "robot_steps": steps_total, "world_robot_steps": truth.get("robot_steps", ws.get("steps")),
+        "task_points": task_points, "tp_times": truth.get("tp_times"),
+        "robot_steps": steps_total, "world_robot_steps": world_steps,
         "per_robot": per_robot, **({"steps_budget": truth["steps_budget"]} if "steps_budget" in truth else {}),
         "disseminations": tot["disseminations"], "aggregations": tot["aggregations"],
         "bytes_sent": tot["bytes_sent"], "bytes_aggregated": tot["bytes_aggregated"],
@@ -153,6 +158,7 @@ def summarise(run: RunEnd, robots: list[RobotEnd], resources: dict,
         "connect": run.endpoint, "cell_size": spec.emulation.cell_size,
         "interrupted": signal.Signals(run.signal_received).name if run.signal_received else None,
         "error": run.error, "complete": run.error is None and not run.signal_received,
+        "metrics": metrics.block([m]),  # the engine-independent form (world/metrics.py), as in pherocom mass
     }
 
 

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from pherocom.world.metrics import NAMES
 from pherocom.world.rundir import check_run_dir
 
 EXE = [sys.executable, "-m", "pherocom"]
@@ -29,6 +30,10 @@ def test_json_contract():
     assert s["seeds"] == [1, 2, 3] and len(s["task_points"]["per_seed"]) == 3
     assert {"mean", "sd", "per_seed"} <= set(s["task_points"])
     assert s["aggregations"]["mean"] > 0 and s["cells_received"]["mean"] > 0
+    m = s["metrics"]  # the engine-independent form (world/metrics.py), as a swarm's summary.json has it
+    assert list(m) == list(NAMES) and all(set(v) == {"n", "mean", "sd", "se", "per_seed"} for v in m.values())
+    assert m["task_points"]["per_seed"] == s["task_points"]["per_seed"] and m["robot_steps"]["per_seed"] == [2400] * 3
+    assert m["disseminations"]["mean"] == s["disseminations"]["mean"] and m["dropped_radio"]["per_seed"] == [0] * 3
     q = run("mass", "--radius", "inf", "--seeds", "2", "--seed-start", "5", "--steps", "300", "--json")
     s2 = json.loads(q.stdout)
     assert s2["radius"] == "inf" and s2["seeds"] == [5, 6]

@@ -282,6 +282,9 @@ def test_the_summary_sums_a_restarted_robots_lives_and_counts_a_lost_remote_robo
                           "refused_targets": None}
     assert (s["run"], s["run_dir"], s["connect"], s["cell_size"]) == ("r-abc", str(tmp_path), "tcp/127.0.0.1:7447", 0.1)
     assert (s["interrupted"], s["error"], s["complete"]) == (None, None, True)
+    # one run in the shape pherocom mass gives its seeds (world/metrics.py); robot-steps are the world's
+    assert s["metrics"]["task_points"] == {"n": 1, "mean": 4.0, "sd": 0.0, "se": 0.0, "per_seed": [4]}
+    assert [s["metrics"][k]["per_seed"] for k in ("robot_steps", "disseminations", "aggregations")] == [[30], [10], [6]]
 
 
 def test_an_interrupted_run_without_truth_falls_back_to_the_worlds_last_status(tmp_path):

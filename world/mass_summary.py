@@ -5,7 +5,7 @@
 
 from __future__ import annotations
 
-from . import faults, replay
+from . import faults, metrics, replay
 from .mass_run import RunResult
 from .stats import spread
 
@@ -17,8 +17,14 @@ def _stats(values: list[float]) -> dict:
 def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) -> dict:
     """The JSON summary (contract of ``pherocom mass --json``)."""
     n = cfg.n_robots
-    robot_steps = len(results) * faults.active_robot_steps(*cfg.fault_schedule(), cfg.n_steps)
-    tp = _stats([r.task_points for r in results])
+    per_run = faults.active_robot_steps(*cfg.fault_schedule(), cfg.n_steps)
+    m = metrics.block([run_metrics(r, per_run) for r in results])
+
+    def legacy(name: str, per_seed: bool = True) -> dict:  # the fields before `metrics`: no n
+        d = {k: v for k, v in m[name].items() if k != "n"}
+        return d if per_seed else {k: v for k, v in d.items() if k != "per_seed"}
+
+    robot_steps = len(results) * per_run
     summary = {
         "env": cfg.gridmap.name,
         "map": cfg.map_path,
@@ -30,16 +36,15 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
         "beta": cfg.params.beta,
         "seeds": [r.seed for r in results],
         "start_cells": [list(c) for c in cfg.start_cells],
-        "task_points": {**tp, "per_seed": [r.task_points for r in results]},
-        "aggregations": {**_stats([int(r.aggregations.sum()) for r in results]),
-                          "per_seed": [int(r.aggregations.sum()) for r in results]},
-        "cells_received": {**_stats([int(r.cells_received.sum()) for r in results]),
-                            "per_seed": [int(r.cells_received.sum()) for r in results]},
-        "disseminations": {**_stats([int(r.disseminations.sum()) for r in results])},
+        "task_points": legacy("task_points"),
+        "aggregations": legacy("aggregations"),
+        "cells_received": legacy("cells_received"),
+        "disseminations": legacy("disseminations", per_seed=False),
         "robot_steps": robot_steps,
         "robot_steps_per_second": robot_steps / wall_seconds if wall_seconds > 0 else None,
         "wall_seconds": wall_seconds,
         "complete": len(results) == len(cfg.seeds),
+        "metrics": m,
     }
     if cfg.replay:
         summary.update(replay.summary_fields(cfg, results))
@@ -50,11 +55,18 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
             summary["lost"] = _stats([int(r.lost.sum()) for r in results])
     if cfg.radio != "disc":  # the swarm's summary counts the same frames as dropped.radio
         summary["radio"] = cfg.radio
-        per_seed = [int(r.radio_lost.sum()) for r in results]
-        summary["dropped"] = {"radio": {**_stats(per_seed), "per_seed": per_seed}}
+        summary["dropped"] = {"radio": legacy("dropped_radio")}
     if cfg.uses_vibit_state:
         summary["vibit"] = vibit_summary(cfg, results)
     return summary
+
+
+def run_metrics(r: RunResult, robot_steps: int) -> dict:
+    """One seed's metrics (world/metrics.py); ``robot_steps`` the steps its robots made."""
+    return metrics.record(task_points=r.task_points, robot_steps=robot_steps,
+                          disseminations=int(r.disseminations.sum()), aggregations=int(r.aggregations.sum()),
+                          cells_received=int(r.cells_received.sum()),
+                          dropped_radio=0 if r.radio_lost is None else int(r.radio_lost.sum()))
 
 
 def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
