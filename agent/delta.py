@@ -71,10 +71,8 @@ from __future__ import annotations
 
 from numba import njit
 
-VIBIT_VARIANTS = ("full", "delta", "sync")
-DEFAULT_PERIOD = 0  # disseminations between two periodic full windows (0: none)
-DEFAULT_GAP = 50  # steps without hearing a robot before it counts as a new neighbour
-DEFAULT_REPEAT = 2  # messages in a row that carry a cell that rose
+from .vibit_rule import DEFAULT_REPEAT, VIBIT_VARIANTS  # noqa: F401 (the rule's defaults: agent/vibit_rule.py)
+
 NEVER = -(1 << 62)  # "last heard" of a robot never heard
 ALONE_AFTER = 3  # steps without accepting any message: nobody is in range (one in range is heard every 1-2 steps)
 

@@ -25,12 +25,13 @@ import numpy as np
 
 from .cell import Cell
 from .decision import decide
-from .delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
+from .delta import (NEVER, SYNC_NEAR, after_send, alone, ask, catch_up, full_now,
                     in_step_after, served, mark_sent, mark_sync, merge_noting, since, sync_base, sync_excl, whole)
 from .params import ModelParams, Strategy
 from .pheromone import concentrations, deposit, evaporate, merge_window, new_grid, snapshot, window
 from .rng import make_state
 from .vibit import AggregationFilter, Message, effective_radius
+from .vibit_rule import VibitRule
 
 
 class RobotModel:
@@ -38,10 +39,10 @@ class RobotModel:
 
     def __init__(self, robot_id: int, free: np.ndarray, rooms: np.ndarray, params: ModelParams,
                  strategy: Strategy, radius: int | None, cell: Sequence[int], seed: int,
-                 vibit: tuple = ("full", 0, 0)) -> None:
-        """``vibit`` is (variant, period, gap[, repeat[, catch_up, enter, quiet]]): 'full' (the
-        paper's), 'delta' (agent.delta; catch_up, enter or quiet False are ablations) or 'sync'
-        (agent.delta's acknowledged delta; the other items do not apply)."""
+                 vibit: VibitRule = VibitRule()) -> None:
+        """``vibit``: the rule it sends by (agent/vibit_rule.py): 'full' (the paper's), 'delta'
+        (agent.delta; catch_up, enter or quiet False are ablations) or 'sync' (agent.delta's
+        acknowledged delta; delta's parameters do not apply)."""
         self.id = int(robot_id)
         self.free = np.ascontiguousarray(free, dtype=np.bool_)
         self.rooms = np.ascontiguousarray(rooms, dtype=np.int32)
@@ -59,11 +60,9 @@ class RobotModel:
         self.rng = make_state(seed, stream=robot_id + 1)
         self.aggregations = 0
         self.cells_received = 0
-        self.delta = vibit[0] == "delta"
-        self.period, self.gap = int(vibit[1]), int(vibit[2])
-        self.repeat = int(vibit[3]) if len(vibit) > 3 else DEFAULT_REPEAT
-        self.catch, self.enter, self.quiet = (bool(v) for v in vibit[4:7]) if len(vibit) > 6 else (True, True, True)
-        self.sync = vibit[0] == "sync"
+        self.delta, self.sync = vibit.is_delta, vibit.is_sync
+        self.period, self.gap, self.repeat = vibit.period, vibit.gap, vibit.repeat
+        self.catch, self.enter, self.quiet = vibit.catch_up, vibit.enter, vibit.quiet
         if self.sync:  # as the kernel's world/delta.py: the stored values as last sent, rises, window stretches
             self.sent_S, self.sent_scale = self.S.copy(), self.scale[:1].copy()
             self.rose = np.zeros(self.S.shape, np.int64)

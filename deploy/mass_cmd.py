@@ -17,7 +17,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
+from pherocom.agent.vibit_rule import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
 from pherocom.agent.errors import UsageError
 from pherocom.tools.paths import make_out_dir
 from pherocom.world import rundir

@@ -319,7 +319,7 @@ class RobotProcess:
         if self.stop.is_set():
             return False
         self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy, radius=self.radius,
-                                cell=self.cell, seed=self.model_seed, vibit=self.spec.network.vibit_rule)
+                                cell=self.cell, seed=self.model_seed, vibit=self.spec.vibit)
         self.model.counter = self.incarnation << COUNTER_EPOCH_BITS
         self.radio.subscribe(self.model.cell)
         self.state = "ready"
@@ -431,7 +431,7 @@ class RobotProcess:
         self._poses_sub.undeclare()
         self.stop.wait(self.clock.wall(self.start_delay))
         self._running_since = time.monotonic()
-        while not self.stop.is_set() and not _budget_spent(self.model.steps, self.spec.network.steps):
+        while not self.stop.is_set() and not _budget_spent(self.model.steps, self.spec.steps):
             self.cycle()
         _stand_done(self)
 

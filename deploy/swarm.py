@@ -431,7 +431,7 @@ class Launcher:
         return summary
 
     def loop(self) -> None:
-        duration, budget = self.spec.duration, self.spec.network.steps
+        duration, budget = self.spec.duration, self.spec.steps
         next_progress = 5.0
         while not self.signal_received and not self.stop_requested:
             now = self.now()

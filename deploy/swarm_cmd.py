@@ -11,7 +11,7 @@ import sys
 
 from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
-from pherocom.agent.delta import VIBIT_VARIANTS
+from pherocom.agent.vibit_rule import VIBIT_VARIANTS, VibitRule
 from pherocom.transport.control import FLAGS, OPS
 from .robot_options import RobotOptions
 from .swarm import SIGNAL_EXIT, LaunchOptions, Launcher
@@ -55,7 +55,7 @@ def _add_run_flags(g, s, n, e) -> None:
     g.add_argument("--duration", type=float, default=None,
                    help=f"wall-clock seconds to run; 0 = until stopped (default {SwarmSpec.duration:g}; "
                         "with --steps: until every robot is done)")
-    g.add_argument("--steps", type=int, default=n.steps, metavar="N",
+    g.add_argument("--steps", type=int, default=SwarmSpec.steps, metavar="N",
                    help="step budget: each robot stops after N FSM steps of its own count and the run ends when "
                         "all have; the summary gives the task-points when the first and the last reached N")
     g.add_argument("--speedup", type=float, default=e.speedup,
@@ -102,7 +102,7 @@ def _add_emulation_flags(m, n, e) -> None:
                    help="judge range on the sender's true pose (default) or on the cell it states")
     m.add_argument("--qbits", type=int, default=n.qbits,
                    help="wire precision bits (default: from beta, <= 1 evaporation step)")
-    m.add_argument("--vibit", choices=VIBIT_VARIANTS, default=n.vibit,
+    m.add_argument("--vibit", choices=VIBIT_VARIANTS, default=VibitRule().variant,
                    help="ViBIT variant: full = the whole window every step (the paper's, default); delta = the "
                         "cells that rose in the last --delta-repeat messages (further back for a robot heard "
                         "again after a gap) or entered the window, nothing while nobody is in range, and full "
@@ -112,11 +112,11 @@ def _add_emulation_flags(m, n, e) -> None:
                         "default), los (and no wall on the straight line between the two robots) or "
                         "multiwall[:n=2,wall=6.9,shadow=0] (path loss and a loss per wall crossed, longer frames "
                         "lost more often; agent/radio.py); a frame the radio loses counts as dropped.radio")
-    m.add_argument("--delta-period", type=int, default=n.delta_period,
+    m.add_argument("--delta-period", type=int, default=VibitRule().period,
                    help="delta: a full window every N disseminations besides (default %(default)s = never)")
-    m.add_argument("--delta-gap", type=int, default=n.delta_gap,
+    m.add_argument("--delta-gap", type=int, default=VibitRule().gap,
                    help="delta: steps without hearing a robot before it counts as new (default %(default)s)")
-    m.add_argument("--delta-repeat", type=int, default=n.delta_repeat,
+    m.add_argument("--delta-repeat", type=int, default=VibitRule().repeat,
                    help="delta: messages in a row that carry a rise (default %(default)s)")
     m.add_argument("--sign-frames", action="store_true",
                    help="sign every ViBIT frame (Ed25519, 65 bytes) and check it at the receiver, for a router that is "

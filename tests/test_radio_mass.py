@@ -14,6 +14,7 @@ import pytest
 from pherocom.agent.radio import RadioModel
 from pherocom.agent.rng import make_state
 from pherocom.agent.vibit import Message
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.deploy.cli import main
 from pherocom.transport.link import Receiver
 from pherocom.transport.wire import encode
@@ -63,7 +64,7 @@ def test_the_swarms_receiver_decides_every_link_of_a_mass_run_as_the_kernel_did(
 def test_the_receiver_agrees_on_sync_frames_whose_length_is_the_cells_they_carry():
     """The same under ViBIT sync (a frame's length on air: the cells it carries; 70 s of compiling
     from a fresh clone): multiwall loses short frames less often than the full window does."""
-    log = _agree(replace(BASE, radio="multiwall:shadow=4", vibit="sync", steps=600), 12)
+    log = _agree(replace(BASE, radio="multiwall:shadow=4", vibit=VibitRule("sync"), steps=600), 12)
     window = (2 * BASE.radius + 1) ** 2
     assert (log[:, 7] < window).sum() > len(log) // 2
 

@@ -11,6 +11,7 @@ import pytest
 
 from pherocom.agent.errors import ModelError, Parser, UsageError
 from pherocom.agent.radius import Radius
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.transport.control import Command, Fault
 from pherocom.world.maps import MapError
 from pherocom.world.mass import MassConfig
@@ -69,10 +70,10 @@ def test_the_command_lines_defaults_are_the_specs():
 def test_a_step_budget_runs_until_done_unless_a_duration_is_given():
     """--steps without --duration: the run lasts until every robot made its steps (duration 0)."""
     s = SwarmSpec.from_args(swarm_args("--steps", "300"))
-    assert s.network.steps == 300 and s.duration == 0.0
+    assert s.steps == 300 and s.duration == 0.0
     assert SwarmSpec.from_json(json.loads(json.dumps(s.to_json()))) == s and s.to_json()["steps"] == 300
     assert SwarmSpec.from_args(swarm_args("--steps", "300", "--duration", "20")).duration == 20.0
-    assert SwarmSpec.from_json({}).network.steps is None
+    assert SwarmSpec.from_json({}).steps is None
 
 
 def test_children_read_no_other_defaults():
@@ -96,7 +97,8 @@ def test_from_args_maps_every_flag():
                                     clock_jitter=0.1, start_delay=2.0, robot_nice=0, spawn="exec", ready_timeout=50.0,
                                     cell_size=0.2, robot_speed=0.2)
     assert s.network == Network(loss="0.1", latency="20ms", tile=5, metric="metres", range_from="stated", qbits=10,
-                                child_mode="peer", remote=2, remote_timeout=7.0, remote_hosts=2, steps=500)
+                                child_mode="peer", remote=2, remote_timeout=7.0, remote_hosts=2)
+    assert s.steps == 500 and s.vibit == VibitRule()
     assert s.faults == (Fault(2.0, Command("kill", robot=0)), Fault(3.0, Command("add", n=2)),
                         Fault(1.0, Command("partition", spec="0/1", seconds=2.0)))
     assert s.duration == 9.0 and s.out == "x" and s.robots_total == 6 and s.remote_ids == (2, 3)
@@ -108,8 +110,8 @@ def test_json_round_trip_is_the_run_config(tmp_path):
     f = tmp_path / "two_rooms.txt"
     f.write_text("#######\n#..#..#\n#.....#\n#######\n")
     s = SwarmSpec(Scenario(env=None, map_path=str(f), robots=2, radius=Radius(3)), Emulation(speedup=30.0),
-                  Network(loss="ge:0.1,0.2", vibit="delta", delta_period=7), (Command.from_flag("--pause", "1@2:3"),),
-                  duration=10.0).validate()
+                  Network(loss="ge:0.1,0.2"), (Command.from_flag("--pause", "1@2:3"),),
+                  duration=10.0, vibit=VibitRule("delta", period=7)).validate()
     run = replace(s, scenario=s.scenario.resolved(), run="r-1", out=str(tmp_path), connect=("tcp/127.0.0.1:7447",))
     d = json.loads(json.dumps(run.to_json()))  # what config.json holds
     assert SwarmSpec.from_json(d) == run
@@ -122,6 +124,7 @@ def test_json_round_trip_is_the_run_config(tmp_path):
     assert gm.name == s.scenario.gridmap.name and (gm.free == s.scenario.gridmap.free).all()
     # one flat namespace: no part of the spec shadows another's key
     names = [f.name for part in (Scenario, Emulation, Network) for f in fields(part)]
+    names += ["steps", *VibitRule().to_json(ablations=False)]
     names += ["faults", "duration", "run", "out", "connect", "vibit_keys", "vibit_key_dir", "zenoh_auth_dir"]
     assert len(names) == len(set(names)) == len(d)
 
@@ -143,8 +146,9 @@ def test_no_dead_keys_in_the_run_config():
     (dict(scenario=Scenario(map_path="/nonexistent/map.txt", env=None)), MapError, "cannot read map file"),
     (dict(scenario=Scenario(starts=((0, 0), (2, 2), (27, 2)))), UsageError, "start cell of robot 0 (x=0, y=0)"),
     (dict(emulation=Emulation(speedup=0.0)), UsageError, "--speedup must be > 0, got 0.0"),
-    (dict(network=Network(vibit="sparse")), UsageError, "--vibit must be one of full, delta, sync, got 'sparse'"),
-    (dict(network=Network(vibit="delta", delta_repeat=0)), UsageError, "--delta-repeat must be in 1..1000, got 0"),
+    (dict(vibit=VibitRule("delta", repeat=0)), UsageError, "--delta-repeat must be in 1..1000, got 0"),
+    (dict(vibit=VibitRule("delta", period=-1)), UsageError, "--delta-period and --delta-gap must be in 0..1000000"),
+    (dict(steps=0), UsageError, "--steps must be in 1..10,000,000 FSM steps per robot, got 0"),
     (dict(emulation=Emulation(cell_size=0.05)), UsageError, "--cell-size 0.05 m is too small for an e-puck (7.4 cm)"),
     (dict(emulation=Emulation(physics_hz=float("inf"))), UsageError, "--physics-hz must be in 1..10000"),
     (dict(emulation=Emulation(clock_jitter=5.0)), UsageError, "--clock-jitter must be in 0..0.5"),

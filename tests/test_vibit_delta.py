@@ -2,6 +2,7 @@
 
 import math
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from pherocom.agent.params import ModelParams, Strategy
 from pherocom.agent.pheromone import window
 from pherocom.agent.robot import RobotModel
 from pherocom.agent.vibit import Message
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.transport import wire
 from pherocom.transport.auth import generate_keys
 from pherocom.transport.link import Receiver
@@ -150,11 +152,10 @@ def test_robot_model_and_kernel_run_the_same_delta(rule, monkeypatch):
 
     period, gap, repeat, catch, enter, quiet = rule
     cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True,
-                     vibit="delta", delta_period=period, delta_gap=gap, delta_repeat=repeat, delta_catchup=catch,
-                     delta_enter=enter, delta_quiet=quiet)
+                     vibit=VibitRule("delta", period, gap, repeat, catch, enter, quiet))
     k = run_one(cfg, 11)
     orig = ar.RobotModel.__init__
-    monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=("delta", *rule)))
+    monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=VibitRule("delta", *rule)))
     trails, aggs, cells = python_lockstep(cfg, 11)
     np.testing.assert_array_equal(k.trails, trails)
     assert k.aggregations.sum() == aggs and k.cells_received.sum() == cells
@@ -166,7 +167,7 @@ def test_accounting_does_not_change_the_run():
     """Counting bytes (full window) leaves the paper's run as it is."""
     base = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=3000)
     a = run_one(base, 4)
-    b = run_one(MassConfig(**{**base.to_json(), "seeds": (1,), "bytes_every": 1}), 4)
+    b = run_one(replace(base, seeds=(1,), bytes_every=1), 4)
     assert a.task_points == b.task_points and np.array_equal(a.tp_steps, b.tp_steps)
     assert np.array_equal(a.cells_received, b.cells_received)
     assert b.vibit["counted"] == int(b.disseminations.sum()) and b.vibit["full_fraction"] == 1.0
@@ -176,7 +177,7 @@ def test_accounting_does_not_change_the_run():
 @pytest.mark.parametrize("variant", ["full", "delta"])
 def test_sampled_byte_count_is_unbiased(variant):
     """1 in 5 disseminations (hash-sampled) estimates the mean of all of them within 4 standard errors."""
-    kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=4000, vibit=variant)
+    kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=4000, vibit=VibitRule(variant))
     every = [run_one(MassConfig(**kw, bytes_every=1), s).vibit for s in (1, 2, 3)]
     some = [run_one(MassConfig(**kw, bytes_every=5), s).vibit for s in (1, 2, 3)]
     for a, b in zip(every, some):
@@ -189,7 +190,7 @@ def test_sampled_byte_count_is_unbiased(variant):
 def test_per_frame_loss_in_the_engine_follows_the_frames():
     """With loss per frame, full windows (6 frames) lose about 1-(1-p)**6 of the receptions, deltas fewer."""
     kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=4000, bytes_every=1, frame_loss=0.1)
-    full, delta = run_one(MassConfig(**kw), 2), run_one(MassConfig(**kw, vibit="delta"), 2)
+    full, delta = run_one(MassConfig(**kw), 2), run_one(MassConfig(**kw, vibit=VibitRule("delta")), 2)
     for r in (full, delta):
         lost = r.vibit["lost_receptions"]
         tried = lost + int(r.aggregations.sum())
@@ -212,7 +213,7 @@ def test_swarm_loss_per_frame():
 def _delta_robot(i, cell, gap=50, rule=(2, True, True, True), radius=None):
     m = load_env("E1")
     return RobotModel(i, m.free, m.rooms, ModelParams(), Strategy.INERTIAL, radius=radius, cell=cell, seed=i + 1,
-                      vibit=("delta", 0, gap, *rule))
+                      vibit=VibitRule("delta", 0, gap, *rule))
 
 
 def _carried(msg):
@@ -299,6 +300,6 @@ def test_cells_entering_the_window_are_carried():
 def test_a_delta_of_full_windows_is_the_full_window():
     """With a full window every message ('delta', period 1) the run is the paper's, step for step."""
     kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=3000, record_trails=True)
-    full, every = run_one(MassConfig(**kw), 5), run_one(MassConfig(**kw, vibit="delta", delta_period=1), 5)
+    full, every = run_one(MassConfig(**kw), 5), run_one(MassConfig(**kw, vibit=VibitRule("delta", period=1)), 5)
     np.testing.assert_array_equal(full.trails, every.trails)
     assert full.task_points == every.task_points and np.array_equal(full.cells_received, every.cells_received)

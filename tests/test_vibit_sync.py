@@ -7,6 +7,7 @@ random loss), that both engines run the same rule step for step, and the frame k
 """
 
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ import pytest
 from pherocom.agent.params import ModelParams, Strategy
 from pherocom.agent.robot import RobotModel
 from pherocom.agent.vibit import Message
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.transport import wire
 from pherocom.transport.auth import generate_keys
 from pherocom.transport.wire import CODEC_SYNC, PSI_MIN, WireError, decode, decode_header, encode
@@ -27,7 +29,7 @@ from test_one_model import python_lockstep
 def _robot(i, cell, radius=3):
     m = load_env("E1")
     return RobotModel(i, m.free, m.rooms, ModelParams(), Strategy.INERTIAL, radius=radius, cell=cell, seed=i + 1,
-                      vibit=("sync", 0, 0))
+                      vibit=VibitRule("sync"))
 
 
 def _raised_by_full(receiver: RobotModel, msg: Message, sender_vals: np.ndarray) -> int:
@@ -42,12 +44,12 @@ def _raised_by_full(receiver: RobotModel, msg: Message, sender_vals: np.ndarray)
 def test_kernel_receiver_in_step_lacks_nothing():
     """Over a whole E4 team (12 robots, r_t 13), no merge leaves a receiver in step short of a cell
     that a full window would have raised; receivers not yet in step do lack some (the check can fail)."""
-    cfg = MassConfig(env="E4", robots=12, strategies="552", radius=13, steps=4000, vibit="sync", diagnose=True)
+    cfg = MassConfig(env="E4", robots=12, strategies="552", radius=13, steps=4000, vibit=VibitRule("sync"), diagnose=True)
     dg = np.array(run_one(cfg, 3).vibit["diagnosis"])
     assert dg[D.D_RX] > 10_000
     assert dg[D.D_TAKEN] == 0
     assert dg[D.D_GAP] > 0
-    delta = np.array(run_one(MassConfig(**{**cfg.to_json(), "seeds": (1,), "vibit": "delta"}), 3).vibit["diagnosis"])
+    delta = np.array(run_one(replace(cfg, vibit=VibitRule("delta")), 3).vibit["diagnosis"])
     assert dg[D.D_GAP] / dg[D.D_RX] < delta[1:6].sum() / delta[D.D_RX]  # and it lacks less than 'delta'
 
 
@@ -92,7 +94,7 @@ def _kernel_and_robot_models_agree(cfg, seed, monkeypatch):
 
     k = run_one(cfg, seed)
     orig = ar.RobotModel.__init__
-    monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=("sync", 0, 0)))
+    monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=VibitRule("sync")))
     trails, aggs, cells = python_lockstep(cfg, seed)
     np.testing.assert_array_equal(k.trails, trails)
     assert k.aggregations.sum() == aggs and k.cells_received.sum() == cells
@@ -101,7 +103,7 @@ def _kernel_and_robot_models_agree(cfg, seed, monkeypatch):
 
 def test_robot_model_and_kernel_run_the_same_sync(monkeypatch):
     """The robot process's model (RobotModel) and the lockstep kernel send and merge the same cells."""
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True, vibit="sync")
+    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True, vibit=VibitRule("sync"))
     cells = _kernel_and_robot_models_agree(cfg, 11, monkeypatch)
     full = run_one(MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500), 11)
     assert cells < full.cells_received.sum() / 3  # it does send less
@@ -113,7 +115,7 @@ def test_kernel_marking_by_events_equals_the_robot_models_scan(monkeypatch):
     evaporation rate (0.5) the grids renormalise every 500 steps (whole windows), six robots
     meet and part often (old bases: the logs, and the scan when they do not reach back)."""
     cfg = MassConfig(env="E1", robots=6, strategies="552", radius=4, steps=1200, beta=0.5, record_trails=True,
-                     vibit="sync")
+                     vibit=VibitRule("sync"))
     _kernel_and_robot_models_agree(cfg, 5, monkeypatch)
 
 
@@ -190,7 +192,7 @@ def test_fuzzed_sync_frames_raise_only_wire_errors():
 def test_engine_byte_count_is_the_encoders_for_sync():
     """In a run the kernel's count of every sync frame's bytes (acks included) equals the encoder's:
     the robot model runs the same rule, so its messages' encoded lengths must match the kernel's total."""
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=600, vibit="sync", bytes_every=1)
+    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=600, vibit=VibitRule("sync"), bytes_every=1)
     k = run_one(cfg, 11)
     free = cfg.gridmap.free
     import pherocom.agent.robot as ar
@@ -205,7 +207,7 @@ def test_engine_byte_count_is_the_encoders_for_sync():
 
     mp = pytest.MonkeyPatch()
     orig_init = ar.RobotModel.__init__
-    mp.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig_init(self, *a, **kw, vibit=("sync", 0, 0)))
+    mp.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig_init(self, *a, **kw, vibit=VibitRule("sync")))
     mp.setattr(ar.RobotModel, "disseminate", counted)
     try:
         python_lockstep(cfg, 11)
@@ -220,7 +222,7 @@ def _paired(env, robots, radius, seeds, steps=None, every=16):
     from pherocom.world.mass import run_many
     out = {}
     for v in ("full", "sync"):
-        rs = list(run_many(MassConfig(**kw, vibit=v), workers=2))
+        rs = list(run_many(MassConfig(**kw, vibit=VibitRule(v)), workers=2))
         tp = np.array([r.task_points for r in rs], float)
         b = sum(r.vibit["bytes"] for r in rs) / sum(r.vibit["counted"] for r in rs)
         out[v] = (tp.mean(), tp.std(ddof=1) / np.sqrt(len(tp)), b)

@@ -55,7 +55,7 @@ def profile_one(cfg: MassConfig, seed: int = 1) -> dict:
     cpu = time.thread_time() - t0
     assert plain.task_points == r.task_points  # the counters change no result
     return {
-        "robots": cfg.n_robots, "vibit": cfg.vibit, "bytes_every": cfg.bytes_every, "steps": r.steps,
+        "robots": cfg.n_robots, "vibit": cfg.vibit.variant, "bytes_every": cfg.bytes_every, "steps": r.steps,
         "phases_ns": {k: round(v, 1) for k, v in phases.items()},
         "profiled_ns": round(sum(phases.values()), 1),
         "unprofiled_ns": round(cpu * 1e9 / robot_steps, 1),
@@ -69,7 +69,8 @@ def profile_table(base: MassConfig, teams: tuple[int, ...], variants: tuple[str,
     rows = []
     for v in variants:
         for n in teams:
-            cfg = replace(base, robots=n, vibit=v, steps=profile_steps(n, steps), seeds=(base.seeds[0],)).validate()
+            cfg = replace(base, robots=n, vibit=replace(base.vibit, variant=v), steps=profile_steps(n, steps),
+                          seeds=(base.seeds[0],)).validate()
             rows.append(profile_one(cfg, base.seeds[0]))
     return rows
 
@@ -138,7 +139,7 @@ def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: i
              "ns_per_verdict": verdict[m]}
             for m, cfg in enumerate(cfgs)]
     return {"config": f"{base.gridmap.name} robots={base.n_robots} strategies={base.strategies} "
-                      f"radius={base.radius_label} vibit={base.vibit} steps={cfgs[0].n_steps} rounds={rounds}",
+                      f"radius={base.radius_label} vibit={base.vibit.variant} steps={cfgs[0].n_steps} rounds={rounds}",
             "rows": rows, "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
 
 
@@ -204,7 +205,7 @@ def mass_command(cfg: MassConfig) -> list[str]:
     cmd = [sys.executable, "-m", "pherocom", "mass", "--env", cfg.gridmap.name, "--robots", str(cfg.n_robots),
            "--strategies", cfg.strategies, "--radius", str(cfg.radius_label), "--steps", str(cfg.n_steps),
            "--seeds", str(len(cfg.seeds)), "--seed-start", str(cfg.seeds[0]), "--workers", "1", "--json"]
-    return cmd + ["--vibit", cfg.vibit] + (["--bytes-every", str(cfg.bytes_every)] if cfg.bytes_every else [])
+    return cmd + ["--vibit", cfg.vibit.variant] + (["--bytes-every", str(cfg.bytes_every)] if cfg.bytes_every else [])
 
 
 def vs_c(cfg: MassConfig, c_cmd: list[str], pairs: int) -> dict:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
+from pherocom.agent.vibit_rule import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VibitRule
 from pherocom.world.mass import MassConfig, run_many
 from pherocom.world.stats import spread
 
@@ -72,9 +72,8 @@ class Point:
 
     def config(self, seeds: tuple[int, ...]) -> MassConfig:
         return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies, radius=self.radius,
-                          steps=self.steps, seeds=seeds, vibit=self.vibit, delta_period=self.delta_period,
-                          delta_gap=self.delta_gap, delta_repeat=self.delta_repeat, qbits=self.qbits,
-                          frame_loss=self.frame_loss,
+                          steps=self.steps, seeds=seeds, qbits=self.qbits, frame_loss=self.frame_loss,
+                          vibit=VibitRule(self.vibit, self.delta_period, self.delta_gap, self.delta_repeat),
                           bytes_every=BYTES_EVERY)
 
     def key(self) -> tuple:

@@ -102,8 +102,8 @@ def swarm_spec(case: Case, seed: int, b: Budget, out: Path):
     from pherocom.world.specs import Emulation, Network, Scenario, SwarmSpec
 
     return SwarmSpec(Scenario(env=case.env, robots=case.robots, strategies=case.code, radius=Radius(case.radius),
-                              seed=seed), Emulation(speedup=b.speedup, think=b.think), Network(steps=b.steps),
-                     duration=0.0, out=str(out)).validate()
+                              seed=seed), Emulation(speedup=b.speedup, think=b.think), Network(),
+                     duration=0.0, steps=b.steps, out=str(out)).validate()
 
 
 def run_dir(work: Path, case: Case, seed: int, b: Budget) -> Path:

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.world import reference
 from pherocom.world.mass import MassConfig, run_many
 from pherocom.world.stats import spread
@@ -73,7 +74,7 @@ class Point:
 
     def config(self, seeds: tuple[int, ...], steps: int | None) -> MassConfig:
         return MassConfig(env=self.env, strategies=self.code, radius=self.radius, steps=steps, seeds=seeds,
-                          vibit=self.rule, radio=self.radio, bytes_every=BYTES_EVERY)
+                          vibit=VibitRule(self.rule), radio=self.radio, bytes_every=BYTES_EVERY)
 
 
 def _key(row: dict) -> tuple:

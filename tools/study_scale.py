@@ -94,8 +94,8 @@ def swarm_point(b: Budget, work: Path, run_swarm, log: Callable[[str], None], fo
             log(f"pherocom study scale: swarm of {SWARM_ROBOTS} robots on {ENV}, {b.swarm_steps} steps each, "
                 f"seed {seed} (about {swarm_seconds(b) / 60:.0f} min)")
             spec = SwarmSpec(Scenario(env=ENV, robots=SWARM_ROBOTS, strategies=CODE, radius=Radius(int(RADIUS)),
-                                      seed=seed), Emulation(speedup=b.speedup), Network(steps=b.swarm_steps),
-                             duration=0.0, out=str(d))
+                                      seed=seed), Emulation(speedup=b.speedup), Network(),
+                             duration=0.0, steps=b.swarm_steps, out=str(d))
             try:
                 run_swarm(spec.validate())
             except Exception as e:  # noqa: BLE001 - reported, the mass points still drawn

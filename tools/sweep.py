@@ -49,10 +49,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT
 from pherocom.agent.params import RADIUS_MAX, ModelError, is_count, parse_strategy_code
 from pherocom.agent.radio import RadioModel
 from pherocom.agent.radius import Radius
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.world import faults
 from pherocom.world.maps import ENVIRONMENTS, MapError, load_env
 from pherocom.world.mass import MAX_SEED_COUNT, MassConfig, RunResult, default_workers, run_one, warm_up
@@ -173,13 +173,10 @@ class Setup:
     latency: int = 0
     fail: tuple[tuple[int, int], ...] = ()
     join: tuple[tuple[int, int], ...] = ()
-    # ViBIT variant (issue 12); the defaults keep every existing key and stored result
-    vibit: str = "full"  # full | delta (agent/delta.py)
+    # ViBIT rule (issue 12); the defaults keep every existing key and stored result
+    vibit: VibitRule = VibitRule()  # full | delta | sync; delta's parameters off their defaults add _K/_G/_R to the key
     qbits: int | None = None  # wire precision of the byte count (None: from beta)
     frame_loss: float = 0.0  # loss per 100-byte frame (world/delta.py)
-    delta_period: int = DEFAULT_PERIOD  # 'delta' only (agent/delta.py); other values add _K/_G/_R to the key
-    delta_gap: int = DEFAULT_GAP
-    delta_repeat: int = DEFAULT_REPEAT
     count_bytes: bool = False  # count bytes per dissemination (hash-sampled; the run is the same, the key too)
     radio: str = "disc"  # radio model, canonical (agent/radio.py); the disc adds nothing to the key
 
@@ -203,11 +200,8 @@ class Setup:
             k += f"_{self.replay}"
         if self.fault_tag:
             k += f"_{self.fault_tag}"
-        if self.vibit != "full":
-            k += f"_{self.vibit}"
-            for tag, v, d in (("K", self.delta_period, DEFAULT_PERIOD), ("G", self.delta_gap, DEFAULT_GAP),
-                              ("R", self.delta_repeat, DEFAULT_REPEAT)):
-                k += f"_{tag}{v}" if v != d else ""
+        if self.vibit.tag:
+            k += f"_{self.vibit.tag}"
         if self.qbits is not None:
             k += f"_q{self.qbits}"
         if self.frame_loss:
@@ -224,8 +218,8 @@ class Setup:
     def as_dict(self) -> dict:
         return {"env": self.env, "robots": self.robots, "strategies": self.strategies,
                 "radius": self.radius, "steps": self.steps, "beta": self.beta,
-                **{k: v for k, v in (("vibit", self.vibit), ("qbits", self.qbits), ("frame_loss", self.frame_loss),
-                                     ("radio", self.radio))
+                **{k: v for k, v in (("vibit", self.vibit.variant), ("qbits", self.qbits),
+                                     ("frame_loss", self.frame_loss), ("radio", self.radio))
                    if v != {"vibit": "full", "qbits": None, "frame_loss": 0.0, "radio": "disc"}[k]}}
 
     def config(self, record_trails: bool = False) -> MassConfig:
@@ -234,10 +228,12 @@ class Setup:
                           radius=0 if r.iaca else r.cells, iaca=r.iaca, steps=self.steps, beta=self.beta,
                           record_trails=record_trails, replay=self.replay, loss=self.loss, latency=self.latency,
                           fail=self.fail, join=self.join, vibit=self.vibit, qbits=self.qbits,
-                          frame_loss=self.frame_loss, delta_period=self.delta_period, delta_gap=self.delta_gap,
-                          delta_repeat=self.delta_repeat, radio=self.radio,
-                          bytes_every=64 if self.count_bytes or (self.vibit, self.qbits, self.frame_loss) != ("full", None, 0.0)
-                          else 0)
+                          frame_loss=self.frame_loss, radio=self.radio, bytes_every=64 if self.counts_bytes else 0)
+
+    @property
+    def counts_bytes(self) -> bool:
+        """Asked to, or a ViBIT point off the paper's (its bytes are the point)."""
+        return self.count_bytes or (self.vibit.variant, self.qbits, self.frame_loss) != ("full", None, 0.0)
 
 
 @lru_cache(maxsize=None)
@@ -254,18 +250,17 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
     if radius not in RADIUS_ORDER:
         raise ModelError(f"radius {radius!r} must be 0..{RADIUS_MAX}, 'inf' or 'iaca'")
     v = vibit or Vibit()
+    r = v.rule  # only delta's parameters are the sweep's (the others' would not change the key)
+    rule = VibitRule(r.variant, *((r.period, r.gap, r.repeat) if r.is_delta else ()))
     s = Setup(env, int(robots or d.robots), str(strategies), radius, int(steps or d.steps),
               float(d.beta if beta is None else beta), replay, faults.loss_tag(loss), int(latency),
               tuple((int(n), int(k)) for n, k in fail), tuple((int(n), int(k)) for n, k in join),
-              v.variant, v.qbits, float(v.frame_loss),
-              *((v.period, v.gap, v.repeat) if v.variant == "delta" else (DEFAULT_PERIOD, DEFAULT_GAP, DEFAULT_REPEAT)),
-              v.count_bytes, "disc")
+              rule, v.qbits, float(v.frame_loss), v.count_bytes, "disc")
     cfg = MassConfig(radio=radio, radius=None if radius in ("inf", "iaca") else int(radius), iaca=radius == "iaca")
     s = replace(s, radio=cfg.radio)  # canonical; a bad model (or multiwall without a radius) is named here
     MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta,
                iaca=radius == "iaca", replay=replay, loss=s.loss, latency=s.latency, fail=s.fail,
-               join=s.join, vibit=s.vibit, qbits=s.qbits, frame_loss=s.frame_loss, delta_period=s.delta_period,
-               delta_gap=s.delta_gap, delta_repeat=s.delta_repeat)  # validates
+               join=s.join, vibit=s.vibit, qbits=s.qbits, frame_loss=s.frame_loss)  # validates
     if s.fault_tag:
         faults.check(s.loss, s.latency, s.fail, s.join, s.steps, s.robots)
     n_free = int(load_env_cached(env).free.sum())
@@ -276,14 +271,11 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
 
 @dataclass(frozen=True)
 class Vibit:
-    """One ViBIT variant point of a sweep (world/delta.py): the variant, its precision and frame loss."""
+    """One ViBIT point of a sweep (world/delta.py): the rule, the wire precision and the frame loss."""
 
-    variant: str = "full"
+    rule: VibitRule = VibitRule()
     qbits: int | None = None
     frame_loss: float = 0.0
-    period: int = DEFAULT_PERIOD
-    gap: int = DEFAULT_GAP
-    repeat: int = DEFAULT_REPEAT
     count_bytes: bool = False
 
 

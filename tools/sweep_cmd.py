@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from pherocom.agent.errors import UsageError
-from pherocom.agent.delta import VIBIT_VARIANTS
+from pherocom.agent.vibit_rule import VIBIT_VARIANTS, VibitRule
 from pherocom.agent.radio import split_specs
 
 from .paths import check_writable_file, make_out_dir
@@ -61,7 +61,7 @@ def add_sweep_commands(subparsers) -> None:
     for flag, what in (("period", "disseminations between two full windows (0 = never)"),
                        ("gap", "steps unheard before a robot is a new neighbour (a full window)"),
                        ("repeat", "messages in a row that carry a cell that rose")):
-        v.add_argument(f"--delta-{flag}", type=int, help=f"delta: {what} (default {sw.Vibit.__dataclass_fields__[flag].default})")
+        v.add_argument(f"--delta-{flag}", type=int, help=f"delta: {what} (default {getattr(VibitRule(), flag)})")
     p.add_argument("--radio", default="disc", metavar="disc,los,multiwall[:n=,wall=,shadow=]",
                    help="radio models (agent/radio.py), one setup each (default disc, the paper's; others add "
                         "_los, _multiwall... to the setup key)")
@@ -174,10 +174,9 @@ def _vibits(args) -> list[sw.Vibit]:
         raise UsageError(f"--frame-loss: {args.frame_loss!r} is not a list of probabilities") from None
     if any(not 0 <= p < 1 for p in losses):
         raise UsageError(f"--frame-loss: each loss must be in [0, 1), got {args.frame_loss}")
-    d = sw.Vibit()
-    rule = {k: getattr(args, f"delta_{k}") if getattr(args, f"delta_{k}") is not None else getattr(d, k)
-            for k in ("period", "gap", "repeat")}
-    return [sw.Vibit(v, q, p, **rule, count_bytes=True) for v in variants for q in qbits for p in losses]
+    given = {k: getattr(args, f"delta_{k}") for k in ("period", "gap", "repeat")
+             if getattr(args, f"delta_{k}") is not None}  # the others: the rule's defaults
+    return [sw.Vibit(VibitRule(v, **given), q, p, count_bytes=True) for v in variants for q in qbits for p in losses]
 
 
 def _export(store: ResultStore, args, keys) -> None:

@@ -47,7 +47,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from pherocom.agent.delta import VIBIT_VARIANTS
+from pherocom.agent.vibit_rule import VIBIT_VARIANTS
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, RADIUS_MAX, ModelError, parse_strategy_code
 

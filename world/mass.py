@@ -26,10 +26,10 @@ from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS, ModelError, ModelParams, parse_strategy_code
 from pherocom.agent.radio import RadioModel
 from pherocom.agent.radius import Radius
+from pherocom.agent.vibit_rule import JSON_KEYS as VIBIT_KEYS, VibitRule
+from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, qbits_for
 
 from . import faults, replay
-from pherocom.agent.delta import DEFAULT_GAP, DEFAULT_PERIOD, DEFAULT_REPEAT, VIBIT_VARIANTS
-from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, qbits_for
 
 from .maps import GridMap, load_env, load_map_file
 
@@ -66,16 +66,10 @@ class MassConfig:
     latency: int = 0  # steps
     fail: tuple[tuple[int, int], ...] = ()  # (N, STEP): the N highest ids present fail at STEP
     join: tuple[tuple[int, int], ...] = ()  # (N, STEP): N more robots join at STEP (robots counts the start)
-    # ViBIT variant and its accounting (world/delta.py; the defaults run the paper's path alone)
-    vibit: str = "full"  # 'full' (the paper's whole window) | 'delta' (agent/delta.py)
+    # ViBIT rule and its accounting (world/delta.py; the defaults run the paper's path alone)
+    vibit: VibitRule = VibitRule()  # full (the paper's whole window) | delta | sync (agent/vibit_rule.py)
     qbits: int | None = None  # wire precision of the byte count (None: transport.wire.qbits_for(beta))
-    delta_period: int = DEFAULT_PERIOD  # 'delta': a full window every this many disseminations (0: never)
-    delta_gap: int = DEFAULT_GAP  # 'delta': steps unheard before a robot counts as a new neighbour
-    delta_repeat: int = DEFAULT_REPEAT  # 'delta': messages in a row that carry a cell that rose
     diagnose: bool = False  # 'delta': count what a full window would have added (world/delta.py dg)
-    delta_catchup: bool = True  # 'delta' ablations (agent/delta.py): False = no catch-up,
-    delta_enter: bool = True  # False = cells entering the window are not carried,
-    delta_quiet: bool = True  # False = a robot alone sends its rises all the same
     bytes_every: int = 0  # count the bytes of 1 in k disseminations (hash-sampled; 0 = no count)
     frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
     unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
@@ -97,11 +91,9 @@ class MassConfig:
             object.__setattr__(self, name, tuple((int(n), int(k)) for n, k in getattr(self, name)))
         if not isinstance(self.latency, int) or not 0 <= self.latency <= faults.MAX_LATENCY:
             raise ModelError(f"latency must be 0..{faults.MAX_LATENCY} steps, got {self.latency}")
-        if self.vibit not in VIBIT_VARIANTS:
-            raise ModelError(f"vibit must be one of {', '.join(VIBIT_VARIANTS)}, got {self.vibit!r}")
         if self.qbits is not None and not QBITS_MIN <= self.qbits <= QBITS_MAX:
             raise ModelError(f"qbits must be in {QBITS_MIN}..{QBITS_MAX}, got {self.qbits}")
-        if min(self.delta_period, self.delta_gap, self.bytes_every) < 0 or self.delta_repeat < 1:
+        if min(self.vibit.period, self.vibit.gap, self.bytes_every) < 0 or self.vibit.repeat < 1:
             raise ModelError("delta_period, delta_gap and bytes_every must be >= 0, delta_repeat >= 1")
         if math.isnan(self.frame_loss) or not 0 <= self.frame_loss < 1:
             raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
@@ -136,8 +128,9 @@ class MassConfig:
                    record_trails=getattr(args, "trails", False), replay=args.replay,
                    loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
                    exclusive=getattr(args, "exclusive_cells", False), radio=getattr(args, "radio", None) or "disc",
-                   **events, **{k: getattr(args, k) for k in ("vibit", "delta_period", "delta_gap", "delta_repeat", "bytes_every",
-                                                               "frame_loss", "qbits") if hasattr(args, k)}).validate()
+                   vibit=VibitRule.from_json({k: getattr(args, k) for k in VIBIT_KEYS if hasattr(args, k)}),
+                   **events, **{k: getattr(args, k) for k in ("bytes_every", "frame_loss", "qbits") if hasattr(args, k)}
+                   ).validate()
 
     def validate(self) -> MassConfig:
         """Load (and check) the map now, before any work; then the strategy code and start cells."""
@@ -154,7 +147,8 @@ class MassConfig:
         return self
 
     def to_json(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        """Flat keys (the rule's as the flags: vibit, delta_period, ...)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "vibit"} | self.vibit.to_json()
         d["seeds"] = list(self.seeds)
         d["starts"] = None if self.starts is None else [list(c) for c in self.starts]
         d["fail"], d["join"] = [list(e) for e in self.fail], [list(e) for e in self.join]
@@ -162,7 +156,7 @@ class MassConfig:
 
     @classmethod
     def from_json(cls, d: dict) -> MassConfig:
-        d = dict(d)
+        d = {k: v for k, v in d.items() if k not in VIBIT_KEYS} | {"vibit": VibitRule.from_json(d)}
         d["seeds"] = tuple(d.get("seeds") or (1,))
         if d.get("starts") is not None:
             d["starts"] = tuple(map(Cell.of, d["starts"]))
@@ -182,7 +176,7 @@ class MassConfig:
     @property
     def uses_vibit_state(self) -> bool:
         """A variant, a byte count or a frame loss: the engine runs world/delta.py's path."""
-        return self.vibit != "full" or self.bytes_every > 0 or self.frame_loss > 0
+        return self.vibit.variant != "full" or self.bytes_every > 0 or self.frame_loss > 0
 
     @property
     def radio_model(self) -> RadioModel:

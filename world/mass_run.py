@@ -77,11 +77,11 @@ def delta_state(cfg: MassConfig, seed: int) -> vibit.DeltaState | None:
     m, p, n, _, _, radius = _kernel_args(cfg)
     if not (cfg.uses_vibit_state and radius > 0 and not cfg.iaca):
         return None
-    return vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
+    rule = cfg.vibit
+    return vibit.new_delta_state(n, m.shape, radius, rule.variant, rule.period, rule.gap,
                                  cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
-                                 signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
-                                 diagnose=cfg.diagnose, catch=cfg.delta_catchup,
-                                 enter=cfg.delta_enter, quiet=cfg.delta_quiet)
+                                 signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=rule.repeat,
+                                 diagnose=cfg.diagnose, catch=rule.catch_up, enter=rule.enter, quiet=rule.quiet)
 
 
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,

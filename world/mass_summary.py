@@ -59,10 +59,11 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
 
 def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
     """The variant and its mean figures over the runs that counted them."""
-    out: dict = {"variant": cfg.vibit, "qbits": cfg.wire_qbits, "frame_loss": cfg.frame_loss,
+    rule = cfg.vibit
+    out: dict = {"variant": rule.variant, "qbits": cfg.wire_qbits, "frame_loss": cfg.frame_loss,
                  "bytes_every": cfg.bytes_every}
-    if cfg.vibit == "delta":
-        out.update(period=cfg.delta_period, gap=cfg.delta_gap, repeat=cfg.delta_repeat)
+    if rule.is_delta:
+        out.update(period=rule.period, gap=rule.gap, repeat=rule.repeat)
     runs = [r.vibit for r in results if r.vibit]
     for key in ("bytes_per_dissemination", "bytes_per_dissemination_unsigned", "frames_per_dissemination",
                 "full_fraction", "lost_receptions"):

@@ -81,7 +81,7 @@ class WorldServer:
         self.log = log
         self.map = spec.scenario.gridmap
         self.world = World(self.map.free, em.cell_size, em.robot_radius, em.robot_speed)
-        self.truth = Truth(self.map.rooms, self.map.n_rooms, budget=spec.network.steps)
+        self.truth = Truth(self.map.rooms, self.map.n_rooms, budget=spec.steps)
         self.speedup = em.speedup
         self.dt = 1.0 / em.physics_hz
         self.block_s = em.block

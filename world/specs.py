@@ -1,8 +1,9 @@
 """The swarm's spec: every setting of a distributed run, its default and its bound, in one place.
 
 A :class:`SwarmSpec` is frozen and typed (the style of Gymnasium's ``EnvSpec``): the scenario
-(world/scenario.py), the emulation (time, physics, rates, clocks, processes), the network (loss,
-latency, radio range, key filtering, robots on other hosts) and the scheduled faults
+(world/scenario.py), the ViBIT rule (agent/vibit_rule.py), the emulation (time, physics, rates,
+clocks, processes), the network (loss, latency, radio range, key filtering, robots on other
+hosts), the run's length (``duration``, the step budget ``steps``) and the scheduled faults
 (transport.control). ``from_args`` builds it from ``pherocom swarm``'s arguments, ``validate``
 raises the command line's one-line errors, and its JSON is the run's ``config.json``: the launcher
 fills the run-time fields (``run``, ``out``, ``connect``) and every child builds itself from
@@ -28,6 +29,7 @@ from dataclasses import asdict, dataclass, field, fields, replace  # noqa: F401 
 from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS
 from pherocom.agent.radius import Radius
+from pherocom.agent.vibit_rule import VibitRule
 from pherocom.transport.control import OPS, Command, Fault, check_loss, check_partition
 
 from .scenario import Scenario
@@ -121,23 +123,11 @@ class Network:
     # router's ACL vouches each frame's origin (robot k may put only on vibit/*/k; the receiver drops
     # a frame whose header names another sender)
     sign_frames: bool = False
-    steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
-    vibit: str = "full"  # ViBIT variant: full (the paper's whole window) | delta | sync (agent/delta.py)
     radio: str = "disc"  # radio model: disc (the paper's) | los | multiwall[:n=,wall=,shadow=] (agent/radio.py)
-    delta_period: int = 0  # delta: a full window every this many disseminations (0 = never; agent/delta.py)
-    delta_gap: int = 50  # delta: steps unheard before a robot counts as a new neighbour
-    delta_repeat: int = 2  # delta: messages in a row that carry a rise (and full windows for a new neighbour)
-
-    @property
-    def vibit_rule(self) -> tuple[str, int, int, int]:
-        """(variant, period, gap, repeat): what agent.robot.RobotModel takes."""
-        return self.vibit, self.delta_period, self.delta_gap, self.delta_repeat
 
     def validate(self, robots: int, total: int | None = None) -> Network:
         """``robots`` at the start, ``total`` once every scheduled add happened."""
         _check_bounds(self, {"remote_timeout": (0.1, 3600.0, "wall seconds")})
-        if self.steps is not None and not (isinstance(self.steps, int) and 1 <= self.steps <= MAX_STEPS):
-            raise UsageError(f"--steps must be in 1..{MAX_STEPS:,} FSM steps per robot, got {self.steps}")
         if not 1 <= self.tile <= 10_000:
             raise UsageError(f"--tile must be in 1..10000 cells, got {self.tile}")
         for name, choices in (("metric", ("cells", "metres")), ("range_from", ("truth", "stated")),
@@ -149,14 +139,6 @@ class Network:
 
             if not QBITS_MIN <= self.qbits <= QBITS_MAX:
                 raise UsageError(f"--qbits must be in {QBITS_MIN}..{QBITS_MAX}")
-        from pherocom.agent.delta import VIBIT_VARIANTS
-
-        if self.vibit not in VIBIT_VARIANTS:
-            raise UsageError(f"--vibit must be one of {', '.join(VIBIT_VARIANTS)}, got {self.vibit!r}")
-        if not 0 <= self.delta_period <= 1_000_000 or not 0 <= self.delta_gap <= 1_000_000:
-            raise UsageError("--delta-period and --delta-gap must be in 0..1000000")
-        if not 1 <= self.delta_repeat <= 1000:
-            raise UsageError(f"--delta-repeat must be in 1..1000, got {self.delta_repeat}")
         check_loss(self.loss)
         from pherocom.transport.loss import parse_latency
 
@@ -206,6 +188,8 @@ class SwarmSpec:
     network: Network = field(default_factory=Network)
     faults: tuple[Fault, ...] = ()  # scheduled commands, in the order given (equal times run in it)
     duration: float = 60.0  # wall seconds; 0 = until stopped
+    steps: int | None = None  # step budget: each robot stops after this many FSM steps of its own count (None: none)
+    vibit: VibitRule = VibitRule()  # the ViBIT rule every robot sends by (agent/vibit_rule.py)
     # run-time fields, filled by the launcher
     run: str | None = None  # the run id (zenoh keys are pherocom/<run>/...)
     out: str | None = None  # the run directory (None before the start: runs/swarm-ENV-TIME)
@@ -225,13 +209,14 @@ class SwarmSpec:
         emulation = Emulation(**{f.name: getattr(a, f.name) for f in fields(Emulation) if f.name not in
                                  ("robot_radius", "status_hz")})
         network = Network(**{f.name: getattr(a, f.name) for f in fields(Network) if f.name != "partition"})
+        vibit = VibitRule(a.vibit, a.delta_period, a.delta_gap, a.delta_repeat)
         faults = tuple(Command.from_flag(flag, s) for flag, given in (  # the order they were always scheduled in
             ("--kill", a.kill), ("--restart", a.restart), ("--add", a.add), ("--pause", a.pause),
             ("--loss-at", a.loss_at), ("--partition", a.partition)) for s in given)
         if a.out is not None and not a.out.strip():
             raise UsageError("--out is empty: give a folder (or leave it out for runs/swarm-ENV-TIME)")
-        duration = a.duration if a.duration is not None else (0.0 if network.steps else cls.duration)
-        return cls(scenario, emulation, network, faults, duration, out=a.out).validate()
+        duration = a.duration if a.duration is not None else (0.0 if a.steps else cls.duration)
+        return cls(scenario, emulation, network, faults, duration, a.steps, vibit, out=a.out).validate()
 
     @property
     def radio_model(self):
@@ -254,6 +239,7 @@ class SwarmSpec:
             raise UsageError(f"--duration must be >= 0 seconds, got {d}")
         total = self.robots_total
         self.network.validate(n, total)
+        self._validate_run()
         _ = self.radio_model  # parsing it names a bad --radio (a UsageError)
         if total > MAX_ROBOTS:
             raise UsageError(f"--robots and --add make {total} robots; a run has at most {MAX_ROBOTS}")
@@ -274,6 +260,16 @@ class SwarmSpec:
         if late:  # it would silently never happen
             raise UsageError(f"{late[0]} is at or after the end of the run (--duration {d:g}): it would never happen")
         return self
+
+    def _validate_run(self) -> None:
+        """The step budget and the ViBIT rule's bounds (the swarm's; the mass engine has none)."""
+        if self.steps is not None and not (isinstance(self.steps, int) and 1 <= self.steps <= MAX_STEPS):
+            raise UsageError(f"--steps must be in 1..{MAX_STEPS:,} FSM steps per robot, got {self.steps}")
+        v = self.vibit
+        if not 0 <= v.period <= 1_000_000 or not 0 <= v.gap <= 1_000_000:
+            raise UsageError("--delta-period and --delta-gap must be in 0..1000000")
+        if not 1 <= v.repeat <= 1000:
+            raise UsageError(f"--delta-repeat must be in 1..1000, got {v.repeat}")
 
     # -- derived ---------------------------------------------------------------------
     @property
@@ -315,6 +311,7 @@ class SwarmSpec:
     # -- JSON --------------------------------------------------------------------------
     def to_json(self) -> dict:
         return {**self.scenario.to_json(), **asdict(self.emulation), **asdict(self.network),
+                "steps": self.steps, **self.vibit.to_json(ablations=False),
                 "faults": [f.to_json() for f in self.faults], "duration": self.duration, "run": self.run,
                 "out": self.out, "connect": list(self.connect), "vibit_keys": self.vibit_keys,
                 "vibit_key_dir": self.vibit_key_dir, "zenoh_auth_dir": self.zenoh_auth_dir,
@@ -327,8 +324,9 @@ class SwarmSpec:
         def part(kind):
             return kind(**{f.name: d[f.name] for f in fields(kind) if f.name in d})
 
-        own = {k: d[k] for k in ("duration", "run", "out", "vibit_keys", "vibit_key_dir", "zenoh_auth_dir") if k in d}
+        own = {k: d[k] for k in ("duration", "steps", "run", "out", "vibit_keys", "vibit_key_dir", "zenoh_auth_dir")
+               if k in d}
         return cls(Scenario.from_json(d), part(Emulation), part(Network),
-                   tuple(Fault.from_json(f) for f in d.get("faults") or ()),
+                   tuple(Fault.from_json(f) for f in d.get("faults") or ()), vibit=VibitRule.from_json(d),
                    connect=tuple(d.get("connect") or ()), floor=Floor(**d["floor"]) if d.get("floor") else None,
                    **own)
