@@ -79,6 +79,13 @@ class GridMap:
             return paper[:robots]
         return spread_starts(self.free, self.rooms, robots)
 
+    def check_starts(self, cells, error: type[Exception]) -> None:
+        """``error`` naming the first of ``cells`` (x, y), robot by robot, that is not a free cell of
+        the map (both engines' check; each raises its command line's kind of error)."""
+        for k, (x, y) in enumerate(cells):
+            if not (0 <= y < self.shape[0] and 0 <= x < self.shape[1]) or not self.free[y, x]:
+                raise error(f"start cell of robot {k} (x={x}, y={y}) is not a free cell of {self.name}")
+
     def to_text(self) -> str:
         return "\n".join("".join("." if f else "#" for f in row) for row in self.free) + "\n"
 

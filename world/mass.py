@@ -31,7 +31,8 @@ from pherocom.transport.wire import QBITS_MAX, QBITS_MIN, qbits_for
 
 from . import faults, replay
 
-from .maps import GridMap, load_env, load_map_file
+from .maps import GridMap
+from .scenario import Scenario
 
 
 MAX_STEPS = 100_000_000  # about 15 min per robot-run at 10^5 steps/s: beyond that a typo, not a plan
@@ -163,8 +164,15 @@ class MassConfig:
         return cls(**d)
 
     @cached_property
+    def scenario(self) -> Scenario:
+        """What runs (world/scenario.py, the swarm's type): its map, robots at the start, strategies,
+        radius, beta and start cells; the map and the model's parameters come from there."""
+        return Scenario(env=self.env, map_path=self.map_path, rooms_path=self.rooms_path, robots=self.robots,
+                        strategies=self.strategies, radius=self.rt, beta=self.beta, starts=self.starts)
+
+    @property
     def gridmap(self) -> GridMap:
-        return load_map_file(self.map_path, self.rooms_path) if self.map_path else load_env(self.env or "E1")
+        return self.scenario.gridmap
 
     def check_trails_memory(self) -> None:
         """ModelError if recorded trails (int16 (x, y) per robot-step) would not fit TRAILS_MAX_BYTES."""
@@ -193,7 +201,7 @@ class MassConfig:
     @property
     def n_start(self) -> int:
         """Robots at the start."""
-        return self.robots or self.gridmap.defaults.robots
+        return self.scenario.n_robots
 
     @property
     def n_robots(self) -> int:
@@ -215,7 +223,7 @@ class MassConfig:
 
     @property
     def params(self) -> ModelParams:
-        return ModelParams(beta=self.gridmap.defaults.beta if self.beta is None else self.beta)
+        return self.scenario.params
 
     @property
     def rt(self) -> Radius:
@@ -238,9 +246,7 @@ class MassConfig:
             cells = tuple(cells) + tuple(spare[:self.n_robots - len(cells)])
         if len(cells) != self.n_robots:
             raise ModelError(f"{len(cells)} start cells given for {self.n_robots} robots")
-        for k, (x, y) in enumerate(cells):
-            if not (0 <= y < m.shape[0] and 0 <= x < m.shape[1]) or not m.free[y, x]:
-                raise ModelError(f"start cell of robot {k} (x={x}, y={y}) is not a free cell of {m.name}")
+        m.check_starts(cells, ModelError)
         return tuple(cells)
 
 

@@ -1,12 +1,17 @@
-"""The swarm's scenario: the map and its rooms, the robots, their start cells, strategies and model.
+"""The scenario both engines run: the map and its rooms, the robots, their start cells, strategies and model.
 
-A frozen value, part of the swarm's spec (world/specs.py). ``resolved()`` fills what every process
-of a run must agree on (the start cells, and a user's map itself, so that a robot on another host,
-where the launcher's file does not exist, has the same cells and rooms).
+A frozen value: part of the swarm's spec (world/specs.py, which holds one), and of the mass
+engine's (world/mass.py: ``MassConfig.scenario``, derived from its fields), so that the map, the
+model's parameters and the start cells come from one place. ``validate()`` is the swarm's check,
+with its command line's messages. ``resolved()`` fills what every process of a swarm run must
+agree on (the start cells, and a user's map itself, so that a robot on another host, where the
+launcher's file does not exist, has the same cells and rooms).
 
 >>> s = Scenario(env="E1", robots=4, strategies="52", radius=Radius.parse("inf")).validate()
 >>> s.gridmap.name, s.params.beta, [int(s.strategy(k)) for k in range(5)]
 ('E1', 0.005, [5, 2, 5, 2, 5])
+>>> Scenario(env="E4", robots=None).n_robots, Scenario(radius=Radius.IACA).radius   # the mass engine's
+(12, Radius('iaca'))
 >>> r = s.resolved()
 >>> r.starts == s.gridmap.start_cells(4), Scenario.from_json(r.to_json()) == r
 (True, True)
@@ -31,9 +36,10 @@ class Scenario:
 
     env: str | None = "E1"  # one of the paper's environments; None with map_path
     map_path: str | None = None  # a user's map file ('#' wall, '.' free) instead of env
-    robots: int = 3
+    rooms_path: str | None = None  # room labels of map_path (default: its .rooms.csv, else segmented)
+    robots: int | None = 3  # None: the environment's default (the mass engine's)
     strategies: str = "552"  # one digit per robot, cycling
-    radius: Radius = field(default_factory=Radius)  # r_t, 0..20 or unlimited
+    radius: Radius = field(default_factory=Radius)  # r_t, 0..20 or unlimited (IACA-DI: the mass engine only)
     seed: int = 1
     beta: float | None = None  # evaporation rate
     # filled by resolved(): what the run's processes share
@@ -48,17 +54,14 @@ class Scenario:
 
         if self.map_path is None and self.map_text is None and self.env not in ENVIRONMENTS:
             raise UsageError(f"unknown environment {self.env!r}; choose one of {', '.join(ENVIRONMENTS)}")
-        if not 1 <= self.robots <= MAX_ROBOTS:
+        if self.robots is not None and not 1 <= self.robots <= MAX_ROBOTS:
             raise UsageError(f"--robots must be in 1..{MAX_ROBOTS}, got {self.robots}")
         if self.seed < 1:
             raise UsageError(f"--seed must be >= 1 (as for pherocom mass), got {self.seed}")
         if self.radius.iaca:
             raise UsageError("--radius iaca: IACA-DI is the mass engine's centralised baseline (pherocom mass --iaca)")
-        parse_strategy_code(self.strategies, self.robots)
-        gm = self.gridmap  # MapError for a bad file
-        for k, (x, y) in enumerate(self.start_cells):
-            if not (0 <= y < gm.shape[0] and 0 <= x < gm.shape[1]) or not gm.free[y, x]:
-                raise UsageError(f"start cell of robot {k} (x={x}, y={y}) is not a free cell of {gm.name}")
+        parse_strategy_code(self.strategies, self.n_robots)
+        self.gridmap.check_starts(self.start_cells, UsageError)  # MapError for a bad file
         _ = self.params  # ModelError for a bad beta
         return self
 
@@ -72,15 +75,20 @@ class Scenario:
             free = parse_map_text(self.map_text, self.map_path or "the run's map")
             rooms = np.asarray(self.map_rooms, dtype=np.int32) if self.map_rooms is not None else None
             return make_map(self.map_name or "map", free, rooms)
-        return load_map_file(self.map_path) if self.map_path else load_env(self.env or "E1")
+        return load_map_file(self.map_path, self.rooms_path) if self.map_path else load_env(self.env or "E1")
 
     @property
     def params(self) -> ModelParams:
         return ModelParams(beta=self.gridmap.defaults.beta if self.beta is None else float(self.beta))
 
     @property
+    def n_robots(self) -> int:
+        """Robots at the start."""
+        return self.robots or self.gridmap.defaults.robots
+
+    @property
     def start_cells(self) -> Cells:
-        return self.starts if self.starts is not None else self.gridmap.start_cells(self.robots)
+        return self.starts if self.starts is not None else self.gridmap.start_cells(self.n_robots)
 
     def strategy(self, rid: int) -> Strategy:
         """Robot ``rid``'s strategy: the code's digits, cycling (robots added later continue the cycle)."""
