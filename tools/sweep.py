@@ -43,6 +43,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -539,48 +540,40 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
     kinds_for = (lambda j: tuple(dict.fromkeys(("cellsteps", *(arrays_for(j.setup, j.seed) if arrays_for else ())))))
     results: queue.Queue = queue.Queue()
     stop = _Stop()
-    old = {}
-    if threading.current_thread() is threading.main_thread():
-        old[signal.SIGINT] = signal.signal(signal.SIGINT, stop.on_sigint)
-        old[signal.SIGTERM] = signal.signal(signal.SIGTERM, stop.on_sigterm)
     executed, errors = 0, []
     work_total = sum(estimate_seconds(j.setup, cost) for j in jobs)
     bar = Progress(len(jobs), label, work_total=work_total, enabled=progress)
     noted = 0
-    try:
-        with bar:
-            ex.start(jobs, kinds_for, results)
-            while True:
-                if stop.level >= 2:
-                    ex.stop(2)
+    with _signals_to(stop), bar:
+        ex.start(jobs, kinds_for, results)
+        while True:
+            if stop.level >= 2:
+                ex.stop(2)
+                break
+            if stop.level == 1 and noted < 1:
+                noted = 1
+                note = ex.stop(1)
+                if bar.enabled:
+                    bar.set_note(note)
+                else:
+                    print(f"pherocom {label.split()[0]}: {note}", file=sys.stderr, flush=True)
+            try:
+                job, res, err = results.get(timeout=0.1)
+            except queue.Empty:
+                if ex.done() and results.empty():
                     break
-                if stop.level == 1 and noted < 1:
-                    noted = 1
-                    note = ex.stop(1)
-                    if bar.enabled:
-                        bar.set_note(note)
-                    else:
-                        print(f"pherocom {label.split()[0]}: {note}", file=sys.stderr, flush=True)
-                try:
-                    job, res, err = results.get(timeout=0.1)
-                except queue.Empty:
-                    if ex.done() and results.empty():
-                        break
-                    continue
-                executed += _handle(store, job, res, err, session, arrays_for, errors)
-                bar.advance(1, work=estimate_seconds(job.setup, cost))
-                if err is not None:
-                    stop.level = max(stop.level, 1)
-            # store whatever finished in the meantime, even when abandoning
-            while True:
-                try:
-                    job, res, err = results.get_nowait()
-                except queue.Empty:
-                    break
-                executed += _handle(store, job, res, err, session, arrays_for, errors)
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+                continue
+            executed += _handle(store, job, res, err, session, arrays_for, errors)
+            bar.advance(1, work=estimate_seconds(job.setup, cost))
+            if err is not None:
+                stop.level = max(stop.level, 1)
+        # store whatever finished in the meantime, even when abandoning
+        while True:
+            try:
+                job, res, err = results.get_nowait()
+            except queue.Empty:
+                break
+            executed += _handle(store, job, res, err, session, arrays_for, errors)
     wall = time.monotonic() - t0
     stored = store.count(keys)
     interrupted = bool(stop.level) and not errors
@@ -589,6 +582,20 @@ def run_sweep(setups: Sequence[Setup], seeds: Sequence[int], store: ResultStore,
     if errors:
         raise SweepError(f"{len(errors)} run(s) failed; first: {errors[0]}")
     return SweepOutcome(planned, skipped, executed, stored, interrupted and stored < planned, wall, est, session)
+
+
+@contextmanager
+def _signals_to(stop: _Stop):
+    """SIGINT and SIGTERM go to ``stop`` while in the block (from the main thread only)."""
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        old[signal.SIGINT] = signal.signal(signal.SIGINT, stop.on_sigint)
+        old[signal.SIGTERM] = signal.signal(signal.SIGTERM, stop.on_sigterm)
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 class ThreadExecutor:
