@@ -9,6 +9,7 @@ nav:
   - Swarm: swarm.md
   - Security: security.md
   - ViBIT rules: vibit.md
+  - Wire format: wire.md
   - Radio models: radio.md
   - Viewer: viewer.md
   - Reproduction: reproduction.md

@@ -34,9 +34,11 @@ from numba import njit
 from pherocom.agent.params import PSI_MIN
 from pherocom.agent.vibit import Message
 
-from .wire import (_UNPACK_ERRORS, CODEC_DELTA, CODEC_F32, CODEC_SYNC, MAX_CELLS, MAX_EPOCH, MAX_MESSAGE_BYTES,
-                   MAX_RUN_CHARS, QBITS_MAX, QBITS_MIN, SIGNATURE_BYTES, WIRE_VERSION, WireError, _unpack_acks,
-                   _unpack_log, _unpack_positions, dequantise)
+from .wire_bits import UNPACK_ERRORS, unpack_log, unpack_positions
+from .wire_codecs import unpack_acks
+from .wire_header import (CODEC_DELTA, CODEC_F32, CODEC_SYNC, MAX_CELLS, MAX_EPOCH, MAX_MESSAGE_BYTES, MAX_RUN_CHARS,
+                          SIGNATURE_BYTES, WIRE_VERSION, WireError)
+from .wire_quant import QBITS_MAX, QBITS_MIN, dequantise
 
 # a row's columns (offsets are from the frame's first byte; -1 = nil)
 (VERDICT, CODEC, QBITS, MASKED, SENDER, EPOCH, COUNTER, CX, CY, X0, Y0, W, H, MAP_W, MAP_H, RUN_OFF, RUN_LEN,
@@ -167,7 +169,7 @@ def _parse(d, p, end, max_bytes, row):
 
 @njit(cache=True, nogil=True, inline="always")
 def _fields_ok(version, codec, qbits, masked, sender, epoch, cx, cy, x0, y0, w, h, mw, mh):
-    """transport.wire._check_header_fields on non-negative int64s (the counter is < 2**63 by type)."""
+    """transport.wire_header.check_header_fields on non-negative int64s (the counter is < 2**63 by type)."""
     if version != WIRE_VERSION or not (CODEC_F32 <= codec <= CODEC_SYNC):
         return False
     if codec != CODEC_F32 and not QBITS_MIN <= qbits <= QBITS_MAX:
@@ -302,14 +304,14 @@ def decode_frame(data: np.ndarray, row, free: np.ndarray) -> Message:
     payload = data[p:p + r[PAY_LEN]]
     acks, base, echo = None, 0, False
     if codec == CODEC_SYNC:
-        base, echo, acks, off = _unpack_acks(payload, counter)
+        base, echo, acks, off = unpack_acks(payload, counter)
         payload = payload[off:]
     delta = codec == CODEC_DELTA or (codec == CODEC_SYNC and base > 0)
     values, carried = np.empty((h, w)), np.zeros((h, w), np.bool_)
     status = values_into(payload, delta, qbits, r[MASKED] != 0, x0, y0, w, h, free, table(qbits), PSI_MIN,
                          values, carried)
     if status:
-        raise WireError(_UNPACK_ERRORS.get(status, "window outside our map"))
+        raise WireError(UNPACK_ERRORS.get(status, "window outside our map"))
     return Message(r[SENDER], counter, (r[CX], r[CY]), x0, y0, values, carried if delta else None, acks, base, echo)
 
 
@@ -327,7 +329,7 @@ def table(qbits: int) -> np.ndarray:
 @njit(cache=True, nogil=True)
 def values_into(payload, delta, qbits, masked, x0, y0, w, h, free, tab, psi_min, values, carried):
     """A CODEC_LOG (``delta`` False) or CODEC_DELTA stream into ``values`` (h, w) and ``carried``
-    (h, w, all False); 0, or the error number of transport.wire._UNPACK_ERRORS (7: window outside
+    (h, w, all False); 0, or the error number of transport.wire_bits.UNPACK_ERRORS (7: window outside
     our map)."""
     if x0 > free.shape[1] - w or y0 > free.shape[0] - h:  # no overflow: x0 may be near 2**63
         return 7
@@ -335,14 +337,14 @@ def values_into(payload, delta, qbits, masked, x0, y0, w, h, free, tab, psi_min,
     if masked:
         sent[:, :] = free[y0:y0 + h, x0:x0 + w]
     if delta:
-        status, off = _unpack_positions(payload, sent, carried)
+        status, off = unpack_positions(payload, sent, carried)
         if status:
             return status
         payload = payload[off:]
     else:
         carried[:, :] = sent
     grid = np.full((h, w), -1, np.int64)
-    status = _unpack_log(payload, carried, (1 << qbits) - 1, grid)
+    status = unpack_log(payload, carried, (1 << qbits) - 1, grid)
     if status:
         return status
     for y in range(h):

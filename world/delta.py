@@ -33,8 +33,9 @@ from pherocom.agent.delta import (DEFAULT_REPEAT, NEVER, SYNC_NEAR, _renormalise
                                   full_now, in_step_after, mark_sent, merge_cells_noting, merge_noting, since, served,
                                   sync_base, sync_cell, sync_excl, whole)
 from pherocom.agent.pheromone import merge_window
-from pherocom.transport.wire import (PSI_MIN, SIGNED_EXTRA_BYTES, _code, _pack_delta_into, _pack_log_into, frame_bytes,
-                                    log_step)
+from pherocom.transport.wire_bits import pack_delta_into, pack_log_into
+from pherocom.transport.wire_header import SIGNED_EXTRA_BYTES, frame_bytes
+from pherocom.transport.wire_quant import PSI_MIN, code, log_step
 
 from . import radio_link
 
@@ -207,11 +208,11 @@ def message_bytes(dx, j, c, S, scale0, free, my, mx, y0, x0, hh, ww):
                 nf += 1
                 if on:
                     v = S[y0 + a, x0 + b] * scale0
-                    grid[a, b] = _code(v, step, qmax)
+                    grid[a, b] = code(v, step, qmax)
     out = dx.out
     out[:] = 0
     runs, resid = dx.packbuf[0], dx.packbuf[1]
-    used = _pack_log_into(grid, out, runs, resid) if full else _pack_delta_into(flags[:nf], grid, out, runs, resid)
+    used = pack_log_into(grid, out, runs, resid) if full else pack_delta_into(flags[:nf], grid, out, runs, resid)
     if dx.opt[O_MODE] == MODE_SYNC:
         used += dx.ackbytes[j]
     h, w = free.shape
