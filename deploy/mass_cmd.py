@@ -67,7 +67,7 @@ def add_mass_commands(sub) -> None:
     p = sub.add_parser("mass", help="lockstep mass experiment over many seeds",
                        description="Run the lockstep engine over many seeds and summarise.")
     add_model_args(p)
-    v = p.add_argument_group("ViBIT variant and bytes (world/delta.py)")
+    v = p.add_argument_group("ViBIT variant and bytes (world/vibit.py)")
     v.add_argument("--vibit", choices=VIBIT_VARIANTS, default="full",
                    help="full = the paper's whole window (default); delta = the cells new since the last send; "
                         "sync = a delta kept exact by acknowledgements riding on the broadcasts")

@@ -15,7 +15,7 @@ from pherocom.transport.auth import generate_keys
 from pherocom.transport.link import Receiver
 from pherocom.transport.loss import PerFrame, parse_loss
 from pherocom.transport.wire import CODEC_DELTA, PSI_MIN, WireError, decode, decode_header, encode
-from pherocom.world import delta as D
+from pherocom.world import vibit, vibit_delta
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
@@ -117,10 +117,10 @@ def test_encode_refuses_a_float32_delta(windows):
 
 
 def test_engine_byte_count_is_the_encoders(windows):
-    """world/delta.message_bytes (in the kernel) equals len(encode(...)) for full and delta frames."""
+    """world/vibit_delta.message_bytes (in the kernel) equals len(encode(...)) for full and delta frames."""
     free, res, _ = windows
     h, w = free.shape
-    dx = D.new_delta_state(12, free.shape, R, "delta", 20, 50, wire.DEFAULT_QBITS, 1, 0.0, 1)
+    dx = vibit.new_rule_state(12, free.shape, R, "delta", 20, 50, wire.DEFAULT_QBITS, 1, 0.0, 1)
     S = res.heatmaps[3].astype(np.float64)
     rng = np.random.default_rng(2)
     for k in range(40):
@@ -133,7 +133,7 @@ def test_engine_byte_count_is_the_encoders(windows):
         dx.full[3] = full
         pres = rng.random((hh, ww)) < 0.1
         dx.stamp[3, y0:y0 + hh, x0:x0 + ww] = np.where(pres, c, c - 1)
-        got = D.message_bytes(dx, 3, c, S, 1.0, free, y, x, y0, x0, hh, ww)
+        got = vibit_delta.message_bytes(dx, 3, c, S, 1.0, free, y, x, y0, x0, hh, ww)
         vals = S[y0:y0 + hh, x0:x0 + ww]
         msg = Message(3, c, (x, y), x0, y0, vals if full else np.where(pres, vals, PSI_MIN), None if full else pres)
         assert got == len(encode(msg, free)), k

@@ -17,7 +17,7 @@ from pherocom.agent.vibit import Message
 from pherocom.transport import wire
 from pherocom.transport.auth import generate_keys
 from pherocom.transport.wire import CODEC_SYNC, PSI_MIN, WireError, decode, decode_header, encode
-from pherocom.world import delta as D
+from pherocom.world import vibit_diagnosis as D
 from pherocom.world.maps import load_env
 from pherocom.world.mass import MassConfig, run_one
 
@@ -108,7 +108,7 @@ def test_robot_model_and_kernel_run_the_same_sync(monkeypatch):
 
 
 def test_kernel_marking_by_events_equals_the_robot_models_scan(monkeypatch):
-    """The kernel visits only the cells that can change or be carried (world/delta.py
+    """The kernel visits only the cells that can change or be carried (world/vibit_sync.py
     _mark_sync_events); the robot model scans the whole window (agent.delta.mark_sync). At a high
     evaporation rate (0.5) the grids renormalise every 500 steps (whole windows), six robots
     meet and part often (old bases: the logs, and the scan when they do not reach back)."""

@@ -12,7 +12,7 @@ Points of the Pareto figure, per environment (E1/3/552, E4/12/552):
   qbits moves the bytes only, not the task-points);
 * the full window, 'delta' and 'sync' under 10 % and 30 % loss per 100-byte frame.
 
-Every point is a mass run of the lockstep engine with world/delta.py's byte count (the wire's
+Every point is a mass run of the lockstep engine with world/vibit_bytes.py's byte count (the wire's
 encoder kernels, hash-sampled: ``BYTES_EVERY``) over several seeds. Bytes are shown signed (as
 the swarm sends them: 65 bytes of signature per frame) and unsigned. Results go to a CSV
 (one row per run, the cache: a point already in it is not run again) and a PNG per environment.
@@ -122,9 +122,9 @@ def estimate_seconds(quick: bool, seeds: int, workers: int = 2) -> float:
 
 
 def _kernels_cached() -> bool:
-    """Whether numba's on-disk cache already holds world/delta.py's kernels for this source."""
+    """Whether numba's on-disk cache already holds world/vibit_*.py's kernels for this source."""
     d = os.environ.get("NUMBA_CACHE_DIR")
-    return bool(d) and any(Path(d).glob("world_*/delta.*.nbi"))
+    return bool(d) and any(Path(d).glob("world_*/vibit_*.nbi"))
 
 
 def _row(p: Point, cfg: MassConfig, r) -> dict:

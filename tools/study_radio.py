@@ -1,7 +1,7 @@
 """Report section: what walls and path loss do to PheroCom (issue 22, the radio models of agent/radio.py).
 
 Points, each a mass run of the lockstep engine over several seeds with the wire's byte count
-(world/delta.py, 1 dissemination in ``BYTES_EVERY``):
+(world/vibit_bytes.py, 1 dissemination in ``BYTES_EVERY``):
 
 * strategies 222, 555 and 552 on E1-E4 (the environment's robots; r_t 6 on the 20x30 maps, 13 on
   E4: the paper's headline radii) under the radio models ``disc`` (the paper's), ``los`` and

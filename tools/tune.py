@@ -47,7 +47,7 @@ from .tune_space import DIRECTIONS, Space, needs_bytes
 N_STARTUP = 5  # trials before pruning starts
 PRUNE_PERCENTILE = 25.0
 MAX_FRONT = 8  # Pareto points measured again on held-out seeds
-BYTES_EVERY = 64  # disseminations counted for the byte objectives (hash-sampled, world/delta.py)
+BYTES_EVERY = 64  # disseminations counted for the byte objectives (hash-sampled, world/vibit_bytes.py)
 POLL_SECONDS = 0.05
 STOP_SECONDS = 30.0  # an interrupt waits this long for the running trials to stop
 

@@ -62,7 +62,7 @@ OBJECTIVE_LABELS = {"task-points": ("task-points",), "combined": ("combined (H, 
 
 
 def needs_bytes(objective: str) -> bool:
-    """The objective counts ViBIT bytes (world/delta.py's path: about twice the cost of a run)."""
+    """The objective counts ViBIT bytes (world/vibit.py's path: about twice the cost of a run)."""
     return objective in ("task-points-per-kb", "pareto")
 
 

@@ -86,7 +86,7 @@ def pack_log(grid, out):
 @njit(cache=True, nogil=True)
 def pack_log_into(grid, out, runs, resid):
     """``pack_log`` on scratch ``runs`` and ``resid`` (int64, at least grid.size + 1 each): the mass
-    engine's byte count, which allocates nothing (world/delta.py)."""
+    engine's byte count, which allocates nothing (world/vibit_bytes.py)."""
     h, w = grid.shape
     n = 0
     for y in range(h):

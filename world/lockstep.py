@@ -44,8 +44,7 @@ from pherocom.agent.decision import SCRATCH_ROWS, decide_into
 from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
 
-from . import cycles, faults, radio_link
-from . import delta as vibit
+from . import cycles, faults, radio_link, vibit
 
 
 class LockstepState(NamedTuple):
@@ -265,7 +264,7 @@ def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_
                             and not (lossy and faults.lost(fx, i, j, c))):
                         c0 = cycles.lap(prof, cycles.SCAN, c0)
                         y0, x0, hh, ww = window(my, mx, radius, h, w)
-                        if dx is not None:  # ViBIT variant (world/delta.py; the radio there, on the cells carried)
+                        if dx is not None:  # ViBIT rule (world/vibit.py; the radio there, on the cells carried)
                             got = vibit.receive(dx, i, j, c, t, S[i], scales[i], S[j], scales[j, 0], free,
                                                 my, mx, y0, x0, hh, ww, psi_min, rl, y, x)
                         elif rl is not None and not radio_link.passes(rl, free, i, j, c, my, mx, y, x, hh * ww):
@@ -297,7 +296,7 @@ def _disseminate(i, t, y, x, S, scales, msg_pos, counter, diss, head, nxt, prv, 
     diss[i] += 1
     if fx.opt[1] > 0:  # others see i's channel as it was `latency` steps ago
         faults.send_delayed(fx, i, t, y, x, counter, msg_pos, S[i], scales[i], radius, psi_min, True)
-    if dx is not None:  # ViBIT variant (world/delta.py)
+    if dx is not None:  # ViBIT rule (world/vibit.py)
         c0 = cycles.lap(prof, cycles.BOOK, c0)
         y0, x0, hh, ww = window(y, x, radius, h, w)
         vibit.send(dx, i, counter[i], t, S[i], scales[i], free, y, x, y0, x0, hh, ww, r_v)
@@ -318,7 +317,7 @@ def advance(
     """Run steps ``st.scalars[2]`` .. ``t1 - 1`` of a run on its state ``st``. ``radius`` < 0 never
     happens here: unlimited range is passed as a radius covering the whole map. ``trails`` is
     int16[steps, N, 2], each robot's cell (x, y) after each step, or int16[0, N, 2] when not recorded.
-    ``dx`` (world.delta.DeltaState, opt-in) runs a ViBIT variant with bytes and per-frame loss;
+    ``dx`` (a rule's state of world/vibit.py, opt-in) runs a ViBIT rule with bytes and per-frame loss;
     None compiles the paper's path alone. ``exclusive`` (opt-in) also keeps robots off the cells
     other robots stand on, as physical robots: the paper's rule excludes only the cells claimed
     earlier in the step, so robots may swap cells or step onto one about to be left. ``prof``

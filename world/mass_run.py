@@ -16,11 +16,10 @@ import numpy as np
 from pherocom.agent.params import parse_strategy_code
 from pherocom.agent.pheromone import concentrations
 from pherocom.agent.rng import make_state
-from pherocom.transport.wire import SIGNED_EXTRA_BYTES
 
-from . import delta as vibit
-from . import faults, radio_link, replay
+from . import faults, radio_link, replay, vibit
 from .lockstep import advance, new_state, outputs
+from .vibit import vibit_totals
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +38,7 @@ class RunResult:
     trails: np.ndarray | None = field(default=None)  # (T, N, 2) cells (x, y) per step
     steps: int | None = None  # steps run (the config's unless a timing run was cut short)
     lost: np.ndarray | None = None  # (N,) messages each robot lost to link loss (faults), None without loss
-    vibit: dict | None = None  # world/delta.py's totals (vibit_totals), when the config asks for them
+    vibit: dict | None = None  # world/vibit.py's totals (vibit_totals), when the config asks for them
     radio_lost: np.ndarray | None = None  # (N,) frames each robot lost to the radio model, None with the disc
 
     def as_dict(self) -> dict:
@@ -72,13 +71,13 @@ def _kernel_args(cfg: MassConfig):
     return m, p, n, strat, starts, radius
 
 
-def delta_state(cfg: MassConfig, seed: int) -> vibit.DeltaState | None:
-    """The run's ViBIT variant state (world/delta.py), or None on the paper's path."""
+def delta_state(cfg: MassConfig, seed: int) -> vibit.FullState | vibit.DeltaState | vibit.SyncState | None:
+    """The run's ViBIT rule state (world/vibit.py), or None on the paper's path."""
     m, p, n, _, _, radius = _kernel_args(cfg)
     if not (cfg.uses_vibit_state and radius > 0 and not cfg.iaca):
         return None
-    return vibit.new_delta_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
-                                 cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
+    return vibit.new_rule_state(n, m.shape, radius, cfg.vibit, cfg.delta_period, cfg.delta_gap,
+                                cfg.wire_qbits, cfg.bytes_every or (1 << 62), cfg.frame_loss, seed,
                                  signed=not cfg.unsigned_vibit, psi_min=p.psi_min, repeat=cfg.delta_repeat,
                                  diagnose=cfg.diagnose, catch=cfg.delta_catchup,
                                  enter=cfg.delta_enter, quiet=cfg.delta_quiet)
@@ -150,20 +149,6 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     return RunResult(int(seed), int(tp), tp_steps, cellsteps, heat, aggs, cells, diss, wall,
                      trails[:done] if cfg.record_trails else None, steps=done, lost=lost, vibit=totals,
                      radio_lost=radio_lost)
-
-
-def vibit_totals(dx, disseminations: int) -> dict:
-    """One run's ViBIT figures: bytes per dissemination (unsigned, and signed: +65 a frame) over
-    the counted disseminations, frames per message, full windows and receptions lost."""
-    t = dx.tot.sum(axis=0)
-    k = int(t[vibit.T_COUNTED])
-    bpd = float(t[vibit.T_BYTES]) / k if k else None
-    return {"counted": k, "bytes": int(t[vibit.T_BYTES]), "bytes_sq": int(t[vibit.T_SQ]), "bytes_per_dissemination_unsigned": bpd,
-            "bytes_per_dissemination": bpd + SIGNED_EXTRA_BYTES if k else None,
-            "frames_per_dissemination": float(t[vibit.T_FRAMES]) / k if k else None,
-            "full_fraction": float(t[vibit.T_FULL]) / disseminations if disseminations else None,
-            "lost_receptions": int(t[vibit.T_LOST]),
-            **({"diagnosis": dx.dg.sum(axis=0).tolist()} if dx.opt[vibit.O_DIAG] else {})}
 
 
 _warm = False

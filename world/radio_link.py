@@ -4,7 +4,7 @@ Without it (``--radio disc``, the paper's) the kernel compiles the paper's path 
 (tests/test_mass_scale.py). With it, a message the aggregation rule accepted (in range, fresh, not
 lost to ``--loss``) still has to pass agent.radio.link_ok, the function the swarm's receiver asks
 (transport/link.py), between the sender's stated cell and the receiver's cell, for the frame's
-length in cells: the whole window, or the cells a delta or sync frame carries (world/delta.py).
+length in cells: the whole window, or the cells a delta or sync frame carries (world/vibit_delta.py, vibit_sync.py).
 The link draws are a hash of (seed, sender, counter, receiver): a message the channel offers to the
 same receiver twice meets the same draws, and any visiting order of senders gives the same run. A
 message the radio loses is counted in ``lost`` per receiver (the swarm's ``dropped.radio``) and
