@@ -31,7 +31,7 @@ from numba import njit
 
 from pherocom.agent.crt_rand import RAND_MAX, crt_rand, crt_shuffle, crt_state
 from pherocom.agent.params import PSI_MIN, ModelError
-from pherocom.agent.pheromone import window
+from pherocom.agent.pheromone import merge_window, window
 
 from .maps import load_env
 from .published_seeds import comparison
@@ -177,10 +177,11 @@ def _evaporate(psi, beta):
 
 
 @njit(cache=True, nogil=True)
-def _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells):
+def _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells, unit):
     """Robot ``r`` at (y, x) takes every newer message within ``radius``. Max-merge commutes, so the
     order of the senders does not matter; a sender's grid only changes in its own turn, so its last
-    message is its grid's window now."""
+    message is its grid's window now. The grids are true concentrations: merge_window's scales are
+    ``unit`` ([1, 1]), and as no value is below PSI_MIN its floor changes nothing (max(a, b) as theirs)."""
     n, h, w = psi.shape
     for s in range(n):
         if s == r or counter[s] == 0 or counter[s] <= last[r, s]:
@@ -191,9 +192,7 @@ def _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells):
             continue
         last[r, s] = counter[s]
         y0, x0, hh, ww = window(my, mx, radius, h, w)
-        for yy in range(y0, y0 + hh):
-            for xx in range(x0, x0 + ww):
-                psi[r, yy, xx] = max(psi[r, yy, xx], psi[s, yy, xx])
+        merge_window(psi[r], unit, psi[s], 1.0, y0, x0, y0, x0, hh, ww, PSI_MIN)
         aggs[r] += 1
         cells[r] += hh * ww
 
@@ -221,6 +220,7 @@ def run_replay(free, rooms, n_rooms, starts_yx, strategies, radius, steps, beta,
     tp_steps = np.empty(steps, np.int64)
     tp = 0
     record = trails.shape[0] > 0
+    unit = np.ones(2)  # the scales of true concentrations (merge_window)
     order = np.arange(n)
     crt_shuffle(order, state)  # once before the run; the permutation carries over step to step
     for t in range(steps):
@@ -231,7 +231,7 @@ def run_replay(free, rooms, n_rooms, starts_yx, strategies, radius, steps, beta,
             x = pos[r, 1]
             # 1. receive
             if radius > 0:
-                _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells)
+                _receive(psi, r, y, x, radius, counter, last, msg_pos, aggs, cells, unit)
             # 2-3. detect and decide
             ny, nx = _decide(psi[r], free, blocked, y, x, heading[r, 0], heading[r, 1], strategies[r], state)
             # 4-5. deposit, evaporate
