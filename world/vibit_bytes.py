@@ -109,7 +109,7 @@ def frames(wb, nbytes):
     return (size + FRAME_BYTES - 1) // FRAME_BYTES
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def sent(wb, i, full):
     """Robot i sent a message (a whole window or not): its size is not known yet."""
     wb.tot[i, T_FULL] += full

@@ -23,10 +23,11 @@ def lost(seed, sender, counter, receiver, frames, loss):
     return u >= (1.0 - loss) ** frames
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def frame_lost(wb, i, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww, full, stamp, extra):
     """Is sender j's latest message (counter c; ``full``, ``stamp``, ``extra`` as
-    vibit_bytes.message_bytes) lost on its way to receiver i? Counts the loss."""
+    vibit_bytes.message_bytes) lost on its way to receiver i? Counts the loss. Inlined: without loss
+    it is one test in the rule's receive, as before the rules had modules of their own."""
     if wb.fopt[1] <= 0.0:
         return False
     if wb.nbytes[j] < 0:  # not counted at its send: size it now (its grid is as it sent it)
