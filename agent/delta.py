@@ -38,7 +38,7 @@ A full window goes out
 After a dissemination ``P = S`` on the window. Receivers need nothing new: a delta is a
 max-merge of part of a window (the cells not carried raise nothing), and the newer-counter
 rule is unchanged. A receiver that missed messages only knows less, until a catch-up or a
-full window. Why these three, measured (issue 12's diagnosis, world/delta.py ``diagnose``):
+full window. Why these three, measured (issue 12's diagnosis, world/vibit_diagnosis.py):
 after each merge of a delta, the cells a full window would still have raised, by why the
 receiver lacked them; the rule of before (``repeat`` 1, no catch-up, no entering cells, a
 full window every 20) left them to messages missed by turn order, to gaps, and to knowledge
@@ -345,7 +345,7 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
     (``src``/``srcval``, merge_noting; ``ids`` ascending, each once) needs only base ``excl[q]``
     (sync_excl): no echo; ``echo[0]`` counts the cells left out so. A renormalised grid sends
     the whole window. (The lockstep kernel visits only the cells that can change or be carried,
-    with the same sync_cell: world/delta.py.)"""
+    with the same sync_cell: world/vibit_sync.py.)"""
     full = base <= 0
     full = _renormalised(S, P, scale0, pscale) or full
     py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]

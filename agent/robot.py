@@ -63,7 +63,7 @@ class RobotModel:
         self.delta, self.sync = vibit.is_delta, vibit.is_sync
         self.period, self.gap, self.repeat = vibit.period, vibit.gap, vibit.repeat
         self.catch, self.enter, self.quiet = vibit.catch_up, vibit.enter, vibit.quiet
-        if self.sync:  # as the kernel's world/delta.py: the stored values as last sent, rises, window stretches
+        if self.sync:  # as the kernel's world/vibit_sync.py: the stored values as last sent, rises, window stretches
             self.sent_S, self.sent_scale = self.S.copy(), self.scale[:1].copy()
             self.rose = np.zeros(self.S.shape, np.int64)
             self.inwin = np.zeros(self.S.shape, np.int64)

@@ -177,7 +177,7 @@ class Setup:
     # ViBIT rule (issue 12); the defaults keep every existing key and stored result
     vibit: VibitRule = VibitRule()  # full | delta | sync; delta's parameters off their defaults add _K/_G/_R to the key
     qbits: int | None = None  # wire precision of the byte count (None: from beta)
-    frame_loss: float = 0.0  # loss per 100-byte frame (world/delta.py)
+    frame_loss: float = 0.0  # loss per 100-byte frame (world/vibit_loss.py)
     count_bytes: bool = False  # count bytes per dissemination (hash-sampled; the run is the same, the key too)
     radio: str = "disc"  # radio model, canonical (agent/radio.py); the disc adds nothing to the key
 
@@ -272,7 +272,7 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
 
 @dataclass(frozen=True)
 class Vibit:
-    """One ViBIT point of a sweep (world/delta.py): the rule, the wire precision and the frame loss."""
+    """One ViBIT point of a sweep (world/vibit.py): the rule, the wire precision and the frame loss."""
 
     rule: VibitRule = VibitRule()
     qbits: int | None = None

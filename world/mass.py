@@ -67,10 +67,10 @@ class MassConfig:
     latency: int = 0  # steps
     fail: tuple[tuple[int, int], ...] = ()  # (N, STEP): the N highest ids present fail at STEP
     join: tuple[tuple[int, int], ...] = ()  # (N, STEP): N more robots join at STEP (robots counts the start)
-    # ViBIT rule and its accounting (world/delta.py; the defaults run the paper's path alone)
+    # ViBIT rule and its accounting (world/vibit.py; the defaults run the paper's path alone)
     vibit: VibitRule = VibitRule()  # full (the paper's whole window) | delta | sync (agent/vibit_rule.py)
     qbits: int | None = None  # wire precision of the byte count (None: transport.wire.qbits_for(beta))
-    diagnose: bool = False  # 'delta': count what a full window would have added (world/delta.py dg)
+    diagnose: bool = False  # 'delta': count what a full window would have added (world/vibit_diagnosis.py)
     bytes_every: int = 0  # count the bytes of 1 in k disseminations (hash-sampled; 0 = no count)
     frame_loss: float = 0.0  # loss per 100-byte frame (a message of k frames survives with (1-p)**k)
     unsigned_vibit: bool = False  # frames counted for the loss without the 65-byte signature
@@ -183,7 +183,7 @@ class MassConfig:
 
     @property
     def uses_vibit_state(self) -> bool:
-        """A variant, a byte count or a frame loss: the engine runs world/delta.py's path."""
+        """A variant, a byte count or a frame loss: the engine runs world/vibit.py's path."""
         return self.vibit.variant != "full" or self.bytes_every > 0 or self.frame_loss > 0
 
     @property
