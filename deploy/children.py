@@ -20,7 +20,7 @@ class Ending(StrEnum):
 
     KILL = "kill"  # ctl kill / a scheduled kill
     RESTART = "restart"  # ended to be started again (ctl restart)
-    LOST = "lost"  # a remote robot unheard for --remote-timeout (it may be heard again)
+    LOST = "lost"  # a remote robot whose token was gone for --remote-timeout (it may come back)
     ENDED = "ended"  # a remote robot that ended on its own
     EXITED = "exited"  # a local process that exited by itself mid-run
     NEVER_JOINED = "never joined"  # a remote id nobody started
@@ -38,6 +38,7 @@ class Child:
     paused: bool = False
     cpu_ready: float | None = None
     ending: Ending | None = None  # why it ended before the run did, if it did
+    nonce: str | None = None  # a local process's own random id, from its statuses (a remote one's: proc.nonce)
 
     @property
     def ended_by(self) -> str | None:
@@ -98,19 +99,26 @@ class _Forked:
 
 
 class RemoteProc:
-    """A robot started by hand on another host (``pherocom robot``), known only by its status
-    messages: it joins with its first status, ends with its ``final`` one, and is *lost* (exit
-    code -1) after ``lost_after`` wall seconds of silence. A lost process that is heard again (its
-    host was cut off, or stalled, for longer than that) rejoins. Signals become the stop command.
+    """A robot started by hand on another host (``pherocom robot``), known by its status messages
+    and its liveliness token (deploy/presence.py): it joins with its first status (its pid and
+    nonce), ends with its ``final`` one, and is *lost* (exit code -1) once its token has been gone
+    for ``lost_after`` wall seconds. A lost process whose token comes back (its host was cut off,
+    or it stalled, for longer than zenoh's lease, and it reconnected) rejoins. Signals become the
+    stop command.
 
     >>> p = RemoteProc(2, send_stop=lambda: None, lost_after=0.0)
-    >>> p.seen({"pid": 7, "nonce": "a"}), p.poll(), p.lost
-    (True, -1, True)
-    >>> p.seen({"pid": 8, "nonce": "b"}), p.seen({"pid": 7, "nonce": "a"}), p.returncode, p.rejoins
-    (False, True, None, 1)
+    >>> p.tokens(frozenset({"a"})); p.seen({"pid": 7, "nonce": "a"}), p.poll()
+    (True, None)
+    >>> p.tokens(frozenset()); p.poll(), p.lost
+    (-1, True)
+    >>> p.seen({"pid": 8, "nonce": "b"}), p.seen({"pid": 7, "nonce": "a"})
+    (False, False)
+    >>> p.tokens(frozenset({"a"})); p.returncode, p.rejoins, p.seen({"pid": 7, "nonce": "a"})
+    (None, 1, True)
     """
 
-    def __init__(self, rid: int, send_stop: Callable[[], None], lost_after: float = 5.0) -> None:
+    def __init__(self, rid: int, send_stop: Callable[[], None], lost_after: float = 5.0,
+                 tokens: frozenset[str] = frozenset()) -> None:
         self.rid = rid
         self.pid: int | None = None
         self.host: str | None = None
@@ -118,33 +126,46 @@ class RemoteProc:
         self.returncode: int | None = None
         self.lost_after = float(lost_after)
         self._send_stop = send_stop
-        self._last: float | None = None
-        self.lost = False  # silent for lost_after seconds; undone if the same process is heard again
+        self._tokens = tokens  # the nonces of the processes holding a token for this id now
+        self._gone_since: float | None = None  # since when the joined process's token is gone
+        self.lost = False  # its token gone for lost_after seconds; undone when the token is back
         self.rejoins = 0
-        self.silent_s = 0.0  # wall seconds without a status over the gaps it was lost in (timeout included)
-        self._lock = threading.Lock()  # seen() runs on zenoh's threads, poll() on the launcher's
+        self.silent_s = 0.0  # wall seconds without its token over the gaps it was lost in (timeout included)
+        self._lock = threading.Lock()  # seen() and tokens() run on zenoh's threads, poll() on the launcher's
 
     def seen(self, status: dict) -> bool:
         """Take a status message; False if it is from another process than the one that joined
-        (or from any process once this one ended)."""
+        (or from any process once this one ended or was lost)."""
         with self._lock:
-            same = self.pid is not None and (status.get("pid"), status.get("nonce")) == (self.pid, self.nonce)
-            now = time.monotonic()
-            if self.lost and same:
-                self.silent_s += now - self._last
-                self._last = now  # before returncode is cleared: poll() must not find it lost again
-                self.lost, self.returncode = False, None
-                self.rejoins += 1
             if self.returncode is not None:
                 return False
             if self.pid is None:
                 self.pid, self.host, self.nonce = status.get("pid"), status.get("host"), status.get("nonce")
-            elif not same:
+                self._presence(time.monotonic())
+            elif (status.get("pid"), status.get("nonce")) != (self.pid, self.nonce):
                 return False
-            self._last = now
             if status.get("final"):
                 self.returncode = 0
             return True
+
+    def tokens(self, nonces: frozenset[str]) -> None:
+        """The liveliness tokens held for this robot id now (deploy/presence.py)."""
+        with self._lock:
+            self._tokens = nonces
+            self._presence(time.monotonic())
+
+    def _presence(self, now: float) -> None:
+        """The joined process's token came (back: it rejoins if it was lost) or went (lock held)."""
+        if self.pid is None or (self.returncode is not None and not self.lost):  # not joined, or ended
+            return
+        if self.nonce in self._tokens:
+            if self.lost:
+                self.silent_s += now - self._gone_since
+                self.lost, self.returncode = False, None
+                self.rejoins += 1
+            self._gone_since = None
+        elif self._gone_since is None:
+            self._gone_since = now
 
     @property
     def joined(self) -> bool:
@@ -158,7 +179,8 @@ class RemoteProc:
 
     def poll(self) -> int | None:
         with self._lock:
-            if self.returncode is None and self._last is not None and time.monotonic() - self._last >= self.lost_after:
+            gone = self._gone_since
+            if self.returncode is None and gone is not None and time.monotonic() - gone >= self.lost_after:
                 self.returncode, self.lost = -1, True
             return self.returncode
 

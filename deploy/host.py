@@ -61,12 +61,11 @@ from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 
 from .robot_options import RobotOptions, id_taken
-from .supervisor import Processes, Signals
+from .supervisor import Loop, Processes, Signals, close_session
 
 READY_STATES = ("ready", "running")
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
-PROGRESS_S = 5.0
 STOP_GRACE_S = 15.0  # after the run's stop, wall seconds a robot gets to end by itself
 
 
@@ -200,6 +199,8 @@ class Host:
         self.t0 = time.monotonic()
         self.t_ready: float | None = None
         self._last_progress: tuple[float, dict[int, int]] = (self.t0, {})  # (when, steps by id) of the last line
+        self.gone_for: float | None = None  # the world's silence when the block gave the run up
+        self._loop: Loop | None = None
 
     def say(self, msg: str) -> None:
         self._log(msg)
@@ -369,43 +370,43 @@ class Host:
                 self.shutdown()
 
     def loop(self) -> int:
-        p = self.plan
-        next_progress = None
-        gone_for = None
-        while not self.signal_received:
-            self.check()
-            now = time.monotonic()
-            if self.t_ready is None and self.ready():
-                self.t_ready = now
-                self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
-                pids = [r.child.pid for r in self.robots.values()]
-                self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
-                         f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
-                         f"out {self.out}")
-                next_progress = now + PROGRESS_S
-            if next_progress is not None and now >= next_progress:
-                self.log(self.progress_line())
-                next_progress = now + PROGRESS_S
-            if not self.alive():
-                break
-            if self.stop_heard and self._stop_at is None:
-                self._stop_at = now
-            if self._stop_at is not None and now - self._stop_at > STOP_GRACE_S:
-                break  # told to stop but not ended: shutdown() signals them
-            silent = now - (self.world_seen or self.t0)
-            if not self.stop_heard and self.give_up and silent > self.give_up:
-                gone_for = silent
-                self.say(f"pherocom host: no word from the world of run {p.run} for {silent:.0f} s: the run went "
-                         "away; stopping the block")
-                break
-            time.sleep(0.1)
+        """Until the block ended, the run's stop (and its grace), the run went away, or a signal
+        (deploy/supervisor.Loop, as the launcher's); the exit status."""
+        self._loop = Loop(self.signals, 0.1, lambda _now: self.log(self.progress_line()))
+        self._loop.run(self._tick)
         self.check()
         if self.signal_received:
             return SIGNAL_EXIT.get(self.signal_received, 1)
         died = [r for r in self.robots.values() if r.child.proc.returncode not in (0, None)]
         if died:
             return EXIT_DIED
-        return EXIT_RUN_GONE if gone_for is not None else EXIT_OK
+        return EXIT_RUN_GONE if self.gone_for is not None else EXIT_OK
+
+    def _tick(self, now: float) -> bool:
+        """One turn of the main loop: deaths said, the ready line; False when the block is done."""
+        p = self.plan
+        self.check()
+        if self.t_ready is None and self.ready():
+            self.t_ready = now
+            self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
+            pids = [r.child.pid for r in self.robots.values()]
+            self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
+                     f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
+                     f"out {self.out}")
+            self._loop.start_progress(now)
+        if not self.alive():
+            return False
+        if self.stop_heard and self._stop_at is None:
+            self._stop_at = now
+        if self._stop_at is not None and now - self._stop_at > STOP_GRACE_S:
+            return False  # told to stop but not ended: shutdown() signals them
+        silent = now - (self.world_seen or self.t0)
+        if not self.stop_heard and self.give_up and silent > self.give_up:
+            self.gone_for = silent
+            self.say(f"pherocom host: no word from the world of run {p.run} for {silent:.0f} s: the run went "
+                     "away; stopping the block")
+            return False
+        return True
 
     def shutdown(self) -> None:
         """Stop and reap every robot of the block (SIGTERM, then SIGKILL), end the fork server,
@@ -414,11 +415,7 @@ class Host:
         self.check()
         self.procs.end()
         shutil.rmtree(self.out / "auth", ignore_errors=True)
-        if self.session is not None:
-            try:
-                self.session.close()
-            except Exception:  # noqa: BLE001
-                pass
+        close_session(self.session)
 
     def summary(self, code: int) -> dict:
         per = []

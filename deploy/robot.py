@@ -19,12 +19,9 @@ decide (the cells other robots stand on or head to are ``occupied``), deposit, e
 disseminate (wire-encoded, published on the key of the region of its cell), count the model's
 verdicts (Receiver.account: the model is the only judge), then think for ``Emulation.think``, send
 the target cell to the world and wait for the world's word that the motion ended (arrived or
-blocked). The step counter is the model's. If the world goes silent, the robot waits (re-sending
-its target every second) and resumes when the world is back; it never busy-loops. A world that came
-back as a new process (its status names another pid: the launcher restarted it from its checkpoint)
-is sent the target again at once, even if the robot did not yet count it as silent. After
-``Emulation.step_timeout`` of robot time with the world alive but no word on the step, it decides
-again from its last true cell. With a step budget (``--steps N``) it stops once its N-th step
+blocked; deploy/robot_step.WorldLink: a silent world is waited for, a restarted one is sent the
+target again, a step the world says nothing of times out after ``Emulation.step_timeout``). The
+step counter is the model's. With a step budget (``--steps N``) it stops once its N-th step
 ended: state ``done``, its disc standing, still reporting, until the launcher (which ends the run
 when all are done) stops it.
 
@@ -35,6 +32,9 @@ A restarted robot (``--incarnation N``) starts its dissemination counter at ``N 
 epoch N in its frames, so the others do not take its new messages for stale ones. Every frame is
 signed with the robot's own key (transport.auth: the run's ``keys/robot_<id>.key``, or ``--key
 FILE`` on another host) unless the run is insecure.
+
+Presence: the process holds a liveliness token, ``alive/robot/<id>/<nonce>``, while its session
+lives; the launcher learns from its DELETE that the process is gone (deploy/presence.py).
 
 Published (the key table and payload codecs are in transport/protocol.py): ViBIT messages,
 ``robot/<id>/target``, ``robot/<id>/status`` (twice a wall second and at the end, with
@@ -59,8 +59,7 @@ import numpy as np
 
 from pherocom.transport import node
 from pherocom.transport.protocol import (
-    BLOCKED, INVALID, AggEvent, Arrival, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, Poses,
-    ProtocolError, RobotStatus, Target, WorldStatus,
+    AggEvent, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, ProtocolError, RobotStatus, Target,
 )
 from pherocom.world import rundir
 
@@ -69,18 +68,17 @@ from pherocom.world.specs import SwarmSpec
 from .robot_clock import RobotClock
 from .robot_options import RobotOptions, id_taken
 from .robot_radio import Radio
-from .robot_world import WorldView
+from .robot_step import WorldLink
 
 COUNTER_EPOCH_BITS = 24
-STATUS_MAX_GAP_S = 2.0  # a robot slower than this per step still reports this often (liveness)
-WORLD_TIMEOUT_S = 2.0  # wall seconds without a word from the world before a robot waits for it
+STATUS_MAX_GAP_S = 2.0  # a robot slower than this per step still reports this often
 _HOST = socket.gethostname()
 
 
 def status_gap(period: float, step_s: float, remote_timeout: float) -> float:
     """Wall seconds between two statuses: the run's period (``status_hz``), or one step when steps
-    are slower, but at most STATUS_MAX_GAP_S and a third of the remote time-out (the launcher counts
-    a silent remote robot as lost). So a crowded machine, where a step takes seconds, does not pay
+    are slower, but at most STATUS_MAX_GAP_S and a third of the remote time-out (so ``ctl status``
+    and the launcher's progress line stay current). So a crowded machine, where a step takes seconds, does not pay
     several statuses per step, for every robot and for the launcher that decodes them.
 
     >>> status_gap(0.5, 0.04, 6.0), status_gap(0.5, 1.0, 6.0), status_gap(0.5, 3.3, 6.0), status_gap(0.5, 3.3, 3.0)
@@ -145,32 +143,18 @@ class RobotProcess:
         self.qbits = net.qbits or qbits_for(self.params.beta)
         self.think_s = em.think
         self.step_timeout_s = em.step_timeout
-        self.world_timeout = WORLD_TIMEOUT_S
-        # a robot started by hand on another host has no parent to watch: it ends after this many
-        # wall seconds without the world (0 = waits for ever)
-        self.give_up_s = float(give_up_s)
         self.status_period = 1.0 / em.status_hz
         self.map_period = 1.0 / em.map_hz if em.map_hz else None
         self.model = None
         self.cell: tuple[int, int] | None = None
-        self.world = WorldView()  # every robot's true cell and target, as the world last said
-        self.world_running = False
-        self.world_seen = time.monotonic()  # of the last message from the world (or of our start)
-        self.world_pid: int | None = None
-        self.world_restarted = threading.Event()  # a new world process: re-send the current target
-        self.world_restarts_seen = 0
-        self.pending_step = -1
-        self.world_step = 0  # the world's last answered step number: the next is +1 (world/targets.py)
-        self.arrival: Arrival | None = None
-        self.arrived = threading.Event()
-        self.pose_event = threading.Event()
         self.stop = threading.Event()
+        # the world server and the step's conversation with it (deploy/robot_step.py); a robot
+        # started by hand on another host has no parent to watch: it ends after give_up_s wall
+        # seconds without the world (0 = waits for ever)
+        self.link = WorldLink(self.id, self.clock, log, self.stop, em.step_timeout, give_up_s)
+        self.world = self.link.view  # every robot's true cell and target, as the world last said
         self.state = "starting"
-        self.blocked = 0
-        self.invalid = 0
-        self.step_timeouts = 0
         self.refused = False  # the launcher told this process its id belongs to another one
-        self.world_waits = 0
         self.nonce = secrets.token_hex(6)  # who this process is, whatever its host's pid space
         self.radio = Radio(session, self.keys, self.id, self.rx, self.clock, self.world.arrays, lambda: self.cell,
                            radius=self.radius, k_radius=self.k_radius, tile=self.tile, shape=self.shape,
@@ -188,10 +172,10 @@ class RobotProcess:
         rid = self.id
         block = zenoh.CongestionControl.BLOCK
         self.radio.attach(zenoh)
-        self._poses_sub = s.declare_subscriber(self.keys.poses, self._on_poses)
+        self._poses_sub = s.declare_subscriber(self.keys.poses, self.link.on_poses)
         self._subs = [
-            s.declare_subscriber(self.keys.world_status, self._on_world_status),
-            s.declare_subscriber(self.keys.arrival(rid), self._on_arrival),
+            s.declare_subscriber(self.keys.world_status, self.link.on_world_status),
+            s.declare_subscriber(self.keys.arrival(rid), self.link.on_arrival),
             s.declare_subscriber(self.keys.cmd_robots, self._on_cmd),
             s.declare_subscriber(self.keys.cmd_robot(rid), self._on_cmd),
         ]
@@ -199,46 +183,8 @@ class RobotProcess:
         self._status_pub = s.declare_publisher(self.keys.status(rid), congestion_control=block)
         self._map_pub = s.declare_publisher(self.keys.map(rid))
         self._agg_pub = s.declare_publisher(self.keys.agg(rid))
-
-    def _take_world(self, w: Arrival | Poses) -> None:
-        """Every robot's true cell and motion target."""
-        self.world.take(w)
-        self.world_seen = time.monotonic()
-
-    def _on_poses(self, sample) -> None:
-        try:
-            p = Poses.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
-        self._take_world(p)
-        self.world_running = p.running
-        if self.cell is None and self.world.known(self.id):
-            self.cell = self.world.cell(self.id)
-        self.pose_event.set()
-
-    def _on_world_status(self, sample) -> None:
-        """The world's 2 Hz heartbeat: enough to know it is alive once we no longer take poses."""
-        self.world_seen = time.monotonic()
-        try:
-            pid = WorldStatus.decode(sample.payload.to_bytes()).pid
-        except ProtocolError:
-            pid = None
-        if pid is not None and pid != self.world_pid:
-            if self.world_pid is not None:
-                self.world_restarts_seen += 1
-                self.world_restarted.set()
-            self.world_pid = pid
-        self.pose_event.set()
-
-    def _on_arrival(self, sample) -> None:
-        try:
-            a = Arrival.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
-        self._take_world(a)
-        if a.step == self.pending_step:
-            self.arrival = a
-            self.arrived.set()
+        # presence: held while this session lives; the launcher hears its DELETE (deploy/presence.py)
+        self._token = s.liveliness().declare_token(self.keys.alive(rid, self.nonce))
 
     def _on_cmd(self, sample) -> None:
         try:
@@ -282,8 +228,7 @@ class RobotProcess:
 
     def request_stop(self) -> None:
         self.stop.set()
-        self.arrived.set()
-        self.pose_event.set()
+        self.link.wake()
 
     # -- the robot's life ------------------------------------------------------------
     def _wait(self, event: threading.Event, wall_seconds: float) -> bool:
@@ -298,26 +243,19 @@ class RobotProcess:
                 return not self.stop.is_set()
         return False
 
-    def _world_gone(self) -> bool:
-        """A hand-started robot's end: no word from the world for ``give_up_s`` wall seconds."""
-        if self.give_up_s and time.monotonic() - self.world_seen > self.give_up_s:
-            self.log(f"robot {self.id}: no word from the world for {self.give_up_s:g} s; giving up")
-            self.request_stop()
-            return True
-        return False
-
     def start(self) -> bool:
         """Wait for the world to tell us where we are; build the model; True when ready."""
         from pherocom.agent.robot import RobotModel
 
         self.state = "waiting-world"
-        while self.cell is None and not self.stop.is_set() and not self._world_gone():
-            self.pose_event.wait(0.5)
-            self.pose_event.clear()
-            if self.cell is None:
+        while not self.world.known(self.id) and not self.stop.is_set() and not self.link.gone():
+            self.link.pose_event.wait(0.5)
+            self.link.pose_event.clear()
+            if not self.world.known(self.id):
                 self._status_pub.put(self.status().encode())
         if self.stop.is_set():
             return False
+        self.cell = self.world.cell(self.id)
         self.model = RobotModel(self.id, self.free, self.map.rooms, self.params, self.strategy, radius=self.radius,
                                 cell=self.cell, seed=self.model_seed, vibit=self.spec.network.vibit_rule)
         self.model.counter = self.incarnation << COUNTER_EPOCH_BITS
@@ -350,65 +288,13 @@ class RobotProcess:
         self._move(target)
 
     def _move(self, target: tuple[int, int]) -> None:
+        """Send the step's target to the world and wait until the step ended (deploy/robot_step.py)."""
         m = self.model
-        self.pending_step = self.world_step + 1  # after a step time-out: the same number again
-        self.arrival = None
-        self.arrived.clear()
-        order = Target(self.pending_step, target[0], target[1], self.incarnation).encode()
-        self.world_restarted.clear()
-        self._target_pub.put(order)
-        sent_at, sent_wall = self.clock.now(), time.monotonic()
-        waiting_world = False
-        while not self.stop.is_set():
-            if self._wait(self.arrived, 1.0):
-                if waiting_world:
-                    self.log(f"robot {self.id}: world is back")
-                break
-            if self.stop.is_set():
-                return
-            if self.world_restarted.is_set():  # a restarted world may not have had this order
-                self.world_restarted.clear()
-                self.log(f"robot {self.id}: the world restarted (pid {self.world_pid}); step {m.steps} sent again")
-                self._target_pub.put(order)
-                sent_at, sent_wall = self.clock.now(), time.monotonic()
-                continue
-            silent = time.monotonic() - self.world_seen > self.world_timeout
-            if silent and self._world_gone():
-                return
-            if silent:
-                if not waiting_world:
-                    waiting_world = True
-                    self.world_waits += 1
-                    self.state = "waiting-world"
-                    self.log(f"robot {self.id}: lost the world; waiting")
-                self._target_pub.put(order)  # the world may have restarted
-                continue
-            if waiting_world:
-                waiting_world = False
-                self.state = "running"
-                self.log(f"robot {self.id}: world is back")
-                self._target_pub.put(order)
-                sent_at, sent_wall = self.clock.now(), time.monotonic()
-                continue
-            # No word on this step from a world that is alive: decide again, but only after the
-            # robot-time limit AND a few wall seconds (at high speed-ups the former is short).
-            if self.clock.now() - sent_at > self.step_timeout_s and \
-                    time.monotonic() - sent_wall > 3 * self.world_timeout:
-                self.step_timeouts += 1
-                break
-        if self.stop.is_set():
+        order = lambda k: Target(k, target[0], target[1], self.incarnation).encode()  # noqa: E731
+        cell = self.link.step(order, self._target_pub.put, self._wait, self._set_state, m.steps, m.cell)
+        if cell is None:
             return
         self.state = "running"
-        a = self.arrival
-        if a is not None:
-            self.world_step = a.step
-            if a.status == BLOCKED:
-                self.blocked += 1
-            elif a.status == INVALID:
-                self.invalid += 1
-            cell = a.cell
-        else:
-            cell = self.world.cell(self.id) or m.cell
         old = m.cell
         m.move(cell)
         self.cell = m.cell
@@ -416,13 +302,16 @@ class RobotProcess:
             self.radio.subscribe(m.cell)
         self._report()
 
+    def _set_state(self, state: str) -> None:
+        self.state = state
+
     def live(self) -> None:
         if not self.start():
             return
         self.state = "ready"
-        while not self.world_running and not self.stop.is_set() and not self._world_gone():
-            self.pose_event.clear()
-            self._wait(self.pose_event, 0.5)
+        while not self.link.running and not self.stop.is_set() and not self.link.gone():
+            self.link.pose_event.clear()
+            self._wait(self.link.pose_event, 0.5)
         if self.stop.is_set():
             return
         self.state = "running"
@@ -456,8 +345,8 @@ def robot_status(rp: RobotProcess, final: bool = False) -> RobotStatus:
         final=final, steps=m.steps if m else 0, cell=list(m.cell) if m else None,
         strategy=int(rp.strategy), counters=rp.rx.counters.as_dict(),
         heard=rp.radio.heard, bytes_heard=rp.radio.bytes_heard, pending=rp.rx.pending,
-        blocked=rp.blocked, invalid=rp.invalid, step_timeouts=rp.step_timeouts,
-        world_waits=rp.world_waits, clock=rp.clock.now(), clock_rate=rp.clock.current_rate(),
+        blocked=rp.link.blocked, invalid=rp.link.invalid, step_timeouts=rp.link.step_timeouts,
+        world_waits=rp.link.world_waits, clock=rp.clock.now(), clock_rate=rp.clock.current_rate(),
         subscriptions=len(rp.radio.subs), qbits=rp.qbits, ring_full=rp.radio.ring_full,
         cpu_s=node.cpu_seconds(), rss=node.rss_bytes(), time=time.time(), host=_HOST,
         nonce=rp.nonce,

@@ -1,15 +1,19 @@
 """What the launcher (deploy/swarm.py) and ``pherocom host`` (deploy/host.py) share as supervisors of
 child processes: the table of every process they started (forked from the warm fork server, else
-exec'd), its pids file, SIGINT/SIGTERM (a second signal hurries the stop), and the stop that ends
-and reaps them all, so that no child outlives its supervisor or is left a zombie."""
+exec'd), its pids file, SIGINT/SIGTERM (a second signal hurries the stop), the main loop (a tick,
+then the progress line every 5 s once the run is under way), and the stop that ends and reaps them
+all, so that no child outlives its supervisor or is left a zombie."""
 
 from __future__ import annotations
 
 import signal
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 from .children import Child, Forker, exec_child, pids_record, reap
+
+PROGRESS_S = 5.0  # wall seconds between two progress lines
 
 
 class Signals:
@@ -34,6 +38,41 @@ class Signals:
         if self.received:
             self.hurry = True
         self.received = signum
+
+
+class Loop:
+    """A supervisor's main loop: until a signal (or ``stopped()``), ``tick(now)`` (False: the run
+    is over), then, once :meth:`start_progress` was called, ``progress(now)`` every PROGRESS_S
+    seconds, then a nap of ``poll_s``. ``now`` is time.monotonic(); each supervisor writes its own
+    progress line.
+
+    >>> seen = []
+    >>> loop = Loop(Signals(), 0.0, lambda now: seen.append("progress"))
+    >>> loop.start_progress(-PROGRESS_S)
+    >>> loop.run(lambda now: seen.append("tick") or len(seen) < 3)
+    >>> seen
+    ['tick', 'progress', 'tick']
+    """
+
+    def __init__(self, signals: Signals, poll_s: float, progress: Callable[[float], None]) -> None:
+        self.signals = signals
+        self.poll_s = poll_s
+        self.progress = progress
+        self.progress_at: float | None = None
+
+    def start_progress(self, now: float) -> None:
+        """The first progress line PROGRESS_S seconds after ``now``."""
+        self.progress_at = now + PROGRESS_S
+
+    def run(self, tick: Callable[[float], bool], stopped: Callable[[], bool] = lambda: False) -> None:
+        while not self.signals.received and not stopped():
+            now = time.monotonic()
+            if not tick(now):
+                return
+            if self.progress_at is not None and now >= self.progress_at:
+                self.progress(now)
+                self.progress_at = now + PROGRESS_S
+            time.sleep(self.poll_s)
 
 
 class Processes:
@@ -87,3 +126,13 @@ class Processes:
         """Stop the fork server (after the children)."""
         if self.forker is not None:
             self.forker.stop()
+
+
+def close_session(session) -> None:
+    """A supervisor's zenoh session closed at its end (None: it never opened; an error: it is closing anyway)."""
+    if session is None:
+        return
+    try:
+        session.close()
+    except Exception:  # noqa: BLE001
+        pass

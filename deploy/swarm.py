@@ -128,8 +128,9 @@ from pherocom.world.specs import SwarmSpec
 
 from . import zenoh_auth
 from .children import Child, RemoteProc
+from .presence import Presence
 from .robot_options import RobotOptions
-from .supervisor import Processes, Signals
+from .supervisor import Loop, Processes, Signals, close_session
 from .swarm_control import Control, live_status
 from .swarm_inbox import Inbox
 from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line, world_steps
@@ -203,6 +204,7 @@ class Launcher:
         self.t_start: float | None = None
         self.t_end: float | None = None
         self.alive_at_end: dict[int, bool] = {}
+        self.present_at_end: dict[int, bool] = {}  # holding its liveliness token when the run ended
         self.resources: dict = {}
         self.next_id = 0
         self.error: str | None = None
@@ -212,6 +214,7 @@ class Launcher:
         self.liveness = Liveness()
         self.inbox = Inbox(self.liveness, self.children)
         self.status, self.maps, self.ctlq = self.inbox.status, self.inbox.maps, self.inbox.ctl  # the same objects
+        self.presence = Presence(self.children, self.inbox.dropped)  # robot processes' liveliness tokens
         self.meter = ResourceMeter()
         # set by prepare() (the run's identity and directory) and open_zenoh() (its network)
         self.gridmap = None
@@ -302,6 +305,8 @@ class Launcher:
             s.declare_subscriber(self.keys.world_status, self.inbox.on_world_status),
             # maps of remote robots only (a local one leaves its final map in robots/; deploy/robot.py)
             *(s.declare_subscriber(self.keys.map(rid), self.inbox.on_map) for rid in self.remote_ids),
+            # who is there: every robot process's token, those declared before us too (deploy/presence.py)
+            s.liveliness().declare_subscriber(self.keys.alive_all, self.presence.on_sample, history=True),
         ]
         self._zq = [
             s.declare_queryable(self.keys.config, self._on_config_query),
@@ -335,7 +340,7 @@ class Launcher:
     def add_remote(self, rid: int) -> Child:
         """A robot id that a process on another host will take (``pherocom robot``)."""
         stop = lambda: self.session.put(self.keys.cmd_robot(rid), CmdStop().encode())  # noqa: E731
-        c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, self.spec.network.remote_timeout),
+        c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, self.spec.network.remote_timeout, self.presence.nonces(rid)),
                   rundir.log_path(self.out, f"robot_{rid}"))
         self.procs.add(c)
         self.children[rid] = c
@@ -343,22 +348,21 @@ class Launcher:
         return c
 
     def wait_ready(self, timeout: float) -> None:
+        """Until every process reported ready (SwarmError: one died, or ``timeout`` passed), a stop or a signal."""
         deadline = time.monotonic() + timeout
-        while True:
-            if self.signal_received:
-                return
-            died = died_starting(self.world, self.children)
-            if died:
-                raise SwarmError(died)
-            world_ok, waiting = not_ready(self.world, self.world_status, self.children, self.status)
-            if world_ok and not waiting:
-                return
-            self._housekeeping()  # ctl answers (status, stop...) while we wait, maybe minutes for remote robots
-            if self.stop_requested:
-                return
-            if time.monotonic() > deadline:
-                raise SwarmError(not_ready_message(timeout, world_ok, waiting, self.out))
-            time.sleep(0.05)
+        Loop(self.signals, 0.05, lambda _now: None).run(lambda now: self._starting(now > deadline, timeout),
+                                                        lambda: self.stop_requested)
+
+    def _starting(self, late: bool, timeout: float) -> bool:
+        if died := died_starting(self.world, self.children):
+            raise SwarmError(died)
+        world_ok, waiting = not_ready(self.world, self.world_status, self.children, self.status)
+        if world_ok and not waiting:
+            return False
+        self._housekeeping()  # ctl answers (status, stop...) while we wait, maybe minutes for remote robots
+        if late and not self.stop_requested:
+            raise SwarmError(not_ready_message(timeout, world_ok, waiting, self.out))
+        return True
 
     def _housekeeping(self) -> None:
         """Main-thread chores: ctl queries, robots to resynchronise, id claims to refuse."""
@@ -372,8 +376,9 @@ class Launcher:
         return self.control.act(cmd)
 
     def live_status(self) -> dict:
-        return live_status(self.run_id, self.gridmap.name, self.now(), self.children, self.status,
-                           self.world_status, self.world.pid if self.world else None, self.out)
+        return {**live_status(self.run_id, self.gridmap.name, self.now(), self.children, self.status, self.world_status,
+                              self.world.pid if self.world else None, self.out, self.presence.present),
+                "control_dropped": dict(sorted(self.inbox.dropped.items()))}
 
     def schedule(self, t: float, command: Command) -> None:
         self.events.add(t, command)
@@ -431,26 +436,27 @@ class Launcher:
         return summary
 
     def loop(self) -> None:
+        """Until --duration, the step budget, a stop or a signal (deploy/supervisor.Loop)."""
+        loop = Loop(self.signals, 0.05, lambda _now: self.progress(self.now()))
+        loop.start_progress(self.t_start)
+        loop.run(lambda _now: self._tick(self.now()), lambda: self.stop_requested)
+
+    def _tick(self, now: float) -> bool:
+        """One turn of the main loop at ``now`` seconds into the run; False when the run is over."""
         duration, budget = self.spec.duration, self.spec.network.steps
-        next_progress = 5.0
-        while not self.signal_received and not self.stop_requested:
-            now = self.now()
-            if duration and now >= duration:
-                break
-            if budget and _all_done(self.children, self.status, self.world_status, budget):
-                self.log(f"pherocom swarm: t={now:.1f}s every robot made its {budget} steps")
-                break
-            for done in self.events.fire_due(now, self.act):
-                self.events_done.append(done)
-                self.log(f"pherocom swarm: t={now:.1f}s {done['op']}: {done['result']}")
-            self._housekeeping()
-            if err := self.keeper.check():  # a dead world is restarted, a few times
-                raise SwarmError(err)
-            self.liveness.check(self.children, self.say)
-            if now >= next_progress:
-                self.progress(now)
-                next_progress = now + 5.0
-            time.sleep(0.05)
+        if duration and now >= duration:
+            return False
+        if budget and _all_done(self.children, self.status, self.world_status, budget):
+            self.log(f"pherocom swarm: t={now:.1f}s every robot made its {budget} steps")
+            return False
+        for done in self.events.fire_due(now, self.act):
+            self.events_done.append(done)
+            self.log(f"pherocom swarm: t={now:.1f}s {done['op']}: {done['result']}")
+        self._housekeeping()
+        if err := self.keeper.check():  # a dead world is restarted, a few times
+            raise SwarmError(err)
+        self.liveness.check(self.children, self.say)
+        return True
 
     def progress(self, now: float) -> None:
         self.log(progress_line(now, self.world_status, self.children, self.status))
@@ -463,6 +469,7 @@ class Launcher:
         self.t_end = time.monotonic()
         self.liveness.end(self.children)
         self.alive_at_end = {rid: c.alive() for rid, c in self.children.items()}
+        self.present_at_end = {rid: self.presence.present(rid) for rid in self.children}
         world_alive = bool(self.world and self.world.alive())
         self.resources = self.meter.measure(self.children, self.world, self.status)
         self.procs.stop(self.signals.hurry, lambda _procs: _ask_to_stop(self))
@@ -471,11 +478,7 @@ class Launcher:
         zenoh_auth.end_secrets(self.out, self.launch.keep_secrets, self.say)
         self.procs.end()
         _pictures_hook(self)
-        if self.session is not None:
-            try:
-                self.session.close()
-            except Exception:  # noqa: BLE001
-                pass
+        close_session(self.session)
         return summary
 
     def final_status(self, rid: int, c: Child) -> dict | None:
@@ -503,7 +506,8 @@ def _write_results(launcher: Launcher, world_alive: bool) -> dict:
                  launcher.world_status, launcher.world.pid if launcher.world else None, world_alive, launcher.events_done,
                  launcher.endpoint, launcher.signal_received, launcher.error,
                  extra=_summary_extra(launcher, truth))
-    robots = robot_ends(launcher.children, launcher.history, launcher.previous, launcher.final_status, launcher.alive_at_end)
+    robots = robot_ends(launcher.children, launcher.history, launcher.previous, launcher.final_status,
+                        launcher.alive_at_end, launcher.present_at_end)
     return write_results(run, robots, launcher.resources, lambda tot: _vibit_summary_hook(launcher, tot),
                          launcher.gridmap, launcher.maps)
 

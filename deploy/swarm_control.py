@@ -13,6 +13,7 @@ import queue
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
@@ -182,8 +183,10 @@ class Control:
 
 
 def live_status(run_id: str, env: str, elapsed: float, children: dict[int, Child], status: dict[int, dict],
-                world_status: dict, world_pid: int | None, out: Path) -> dict:
-    """What ``ctl status`` shows: every robot's process, state, steps and aggregations."""
+                world_status: dict, world_pid: int | None, out: Path,
+                present: Callable[[int], bool | None] = lambda _rid: None) -> dict:
+    """What ``ctl status`` shows: every robot's process, state, steps and aggregations, and whether
+    it holds its liveliness token (``present``, deploy/presence.py; None where nobody asked)."""
     robots = []
     for rid in sorted(children):
         c = children[rid]
@@ -192,7 +195,7 @@ def live_status(run_id: str, env: str, elapsed: float, children: dict[int, Child
         robots.append({"id": rid, "pid": c.pid, "alive": c.alive(), "paused": c.paused, "state": state,
                        "remote": c.remote, "host": c.proc.host if c.remote else None,
                        "steps": st.get("steps", 0), "cell": st.get("cell"),
-                       "aggregations": st.get("counters", {}).get("aggregations", 0)})
+                       "aggregations": st.get("counters", {}).get("aggregations", 0), "present": present(rid)})
     ws = world_status
     return {"run": run_id, "env": env, "elapsed_s": round(elapsed, 3),
             "sim_seconds": ws.get("sim_time"), "task_points": ws.get("task_points"),

@@ -4,8 +4,9 @@
   child's pid, or the remote process (pid and nonce) that joined first (children.RemoteProc).
   Another process claiming a remote id is an *imposter*: queued, and told to stop by the
   launcher's main thread.
-* A remote robot silent for ``--remote-timeout`` is *lost*; heard again, *rejoined*; a local
-  child that exited on its own is marked with its exit status.
+* A remote robot whose liveliness token has been gone for ``--remote-timeout`` is *lost*
+  (deploy/presence.py, children.RemoteProc); its token back, *rejoined*; a local child that exited
+  on its own is marked with its exit status.
 * After a live loss or partition change, a robot that becomes ready (it may have read an older
   config) or rejoins (it may have missed the commands) is queued for a *resync*.
 
@@ -43,6 +44,8 @@ class Liveness:
                 return False
         elif d.get("pid") != cur.pid:
             return False
+        else:
+            cur.nonce = d.get("nonce")  # the local process's token names it (deploy/presence.py)
         if d.get("state") == "ready" and self.live_changes and (rid, d.get("nonce")) not in self._resynced:
             self._resynced.add((rid, d.get("nonce")))  # once per process: it may have read an old config
             self.resync.put(rid)

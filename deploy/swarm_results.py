@@ -42,6 +42,7 @@ class RobotEnd:
     pids: list[int]  # every process that held the id, oldest first
     lives: list[dict]  # final status of each process (the current one last; {} if it sent none)
     alive: bool  # alive when the run ended
+    present: bool | None = None  # holding its liveliness token when the run ended (deploy/presence.py)
 
 
 @dataclass(frozen=True)
@@ -66,11 +67,13 @@ class RunEnd:
 
 
 def robot_ends(children: dict[int, Child], history: list[Child], previous: dict[int, list[dict]],
-               final_status: Callable[[int, Child], dict | None], alive_at_end: dict[int, bool]) -> list[RobotEnd]:
+               final_status: Callable[[int, Child], dict | None], alive_at_end: dict[int, bool],
+               present_at_end: dict[int, bool] | None = None) -> list[RobotEnd]:
     """Every robot id of the run, with the pids and final statuses of all its processes."""
+    present = present_at_end or {}
     return [RobotEnd(rid, c, [x.pid for x in history if x.rid == rid],
                      list(previous.get(rid, [])) + [final_status(rid, c) or {}],
-                     alive=bool(alive_at_end.get(rid, False)))
+                     alive=bool(alive_at_end.get(rid, False)), present=present.get(rid))
             for rid, c in sorted(children.items())]
 
 
@@ -91,7 +94,7 @@ def robot_row(r: RobotEnd, res: dict, duration: float) -> dict:
         "steps": steps, "disseminations": counters["disseminations"], "aggregations": counters["aggregations"],
         "bytes_sent": counters["bytes_sent"], "bytes_received": counters["bytes_aggregated"],
         "bytes_heard": n["bytes_heard"], "messages_heard": n["heard"], "cells_received": counters["cells_received"],
-        "alive": bool(r.alive), "ended_by": c.ended_by,
+        "alive": bool(r.alive), "present": r.present, "ended_by": c.ended_by,
         "exit_code": c.proc.returncode, "restarts": c.incarnation, "state": last.get("state"),
         "strategy": last.get("strategy"), "blocked": n["blocked"], "step_timeouts": n["step_timeouts"],
         "invalid_targets": n["invalid"],

@@ -128,24 +128,39 @@ def status(rid, pid, nonce=None, **kw):
     return {"id": rid, "pid": pid, "nonce": nonce, "state": "running", **kw}
 
 
-def test_a_remote_robot_is_lost_after_the_timeout_and_rejoins_when_heard_again(clock):
+def test_a_remote_robot_is_lost_once_its_token_is_gone_for_the_timeout_and_rejoins_when_it_is_back(clock):
     lv = Liveness()
     c, _ = remote(2, lost_after=5.0)
     kids = {2: c}
     said = []
+    c.proc.tokens(frozenset({"n1"}))  # deploy/presence.py: its liveliness token came first
     assert lv.take_status(c, status(2, 70, "n1", host="b"))
+    clock.t += 60.0  # no status for a minute: its token is what counts
+    lv.check(kids, said.append)
+    assert c.ending is None and said == [] and c.alive()
+    c.proc.tokens(frozenset({"n1", "other"}))  # another process's token changes nothing
+    c.proc.tokens(frozenset({"other"}))  # its own went (SIGKILL, a link cut, a stall past zenoh's lease)
     clock.t += 4.9
     lv.check(kids, said.append)
     assert c.ending is None and said == []
-    clock.t += 0.2  # 5.1 s of silence
+    clock.t += 0.2  # 5.1 s without it
     lv.check(kids, said.append)
     assert c.ending is Ending.LOST and c.proc.lost
     assert said == ["pherocom swarm: robot 2 (pid 70 on b) sent no status for 5 s: counted as lost"]
     clock.t += 3.0
-    assert lv.take_status(c, status(2, 70, "n1"))  # the same process: pid and nonce
+    assert not lv.take_status(c, status(2, 70, "n1"))  # a late status of the lost process: not taken
+    c.proc.tokens(frozenset({"n1"}))  # the same process reconnected: its token is back
     lv.check(kids, said.append)
     assert c.ending is None and c.proc.rejoins == 1
     assert said[-1] == "pherocom swarm: robot 2 (pid 70 on b) is heard again after 8.1 s lost in all: rejoined"
+    assert lv.take_status(c, status(2, 70, "n1"))
+
+
+def test_a_joined_remote_robot_without_a_token_is_lost_after_the_timeout(clock):
+    c, _ = remote(2, lost_after=5.0)
+    assert c.proc.seen(status(2, 70, "n1"))  # joined, but its token never came (refused, or not declared)
+    clock.t += 5.0
+    assert c.proc.poll() == -1 and c.proc.lost
 
 
 def test_an_imposter_with_another_nonce_is_refused_and_queued_to_be_stopped(clock):
@@ -458,9 +473,9 @@ def test_live_status_of_local_and_not_yet_joined_remote_robots(tmp_path):
                       {"sim_time": 50.0, "task_points": 1}, 42, tmp_path)
     assert got["robots"] == [
         {"id": 0, "pid": 500, "alive": True, "paused": False, "state": "running", "remote": False, "host": None,
-         "steps": 4, "cell": None, "aggregations": 2},
+         "steps": 4, "cell": None, "aggregations": 2, "present": None},
         {"id": 1, "pid": None, "alive": True, "paused": False, "state": "not joined", "remote": True, "host": None,
-         "steps": 0, "cell": None, "aggregations": 0}]
+         "steps": 0, "cell": None, "aggregations": 0, "present": None}]
     assert (got["sim_seconds"], got["task_points"], got["world_pid"], got["elapsed_s"]) == (50.0, 1, 42, 2.5)
 
 
@@ -594,3 +609,25 @@ def test_the_stop_resumes_the_paused_asks_the_live_and_reaps_every_child(tmp_pat
     procs.stop(hurry=True, ask=asked.append)
     assert asked == [[paused, live]] and paused.signals[0] == signal.SIGCONT and not paused.paused
     assert all(c.proc.returncode is not None for c in procs.history)  # reaped: none left running
+
+
+def test_presence_feeds_a_remote_robot_its_tokens_and_counts_foreign_ones(clock):
+    from collections import Counter
+
+    from pherocom.deploy.presence import Presence
+
+    far, _ = remote(2, lost_after=2.0)
+    near = local(0, 500)
+    dropped: Counter = Counter()
+    p = Presence({0: near, 2: far}, dropped)
+    p.take(2, "n2", True)  # before its first status: kept
+    assert far.proc.seen(status(2, 70, "n2"))
+    assert Liveness().take_status(near, status(0, 500, "n0")) and near.nonce == "n0"
+    p.take(0, "n0", True)
+    assert p.present(0) and p.present(2) and dropped == Counter()
+    p.take(2, "imposter", True)  # another process's token for id 2
+    p.take(9, "x", True)  # an id the run has no robot for
+    assert dropped == Counter({"alive_foreign": 2}) and p.present(2)
+    p.take(2, "n2", False)
+    clock.t += 2.0
+    assert not p.present(2) and far.proc.poll() == -1 and far.proc.lost

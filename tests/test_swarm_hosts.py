@@ -105,10 +105,11 @@ def test_remote_robot_joins_then_is_lost(tmp_path):
     assert_no_process_left(run_pids(out))
 
 
-@pytest.mark.slow  # 13 s (make test-slow)
+@pytest.mark.slow  # 25 s (make test-slow)
 def test_lost_remote_robot_rejoins(tmp_path):
-    """A remote robot stalled (SIGSTOP) for longer than --remote-timeout is counted as lost; heard
-    again, the same process rejoins and steps on, and the summary says how long it was gone."""
+    """A remote robot stalled (SIGSTOP) until the router drops its link (zenoh's lease) withdraws its
+    liveliness token, and --remote-timeout later it is counted as lost; resumed, the same process
+    reconnects, its token is back, it rejoins and steps on, and the summary says how long it was gone."""
     out = tmp_path / "run"
     sw = swarm(out, "--duration", "0", "--remote-timeout", "2")
     far = None
@@ -118,7 +119,8 @@ def test_lost_remote_robot_rejoins(tmp_path):
         sw.wait_line(re.compile(r"pherocom swarm: ready:"))
         wait_steps(out, 2, 10)
         os.kill(far.p.pid, signal.SIGSTOP)
-        sw.wait_line(re.compile(r"robot 2 \(pid \d+ on .*\) sent no status for 2 s: counted as lost"), 15)
+        # its token goes when the router drops the stalled link (zenoh's 10 s lease), then 2 s more
+        sw.wait_line(re.compile(r"robot 2 \(pid \d+ on .*\) sent no status for 2 s: counted as lost"), 40)
         before = ctl_status(out)[2]
         time.sleep(1.0)
         os.kill(far.p.pid, signal.SIGCONT)

@@ -16,6 +16,9 @@ tests/test_swarm_acl.py on real processes; the README has the threat model):
 * a query answered by the launcher's own (router) session needs ``query`` ingress and
   ``reply`` egress; the launcher's own subscribers, publishers and queryables sit behind no link
   and are not filtered;
+* a liveliness token needs ``liveliness_token`` ingress on its key (robot k: ``alive/robot/k/*``
+  only); the launcher's liveliness subscriber is its own session's, so no rule lets anyone else
+  hear tokens;
 * peers link directly and bypass the router, so a secure run's children are clients only.
 
 >>> a = policy("R", [0])
@@ -102,10 +105,12 @@ def policy(run: str, robot_ids: Iterable[int], host_blocks: Sequence[Sequence[in
         own = [f"{root}/robot/{r}/arrival", f"{root}/cmd/robot/{r}"]  # the world's and the launcher's words to it
         rules += [_rule(f"{u}-put", ["put"], ["ingress"],
                         [f"{root}/robot/{r}/{t}" for t in ROBOT_PUTS] + [f"{root}/vibit/*/{r}"]),
+                  # its presence: a liveliness token of its own id only (deploy/presence.py)
+                  _rule(f"{u}-alive", ["liveliness_token"], ["ingress"], [f"{root}/alive/robot/{r}/*"]),
                   _rule(f"{u}-sub", ["declare_subscriber"], ["ingress"], own),
                   _rule(f"{u}-deliver", ["put"], ["egress"], own)]
         subjects.append({"id": u, "usernames": [u]})
-        policies.append({"id": u, "subjects": [u], "rules": [f"{u}-put", f"{u}-sub", f"{u}-deliver"]})
+        policies.append({"id": u, "subjects": [u], "rules": [f"{u}-put", f"{u}-alive", f"{u}-sub", f"{u}-deliver"]})
         robots.append(u)
     for k, block in enumerate(host_blocks):
         u = host_user(k)

@@ -29,6 +29,8 @@ if the range check uses true poses that can be ahead of the stated cell.
 ['pherocom/*/vibit/**']
 >>> parse_vibit_key('pherocom/r1/vibit/2_0/4')
 ('r1', '2_0', 4)
+>>> k.alive(4, "9f3a"), k.alive_all, parse_alive_key(k.alive(4, "9f3a"))
+('pherocom/r1/alive/robot/4/9f3a', 'pherocom/r1/alive/robot/*/*', AliveKey(run='r1', robot_id=4, nonce='9f3a'))
 """
 
 from __future__ import annotations
@@ -112,6 +114,22 @@ def parse_robot_key(key: str) -> RobotKey:
             or parts[4] not in ROBOT_TOPICS:
         raise ValueError(f"not a robot key: {key!r}")
     return RobotKey(parts[1], int(parts[3]), parts[4])
+
+
+class AliveKey(NamedTuple):
+    run: str
+    robot_id: int
+    nonce: str  # the process's own random id (RobotStatus.nonce)
+
+
+def parse_alive_key(key: str) -> AliveKey:
+    """The parts of a robot process's liveliness token ``pherocom/<run>/alive/robot/<id>/<nonce>``;
+    ValueError if it is not one."""
+    parts = str(key).split("/")
+    if len(parts) != 6 or parts[0] != PREFIX or parts[2:4] != ["alive", "robot"] or not parts[4].isdigit() \
+            or not _CHUNK.fullmatch(parts[5]):
+        raise ValueError(f"not a liveliness key: {key!r}")
+    return AliveKey(parts[1], int(parts[4]), parts[5])
 
 
 def parse_ctl_key(key: str) -> tuple[str, str]:
@@ -224,6 +242,16 @@ class Keys:
     def cmd_robot(self, robot_id: int) -> str:
         """Launcher -> robot ``robot_id`` (whichever process holds the id)."""
         return f"{self.root}/cmd/robot/{int(robot_id)}"
+
+    # presence: a robot process's liveliness token (held while its session lives)
+    def alive(self, robot_id: int, nonce: str) -> str:
+        """The liveliness token of robot ``robot_id``'s process ``nonce``."""
+        return f"{self.root}/alive/robot/{int(robot_id)}/{check_run(nonce, 'nonce')}"
+
+    @property
+    def alive_all(self) -> str:
+        """Every robot process's token (the launcher's liveliness subscriber)."""
+        return f"{self.root}/alive/robot/*/*"
 
     @property
     def config(self) -> str:

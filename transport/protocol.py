@@ -31,6 +31,10 @@ key                         from -> to              payload
 ``robot/<id>/map``          robot -> launcher,      :class:`PheromoneMap`, 1 Hz and once more at the
                             viewers                 end (``final``)
 ``robot/<id>/agg``          robot -> viewers        :class:`AggEvent`, per cycle with aggregations
+``alive/robot/<id>/<n>``    robot -> launcher       a liveliness token, no payload (``<n>``: the
+                            (liveliness)            process's nonce), held while its session lives:
+                                                    its DELETE tells the launcher the process is gone
+                                                    (deploy/presence.py)
 ``cmd/world``               launcher -> world       :class:`Cmd`: :class:`CmdStart`,
                                                     :class:`CmdStop`, :class:`CmdAdd`
 ``cmd/robots``              launcher -> every       :class:`Cmd`: :class:`CmdStop`,
