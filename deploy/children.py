@@ -106,14 +106,16 @@ class RemoteProc:
     or it stalled, for longer than zenoh's lease, and it reconnected) rejoins. Signals become the
     stop command.
 
+    >>> from types import SimpleNamespace as NS  # a transport.protocol.RobotStatus's fields
+    >>> a, b = NS(pid=7, nonce="a", host="h", final=False), NS(pid=8, nonce="b", host="h", final=False)
     >>> p = RemoteProc(2, send_stop=lambda: None, lost_after=0.0)
-    >>> p.tokens(frozenset({"a"})); p.seen({"pid": 7, "nonce": "a"}), p.poll()
+    >>> p.tokens(frozenset({"a"})); p.seen(a), p.poll()
     (True, None)
     >>> p.tokens(frozenset()); p.poll(), p.lost
     (-1, True)
-    >>> p.seen({"pid": 8, "nonce": "b"}), p.seen({"pid": 7, "nonce": "a"})
+    >>> p.seen(b), p.seen(a)
     (False, False)
-    >>> p.tokens(frozenset({"a"})); p.returncode, p.rejoins, p.seen({"pid": 7, "nonce": "a"})
+    >>> p.tokens(frozenset({"a"})); p.returncode, p.rejoins, p.seen(a)
     (None, 1, True)
     """
 
@@ -133,18 +135,18 @@ class RemoteProc:
         self.silent_s = 0.0  # wall seconds without its token over the gaps it was lost in (timeout included)
         self._lock = threading.Lock()  # seen() and tokens() run on zenoh's threads, poll() on the launcher's
 
-    def seen(self, status: dict) -> bool:
+    def seen(self, status) -> bool:
         """Take a status message; False if it is from another process than the one that joined
         (or from any process once this one ended or was lost)."""
         with self._lock:
             if self.returncode is not None:
                 return False
             if self.pid is None:
-                self.pid, self.host, self.nonce = status.get("pid"), status.get("host"), status.get("nonce")
+                self.pid, self.host, self.nonce = status.pid, status.host, status.nonce
                 self._presence(time.monotonic())
-            elif (status.get("pid"), status.get("nonce")) != (self.pid, self.nonce):
+            elif (status.pid, status.nonce) != (self.pid, self.nonce):
                 return False
-            if status.get("final"):
+            if status.final:
                 self.returncode = 0
             return True
 

@@ -61,6 +61,7 @@ from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 
 from .robot_options import RobotOptions, id_taken
+from .swarm_liveness import steps_of
 from .supervisor import Loop, Processes, Signals, close_session
 
 READY_STATES = ("ready", "running")
@@ -186,7 +187,7 @@ class Host:
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.out = (out or Path(f"runs/host-{plan.run}-{plan.ids[0]}")).resolve()
         self.robots: dict[int, _Robot] = {}
-        self.status: dict[int, dict] = {}  # robot id -> its last status (heard through the router)
+        self.status: dict[int, RobotStatus] = {}  # robot id -> its last status (heard through the router)
         self.bad_statuses = 0  # unreadable, or naming another robot than their key's: dropped
         self.world_seen: float | None = None
         self.stop_heard = False
@@ -254,13 +255,13 @@ class Host:
 
         try:
             rid = parse_robot_key(str(sample.key_expr)).robot_id
-            d = owned(RobotStatus.decode(sample.payload.to_bytes()), rid).as_dict()
+            st = owned(RobotStatus.decode(sample.payload.to_bytes()), rid)
         except ValueError:  # a bad key, an unreadable status, or one naming another robot than its key's
             self.bad_statuses += 1
             return
-        r = self.robots.get(d["id"])
-        if r is not None and d.get("pid") == r.child.pid:  # this host's process of that id, not another's
-            self.status[d["id"]] = d
+        r = self.robots.get(st.id)
+        if r is not None and st.pid == r.child.pid:  # this host's process of that id, not another's
+            self.status[st.id] = st
 
     def _on_world(self, _sample) -> None:
         self.world_seen = time.monotonic()
@@ -332,24 +333,24 @@ class Host:
             code = c.proc.returncode
             if code == 0:
                 continue
-            st = self.status.get(r.rid, {})
             how = how_ended(code) if code < 0 else f"exited with status {code}"
-            self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {st.get('steps', 0)} steps"
+            self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {steps_of(self.status, r.rid)} steps"
                      + ("" if code < 0 else f": {_tail(c.log, 2)}"))
 
     def alive(self) -> list[_Robot]:
         return [r for r in self.robots.values() if r.child.alive()]
 
     def ready(self) -> bool:
-        return bool(self.robots) and all(self.status.get(r.rid, {}).get("state") in READY_STATES for r in self.alive())
+        return bool(self.robots) and all((st := self.status.get(r.rid)) is not None and st.state in READY_STATES
+                                         for r in self.alive())
 
     def progress_line(self) -> str:
         """Robots alive, their steps per second since the last line (mean and slowest), the dead ones."""
         now = time.monotonic()
         last_t, last = self._last_progress
-        rates = [(self.status.get(r.rid, {}).get("steps", 0) - last.get(r.rid, 0)) / (now - last_t)
+        rates = [(steps_of(self.status, r.rid) - last.get(r.rid, 0)) / (now - last_t)
                  for r in self.alive()] if now > last_t else []
-        self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
+        self._last_progress = (now, {rid: st.steps for rid, st in self.status.items()})
         dead = [r.rid for r in self.robots.values() if not r.child.alive() and r.child.proc.returncode != 0]
         rate = (f"steps/s per robot={sum(rates) / len(rates):.1f} (slowest {min(rates):.1f})" if rates
                 else "steps/s per robot=0.0")
@@ -388,7 +389,7 @@ class Host:
         self.check()
         if self.t_ready is None and self.ready():
             self.t_ready = now
-            self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
+            self._last_progress = (now, {rid: st.steps for rid, st in self.status.items()})
             pids = [r.child.pid for r in self.robots.values()]
             self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
                      f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
@@ -420,10 +421,10 @@ class Host:
     def summary(self, code: int) -> dict:
         per = []
         for r in self.robots.values():
-            st = self.status.get(r.rid, {})
+            st = self.status.get(r.rid)
             rc = r.child.proc.returncode
-            per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.get("steps", 0),
-                        "state": st.get("state"),
+            per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.steps if st else 0,
+                        "state": st.state if st else None,
                         "ended": how_ended(rc)})
         return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None

@@ -119,9 +119,7 @@ from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS
 from pherocom.tools.paths import make_out_dir
 from pherocom.transport import node
-from pherocom.transport.protocol import (
-    CmdStart, CmdStop,
-)
+from pherocom.transport.protocol import CmdStart, CmdStop, RobotStatus, WorldStatus
 from pherocom.transport.control import Command
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
@@ -135,7 +133,7 @@ from .swarm_control import Control, live_status
 from .swarm_inbox import Inbox
 from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line, world_steps
 from .swarm_resources import ResourceMeter
-from .swarm_results import RunEnd, robot_ends, write_results
+from .swarm_results import RunEnd, last_status, robot_ends, write_results
 from .swarm_schedule import EventSchedule
 from .world_keeper import WorldKeeper
 
@@ -235,7 +233,7 @@ class Launcher:
         return self.signals.received
 
     @property
-    def world_status(self) -> dict:
+    def world_status(self) -> WorldStatus | None:
         return self.inbox.world_status
 
     def log(self, msg: str) -> None:
@@ -483,8 +481,7 @@ class Launcher:
 
     def final_status(self, rid: int, c: Child) -> dict | None:
         """The last status of process ``c``: its final file in robots/, else the last one heard."""
-        st = rundir.read_robot_status(self.out, rid)
-        return st if st is not None and st.get("pid") == c.pid else self.status.get(rid)
+        return last_status(rundir.read_robot_status(self.out, rid), self.status.get(rid), c.pid)
 
 
 def _ask_to_stop(launcher: Launcher) -> None:
@@ -531,7 +528,7 @@ def _modules(spec: SwarmSpec) -> tuple[str, str]:
     return ("pherocom.deploy.floor",) * 2 if spec.floor else ("pherocom.world.server", "pherocom.deploy.robot")
 
 
-def _all_done(children: dict, status: dict[int, dict], world_status: dict, budget: int) -> bool:
+def _all_done(children: dict, status: dict[int, RobotStatus], world_status: WorldStatus | None, budget: int) -> bool:
     """--steps: every live robot has said it made its steps (it says so once its last step ended in
     the world) and the world's ground truth counted as many step ends for it: a robot's word about
     itself is no proof (a compromised member could say ``done`` at once). A step whose target the
@@ -539,8 +536,8 @@ def _all_done(children: dict, status: dict[int, dict], world_status: dict, budge
     against the budget, as the robot says (its ``invalid``: a robot can only lie about itself)."""
     live = [rid for rid, c in children.items() if c.alive()]
     truth = world_steps(world_status)
-    return bool(live) and all(status.get(rid, {}).get("state") == "done"
-                              and truth.get(rid, 0) + int(status[rid].get("invalid") or 0) >= budget for rid in live)
+    return bool(live) and all((st := status.get(rid)) is not None and st.state == "done"
+                              and truth.get(rid, 0) + int(st.invalid or 0) >= budget for rid in live)
 
 
 # -- hooks into transport/auth.py (ViBIT frames signed per robot id) --

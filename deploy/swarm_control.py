@@ -20,7 +20,7 @@ from typing import Protocol
 from pherocom.agent.errors import UsageError
 from pherocom.transport.control import Command
 from pherocom.transport.keys import parse_ctl_key
-from pherocom.transport.protocol import CmdAdd, CmdLoss, CmdPartition
+from pherocom.transport.protocol import CmdAdd, CmdLoss, CmdPartition, RobotStatus, WorldStatus
 
 from .children import Child, Ending
 
@@ -182,21 +182,20 @@ class Control:
                 q.reply(reply_key(op), json.dumps(reply))
 
 
-def live_status(run_id: str, env: str, elapsed: float, children: dict[int, Child], status: dict[int, dict],
-                world_status: dict, world_pid: int | None, out: Path,
+def live_status(run_id: str, env: str, elapsed: float, children: dict[int, Child], status: dict[int, RobotStatus],
+                ws: WorldStatus | None, world_pid: int | None, out: Path,
                 present: Callable[[int], bool | None] = lambda _rid: None) -> dict:
     """What ``ctl status`` shows: every robot's process, state, steps and aggregations, and whether
     it holds its liveliness token (``present``, deploy/presence.py; None where nobody asked)."""
     robots = []
     for rid in sorted(children):
         c = children[rid]
-        st = status.get(rid, {})
-        state = st.get("state") or ("not joined" if c.remote and not c.proc.joined else None)
+        st = status.get(rid)
+        state = (st.state if st else None) or ("not joined" if c.remote and not c.proc.joined else None)
         robots.append({"id": rid, "pid": c.pid, "alive": c.alive(), "paused": c.paused, "state": state,
                        "remote": c.remote, "host": c.proc.host if c.remote else None,
-                       "steps": st.get("steps", 0), "cell": st.get("cell"),
-                       "aggregations": st.get("counters", {}).get("aggregations", 0), "present": present(rid)})
-    ws = world_status
+                       "steps": st.steps if st else 0, "cell": st.cell if st else None,
+                       "aggregations": st.counters.get("aggregations", 0) if st else 0, "present": present(rid)})
     return {"run": run_id, "env": env, "elapsed_s": round(elapsed, 3),
-            "sim_seconds": ws.get("sim_time"), "task_points": ws.get("task_points"),
+            "sim_seconds": ws.sim_time if ws else None, "task_points": ws.task_points if ws else None,
             "world_pid": world_pid, "robots": robots, "run_dir": str(out)}

@@ -6,8 +6,8 @@ published map, and the ctl queries, answered later on the main thread (swarm_con
 >>> from pherocom.transport.protocol import WorldStatus
 >>> box = Inbox(Liveness(), children={})
 >>> box.on_world_status(NS(payload=NS(to_bytes=lambda: b"junk")))  # undecodable: ignored
->>> box.world_status
-{}
+>>> print(box.world_status)
+None
 >>> box.on_map(NS(key_expr="pherocom/R/robot/2/map", payload=NS(to_bytes=lambda: b"junk")))
 >>> dict(box.dropped)
 {'map_malformed': 1}
@@ -29,8 +29,8 @@ class Inbox:
     def __init__(self, liveness: Liveness, children: dict[int, Child]) -> None:
         self.liveness = liveness
         self.children = children  # the launcher's: robot id -> its current process
-        self.status: dict[int, dict] = {}  # robot id -> last status (this incarnation)
-        self.world_status: dict = {}
+        self.status: dict[int, RobotStatus] = {}  # robot id -> last status (this incarnation)
+        self.world_status: WorldStatus | None = None  # the world's last status (None: not heard yet)
         self.maps: dict[int, bytes] = {}  # robot id -> its last published map (PheromoneMap payload)
         self.ctl: queue.Queue = queue.Queue()  # zenoh queries on ctl/<op>
         # payloads dropped, by kind and cause: '<status|map>_<malformed|forged>' (a payload on
@@ -49,19 +49,19 @@ class Inbox:
         if rid is None:
             return
         try:
-            d = owned(RobotStatus.decode(sample.payload.to_bytes()), rid).as_dict()
+            st = owned(RobotStatus.decode(sample.payload.to_bytes()), rid)
         except NotOwned:
             self.dropped["status_forged"] += 1
             return
         except ProtocolError:
             self.dropped["status_malformed"] += 1
             return
-        if self.liveness.take_status(self.children.get(rid), d):
-            self.status[rid] = d
+        if self.liveness.take_status(self.children.get(rid), st):
+            self.status[rid] = st
 
     def on_world_status(self, sample) -> None:
         try:
-            self.world_status = WorldStatus.decode(sample.payload.to_bytes()).as_dict()
+            self.world_status = WorldStatus.decode(sample.payload.to_bytes())
         except ProtocolError:
             pass
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import queue
 from collections.abc import Callable
 
-from pherocom.transport.protocol import CmdLoss, CmdPartition, CmdStop
+from pherocom.transport.protocol import CmdLoss, CmdPartition, CmdStop, RobotStatus, WorldStatus
 from pherocom.world.specs import Network
 
 from .children import Child, Ending, _tail
@@ -31,23 +31,23 @@ class Liveness:
         self.live_changes = False  # loss or partition changed during the run
         self._resynced: set = set()
 
-    def take_status(self, cur: Child | None, d: dict) -> bool:
-        """Whether status ``d`` is from ``cur``, the process holding its robot id (keep it then)."""
-        rid = d["id"]
+    def take_status(self, cur: Child | None, st: RobotStatus) -> bool:
+        """Whether status ``st`` is from ``cur``, the process holding its robot id (keep it then)."""
+        rid = st.id
         if cur is None:
             return False
         keep = True
         if cur.remote:
-            keep = cur.proc.seen(d)
-            if not keep and d.get("nonce") and not d.get("final") and d.get("state") != "stopped":
-                self.imposters.put((rid, d["nonce"], d.get("pid"), d.get("host")))  # main thread stops it
+            keep = cur.proc.seen(st)
+            if not keep and st.nonce and not st.final and st.state != "stopped":
+                self.imposters.put((rid, st.nonce, st.pid, st.host))  # main thread stops it
                 return False
-        elif d.get("pid") != cur.pid:
+        elif st.pid != cur.pid:
             return False
         else:
-            cur.nonce = d.get("nonce")  # the local process's token names it (deploy/presence.py)
-        if d.get("state") == "ready" and self.live_changes and (rid, d.get("nonce")) not in self._resynced:
-            self._resynced.add((rid, d.get("nonce")))  # once per process: it may have read an old config
+            cur.nonce = st.nonce  # the local process's token names it (deploy/presence.py)
+        if st.state == "ready" and self.live_changes and (rid, st.nonce) not in self._resynced:
+            self._resynced.add((rid, st.nonce))  # once per process: it may have read an old config
             self.resync.put(rid)
         return keep
 
@@ -109,11 +109,14 @@ def died_starting(world: Child, children: dict[int, Child]) -> str | None:
     return None
 
 
-def not_ready(world: Child, world_status: dict, children: dict[int, Child],
-              status: dict[int, dict]) -> tuple[bool, list[int]]:
+READY = ("ready", "running")
+
+
+def not_ready(world: Child, ws: WorldStatus | None, children: dict[int, Child],
+              status: dict[int, RobotStatus]) -> tuple[bool, list[int]]:
     """Whether the world reported ready (this process of it), and the robot ids that did not yet."""
-    world_ok = world_status.get("state") in ("ready", "running") and world_status.get("pid") == world.pid
-    waiting = [rid for rid in children if status.get(rid, {}).get("state") not in ("ready", "running")]
+    world_ok = ws is not None and ws.state in READY and ws.pid == world.pid
+    waiting = [rid for rid in children if (st := status.get(rid)) is None or st.state not in READY]
     return world_ok, waiting
 
 
@@ -124,24 +127,33 @@ def not_ready_message(timeout: float, world_ok: bool, waiting: list[int], out) -
     return f"not ready after {timeout:g} s: {', '.join(who)}{more} (see {out / 'logs'})"
 
 
-def world_steps(world_status: dict) -> dict[int, int]:
+def world_steps(ws: WorldStatus | None) -> dict[int, int]:
     """The ground truth's step ends per robot id, from the world's status ({} before it says).
 
-    >>> world_steps({"robots": [0, 2], "robot_steps": [5, 7]}), world_steps({})
+    >>> from types import SimpleNamespace as NS
+    >>> world_steps(NS(robots=[0, 2], robot_steps=[5, 7])), world_steps(None)
     ({0: 5, 2: 7}, {})
     """
-    ids, steps = world_status.get("robots"), world_status.get("robot_steps")
+    if ws is None:
+        return {}
+    ids, steps = ws.robots, ws.robot_steps
     return dict(zip(ids, steps)) if ids and steps and len(ids) == len(steps) else {}
 
 
-def progress_line(now: float, world_status: dict, children: dict[int, Child], status: dict[int, dict]) -> str:
+def steps_of(status: dict[int, RobotStatus], rid: int) -> int:
+    """The steps robot ``rid`` said it made (0 before its first status)."""
+    st = status.get(rid)
+    return st.steps if st is not None else 0
+
+
+def progress_line(now: float, ws: WorldStatus | None, children: dict[int, Child], status: dict[int, RobotStatus]) -> str:
     """The launcher's line every 5 s: simulated time, task points, robots alive, their step rate
     (a robot's own count, but never more than the steps the world saw it end)."""
-    ws = world_status
     truth = world_steps(ws)
-    steps = [min(status.get(r, {}).get("steps", 0), truth.get(r, 0)) if truth else status.get(r, {}).get("steps", 0)
+    steps = [min(steps_of(status, r), truth.get(r, 0)) if truth else steps_of(status, r)
              for r, c in children.items() if c.alive()]
     alive = sum(c.alive() for c in children.values())
     rate = (sum(steps) / len(steps) / now) if steps and now > 0 else 0.0
-    return (f"pherocom swarm: t={now:5.1f}s sim={ws.get('sim_time', 0):7.1f}s task-points={ws.get('task_points', 0)} "
+    sim, points = (ws.sim_time, ws.task_points) if ws is not None else (0, 0)
+    return (f"pherocom swarm: t={now:5.1f}s sim={sim:7.1f}s task-points={points} "
             f"robots alive={alive}/{len(children)} steps/s per robot={rate:.1f}")

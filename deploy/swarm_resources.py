@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from pherocom.transport import node
+from pherocom.transport.protocol import RobotStatus
 
 from .children import Child
 
@@ -43,22 +44,22 @@ class ResourceMeter:
         self.probe = probe or Probe()
         self.launcher_ready: float | None = None  # the launcher's CPU seconds at the start mark
 
-    def read(self, c: Child, status: dict[int, dict]) -> tuple[float | None, int | None, int | None]:
+    def read(self, c: Child, status: dict[int, RobotStatus]) -> tuple[float | None, int | None, int | None]:
         """CPU seconds, RSS and USS of a process: from /proc here, from its status when remote."""
         if c.remote:
-            st = status.get(c.rid, {}) if c.alive() else {}
-            return st.get("cpu_s"), st.get("rss"), None
+            st = status.get(c.rid) if c.alive() else None
+            return (st.cpu_s, st.rss, None) if st is not None else (None, None, None)
         p = self.probe
         return p.cpu(c.pid), p.rss(c.pid), p.uss(c.pid)
 
-    def mark(self, processes: Iterable[Child], status: dict[int, dict] | None = None,
+    def mark(self, processes: Iterable[Child], status: dict[int, RobotStatus] | None = None,
              launcher_cpu: float | None = None) -> None:
         """At the start command: every process's CPU seconds so far (``Child.cpu_ready``)."""
         for c in processes:
             c.cpu_ready = self.read(c, status or {})[0]
         self.launcher_ready = self.probe.cpu() if launcher_cpu is None else launcher_cpu
 
-    def measure(self, robots: dict[int, Child], world: Child | None, status: dict[int, dict]) -> dict:
+    def measure(self, robots: dict[int, Child], world: Child | None, status: dict[int, RobotStatus]) -> dict:
         """At the end, before any process is stopped: ``{'robots': {id: usage}, 'world': usage or
         None, 'launcher': usage}``, the alive processes only."""
         res = {"robots": {rid: usage(*self.read(c, status), c.cpu_ready) for rid, c in robots.items() if c.alive()},

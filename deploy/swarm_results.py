@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.transport.protocol import Counters, PheromoneMap
+from pherocom.transport.protocol import Counters, PheromoneMap, RobotStatus, WorldStatus
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
@@ -56,7 +56,7 @@ class RunEnd:
     out: Path
     duration: float  # wall seconds from the start command to the end
     truth: dict  # world_truth.json ({} if the world wrote none)
-    world_status: dict  # the world's last status message
+    world_status: WorldStatus | None  # the world's last status message (None: never heard)
     world_pid: int | None
     world_alive: bool
     events: list[dict]
@@ -64,6 +64,14 @@ class RunEnd:
     signal_received: int | None
     error: str | None
     extra: dict = field(default_factory=dict)  # more top-level fields from the launcher's hooks
+
+
+def last_status(final: dict | None, live: RobotStatus | None, pid: int | None) -> dict | None:
+    """A process's last status as the summary reads it: its ``final`` record (robots/robot_<id>.json)
+    if that file is this process's (``pid``), else the ``live`` status last heard, as a record."""
+    if final is not None and final.get("pid") == pid:
+        return final
+    return live.as_dict() if live is not None else None
 
 
 def robot_ends(children: dict[int, Child], history: list[Child], previous: dict[int, list[dict]],
@@ -126,9 +134,9 @@ def summarise(run: RunEnd, robots: list[RobotEnd], resources: dict,
         "env": run.env, "robots": scn.robots, "robots_total": len(per_robot),
         "strategies": scn.strategies, "radius": scn.radius.label, "speedup": spec.emulation.speedup,
         "loss": spec.network.loss, "loss_final": run.config.network.loss, "seed": scn.seed,
-        "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.get("sim_time", 0.0)),
-        "task_points": truth.get("task_points", ws.get("task_points", 0)), "tp_times": truth.get("tp_times"),
-        "robot_steps": steps_total, "world_robot_steps": truth.get("robot_steps", ws.get("steps")),
+        "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.sim_time if ws else 0.0),
+        "task_points": truth.get("task_points", ws.task_points if ws else 0), "tp_times": truth.get("tp_times"),
+        "robot_steps": steps_total, "world_robot_steps": truth.get("robot_steps", ws.steps if ws else None),
         "per_robot": per_robot, **({"steps_budget": truth["steps_budget"]} if "steps_budget" in truth else {}),
         "disseminations": tot["disseminations"], "aggregations": tot["aggregations"],
         "bytes_sent": tot["bytes_sent"], "bytes_aggregated": tot["bytes_aggregated"],
@@ -218,4 +226,4 @@ def write_arrays(run: RunEnd, children: dict[int, Child], gridmap, maps: dict[in
     ids, heat, source = final_heatmaps(run.out, children, maps, gridmap.shape)
     rundir.write_swarm_arrays(run.out, gridmap.free, gridmap.rooms, heat, ids, source, run.spec.emulation.cell_size,
                               run.truth.get("tp_times") or [],
-                              run.truth.get("sim_seconds", run.world_status.get("sim_time", 0.0)))
+                              run.truth.get("sim_seconds", run.world_status.sim_time if run.world_status else 0.0))

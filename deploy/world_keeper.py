@@ -20,7 +20,7 @@ events log an entry ``world-restart`` per restart. No-orphan guarantees stay the
 each world process is a Child in its history, reaped at the end like every other.
 
 >>> class L:  # the launcher's few fields the keeper reads, without processes
-...     world = None; world_status = {}; events_done = []; t_end = None
+...     world = None; world_status = None; events_done = []; t_end = None
 ...     def now(self): return 1.0
 >>> k = WorldKeeper(L(), spawn=None, window_s=0)
 >>> k.summary({})["world_restarts"], k.summary({})["world_down_s"]
@@ -72,13 +72,13 @@ class WorldKeeper:
         w = la.world
         if self.down and w.alive():
             ws = la.world_status
-            if ws.get("pid") == w.pid and ws.get("state") == "running":
+            if ws is not None and ws.pid == w.pid and ws.state == "running":
                 d = self.downtimes[-1]
                 d["down_s"] = round(time.monotonic() - self._down_since, 3)
                 self._down_since = None
                 self._tries = 0
                 la.say(f"pherocom swarm: the world is back (pid {w.pid}) after {d['down_s']:.2f} s; "
-                       f"task-points {ws.get('task_points')}, sim {ws.get('sim_time', 0):.1f} s")
+                       f"task-points {ws.task_points}, sim {ws.sim_time:.1f} s")
             return None
         if w.alive():
             return None

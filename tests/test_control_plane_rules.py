@@ -76,13 +76,13 @@ def test_done_needs_the_ground_truths_steps_not_only_the_robots_word():
     from pherocom.deploy.swarm import _all_done
 
     kids = {r: NS(alive=lambda: True) for r in (0, 1, 2)}
-    said = {r: {"state": "done", "steps": 999_999, "invalid": 0} for r in (0, 1, 2)}
-    truth = {"robots": [0, 1, 2], "robot_steps": [3000, 76, 3000]}
+    said = {r: NS(state="done", steps=999_999, invalid=0) for r in (0, 1, 2)}  # RobotStatus fields
+    truth = NS(robots=[0, 1, 2], robot_steps=[3000, 76, 3000])  # WorldStatus fields
     assert not _all_done(kids, said, truth, 3000)  # robot 1 said done, the world saw 76 steps
-    assert not _all_done(kids, said, {}, 3000)  # no word from the world yet
-    assert _all_done(kids, said, {**truth, "robot_steps": [3000, 3001, 3000]}, 3000)
-    said[1]["invalid"] = 2  # two of its targets refused (a disc pushed off its cell): no step ends, but its steps
-    assert _all_done(kids, said, {**truth, "robot_steps": [3000, 2998, 3000]}, 3000)
+    assert not _all_done(kids, said, None, 3000)  # no word from the world yet
+    assert _all_done(kids, said, NS(robots=[0, 1, 2], robot_steps=[3000, 3001, 3000]), 3000)
+    said[1].invalid = 2  # two of its targets refused (a disc pushed off its cell): no step ends, but its steps
+    assert _all_done(kids, said, NS(robots=[0, 1, 2], robot_steps=[3000, 2998, 3000]), 3000)
 
 
 def test_the_keepers_backoff_outlasts_a_hold_and_ends_a_world_that_cannot_start():

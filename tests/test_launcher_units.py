@@ -17,6 +17,7 @@ from pherocom.deploy.children import Child, Ending, RemoteProc
 from pherocom.deploy.swarm_control import Control, live_status
 from pherocom.deploy.swarm_liveness import Liveness
 from pherocom.deploy.swarm_resources import Probe, ResourceMeter, usage
+from pherocom.transport.protocol import RobotStatus, WorldStatus
 from pherocom.deploy.swarm_results import RobotEnd, RunEnd, summarise
 from pherocom.deploy.swarm_schedule import EventSchedule
 from pherocom.transport.control import Command
@@ -124,8 +125,20 @@ def test_a_refused_event_is_skipped_with_its_reason_and_an_act_may_schedule_more
 
 
 # -- remote liveness -------------------------------------------------------------------
-def status(rid, pid, nonce=None, **kw):
-    return {"id": rid, "pid": pid, "nonce": nonce, "state": "running", **kw}
+def status(rid, pid=0, nonce=None, **kw) -> RobotStatus:
+    """A robot's status (transport/protocol.RobotStatus) with the fields a test names, the rest at rest."""
+    base = dict(id=rid, pid=pid, incarnation=0, state="running", final=False, steps=0, cell=None, strategy=5,
+                counters={}, heard=0, bytes_heard=0, pending=0, blocked=0, invalid=0, step_timeouts=0, world_waits=0,
+                clock=0.0, clock_rate=1.0, subscriptions=0, qbits=8, ring_full=0, cpu_s=None, rss=None, time=0.0,
+                host="h", nonce=nonce)
+    return RobotStatus(**{**base, **kw})
+
+
+def world(**kw) -> WorldStatus:
+    """The world's status (transport/protocol.WorldStatus) with the fields a test names."""
+    base = dict(state="running", pid=1, sim_time=0.0, task_points=0, steps=0, robots=[], physics_steps=0,
+                lag_dropped_s=0.0, wall_s=0.0, effective_speedup=None, cpu_s=None, rss=None)
+    return WorldStatus(**{**base, **kw})
 
 
 def test_a_remote_robot_is_lost_once_its_token_is_gone_for_the_timeout_and_rejoins_when_it_is_back(clock):
@@ -213,11 +226,11 @@ def test_resources_aggregate_the_given_proc_readings():
     r1, r2, w = local(0, 1), local(1, 2), FakeChild("world", None, FakeProc(9), Path("w"))
     far, _ = remote(2)
     far.proc.seen(status(2, 77, "n", cpu_s=1.0, rss=50 << 20))
-    meter.mark([r1, r2, w, far], {2: {"cpu_s": 1.0}}, launcher_cpu=2.0)
+    meter.mark([r1, r2, w, far], {2: status(2, cpu_s=1.0)}, launcher_cpu=2.0)
     assert (r1.cpu_ready, r2.cpu_ready, w.cpu_ready, far.cpu_ready) == (4.0, 7.5, 3.0, 1.0)
     cpu.update({1: 6.0, 2: 9.5, 9: 8.0})
     r2.proc.returncode = 0  # ended before the end: not measured
-    res = meter.measure({0: r1, 1: r2, 2: far}, w, {2: {"cpu_s": 4.0, "rss": 60 << 20}})
+    res = meter.measure({0: r1, 1: r2, 2: far}, w, {2: status(2, cpu_s=4.0, rss=60 << 20)})
     assert res == {
         "robots": {0: usage(6.0, 1 << 20, 1 << 20, 4.0), 2: usage(4.0, 60 << 20, None, 1.0)},
         "world": usage(8.0, 9 << 20, 1 << 20, 3.0),
@@ -241,7 +254,7 @@ def a_run(tmp_path, **kw) -> RunEnd:
     spec = SwarmSpec(Scenario(env="E1", robots=3), duration=30.0).validate()
     return RunEnd(**{**dict(spec=spec, config=spec, env="E1", run_id="r-abc", out=tmp_path, duration=10.0,
                             truth={"sim_seconds": 200.0, "task_points": 4, "robot_steps": 30},
-                            world_status={"sim_time": 199.0}, world_pid=42, world_alive=True, events=[],
+                            world_status=world(sim_time=199.0), world_pid=42, world_alive=True, events=[],
                             endpoint="tcp/127.0.0.1:7447", signal_received=None, error=None), **kw})
 
 
@@ -300,7 +313,7 @@ def test_the_summary_sums_a_restarted_robots_lives_and_counts_a_lost_remote_robo
 
 
 def test_an_interrupted_run_without_truth_falls_back_to_the_worlds_last_status(tmp_path):
-    run = a_run(tmp_path, truth={}, world_status={"sim_time": 12.5, "task_points": 2, "steps": 7},
+    run = a_run(tmp_path, truth={}, world_status=world(sim_time=12.5, task_points=2, steps=7),
                 signal_received=int(signal.SIGINT), duration=0.0, extra={"world_restarts": 1})
     s = summarise(run, [], {}, vibit_auth=lambda tot: {})
     assert s["world_restarts"] == 1  # a hook's field, beside the others
@@ -469,8 +482,8 @@ def test_ctl_serves_every_waiting_query():
 def test_live_status_of_local_and_not_yet_joined_remote_robots(tmp_path):
     far, _ = remote(1)
     kids = {0: local(0, 500), 1: far}
-    got = live_status("r-1", "E1", 2.5, kids, {0: {"state": "running", "steps": 4, "counters": {"aggregations": 2}}},
-                      {"sim_time": 50.0, "task_points": 1}, 42, tmp_path)
+    got = live_status("r-1", "E1", 2.5, kids, {0: status(0, 500, steps=4, counters={"aggregations": 2})},
+                      world(sim_time=50.0, task_points=1), 42, tmp_path)
     assert got["robots"] == [
         {"id": 0, "pid": 500, "alive": True, "paused": False, "state": "running", "remote": False, "host": None,
          "steps": 4, "cell": None, "aggregations": 2, "present": None},
@@ -507,20 +520,21 @@ def test_at_the_end_a_remote_robot_that_never_joined_is_not_waited_for(clock):
 def test_readiness_and_progress_from_statuses(tmp_path):
     from pherocom.deploy.swarm_liveness import died_starting, not_ready, not_ready_message, progress_line
 
-    world = FakeChild("world", None, FakeProc(9), tmp_path / "world.log")
+    w = FakeChild("world", None, FakeProc(9), tmp_path / "world.log")
     kids = {0: local(0, 500), 1: local(1, 501)}
-    assert not_ready(world, {"state": "ready", "pid": 8}, kids, {0: {"state": "ready"}}) == (False, [1])
-    assert not_ready(world, {"state": "running", "pid": 9}, kids,
-                     {0: {"state": "ready"}, 1: {"state": "running"}}) == (True, [])
-    assert died_starting(world, kids) is None
+    assert not_ready(w, world(state="ready", pid=8), kids, {0: status(0, state="ready")}) == (False, [1])
+    assert not_ready(w, None, kids, {}) == (False, [0, 1])
+    assert not_ready(w, world(state="running", pid=9), kids,
+                     {0: status(0, state="ready"), 1: status(1, state="running")}) == (True, [])
+    assert died_starting(w, kids) is None
     kids[1].proc.returncode = 2
-    assert died_starting(world, kids) == "robot 1 (pid 501) exited with status 2 while starting: "
-    world.proc.returncode = 1
-    assert died_starting(world, kids).startswith("the world server exited with status 1 while starting")
+    assert died_starting(w, kids) == "robot 1 (pid 501) exited with status 2 while starting: "
+    w.proc.returncode = 1
+    assert died_starting(w, kids).startswith("the world server exited with status 1 while starting")
     assert not_ready_message(30, False, list(range(10)), tmp_path) == (
         "not ready after 30 s: the world server, robot 0, robot 1, robot 2, robot 3, robot 4, robot 5, robot 6, "
         f"robot 7 and 2 more (see {tmp_path / 'logs'})")
-    line = progress_line(10.0, {"sim_time": 200.0, "task_points": 3}, kids, {0: {"steps": 50}, 1: {"steps": 99}})
+    line = progress_line(10.0, world(sim_time=200.0, task_points=3), kids, {0: status(0, steps=50), 1: status(1, steps=99)})
     assert line == ("pherocom swarm: t= 10.0s sim=  200.0s task-points=3 robots alive=1/2 steps/s per robot=5.0")
 
 
@@ -552,7 +566,7 @@ def test_the_inbox_keeps_statuses_that_liveness_lets_through_and_the_last_maps()
     box.on_status(sample(forged, Keys("r-1").status(1)))
     assert box.status == {}
     box.on_status(sample(forged, Keys("r-1").status(0)))  # on its own key it is robot 0's word
-    assert box.status[0]["steps"] == 999_999
+    assert box.status[0].steps == 999_999
     assert dict(box.dropped) == {"status_malformed": 1, "status_forged": 1, "map_malformed": 1, "map_forged": 1}
     far, _ = remote(3)
     kids[3] = far
