@@ -61,12 +61,10 @@ from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 
 from .robot_options import RobotOptions, id_taken
-from .swarm_liveness import steps_of
-from .supervisor import Loop, Processes, Signals, close_session
+from .swarm_liveness import READY, steps_of
+from .supervisor import SIGNAL_EXIT, Loop, Processes, Signals, close_session
 
-READY_STATES = ("ready", "running")
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
-SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 STOP_GRACE_S = 15.0  # after the run's stop, wall seconds a robot gets to end by itself
 
 
@@ -341,7 +339,7 @@ class Host:
         return [r for r in self.robots.values() if r.child.alive()]
 
     def ready(self) -> bool:
-        return bool(self.robots) and all((st := self.status.get(r.rid)) is not None and st.state in READY_STATES
+        return bool(self.robots) and all((st := self.status.get(r.rid)) is not None and st.state in READY
                                          for r in self.alive())
 
     def progress_line(self) -> str:

@@ -48,7 +48,6 @@ from __future__ import annotations
 import os
 import random
 import secrets
-import signal
 import socket
 import sys
 import threading
@@ -235,7 +234,7 @@ class RobotProcess:
         """Wait for ``event`` (or stop) while reporting; True if the event fired."""
         deadline = time.monotonic() + wall_seconds
         while not self.stop.is_set():
-            self._report()  # rate-limited; a waiting robot must still be heard (the launcher counts silence)
+            self._report()  # rate-limited; a waiting robot is still heard (ctl status, the progress line)
             left = deadline - time.monotonic()
             if left <= 0:
                 return event.is_set()

@@ -14,6 +14,7 @@ from pathlib import Path
 from .children import Child, Forker, exec_child, pids_record, reap
 
 PROGRESS_S = 5.0  # wall seconds between two progress lines
+SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # a supervisor's exit status after the signal
 
 
 class Signals:

@@ -36,11 +36,12 @@ the receiver drops and counts the cut messages, transport.link.Partition), ``--l
 Robots on other hosts: ``--remote K`` does not start the last K robot ids; each is taken by a
 ``pherocom robot --join FILE`` on another host (FILE: a copy of the id's join file, which holds
 its zenoh credential, deploy/zenoh_auth.py; the launcher prints the line). Such a robot is a
-RemoteProc here: known by its status messages only, stopped with the run's stop command, *lost*
-after ``--remote-timeout`` seconds of silence (and back, *rejoined*, when the same process is
-heard again), never signalled. ``--remote-hosts H`` splits those ids into H blocks with a join file
-each (RUN_DIR/auth/join_host_<k>.json) and prints one ``pherocom host --join FILE`` line per block:
-that command runs the whole block on its host (deploy/host.py).
+RemoteProc here: known by its status messages and its liveliness token (deploy/presence.py),
+stopped with the run's stop command, *lost* once its token has been gone for ``--remote-timeout``
+seconds (and back, *rejoined*, when the same process's token is back), never signalled.
+``--remote-hosts H`` splits those ids into H blocks with a join file each
+(RUN_DIR/auth/join_host_<k>.json) and prints one ``pherocom host --join FILE`` line per block: that
+command runs the whole block on its host (deploy/host.py).
 
 Key space of a run: everything lives under ``pherocom/<run>/``; the one table of its keys (who
 sends what to whom, and each payload's codec) is in transport/protocol.py, the key builders and
@@ -109,7 +110,6 @@ import json
 import os
 import re
 import secrets
-import signal
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -137,7 +137,6 @@ from .swarm_results import RunEnd, last_status, robot_ends, write_results
 from .swarm_schedule import EventSchedule
 from .world_keeper import WorldKeeper
 
-SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 class SwarmError(RuntimeError):

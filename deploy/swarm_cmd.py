@@ -14,7 +14,8 @@ from pherocom.transport.node import GIVE_UP_S
 from pherocom.agent.delta import VIBIT_VARIANTS
 from pherocom.transport.control import FLAGS, OPS
 from .robot_options import RobotOptions
-from .swarm import SIGNAL_EXIT, LaunchOptions, Launcher
+from .supervisor import SIGNAL_EXIT
+from .swarm import LaunchOptions, Launcher
 
 
 def _radius(text: str):
@@ -151,7 +152,8 @@ def _add_remote_flags(h, n) -> None:
                         "certificate of a CA made for the run, and every member connects with its own certificate "
                         "(in its credential and join file) and checks the router's (needs the secure mode)")
     h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
-                   help="wall seconds without a status message before a remote robot counts as lost (default %(default)g)")
+                   help="wall seconds a remote robot's liveliness token may be gone (its process ended, or zenoh dropped its "
+                        "link) before it counts as lost (default %(default)g)")
 
 
 def print_summary(s: dict, file=sys.stdout) -> None:
