@@ -65,6 +65,7 @@ class FloorRobot:
         self._vibit = s.declare_publisher(f"{k.root}/vibit/0_0/{me}", allowed_destination=zenoh.Locality.REMOTE)
         self._target = s.declare_publisher(k.target(me), congestion_control=block, express=True)
         self._status = s.declare_publisher(k.status(me), congestion_control=block)
+        self._token = s.liveliness().declare_token(k.alive(me, self.nonce))  # presence, as a robot's (deploy/presence.py)
 
     def _on_world_status(self, sample) -> None:
         try:

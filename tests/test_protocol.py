@@ -187,7 +187,7 @@ def test_the_key_table_covers_every_key_and_codec():
     rows = _table_keys()
     k = Keys("r1")
     built = [k.vibit((1, 1), 2), k.poses, k.world_status, k.target(2), k.arrival(2), k.status(2), k.map(2), k.agg(2),
-             k.cmd_world, k.cmd_robots, k.cmd_robot(2), k.ctl_key("stop"), k.config]
+             k.cmd_world, k.cmd_robots, k.cmd_robot(2), k.ctl_key("stop"), k.config, k.alive(2, "a1")]
     patterns = [re.compile(re.sub(r"<[^>]+>", r"[^/]+", r)) for r in rows]
     for key in built:
         rel = key.removeprefix("pherocom/r1/")
