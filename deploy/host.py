@@ -61,12 +61,10 @@ from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 
 from .robot_options import RobotOptions, id_taken
-from .supervisor import Processes, Signals
+from .swarm_liveness import READY, steps_of
+from .supervisor import SIGNAL_EXIT, Loop, Processes, Signals, close_session
 
-READY_STATES = ("ready", "running")
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
-SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
-PROGRESS_S = 5.0
 STOP_GRACE_S = 15.0  # after the run's stop, wall seconds a robot gets to end by itself
 
 
@@ -187,7 +185,7 @@ class Host:
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.out = (out or Path(f"runs/host-{plan.run}-{plan.ids[0]}")).resolve()
         self.robots: dict[int, _Robot] = {}
-        self.status: dict[int, dict] = {}  # robot id -> its last status (heard through the router)
+        self.status: dict[int, RobotStatus] = {}  # robot id -> its last status (heard through the router)
         self.bad_statuses = 0  # unreadable, or naming another robot than their key's: dropped
         self.world_seen: float | None = None
         self.stop_heard = False
@@ -200,6 +198,8 @@ class Host:
         self.t0 = time.monotonic()
         self.t_ready: float | None = None
         self._last_progress: tuple[float, dict[int, int]] = (self.t0, {})  # (when, steps by id) of the last line
+        self.gone_for: float | None = None  # the world's silence when the block gave the run up
+        self._loop: Loop | None = None
 
     def say(self, msg: str) -> None:
         self._log(msg)
@@ -253,13 +253,13 @@ class Host:
 
         try:
             rid = parse_robot_key(str(sample.key_expr)).robot_id
-            d = owned(RobotStatus.decode(sample.payload.to_bytes()), rid).as_dict()
+            st = owned(RobotStatus.decode(sample.payload.to_bytes()), rid)
         except ValueError:  # a bad key, an unreadable status, or one naming another robot than its key's
             self.bad_statuses += 1
             return
-        r = self.robots.get(d["id"])
-        if r is not None and d.get("pid") == r.child.pid:  # this host's process of that id, not another's
-            self.status[d["id"]] = d
+        r = self.robots.get(st.id)
+        if r is not None and st.pid == r.child.pid:  # this host's process of that id, not another's
+            self.status[st.id] = st
 
     def _on_world(self, _sample) -> None:
         self.world_seen = time.monotonic()
@@ -331,24 +331,24 @@ class Host:
             code = c.proc.returncode
             if code == 0:
                 continue
-            st = self.status.get(r.rid, {})
             how = how_ended(code) if code < 0 else f"exited with status {code}"
-            self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {st.get('steps', 0)} steps"
+            self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {steps_of(self.status, r.rid)} steps"
                      + ("" if code < 0 else f": {_tail(c.log, 2)}"))
 
     def alive(self) -> list[_Robot]:
         return [r for r in self.robots.values() if r.child.alive()]
 
     def ready(self) -> bool:
-        return bool(self.robots) and all(self.status.get(r.rid, {}).get("state") in READY_STATES for r in self.alive())
+        return bool(self.robots) and all((st := self.status.get(r.rid)) is not None and st.state in READY
+                                         for r in self.alive())
 
     def progress_line(self) -> str:
         """Robots alive, their steps per second since the last line (mean and slowest), the dead ones."""
         now = time.monotonic()
         last_t, last = self._last_progress
-        rates = [(self.status.get(r.rid, {}).get("steps", 0) - last.get(r.rid, 0)) / (now - last_t)
+        rates = [(steps_of(self.status, r.rid) - last.get(r.rid, 0)) / (now - last_t)
                  for r in self.alive()] if now > last_t else []
-        self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
+        self._last_progress = (now, {rid: st.steps for rid, st in self.status.items()})
         dead = [r.rid for r in self.robots.values() if not r.child.alive() and r.child.proc.returncode != 0]
         rate = (f"steps/s per robot={sum(rates) / len(rates):.1f} (slowest {min(rates):.1f})" if rates
                 else "steps/s per robot=0.0")
@@ -369,43 +369,43 @@ class Host:
                 self.shutdown()
 
     def loop(self) -> int:
-        p = self.plan
-        next_progress = None
-        gone_for = None
-        while not self.signal_received:
-            self.check()
-            now = time.monotonic()
-            if self.t_ready is None and self.ready():
-                self.t_ready = now
-                self._last_progress = (now, {rid: st.get("steps", 0) for rid, st in self.status.items()})
-                pids = [r.child.pid for r in self.robots.values()]
-                self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
-                         f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
-                         f"out {self.out}")
-                next_progress = now + PROGRESS_S
-            if next_progress is not None and now >= next_progress:
-                self.log(self.progress_line())
-                next_progress = now + PROGRESS_S
-            if not self.alive():
-                break
-            if self.stop_heard and self._stop_at is None:
-                self._stop_at = now
-            if self._stop_at is not None and now - self._stop_at > STOP_GRACE_S:
-                break  # told to stop but not ended: shutdown() signals them
-            silent = now - (self.world_seen or self.t0)
-            if not self.stop_heard and self.give_up and silent > self.give_up:
-                gone_for = silent
-                self.say(f"pherocom host: no word from the world of run {p.run} for {silent:.0f} s: the run went "
-                         "away; stopping the block")
-                break
-            time.sleep(0.1)
+        """Until the block ended, the run's stop (and its grace), the run went away, or a signal
+        (deploy/supervisor.Loop, as the launcher's); the exit status."""
+        self._loop = Loop(self.signals, 0.1, lambda _now: self.log(self.progress_line()))
+        self._loop.run(self._tick)
         self.check()
         if self.signal_received:
             return SIGNAL_EXIT.get(self.signal_received, 1)
         died = [r for r in self.robots.values() if r.child.proc.returncode not in (0, None)]
         if died:
             return EXIT_DIED
-        return EXIT_RUN_GONE if gone_for is not None else EXIT_OK
+        return EXIT_RUN_GONE if self.gone_for is not None else EXIT_OK
+
+    def _tick(self, now: float) -> bool:
+        """One turn of the main loop: deaths said, the ready line; False when the block is done."""
+        p = self.plan
+        self.check()
+        if self.t_ready is None and self.ready():
+            self.t_ready = now
+            self._last_progress = (now, {rid: st.steps for rid, st in self.status.items()})
+            pids = [r.child.pid for r in self.robots.values()]
+            self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
+                     f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
+                     f"out {self.out}")
+            self._loop.start_progress(now)
+        if not self.alive():
+            return False
+        if self.stop_heard and self._stop_at is None:
+            self._stop_at = now
+        if self._stop_at is not None and now - self._stop_at > STOP_GRACE_S:
+            return False  # told to stop but not ended: shutdown() signals them
+        silent = now - (self.world_seen or self.t0)
+        if not self.stop_heard and self.give_up and silent > self.give_up:
+            self.gone_for = silent
+            self.say(f"pherocom host: no word from the world of run {p.run} for {silent:.0f} s: the run went "
+                     "away; stopping the block")
+            return False
+        return True
 
     def shutdown(self) -> None:
         """Stop and reap every robot of the block (SIGTERM, then SIGKILL), end the fork server,
@@ -414,19 +414,15 @@ class Host:
         self.check()
         self.procs.end()
         shutil.rmtree(self.out / "auth", ignore_errors=True)
-        if self.session is not None:
-            try:
-                self.session.close()
-            except Exception:  # noqa: BLE001
-                pass
+        close_session(self.session)
 
     def summary(self, code: int) -> dict:
         per = []
         for r in self.robots.values():
-            st = self.status.get(r.rid, {})
+            st = self.status.get(r.rid)
             rc = r.child.proc.returncode
-            per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.get("steps", 0),
-                        "state": st.get("state"),
+            per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.steps if st else 0,
+                        "state": st.state if st else None,
                         "ended": how_ended(rc)})
         return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pherocom.transport.protocol import Counters, PheromoneMap
+from pherocom.transport.protocol import Counters, PheromoneMap, RobotStatus, WorldStatus
 from pherocom.world import metrics, rundir
 from pherocom.world.specs import SwarmSpec
 
@@ -42,6 +42,7 @@ class RobotEnd:
     pids: list[int]  # every process that held the id, oldest first
     lives: list[dict]  # final status of each process (the current one last; {} if it sent none)
     alive: bool  # alive when the run ended
+    present: bool | None = None  # holding its liveliness token when the run ended (deploy/presence.py)
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ class RunEnd:
     out: Path
     duration: float  # wall seconds from the start command to the end
     truth: dict  # world_truth.json ({} if the world wrote none)
-    world_status: dict  # the world's last status message
+    world_status: WorldStatus | None  # the world's last status message (None: never heard)
     world_pid: int | None
     world_alive: bool
     events: list[dict]
@@ -65,12 +66,22 @@ class RunEnd:
     extra: dict = field(default_factory=dict)  # more top-level fields from the launcher's hooks
 
 
+def last_status(final: dict | None, live: RobotStatus | None, pid: int | None) -> dict | None:
+    """A process's last status as the summary reads it: its ``final`` record (robots/robot_<id>.json)
+    if that file is this process's (``pid``), else the ``live`` status last heard, as a record."""
+    if final is not None and final.get("pid") == pid:
+        return final
+    return live.as_dict() if live is not None else None
+
+
 def robot_ends(children: dict[int, Child], history: list[Child], previous: dict[int, list[dict]],
-               final_status: Callable[[int, Child], dict | None], alive_at_end: dict[int, bool]) -> list[RobotEnd]:
+               final_status: Callable[[int, Child], dict | None], alive_at_end: dict[int, bool],
+               present_at_end: dict[int, bool] | None = None) -> list[RobotEnd]:
     """Every robot id of the run, with the pids and final statuses of all its processes."""
+    present = present_at_end or {}
     return [RobotEnd(rid, c, [x.pid for x in history if x.rid == rid],
                      list(previous.get(rid, [])) + [final_status(rid, c) or {}],
-                     alive=bool(alive_at_end.get(rid, False)))
+                     alive=bool(alive_at_end.get(rid, False)), present=present.get(rid))
             for rid, c in sorted(children.items())]
 
 
@@ -91,7 +102,7 @@ def robot_row(r: RobotEnd, res: dict, duration: float) -> dict:
         "steps": steps, "disseminations": counters["disseminations"], "aggregations": counters["aggregations"],
         "bytes_sent": counters["bytes_sent"], "bytes_received": counters["bytes_aggregated"],
         "bytes_heard": n["bytes_heard"], "messages_heard": n["heard"], "cells_received": counters["cells_received"],
-        "alive": bool(r.alive), "ended_by": c.ended_by,
+        "alive": bool(r.alive), "present": r.present, "ended_by": c.ended_by,
         "exit_code": c.proc.returncode, "restarts": c.incarnation, "state": last.get("state"),
         "strategy": last.get("strategy"), "blocked": n["blocked"], "step_timeouts": n["step_timeouts"],
         "invalid_targets": n["invalid"],
@@ -119,8 +130,8 @@ def summarise(run: RunEnd, robots: list[RobotEnd], resources: dict,
     steps_total = sum(p["steps"] for p in per_robot)
     alive_rates = [p["steps_per_s"] for p in per_robot if p["alive"] and p["steps_per_s"] is not None]
     scn, spec = run.spec.scenario, run.spec
-    task_points = truth.get("task_points", ws.get("task_points", 0))
-    world_steps = truth.get("robot_steps", ws.get("steps"))
+    task_points = truth.get("task_points", ws.task_points if ws else 0)
+    world_steps = truth.get("robot_steps", ws.steps if ws else None)
     m = metrics.record(task_points=task_points, robot_steps=steps_total if world_steps is None else world_steps,
                        disseminations=tot["disseminations"], aggregations=tot["aggregations"],
                        cells_received=tot["cells_received"], dropped_radio=tot["dropped_radio"])
@@ -128,7 +139,7 @@ def summarise(run: RunEnd, robots: list[RobotEnd], resources: dict,
         "env": run.env, "robots": scn.robots, "robots_total": len(per_robot),
         "strategies": scn.strategies, "radius": scn.radius.label, "speedup": spec.emulation.speedup,
         "loss": spec.network.loss, "loss_final": run.config.network.loss, "seed": scn.seed,
-        "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.get("sim_time", 0.0)),
+        "duration_s": duration, "sim_seconds": truth.get("sim_seconds", ws.sim_time if ws else 0.0),
         "task_points": task_points, "tp_times": truth.get("tp_times"),
         "robot_steps": steps_total, "world_robot_steps": world_steps,
         "per_robot": per_robot, **({"steps_budget": truth["steps_budget"]} if "steps_budget" in truth else {}),
@@ -221,4 +232,4 @@ def write_arrays(run: RunEnd, children: dict[int, Child], gridmap, maps: dict[in
     ids, heat, source = final_heatmaps(run.out, children, maps, gridmap.shape)
     rundir.write_swarm_arrays(run.out, gridmap.free, gridmap.rooms, heat, ids, source, run.spec.emulation.cell_size,
                               run.truth.get("tp_times") or [],
-                              run.truth.get("sim_seconds", run.world_status.get("sim_time", 0.0)))
+                              run.truth.get("sim_seconds", run.world_status.sim_time if run.world_status else 0.0))
