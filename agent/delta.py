@@ -277,21 +277,6 @@ def merge_noting(S, scale, V, v_scale, y0, x0, vy0, vx0, hh, ww, psi_min, src, s
                 srcval[y0 + i, x0 + q] = nv
 
 
-@njit(cache=True, nogil=True)
-def merge_cells_noting(S, scale, V, v_scale, cells, psi_min, src, srcval, j):
-    """merge_noting on the cells (flat indices of the grid) of a delta read from the sender's grid ``V``."""
-    inv = scale[1]
-    sf, vf, rf, tf = S.reshape(-1), V.reshape(-1), src.reshape(-1), srcval.reshape(-1)  # flat: no division a cell
-    for k in range(cells.size):
-        c = cells[k]
-        v = vf[c] * v_scale
-        nv = v * inv if v > psi_min else 0.0
-        if nv > sf[c]:
-            sf[c] = nv
-            rf[c] = j
-            tf[c] = nv
-
-
 @njit(cache=True, nogil=True, inline="always")
 def in_step_after(base, full, step, echo, served):
     """A receiver in step at ``step`` (0 = never) that merged a message of base ``base`` (``echo``:

@@ -46,6 +46,9 @@ def new_rule_state(n: int, shape: tuple[int, int], radius: int, variant: str, pe
     wire = new_wire(n, side, qbits, bytes_every, loss, seed, signed)
     if variant == "full":
         return vibit_full.new_full_state(wire)
+    if max(h, w) > vibit_delta.PACK_MAX:
+        raise ValueError(f"maps of at most {vibit_delta.PACK_MAX} rows and columns (cells are packed y << 16 | x), "
+                         f"got {shape}")
     diag = new_diagnosis(n, diagnose)
     if variant == "sync":
         return vibit_sync.new_sync_state(wire, diag, n, shape, side, psi_min)

@@ -23,6 +23,7 @@ from .vibit_bytes import Wire
 from .vibit_diagnosis import Diagnosis
 
 O_PERIOD, O_GAP, O_REPEAT, O_CATCH, O_ENTER, O_QUIET = range(6)  # DeltaState.opt
+PACK_MAX = (1 << 15) - 1  # cells in lists are packed y << 16 | x (sync's log ring: int32): rows and columns up to this
 
 
 class DeltaState(NamedTuple):
@@ -38,7 +39,7 @@ class DeltaState(NamedTuple):
     prevwin: np.ndarray  # (N, 4) window of each robot's previous message that was not quiet
     lastany: np.ndarray  # (N,) latest step at which each robot accepted a message
     fleft: np.ndarray  # (N,) full windows still to send for a new neighbour
-    carried: np.ndarray  # (N, window) flat grid index of the cells each latest delta carries
+    carried: np.ndarray  # (N, window) the cells each latest delta carries, packed (y << 16 | x: no division)
     ncarried: np.ndarray  # (N,) their number
     full: np.ndarray  # (N,) the latest message is a whole window
     heard: np.ndarray  # (N, N) step at which i last accepted j (NEVER = not yet)
@@ -60,15 +61,15 @@ def new_delta_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int],
 
 
 @njit(cache=True, nogil=True)
-def note_carried(stamp, carried, c, pres, y0, x0, hh, ww, w):
-    """A robot's message c carries the cells ``pres`` of its window: their ``stamp`` and flat indices
-    (into its ``carried`` list). Returns their number."""
+def note_carried(stamp, carried, c, pres, y0, x0, hh, ww):
+    """A robot's message c carries the cells ``pres`` of its window: their ``stamp`` and packed cells
+    (y << 16 | x, into its ``carried`` list). Returns their number."""
     k = 0
     for a in range(hh):
         for b in range(ww):
             if pres[a, b]:
                 stamp[y0 + a, x0 + b] = c
-                carried[k] = (y0 + a) * w + x0 + b
+                carried[k] = ((y0 + a) << 16) | (x0 + b)
                 k += 1
     return k
 
@@ -76,28 +77,33 @@ def note_carried(stamp, carried, c, pres, y0, x0, hh, ww, w):
 @njit(cache=True, nogil=True)
 def frame_cells(full, carried, free, hh, ww):
     """Cells of a sender's latest message on the wire: its whole window (``full``), or the free cells
-    its delta carries (``carried``, flat indices: the wire sends no wall cell of a delta, as
+    its delta carries (``carried``, packed: the wire sends no wall cell of a delta, as
     vibit_bytes.message_bytes counts)."""
     if full:
         return hh * ww
-    ff = free.reshape(-1)
     k = 0
     for p in range(carried.size):
-        k += ff[carried[p]]
+        k += free[carried[p] >> 16, carried[p] & 0xFFFF]
     return k
+
+
+@njit(cache=True, nogil=True, inline="always")
+def incoming(V, v_scale, yy, xx, inv, psi_min):
+    """A sender's cell as the receiver stores it (agent.pheromone.merge_window's arithmetic)."""
+    v = V[yy, xx] * v_scale
+    return v * inv if v > psi_min else 0.0
 
 
 @njit(cache=True, nogil=True)
 def merge_cells(S, scale, Sj, scale_j, cells, psi_min):
-    """Max-merge of the cells (flat indices) of j's latest delta, as agent.pheromone.merge_window does
-    on them."""
+    """Max-merge of the cells (packed y << 16 | x) of j's latest delta, as agent.pheromone.merge_window
+    does on them."""
     inv = scale[1]
-    sf, vf = S.reshape(-1), Sj.reshape(-1)  # flat: no division a cell
     for k in range(cells.size):
-        v = vf[cells[k]] * scale_j
-        nv = v * inv if v > psi_min else 0.0
-        if nv > sf[cells[k]]:
-            sf[cells[k]] = nv
+        yy, xx = cells[k] >> 16, cells[k] & 0xFFFF
+        nv = incoming(Sj, scale_j, yy, xx, inv, psi_min)
+        if nv > S[yy, xx]:
+            S[yy, xx] = nv
     return cells.size
 
 
@@ -118,7 +124,7 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
     full = n == hh * ww
     if full or not quiet:
         pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
-    dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww, S.shape[1])
+    dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww)
     if full:
         dx.lastfull[i] = c
     dx.full[i] = full

@@ -14,12 +14,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import (NEVER, SYNC_NEAR, _renormalised, in_step_after, merge_cells_noting, merge_noting,
-                                  served, sync_base, sync_cell, sync_excl, whole)
+from pherocom.agent.delta import (NEVER, SYNC_NEAR, _renormalised, _slot_of, in_step_after, served, sync_base,
+                                  sync_cell, sync_excl, whole)
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
-from .vibit_delta import frame_cells, note_carried
+from .vibit_delta import frame_cells, incoming, note_carried
 from .vibit_diagnosis import Diagnosis
 
 SYNC_LOG = 64  # the last sends of each robot whose new cells the kernel keeps (_mark_sync_events)
@@ -38,7 +38,7 @@ class SyncState(NamedTuple):
     srcval: np.ndarray  # (N, H, W) the stored value it set
     lastfull: np.ndarray  # (N,) counter of the latest full window
     prevwin: np.ndarray  # (N, 4) window of each robot's previous message
-    carried: np.ndarray  # (N, window) flat grid index of the cells each latest delta carries
+    carried: np.ndarray  # (N, window) the cells each latest delta carries, packed (y << 16 | x: no division)
     ncarried: np.ndarray  # (N,) their number
     full: np.ndarray  # (N,) the latest message is a whole window
     heard: np.ndarray  # (N, N) step at which i last accepted j (NEVER = not yet)
@@ -55,17 +55,16 @@ class SyncState(NamedTuple):
     sbuf: np.ndarray  # scratch (4, N): neighbours' peer_heard, peer_step, the bases without each, robot ids
     echo1: np.ndarray  # scratch (1,): cells a message left out as echoes
     # marking by events (_mark_sync_events)
-    seen: np.ndarray  # (H, W) the send that last visited each cell (token[0] = this one)
+    seen: np.ndarray  # (H, W) the send that last visited each cell (token[0] = this one; token[0] + 1: raised this turn)
     token: np.ndarray  # (1,)
-    lg_cells: np.ndarray  # (N, SYNC_LOG_CELLS) int32 ring: cells whose rise or stay started at a send
+    lg_cells: np.ndarray  # (N, SYNC_LOG_CELLS) int32 ring: cells whose rise or stay started at a send (packed)
     lg_from: np.ndarray  # (N, SYNC_LOG) where in the ring each of the last sends' cells start (absolute)
     lg_to: np.ndarray  # (N, SYNC_LOG) and end
     lg_cnt: np.ndarray  # (N, SYNC_LOG) the counter each slot holds
     lg_pos: np.ndarray  # (N,) cells written to the ring so far
-    trect: np.ndarray  # (N, 4) this turn's whole windows merged (y0, x0, hh, ww)
-    tsend: np.ndarray  # (N,) this turn's senders of deltas merged
-    ntouch: np.ndarray  # (2,) their numbers
-    winbuf: np.ndarray  # scratch (8,): the window being marked, the deposit's square
+    raised: np.ndarray  # (H * W,) int32 the cells this turn's merges raised, each once (packed)
+    ntouch: np.ndarray  # (1,) their number
+    winbuf: np.ndarray  # scratch (4,): the window being marked
 
 
 def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], side: int, psi_min: float) -> SyncState:
@@ -82,7 +81,7 @@ def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], 
         echo1=np.zeros(1, i8), seen=np.zeros(shape, i8), token=np.zeros(1, i8),
         lg_cells=np.zeros((n, SYNC_LOG_CELLS), np.int32), lg_from=np.zeros((n, SYNC_LOG), i8),
         lg_to=np.zeros((n, SYNC_LOG), i8), lg_cnt=np.full((n, SYNC_LOG), -1, i8), lg_pos=np.zeros(n, i8),
-        trect=np.zeros((n, 4), i8), tsend=np.zeros(n, i8), ntouch=np.zeros(2, i8), winbuf=np.zeros(8, i8))
+        raised=np.zeros(shape[0] * shape[1], np.int32), ntouch=np.zeros(1, i8), winbuf=np.zeros(4, i8))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -96,26 +95,61 @@ def _uvar(v):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _inside(r, yy, xx):
+    """Is cell (yy, xx) in the rectangle ``r`` (y0, x0, hh, ww)?"""
+    return r[0] <= yy < r[0] + r[2] and r[1] <= xx < r[1] + r[3]
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw):
-    """One cell of robot i's window that message ``c`` may carry or whose state may change (each
-    once a send: ``tok``): agent.delta.sync_cell, then the log of the send (its rise or stay
-    started now) and the carried list. Returns 1 when carried."""
+    """A cell of robot i's window that was in the previous one (``pw``), once a send (``tok``)."""
     if dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
-    entering = not (pw[0] <= yy < pw[0] + pw[2] and pw[1] <= xx < pw[1] + pw[3])
+    return _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cell(dx, i, c, base, full, yy, xx, entering, S, P, rose, inwin, src, srcval, ids, excl):
+    """One cell of robot i's window that message ``c`` may carry or whose state may change
+    (``entering``: not in the previous message's window): agent.delta.sync_cell, then the log of
+    the send (its rise or stay started now) and the carried list. Returns 1 when carried."""
     new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, dx.echo1)
-    w = S.shape[1]
     if entering or rose[yy, xx] == c:
         p = dx.lg_pos[i]
-        dx.lg_cells[i, p % SYNC_LOG_CELLS] = yy * w + xx
+        dx.lg_cells[i, p % SYNC_LOG_CELLS] = (yy << 16) | xx
         dx.lg_pos[i] = p + 1
     if new:
-        k = dx.ncarried[i]
-        dx.carried[i, k] = yy * w + xx
-        dx.ncarried[i] = k + 1
-        dx.stamp[i, yy, xx] = c
+        _carry(dx, i, c, yy, xx)
     return 1 if new else 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _carry(dx, i, c, yy, xx):
+    """Message c of robot i carries cell (yy, xx): its list and its stamp."""
+    k = dx.ncarried[i]
+    dx.carried[i, k] = (yy << 16) | xx
+    dx.ncarried[i] = k + 1
+    dx.stamp[i, yy, xx] = c
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _log_cell(dx, i, c, base, yy, xx, S, rose, inwin, src, srcval, ids, excl, tok, pw, win):
+    """A cell of the log of a send after the base (packed), in the window and the previous one and
+    not visited yet this send (so not entering, raised or deposited on now: its value and stay did
+    not change since the previous send, and its rise or stay started after the base): carried
+    unless it is an echo (agent.delta.sync_cell's rule on such a cell). Returns 1 when carried."""
+    if not (_inside(win, yy, xx) and _inside(pw, yy, xx)) or dx.seen[yy, xx] == tok:
+        return 0
+    dx.seen[yy, xx] = tok
+    k = src[yy, xx]
+    if k >= 0 and srcval[yy, xx] == S[yy, xx]:
+        q = _slot_of(ids, k)
+        if q >= 0 and rose[yy, xx] <= excl[q] and inwin[yy, xx] <= excl[q]:
+            dx.echo1[0] += 1
+            return 0
+    _carry(dx, i, c, yy, xx)
+    return 1
 
 
 @njit(cache=True, nogil=True)
@@ -131,56 +165,45 @@ def _logs_kept(dx, i, base, c, cells):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _visit_flat(dx, i, c, base, full, cell, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win):
-    """_visit on a cell given by its flat index, if it lies in the window ``win``."""
-    w = S.shape[1]
-    yy = cell // w
-    xx = cell - yy * w
-    if win[0] <= yy < win[0] + win[2] and win[1] <= xx < win[1] + win[3]:
-        return _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
-    return 0
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win, y, x, r_v):
-    """_visit on the cells entering the window ``win``, those this turn may have raised (the deposit
-    around (y, x), the whole windows and the deltas merged) and, unless ``full``, those in the
-    logs of sends base + 1 .. c - 1. Returns the number carried."""
+    """The cells entering the window ``win`` (by rows, once each: _cell), then, once a send
+    (``tok``) among those of the previous window: those this turn's merges raised (listed in
+    ``raised``, already marked with ``tok``), its deposit around (y, x) and, unless ``full``,
+    those in the logs of sends base + 1 .. c - 1. Returns the number carried."""
     y0, x0, hh, ww = win[0], win[1], win[2], win[3]
     y1, x1 = y0 + hh, x0 + ww
     n = 0
     for yy in range(y0, y1):  # entering: the cells of each row outside the previous window
         inside = pw[0] <= yy < pw[0] + pw[2]
         for xx in range(x0, min(x1, pw[1]) if inside else x1):
-            n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+            n += _cell(dx, i, c, base, full, yy, xx, True, S, P, rose, inwin, src, srcval, ids, excl)
         for xx in range(max(x0, pw[1] + pw[3]) if inside else x1, x1):
-            n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
-    for k in range(-1, dx.ntouch[0]):  # the deposit (k = -1), then the whole windows merged
-        r = dx.trect[k] if k >= 0 else dx.winbuf[4:]
-        if k < 0:
-            r[0], r[1], r[2], r[3] = y - r_v, x - r_v, 2 * r_v + 1, 2 * r_v + 1
-        for yy in range(max(y0, r[0]), min(y1, r[0] + r[2])):
-            for xx in range(max(x0, r[1]), min(x1, r[1] + r[3])):
+            n += _cell(dx, i, c, base, full, yy, xx, True, S, P, rose, inwin, src, srcval, ids, excl)
+    for k in range(dx.ntouch[0]):  # raised by this turn's merges (each once)
+        cell = dx.raised[k]
+        yy, xx = cell >> 16, cell & 0xFFFF
+        if _inside(win, yy, xx) and _inside(pw, yy, xx):
+            n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+    for yy in range(max(y0, y - r_v), min(y1, y + r_v + 1)):  # the deposit
+        for xx in range(max(x0, x - r_v), min(x1, x + r_v + 1)):
+            if _inside(pw, yy, xx):
                 n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
-    for k in range(dx.ntouch[1]):  # the deltas merged
-        j = dx.tsend[k]
-        for p in range(dx.ncarried[j]):
-            n += _visit_flat(dx, i, c, base, full, dx.carried[j, p], S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win)
     if not full:  # the cells whose rise or stay started after the base
         for k in range(base + 1, c):
             s = k % SYNC_LOG
             for p in range(dx.lg_from[i, s], dx.lg_to[i, s]):
-                n += _visit_flat(dx, i, c, base, full, np.int64(dx.lg_cells[i, p % SYNC_LOG_CELLS]), S, P, rose, inwin,
-                                 src, srcval, ids, excl, tok, pw, win)
+                cell = np.int64(dx.lg_cells[i, p % SYNC_LOG_CELLS])
+                n += _log_cell(dx, i, c, base, cell >> 16, cell & 0xFFFF, S, rose, inwin, src, srcval, ids, excl, tok,
+                               pw, win)
     return n
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids, excl):
     """agent.delta.mark_sync for robot i's message c, bit for bit, visiting only the cells that can
-    change or be carried: those entering the window, those this turn may have raised (its deposit
-    around (y, x), the windows and deltas it merged: ``trect``, ``tsend``) and those whose rise or
-    stay started after the base (the logs of sends base + 1 .. c - 1). Every other cell of the
+    change or be carried: those entering the window, those this turn raised (its deposit around
+    (y, x), the cells its merges raised: ``raised``) and those whose rise or stay started after
+    the base (the logs of sends base + 1 .. c - 1). Every other cell of the
     window was in the previous one and kept its value, so it neither rose nor started a stay, and
     its rise and stay are not newer than the base: not carried. When the logs do not reach back to
     the base, every cell is visited. Fills the carried list and stamps; returns the number carried
@@ -202,12 +225,12 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
         n = 0
         for yy in range(y0, y0 + hh):
             for xx in range(x0, x0 + ww):
-                n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
+                n += _cell(dx, i, c, base, full, yy, xx, not _inside(pw, yy, xx), S, P, rose, inwin, src, srcval,
+                           ids, excl)
     else:
         n = _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win, y, x, r_v)
     dx.lg_to[i, slot] = dx.lg_pos[i]
     dx.ntouch[0] = 0
-    dx.ntouch[1] = 0
     return hh * ww if full else n
 
 
@@ -241,7 +264,7 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
         pres = dx.wire.present[:hh, :ww]
         pres[:, :] = True
         a = 0
-        dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww, S.shape[1])
+        dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww)
     pw = dx.prevwin[i]
     pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
     dx.base[i] = a
@@ -251,6 +274,43 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
         dx.lastfull[i] = c
     dx.full[i] = full
     vibit_bytes.sent(dx.wire, i, full)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _raise(dx, S, src, srcval, yy, xx, nv, j, tok):
+    """agent.delta.merge_noting's raise of a cell, also listed once for the receiver's send."""
+    S[yy, xx] = nv
+    src[yy, xx] = j
+    srcval[yy, xx] = nv
+    if dx.seen[yy, xx] != tok:
+        dx.seen[yy, xx] = tok
+        k = dx.ntouch[0]
+        dx.raised[k] = (yy << 16) | xx
+        dx.ntouch[0] = k + 1
+
+
+@njit(cache=True, nogil=True)
+def _merge_window_listing(dx, S, scale, V, v_scale, y0, x0, hh, ww, psi_min, src, srcval, j, tok):
+    """agent.delta.merge_noting of j's whole window, bit for bit, listing the cells it raised."""
+    inv = scale[1]
+    for a in range(hh):
+        yy = y0 + a
+        for b in range(ww):
+            xx = x0 + b
+            nv = incoming(V, v_scale, yy, xx, inv, psi_min)
+            if nv > S[yy, xx]:
+                _raise(dx, S, src, srcval, yy, xx, nv, j, tok)
+
+
+@njit(cache=True, nogil=True)
+def _merge_cells_listing(dx, S, scale, V, v_scale, cells, psi_min, src, srcval, j, tok):
+    """agent.delta's merge_noting on the cells of j's delta, bit for bit, listing the cells it raised."""
+    inv = scale[1]
+    for k in range(cells.size):
+        yy, xx = cells[k] >> 16, cells[k] & 0xFFFF
+        nv = incoming(V, v_scale, yy, xx, inv, psi_min)
+        if nv > S[yy, xx]:
+            _raise(dx, S, src, srcval, yy, xx, nv, j, tok)
 
 
 @njit(cache=True, nogil=True)
@@ -266,17 +326,13 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
                                                 frame_cells(dx.full[j], dx.carried[j, :dx.ncarried[j]], free, hh, ww)):
         return -1
     dx.heard[i, j] = t
+    tok = dx.token[0] + 1  # i's send this turn: the cells raised are listed for it (_mark_sync_events)
     if dx.full[j]:
-        merge_noting(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min, dx.src[i], dx.srcval[i], j)
+        _merge_window_listing(dx, S, scale, Sj, scale_j, y0, x0, hh, ww, psi_min, dx.src[i], dx.srcval[i], j, tok)
         got = hh * ww
-        r = dx.trect[dx.ntouch[0]]  # cells this turn may have raised, for i's send (_mark_sync_events)
-        r[0], r[1], r[2], r[3] = y0, x0, hh, ww
-        dx.ntouch[0] += 1
     else:
         got = dx.ncarried[j]
-        dx.tsend[dx.ntouch[1]] = j
-        dx.ntouch[1] += 1
-        merge_cells_noting(S, scale, Sj, scale_j, dx.carried[j, :got], psi_min, dx.src[i], dx.srcval[i], j)
+        _merge_cells_listing(dx, S, scale, Sj, scale_j, dx.carried[j, :got], psi_min, dx.src[i], dx.srcval[i], j, tok)
     served = dx.ack_took[j, i] > 0 and dx.ack_served[j, i]
     if in_step_after(dx.base[j], dx.full[j], dx.step[i, j], dx.echo[j], served):
         dx.step[i, j] = c
