@@ -13,6 +13,7 @@ import csv
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -163,9 +164,10 @@ def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_pat
            "--holdout-seeds", "1", "--no-progress", "--study", "c", "--storage", str(store), "--out", str(tmp_path / "o")]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 120
-    # a trial done and others running: the signal must catch some mid-run (on a quiet machine a trial
-    # of 2 seeds takes about a second, so one that was running could end before the signal)
-    while not (store.exists() and {"COMPLETE", "RUNNING"} <= {t.state.name for t in _study_or_none(store)}):
+    # a trial done and one started after it running: the signal must catch it mid-run (on a quiet
+    # machine a trial of 2 seeds takes about a second, so one started beside the first could end
+    # before the signal)
+    while not (store.exists() and _running_after_a_complete_one(store)):
         assert p.poll() is None and time.monotonic() < deadline, p.communicate()
         time.sleep(0.02)
     os.killpg(p.pid, signal.SIGINT)
@@ -181,11 +183,20 @@ def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_pat
             assert any(u.user_attrs.get("requeued_from") == t.number and u.params == t.params for u in trials)
 
 
-def _study_or_none(store: Path):
+def _running_after_a_complete_one(store: Path) -> bool:
+    """Is a trial running that started after one completed? Read without Optuna: opening its
+    storage creates the tables, which raced the tuner's own creation of them under load (an
+    SQLAlchemy error in the tuner)."""
     try:
-        return _study(store, "c").trials
-    except Exception:  # noqa: BLE001 - not created yet
-        return []
+        con = sqlite3.connect(f"file:{store}?mode=ro", uri=True)
+        try:
+            rows = con.execute("SELECT state, datetime_start, datetime_complete FROM trials").fetchall()
+        finally:
+            con.close()
+    except sqlite3.Error:  # not created yet
+        return False
+    done = [end for state, _, end in rows if state == "COMPLETE" and end]
+    return bool(done) and any(state == "RUNNING" and start and start > max(done) for state, start, _ in rows)
 
 
 # ---------------------------------------------------------------------------
