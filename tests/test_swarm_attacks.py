@@ -53,6 +53,16 @@ def _lie(rid: int, pid: int):
                        ring_full=0, cpu_s=None, rss=None, time=0.0, host="h", nonce="n").encode()
 
 
+def hold_idle_connections(sw: Proc, out, n: int = 300) -> list[socket.socket]:
+    """Once the run is ready and its robots made 5 steps: ``n`` TCP connections to its endpoint that
+    send nothing (a stranger's hold)."""
+    sw.wait_line(READY, 90)
+    cfg = json.loads((out / "config.json").read_text())
+    host, port = cfg["connect"][0].removeprefix("tcp/").rsplit(":", 1)
+    wait_for(out, lambda st: all(r["steps"] >= 5 for r in st["robots"]), "5 steps per robot")
+    return [socket.create_connection((host, int(port))) for _ in range(n)]
+
+
 def _stop(sw: Proc, out) -> tuple[int, dict]:
     """``ctl stop``, then the launcher's exit status and JSON summary."""
     assert ctl(out, "stop").returncode == 0
@@ -141,11 +151,7 @@ def test_300_idle_connections_starve_neither_ctl_nor_a_world_restart(tmp_path):
     sw = _swarm(out)
     held: list[socket.socket] = []
     try:
-        sw.wait_line(READY, 90)
-        cfg = json.loads((out / "config.json").read_text())
-        host, port = cfg["connect"][0].removeprefix("tcp/").rsplit(":", 1)
-        wait_for(out, lambda st: all(r["steps"] >= 5 for r in st["robots"]), "5 steps per robot")
-        held = [socket.create_connection((host, int(port))) for _ in range(300)]
+        held = hold_idle_connections(sw, out)
         for _ in range(3):
             r = ctl(out, "--json", "status")
             assert r.returncode == 0, r.stderr
