@@ -26,7 +26,7 @@ from pherocom.transport.acl import WORLD as WORLD_USER
 from pherocom.transport.acl import robot_user
 from pherocom.transport.keys import Keys, parse_robot_key
 from pherocom.transport.protocol import (
-    ARRIVED, Arrival, Cmd, CmdStart, CmdStop, ProtocolError, RobotStatus, Target, WorldStatus,
+    ARRIVED, Arrival, Cmd, CmdStart, CmdStop, RobotStatus, Target, WorldStatus, decode_or_none,
 )
 from pherocom.world.specs import SwarmSpec
 
@@ -68,25 +68,17 @@ class FloorRobot:
         self._token = s.liveliness().declare_token(k.alive(me, self.nonce))  # presence, as a robot's (deploy/presence.py)
 
     def _on_world_status(self, sample) -> None:
-        try:
-            if WorldStatus.decode(sample.payload.to_bytes()).state == "running":
-                self.world_running.set()
-        except ProtocolError:
-            pass
+        ws = decode_or_none(WorldStatus, sample)
+        if ws is not None and ws.state == "running":
+            self.world_running.set()
 
     def _on_arrival(self, sample) -> None:
-        try:
-            a = Arrival.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
-        if a.step == self.pending:
+        a = decode_or_none(Arrival, sample)
+        if a is not None and a.step == self.pending:
             self.arrived.set()
 
     def _on_cmd(self, sample) -> None:
-        try:
-            cmd = Cmd.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
+        cmd = decode_or_none(Cmd, sample)
         if isinstance(cmd, CmdStop) and cmd.obeyed_by(self.nonce):
             self.request_stop()
 
@@ -161,8 +153,10 @@ class StubWorld:
     def _on_target(self, sample) -> None:
         try:
             rid = parse_robot_key(str(sample.key_expr)).robot_id
-            t = Target.decode(sample.payload.to_bytes())
         except ValueError:
+            return
+        t = decode_or_none(Target, sample)
+        if t is None:
             return
         p = self._pubs.get(rid)
         if p is None:
@@ -171,10 +165,7 @@ class StubWorld:
         self.answered[rid] = self.answered.get(rid, 0) + 1
 
     def _on_cmd(self, sample) -> None:
-        try:
-            cmd = Cmd.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
+        cmd = decode_or_none(Cmd, sample)
         if isinstance(cmd, CmdStart):
             self.running = True
         elif isinstance(cmd, CmdStop):

@@ -46,6 +46,7 @@ HOST_DIR (``--out``, default ``runs/host-<run>-<first id>``): ``logs/robot_<id>.
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import os
 import re
@@ -186,7 +187,7 @@ class Host:
         self.out = (out or Path(f"runs/host-{plan.run}-{plan.ids[0]}")).resolve()
         self.robots: dict[int, _Robot] = {}
         self.status: dict[int, RobotStatus] = {}  # robot id -> its last status (heard through the router)
-        self.bad_statuses = 0  # unreadable, or naming another robot than their key's: dropped
+        self.dropped = collections.Counter()  # statuses unreadable, or naming another robot than their key's
         self.world_seen: float | None = None
         self.stop_heard = False
         self._stop_at: float | None = None  # when the stop was first seen on the main thread
@@ -249,13 +250,15 @@ class Host:
 
     def _on_status(self, sample) -> None:
         from pherocom.transport.keys import parse_robot_key
-        from pherocom.transport.protocol import RobotStatus, owned
+        from pherocom.transport.protocol import RobotStatus, decode_or_none
 
         try:
             rid = parse_robot_key(str(sample.key_expr)).robot_id
-            st = owned(RobotStatus.decode(sample.payload.to_bytes()), rid)
-        except ValueError:  # a bad key, an unreadable status, or one naming another robot than its key's
-            self.bad_statuses += 1
+        except ValueError:
+            self.dropped["key_malformed"] += 1
+            return
+        st = decode_or_none(RobotStatus, sample, self.dropped, rid)
+        if st is None:
             return
         r = self.robots.get(st.id)
         if r is not None and st.pid == r.child.pid:  # this host's process of that id, not another's
@@ -265,12 +268,9 @@ class Host:
         self.world_seen = time.monotonic()
 
     def _on_cmd(self, sample) -> None:
-        from pherocom.transport.protocol import Cmd, CmdStop, ProtocolError
+        from pherocom.transport.protocol import Cmd, CmdStop, decode_or_none
 
-        try:
-            cmd = Cmd.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
+        cmd = decode_or_none(Cmd, sample)
         if isinstance(cmd, CmdStop) and cmd.nonce is None:
             self.stop_heard = True
 
@@ -428,7 +428,11 @@ class Host:
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None
                 else round(self.t_ready - self.t0, 3), "out": str(self.out), "host_pid": os.getpid(),
                 "helpers": self.helpers, "robots": per,
-                "bad_statuses": self.bad_statuses}  # unreadable, or naming another robot than their key's
+                "bad_statuses": self.bad_statuses}
+
+    @property
+    def bad_statuses(self) -> int:
+        return sum(self.dropped.values())  # unreadable, or naming another robot than their key's
 
 
 def end_line(s: dict) -> str:

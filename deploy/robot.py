@@ -58,7 +58,7 @@ import numpy as np
 
 from pherocom.transport import node
 from pherocom.transport.protocol import (
-    AggEvent, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, ProtocolError, RobotStatus, Target,
+    AggEvent, Cmd, CmdForget, CmdLoss, CmdPartition, CmdStop, PheromoneMap, RobotStatus, Target, decode_or_none,
 )
 from pherocom.world import rundir
 
@@ -186,10 +186,7 @@ class RobotProcess:
         self._token = s.liveliness().declare_token(self.keys.alive(rid, self.nonce))
 
     def _on_cmd(self, sample) -> None:
-        try:
-            cmd = Cmd.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            return
+        cmd = decode_or_none(Cmd, sample)
         match cmd:
             case CmdStop(why=why):
                 if not cmd.obeyed_by(self.nonce):

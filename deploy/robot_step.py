@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from pherocom.transport.protocol import BLOCKED, INVALID, Arrival, Poses, ProtocolError, WorldStatus
+from pherocom.transport.protocol import BLOCKED, INVALID, Arrival, Poses, WorldStatus, decode_or_none
 
 from .robot_world import WorldView
 
@@ -55,9 +55,8 @@ class WorldLink:
         self.seen = time.monotonic()
 
     def on_poses(self, sample) -> None:
-        try:
-            p = Poses.decode(sample.payload.to_bytes())
-        except ProtocolError:
+        p = decode_or_none(Poses, sample)
+        if p is None:
             return
         self._take(p)
         self.running = p.running
@@ -66,10 +65,8 @@ class WorldLink:
     def on_world_status(self, sample) -> None:
         """The world's 2 Hz heartbeat: enough to know it is alive once we no longer take poses."""
         self.seen = time.monotonic()
-        try:
-            pid = WorldStatus.decode(sample.payload.to_bytes()).pid
-        except ProtocolError:
-            pid = None
+        ws = decode_or_none(WorldStatus, sample)
+        pid = ws.pid if ws is not None else None
         if pid is not None and pid != self.pid:
             if self.pid is not None:
                 self.restarts_seen += 1
@@ -78,9 +75,8 @@ class WorldLink:
         self.pose_event.set()
 
     def on_arrival(self, sample) -> None:
-        try:
-            a = Arrival.decode(sample.payload.to_bytes())
-        except ProtocolError:
+        a = decode_or_none(Arrival, sample)
+        if a is None:
             return
         self._take(a)
         if a.step == self.pending_step:

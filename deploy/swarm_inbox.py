@@ -19,7 +19,7 @@ import collections
 import queue
 
 from pherocom.transport.keys import parse_robot_key
-from pherocom.transport.protocol import NotOwned, PheromoneMap, ProtocolError, RobotStatus, WorldStatus, owned
+from pherocom.transport.protocol import PheromoneMap, ProtocolError, RobotStatus, WorldStatus, decode_or_none
 
 from .children import Child
 from .swarm_liveness import Liveness
@@ -48,22 +48,14 @@ class Inbox:
         rid = self._key_id(sample, "status")
         if rid is None:
             return
-        try:
-            st = owned(RobotStatus.decode(sample.payload.to_bytes()), rid)
-        except NotOwned:
-            self.dropped["status_forged"] += 1
-            return
-        except ProtocolError:
-            self.dropped["status_malformed"] += 1
-            return
-        if self.liveness.take_status(self.children.get(rid), st):
+        st = decode_or_none(RobotStatus, sample, self.dropped, rid, "status_")
+        if st is not None and self.liveness.take_status(self.children.get(rid), st):
             self.status[rid] = st
 
     def on_world_status(self, sample) -> None:
-        try:
-            self.world_status = WorldStatus.decode(sample.payload.to_bytes())
-        except ProtocolError:
-            pass
+        ws = decode_or_none(WorldStatus, sample)
+        if ws is not None:
+            self.world_status = ws
 
     def on_map(self, sample) -> None:
         rid = self._key_id(sample, "map")

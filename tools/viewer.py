@@ -55,8 +55,7 @@ import numpy as np
 from pherocom.agent.radio import wall_cells_on
 from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.protocol import (
-    DROP_CAUSES, INVALID, AggEvent, Arrival, NotOwned, PheromoneMap, Poses, ProtocolError, RobotStatus, WorldStatus,
-    owned,
+    DROP_CAUSES, INVALID, AggEvent, Arrival, PheromoneMap, Poses, RobotStatus, WorldStatus, decode_or_none,
 )
 
 from . import rerun_log as rl
@@ -222,8 +221,7 @@ class Bridge:
         self._pending_maps: dict[int, PheromoneMap] = {}  # decoded, waiting for their robot's map slot
         self._lines_shown = 0
         self.errors = 0
-        self.bad_payloads = 0  # undecodable messages on the run's key space: dropped
-        self.forged_payloads = 0  # a status, map or aggregation on robot k's key naming another robot: dropped
+        self.dropped = collections.Counter()  # "malformed" / "forged" payloads (decode_or_none): dropped
 
     @property
     def events_received(self) -> int:
@@ -333,18 +331,20 @@ class Bridge:
             self._at(m.step)
             rl.log_pheromone(self.rec, rid, m.psi)
 
+    @property
+    def bad_payloads(self) -> int:
+        """Undecodable messages on the run's key space: dropped."""
+        return self.dropped["malformed"]
+
+    @property
+    def forged_payloads(self) -> int:
+        """Statuses, maps or aggregations on robot k's key naming another robot: dropped."""
+        return self.dropped["forged"]
+
     def _decode(self, codec, buf: bytes, key_id: int | None = None):
         """``codec.decode(buf)``, or None (counted in ``bad_payloads``) for a payload it cannot read
         and (``forged_payloads``) for one on robot ``key_id``'s key that names another robot."""
-        try:
-            got = codec.decode(buf)
-            return got if key_id is None else owned(got, key_id)
-        except NotOwned:
-            self.forged_payloads += 1
-            return None
-        except ProtocolError:
-            self.bad_payloads += 1
-            return None
+        return decode_or_none(codec, buf, self.dropped, key_id)
 
     def _log_poses(self, p: Poses, now: float) -> None:
         self.sim_time = max(self.sim_time, p.sim_time)

@@ -68,8 +68,9 @@ import math
 import types
 import typing
 import zlib
+from collections.abc import MutableMapping
 from dataclasses import MISSING, dataclass, field, fields
-from typing import ClassVar
+from typing import ClassVar, TypeVar
 
 import msgpack
 import numpy as np
@@ -637,6 +638,7 @@ class NotOwned(ProtocolError):
     credentials put there, so the key, not the payload, says who spoke; dropped and counted."""
 
 
+_P = TypeVar("_P", bound="_Payload")
 _OWNER_FIELD = {"RobotStatus": "id", "PheromoneMap": "robot_id", "AggEvent": "receiver"}
 
 
@@ -653,6 +655,35 @@ def owned(payload, key_id: int):
     if named != key_id:
         raise NotOwned(f"{payload.WHAT} of robot {named} on robot {key_id}'s key")
     return payload
+
+
+def decode_or_none(cls: type[_P], sample, drops: MutableMapping[str, int] | None = None, key_id: int | None = None,
+                   prefix: str = "") -> _P | None:
+    """``cls.decode`` of a zenoh sample's payload (or of bytes), or None for a payload it cannot
+    read, counted as ``drops[prefix + "malformed"]``, and, with ``key_id``, for one naming another
+    robot than robot ``key_id``'s key (:func:`owned`), as ``drops[prefix + "forged"]`` (``drops``:
+    a collections.Counter; without it the drop is not counted).
+
+    >>> from collections import Counter
+    >>> drops = Counter()
+    >>> decode_or_none(AggEvent, AggEvent(2, 9, []).encode(), drops, key_id=2).receiver
+    2
+    >>> decode_or_none(AggEvent, AggEvent(1, 9, []).encode(), drops, 2, "agg_"), decode_or_none(Target, b"?", drops)
+    (None, None)
+    >>> dict(drops)
+    {'agg_forged': 1, 'malformed': 1}
+    """
+    buf = sample if isinstance(sample, (bytes, bytearray, memoryview)) else sample.payload.to_bytes()
+    try:
+        got = cls.decode(buf)
+        return got if key_id is None else owned(got, key_id)
+    except NotOwned:
+        cause = "forged"
+    except ProtocolError:
+        cause = "malformed"
+    if drops is not None:
+        drops[prefix + cause] += 1
+    return None
 
 
 # every codec of the key space (the table above), for the tests
