@@ -26,6 +26,22 @@ class Ending(StrEnum):
     NEVER_JOINED = "never joined"  # a remote id nobody started
 
 
+def exit_text(code: int | None) -> str:
+    """A process's exit status as a person reads it (negative: the signal that ended it).
+
+    >>> exit_text(0), exit_text(-9), exit_text(2), exit_text(-99)
+    ('ok', 'killed by SIGKILL', 'exit 2', 'killed by signal 99')
+    """
+    if code == 0:
+        return "ok"
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit {code}"
+
+
 @dataclass
 class Child:
     """One process of the run (the world, or one incarnation of a robot)."""

@@ -40,7 +40,9 @@ file, a run that does not wait for these ids, no launcher answering, credentials
 run went away without a stop; 130 / 143 after SIGINT / SIGTERM.
 
 HOST_DIR (``--out``, default ``runs/host-<run>-<first id>``): ``logs/robot_<id>.log``, ``robots/``
-(each robot's final status and map), ``host.json`` (the block's summary, also ``--json``).
+(each robot's final status and map), ``host.json`` (the block's summary, also ``--json``: per robot
+its exit, and ``present``, whether it held its liveliness token when the run's stop came or the
+block ended, heard as the launcher hears tokens, deploy/presence.py).
 """
 
 from __future__ import annotations
@@ -61,28 +63,14 @@ from pathlib import Path
 from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 
+from .children import Child, Ending, _tail, exit_text
+from .presence import Presence
 from .robot_options import RobotOptions, id_taken
 from .swarm_liveness import READY, steps_of
 from .supervisor import SIGNAL_EXIT, Loop, Processes, Signals, close_session
 
 EXIT_OK, EXIT_DIED, EXIT_USAGE, EXIT_RUN_GONE = 0, 1, 2, 3
 STOP_GRACE_S = 15.0  # after the run's stop, wall seconds a robot gets to end by itself
-
-
-def how_ended(code: int | None) -> str:
-    """``ok``, ``killed by SIGKILL``, ``exit 3`` (a process's exit code, negative: its signal).
-
-    >>> how_ended(0), how_ended(-9), how_ended(2), how_ended(-99)
-    ('ok', 'killed by SIGKILL', 'exit 2', 'killed by signal 99')
-    """
-    if code == 0:
-        return "ok"
-    if code is not None and code < 0:
-        try:
-            return f"killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"killed by signal {-code}"
-    return f"exit {code}"
 
 
 def parse_robots(text: str) -> tuple[int, ...]:
@@ -167,13 +155,6 @@ def plan_from_args(a: argparse.Namespace) -> HostPlan:
                     tls=d.get("tls"))
 
 
-@dataclass
-class _Robot:
-    rid: int
-    child: object  # deploy.children.Child
-    reported: bool = False  # its death was said
-
-
 class Host:
     """Starts, watches and stops the block's robot processes (see the module's docstring)."""
 
@@ -185,9 +166,11 @@ class Host:
         self.cfg = cfg
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.out = (out or Path(f"runs/host-{plan.run}-{plan.ids[0]}")).resolve()
-        self.robots: dict[int, _Robot] = {}
+        self.robots: dict[int, Child] = {}  # robot id -> its process (its ``ending`` once it died)
         self.status: dict[int, RobotStatus] = {}  # robot id -> its last status (heard through the router)
-        self.dropped = collections.Counter()  # statuses unreadable, or naming another robot than their key's
+        self.dropped = collections.Counter()  # control payloads dropped, by cause (as the launcher's)
+        self.presence = Presence(self.robots, self.dropped)  # its robots' liveliness tokens, as the launcher's
+        self.present_at_end: dict[int, bool] = {}
         self.world_seen: float | None = None
         self.stop_heard = False
         self._stop_at: float | None = None  # when the stop was first seen on the main thread
@@ -246,6 +229,8 @@ class Host:
         self._subs = [s.declare_subscriber(k.status(rid), self._on_status) for rid in p.ids]
         self._subs += [s.declare_subscriber(k.world_status, self._on_world),
                        s.declare_subscriber(k.cmd_robots, self._on_cmd)]
+        self._subs += [s.liveliness().declare_subscriber(k.alive_of(rid), self.presence.on_sample, history=True)
+                       for rid in p.ids]
         return cfg
 
     def _on_status(self, sample) -> None:
@@ -255,13 +240,14 @@ class Host:
         try:
             rid = parse_robot_key(str(sample.key_expr)).robot_id
         except ValueError:
-            self.dropped["key_malformed"] += 1
+            self.dropped["status_malformed"] += 1
             return
-        st = decode_or_none(RobotStatus, sample, self.dropped, rid)
+        st = decode_or_none(RobotStatus, sample, self.dropped, rid, "status_")
         if st is None:
             return
-        r = self.robots.get(st.id)
-        if r is not None and st.pid == r.child.pid:  # this host's process of that id, not another's
+        c = self.robots.get(st.id)
+        if c is not None and st.pid == c.pid:  # this host's process of that id, not another's
+            c.nonce = st.nonce  # its token names it (deploy/presence.py)
             self.status[st.id] = st
 
     def _on_world(self, _sample) -> None:
@@ -272,6 +258,8 @@ class Host:
 
         cmd = decode_or_none(Cmd, sample)
         if isinstance(cmd, CmdStop) and cmd.nonce is None:
+            if not self.stop_heard:  # the run ended: who held a token then (its robots end next)
+                self._note_presence()
             self.stop_heard = True
 
     # -- the robots ---------------------------------------------------------------------
@@ -316,40 +304,38 @@ class Host:
                 return
             log = self.out / "logs" / f"robot_{rid}.log"
             argv = self._robot_options(rid, auth_dir).argv()
-            self.robots[rid] = _Robot(rid, self.procs.spawn(f"robot_{rid}", "pherocom.deploy.robot", argv, log, rid))
+            self.robots[rid] = self.procs.spawn(f"robot_{rid}", "pherocom.deploy.robot", argv, log, rid)
             self.helpers = self.helpers or self.procs.helper_pids()
 
     def check(self) -> None:
-        """Say each robot that died since the last check, once."""
-        from .children import _tail
-
-        for r in self.robots.values():
-            c = r.child
-            if r.reported or c.alive():
+        """Say each robot that died since the last check, once (its ``ending``: EXITED)."""
+        for rid, c in self.robots.items():
+            if c.ending is not None or c.alive() or c.proc.returncode == 0:
                 continue
-            r.reported = True
+            c.ending = Ending.EXITED
             code = c.proc.returncode
-            if code == 0:
-                continue
-            how = how_ended(code) if code < 0 else f"exited with status {code}"
-            self.say(f"pherocom host: robot {r.rid} (pid {c.pid}) {how} after {steps_of(self.status, r.rid)} steps"
+            how = exit_text(code) if code < 0 else f"exited with status {code}"
+            self.say(f"pherocom host: robot {rid} (pid {c.pid}) {how} after {steps_of(self.status, rid)} steps"
                      + ("" if code < 0 else f": {_tail(c.log, 2)}"))
 
-    def alive(self) -> list[_Robot]:
-        return [r for r in self.robots.values() if r.child.alive()]
+    def died(self) -> list[int]:
+        return [rid for rid, c in self.robots.items() if c.ending is Ending.EXITED]
+
+    def alive(self) -> list[Child]:
+        return [c for c in self.robots.values() if c.alive()]
 
     def ready(self) -> bool:
-        return bool(self.robots) and all((st := self.status.get(r.rid)) is not None and st.state in READY
-                                         for r in self.alive())
+        return bool(self.robots) and all((st := self.status.get(c.rid)) is not None and st.state in READY
+                                         for c in self.alive())
 
     def progress_line(self) -> str:
         """Robots alive, their steps per second since the last line (mean and slowest), the dead ones."""
         now = time.monotonic()
         last_t, last = self._last_progress
-        rates = [(steps_of(self.status, r.rid) - last.get(r.rid, 0)) / (now - last_t)
-                 for r in self.alive()] if now > last_t else []
+        rates = [(steps_of(self.status, c.rid) - last.get(c.rid, 0)) / (now - last_t)
+                 for c in self.alive()] if now > last_t else []
         self._last_progress = (now, {rid: st.steps for rid, st in self.status.items()})
-        dead = [r.rid for r in self.robots.values() if not r.child.alive() and r.child.proc.returncode != 0]
+        dead = self.died()
         rate = (f"steps/s per robot={sum(rates) / len(rates):.1f} (slowest {min(rates):.1f})" if rates
                 else "steps/s per robot=0.0")
         return (f"pherocom host: t={now - (self.t_ready or self.t0):5.1f}s robots alive={len(self.alive())}/"
@@ -376,8 +362,7 @@ class Host:
         self.check()
         if self.signal_received:
             return SIGNAL_EXIT.get(self.signal_received, 1)
-        died = [r for r in self.robots.values() if r.child.proc.returncode not in (0, None)]
-        if died:
+        if self.died():
             return EXIT_DIED
         return EXIT_RUN_GONE if self.gone_for is not None else EXIT_OK
 
@@ -388,7 +373,7 @@ class Host:
         if self.t_ready is None and self.ready():
             self.t_ready = now
             self._last_progress = (now, {rid: st.steps for rid, st in self.status.items()})
-            pids = [r.child.pid for r in self.robots.values()]
+            pids = [c.pid for c in self.robots.values()]
             self.say(f"pherocom host: ready: robots {id_ranges(p.ids)} of run {p.run} ({len(self.alive())} "
                      f"processes, pids {min(pids)}..{max(pids)}) on {', '.join(p.connect)} in {now - self.t0:.1f} s; "
                      f"out {self.out}")
@@ -410,29 +395,35 @@ class Host:
     def shutdown(self) -> None:
         """Stop and reap every robot of the block (SIGTERM, then SIGKILL), end the fork server,
         remove the credential files, write host.json."""
+        if not self.stop_heard:
+            self._note_presence()
         self.procs.stop(self.signals.hurry, lambda procs: [c.signal(signal.SIGTERM) for c in procs])
         self.check()
         self.procs.end()
         shutil.rmtree(self.out / "auth", ignore_errors=True)
         close_session(self.session)
 
+    def _note_presence(self) -> None:
+        self.present_at_end = {rid: self.presence.present(rid) for rid in list(self.robots)}
+
     def summary(self, code: int) -> dict:
         per = []
-        for r in self.robots.values():
-            st = self.status.get(r.rid)
-            rc = r.child.proc.returncode
-            per.append({"id": r.rid, "pid": r.child.pid, "exit_code": rc, "steps": st.steps if st else 0,
-                        "state": st.state if st else None,
-                        "ended": how_ended(rc)})
+        for rid, c in self.robots.items():
+            st = self.status.get(rid)
+            rc = c.proc.returncode
+            per.append({"id": rid, "pid": c.pid, "exit_code": rc, "steps": st.steps if st else 0,
+                        "state": st.state if st else None, "ended": exit_text(rc),
+                        "present": self.present_at_end.get(rid)})
         return {"run": self.plan.run, "block": self.plan.block, "host": socket.gethostname(), "ids": list(self.plan.ids),
                 "exit_status": code, "stop_heard": self.stop_heard, "ready_s": None if self.t_ready is None
                 else round(self.t_ready - self.t0, 3), "out": str(self.out), "host_pid": os.getpid(),
                 "helpers": self.helpers, "robots": per,
-                "bad_statuses": self.bad_statuses}
+                "bad_statuses": self.bad_statuses,  # unreadable, or naming another robot than their key's
+                "control_dropped": dict(sorted(self.dropped.items()))}
 
     @property
     def bad_statuses(self) -> int:
-        return sum(self.dropped.values())  # unreadable, or naming another robot than their key's
+        return sum(n for k, n in self.dropped.items() if k.startswith("status_"))
 
 
 def end_line(s: dict) -> str:

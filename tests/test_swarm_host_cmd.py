@@ -105,8 +105,8 @@ def test_bad_range_from_the_command_line_has_no_traceback(tmp_path):
 # -- on loopback --------------------------------------------------------------------------------------
 @pytest.mark.slow  # 10 s (make test-slow)
 def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_nothing(tmp_path):
-    """Robots 2-3 run under one `pherocom host`; its zenoh user hears its robots' statuses but not
-    robot 0's, and what it puts reaches no one; SIGINT on the host stops both robots (the launcher
+    """Robots 2-3 run under one `pherocom host`; its zenoh user hears its robots' statuses and
+    liveliness tokens but not robot 0's, and what it puts reaches no one; SIGINT on the host stops both robots (the launcher
     sees them end), the host exits 130 and leaves no process; the run goes on and ends normally."""
     import zenoh
 
@@ -132,6 +132,9 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
         heard: list[str] = []
         subs = [sess.declare_subscriber(f"pherocom/{run}/robot/{i}/status", lambda s: heard.append(str(s.key_expr)))
                 for i in (0, 2)]
+        tokens = [sess.liveliness().get(f"pherocom/{run}/alive/robot/{i}/*", timeout=10) for i in (0, 2)]
+        tokens = [[str(r.ok.key_expr) for r in replies if r.ok is not None] for replies in tokens]
+        assert tokens[0] == [] and len(tokens[1]) == 1 and "/alive/robot/2/" in tokens[1][0], tokens
         for _ in range(3):
             sess.put(f"pherocom/{run}/cmd/robots", CmdStop().encode())  # the host's user sends nothing
             time.sleep(0.3)
@@ -159,6 +162,7 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
     hs = json.loads("".join(hp.stdout))
     assert [r["ended"] for r in hs["robots"]] == ["ok", "ok"] and hs["exit_status"] == 130
     assert hs["bad_statuses"] == 0  # its robots' statuses, each on its own key
+    assert [r["present"] for r in hs["robots"]] == [True, True] and hs["control_dropped"] == {}  # their tokens
     assert "interrupted (SIGINT): 2 of 2 robots ended cleanly; exit status 130" in "".join(hp.stderr)
     assert not (tmp_path / "far" / "out" / "auth").exists()  # the per-robot credential copies are gone
     assert rc == 0, "".join(sw.stderr)[-2000:]
@@ -254,6 +258,7 @@ def _block_on_host_b(tmp_path, two_hosts, local: int, remote: int, env: str, vic
     hs = json.loads("".join(hp.stdout))
     ended = {r["id"]: r["ended"] for r in hs["robots"]}
     assert ended == {i: "killed by SIGKILL" if i == victim else "ok" for i in ids}
+    assert {r["id"]: r["present"] for r in hs["robots"]} == {i: i != victim for i in ids}  # its token went with it
     assert f"the run ended: {remote - 1} of {remote} robots ended cleanly; died: {victim} (pid {pid}, killed by " \
            "SIGKILL); exit status 1" in "".join(hp.stderr)
     s = json.loads("".join(sw.stdout))

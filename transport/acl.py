@@ -17,8 +17,8 @@ tests/test_swarm_acl.py on real processes; the README has the threat model):
   ``reply`` egress; the launcher's own subscribers, publishers and queryables sit behind no link
   and are not filtered;
 * a liveliness token needs ``liveliness_token`` ingress on its key (robot k: ``alive/robot/k/*``
-  only); the launcher's liveliness subscriber is its own session's, so no rule lets anyone else
-  hear tokens;
+  only); the launcher's liveliness subscriber is its own session's; a host block's user may
+  subscribe (with history: a liveliness query) to its own robots' tokens only;
 * peers link directly and bypass the router, so a secure run's children are clients only.
 
 >>> a = policy("R", [0])
@@ -63,8 +63,8 @@ def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> d
 
 def policy(run: str, robot_ids: Iterable[int], host_blocks: Sequence[Sequence[int]] = ()) -> dict:
     """The router's ``access_control`` block for run ``run`` with robots ``robot_ids``; a
-    ``host-<k>`` user per host block (``pherocom host``) hears its own robots' statuses, the
-    world's heartbeat and the stop to all robots, and sends nothing."""
+    ``host-<k>`` user per host block (``pherocom host``) hears its own robots' statuses and
+    liveliness tokens, the world's heartbeat and the stop to all robots, and sends nothing."""
     root = f"{PREFIX}/{check_run(run)}"
     rules = [
         # any member with a declared Publisher must learn which subscriptions exist on the run
@@ -115,11 +115,14 @@ def policy(run: str, robot_ids: Iterable[int], host_blocks: Sequence[Sequence[in
     for k, block in enumerate(host_blocks):
         u = host_user(k)
         hears = [f"{root}/robot/{int(r)}/status" for r in block] + [f"{root}/world/status", f"{root}/cmd/robots"]
+        tokens = [f"{root}/alive/robot/{int(r)}/*" for r in block]  # its robots' presence (deploy/presence.py)
         rules += [_rule(f"{u}-sub", ["declare_subscriber"], ["ingress"], hears),
-                  _rule(f"{u}-deliver", ["put"], ["egress"], hears)]
+                  _rule(f"{u}-deliver", ["put"], ["egress"], hears),
+                  _rule(f"{u}-alive-sub", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"], tokens),
+                  _rule(f"{u}-alive-deliver", ["liveliness_token"], ["egress"], tokens)]
         subjects.append({"id": u, "usernames": [u]})
         policies.append({"id": u, "subjects": [u], "rules": ["member-config", "member-config-reply", f"{u}-sub",
-                                                             f"{u}-deliver"]})
+                                                             f"{u}-deliver", f"{u}-alive-sub", f"{u}-alive-deliver"]})
     if robots:
         policies.append({"id": "robots", "subjects": robots,
                          "rules": ["member-sub-egress", "member-config", "member-config-reply", "robots-sub",

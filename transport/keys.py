@@ -253,6 +253,10 @@ class Keys:
         """Every robot process's token (the launcher's liveliness subscriber)."""
         return f"{self.root}/alive/robot/*/*"
 
+    def alive_of(self, robot_id: int) -> str:
+        """Every token of robot ``robot_id``'s processes (a host block's liveliness subscriber)."""
+        return f"{self.root}/alive/robot/{int(robot_id)}/*"
+
     @property
     def config(self) -> str:
         """The launcher's queryable serving the run's configuration to children."""
