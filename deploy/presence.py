@@ -12,8 +12,10 @@ hears here, on zenoh's threads:
 * a remote robot (children.RemoteProc) learns the tokens of its id: its process is *gone* when its
   own token is, and *lost* after ``--remote-timeout`` more seconds without it; its token back
   (the same process, reconnected) makes it *rejoin*;
-* a local robot's end is its process's exit status (the launcher reaps it); its token is
-  reported as ``present`` (ctl status, the summary's per_robot) beside it;
+* a local robot's end is its process's exit status (the launcher reaps it), or, when its process
+  lives but its own token has been gone for ``--remote-timeout`` (its session died), it is lost:
+  killed and started again (deploy/swarm_liveness.Liveness.absent); its token is reported as
+  ``present`` (ctl status, the summary's per_robot, host.json) beside it;
 * a token for an id whose process is known under another nonce (a second process with the id's
   credentials), or for an id the run has no robot for, is ignored and counted
   (``control_dropped.alive_foreign``); a key that is not a token's, ``alive_malformed``. With

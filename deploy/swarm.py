@@ -455,6 +455,7 @@ class Launcher:
         if err := self.keeper.check():  # a dead world is restarted, a few times
             raise SwarmError(err)
         self.liveness.check(self.children, self.say)
+        _replace_lost(self)
         return True
 
     def progress(self, now: float) -> None:
@@ -483,6 +484,19 @@ class Launcher:
     def final_status(self, rid: int, c: Child) -> dict | None:
         """The last status of process ``c``: its final file in robots/, else the last one heard."""
         return last_status(rundir.read_robot_status(self.out, rid), self.status.get(rid), c.pid)
+
+
+def _replace_lost(launcher: Launcher) -> None:
+    """Local robots whose process lives but whose liveliness token was gone for --remote-timeout
+    (deploy/swarm_liveness.Liveness.absent): lost, as a remote robot would be; killed and started again."""
+    t = launcher.spec.network.remote_timeout
+    for rid in launcher.liveness.absent(launcher.children, launcher.presence.present, t, time.monotonic()):
+        pid = launcher.children[rid].pid
+        msg = launcher.control.replace_lost(rid)
+        launcher.say(f"pherocom swarm: robot {rid} (pid {pid}) held no liveliness token for {t:g} s while its process "
+                     f"lived: counted as lost; {msg}")
+        launcher.events_done.append({"t": round(launcher.now(), 3), "op": "robot-lost", "arg": {"robot": rid},
+                                     "via": "launcher", "result": msg})
 
 
 def _ask_to_stop(launcher: Launcher) -> None:

@@ -152,8 +152,9 @@ def _add_remote_flags(h, n) -> None:
                         "certificate of a CA made for the run, and every member connects with its own certificate "
                         "(in its credential and join file) and checks the router's (needs the secure mode)")
     h.add_argument("--remote-timeout", type=float, default=n.remote_timeout,
-                   help="wall seconds a remote robot's liveliness token may be gone (its process ended, or zenoh dropped its "
-                        "link) before it counts as lost (default %(default)g)")
+                   help="wall seconds a robot's liveliness token may be gone (its process ended, or zenoh dropped its "
+                        "link) before it counts as lost; a local robot whose process lives is then killed and "
+                        "started again (default %(default)g)")
 
 
 def print_summary(s: dict, file=sys.stdout) -> None:

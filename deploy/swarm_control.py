@@ -72,10 +72,7 @@ class Control:
         c = self._local(cmd)
         if not c.alive():
             return f"robot {cmd.robot} is already dead"
-        c.ending = Ending.KILL
-        c.signal(signal.SIGCONT)
-        c.signal(signal.SIGKILL)
-        c.proc.wait()
+        _kill(c, Ending.KILL)
         return f"robot {cmd.robot} (pid {c.pid}) killed"
 
     def _pause_or_resume(self, cmd: Command) -> str:
@@ -102,6 +99,17 @@ class Control:
             except subprocess.TimeoutExpired:
                 c.signal(signal.SIGKILL)
                 c.proc.wait()
+        return self._start_again(rid, c)
+
+    def replace_lost(self, rid: int) -> str:
+        """A local robot lost while its process lived (swarm_liveness.Liveness.absent): killed, its
+        ending LOST, and a new process started for its id, as ``restart`` does."""
+        c = self.host.children[rid]
+        _kill(c, Ending.LOST)
+        return self._start_again(rid, c)
+
+    def _start_again(self, rid: int, c: Child) -> str:
+        """A new process for robot ``rid`` after ``c`` ended (its last status kept as an older life)."""
         last = self.host.final_status(rid, c)
         if last:
             self.host.previous.setdefault(rid, []).append(last)
@@ -180,6 +188,14 @@ class Control:
                 op = parse_ctl_key(str(q.key_expr))[1]  # the queryable is on ctl/**: always one
                 reply = self.answer(op, q.payload.to_bytes() if q.payload is not None else None)
                 q.reply(reply_key(op), json.dumps(reply))
+
+
+def _kill(c: Child, ending: Ending) -> None:
+    """SIGKILL (after a SIGCONT, should it be stopped) and reap a local process, marked ``ending``."""
+    c.ending = ending
+    c.signal(signal.SIGCONT)
+    c.signal(signal.SIGKILL)
+    c.proc.wait()
 
 
 def live_status(run_id: str, env: str, elapsed: float, children: dict[int, Child], status: dict[int, RobotStatus],

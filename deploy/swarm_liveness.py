@@ -6,7 +6,9 @@
   launcher's main thread.
 * A remote robot whose liveliness token has been gone for ``--remote-timeout`` is *lost*
   (deploy/presence.py, children.RemoteProc); its token back, *rejoined*; a local child that exited
-  on its own is marked with its exit status.
+  on its own is marked with its exit status; a local child whose process lives but whose token has
+  been gone for ``--remote-timeout`` (its session died: a stall or a cut longer than zenoh's lease)
+  is *absent*: the launcher counts it lost, kills it and starts it again (``absent``).
 * After a live loss or partition change, a robot that becomes ready (it may have read an older
   config) or rejoins (it may have missed the commands) is queued for a *resync*.
 
@@ -30,6 +32,7 @@ class Liveness:
         self.resync: queue.Queue = queue.Queue()  # robots to tell the current loss and partition
         self.live_changes = False  # loss or partition changed during the run
         self._resynced: set = set()
+        self._absent_since: dict[tuple[int, str | None], float] = {}  # (local robot id, nonce) -> when seen tokenless
 
     def take_status(self, cur: Child | None, st: RobotStatus) -> bool:
         """Whether status ``st`` is from ``cur``, the process holding its robot id (keep it then)."""
@@ -89,6 +92,33 @@ class Liveness:
                 c.ending = Ending.EXITED
                 say(f"pherocom swarm: robot {rid} (pid {c.pid}) exited with status {c.proc.returncode}: "
                     f"{_tail(c.log, 2)}")
+
+    def absent(self, children: dict[int, Child], present: Callable[[int], bool], timeout: float,
+               now: float) -> list[int]:
+        """Local robots whose live process (not paused by the launcher, its nonce known from its
+        statuses) held no liveliness token for ``timeout`` seconds up to ``now``: lost, as a remote
+        robot would be (children.RemoteProc judges those).
+
+        >>> from types import SimpleNamespace as NS
+        >>> kid = lambda **k: NS(**{"remote": False, "ending": None, "paused": False, "nonce": "a",
+        ...                         "alive": lambda: True, **k})
+        >>> kids, held = {0: kid(), 1: kid(paused=True), 2: kid(nonce=None), 3: kid(remote=True)}, {0}
+        >>> lv = Liveness()
+        >>> lv.absent(kids, held.__contains__, 2.0, 10.0), lv.absent(kids, lambda r: False, 2.0, 11.0)
+        ([], [])
+        >>> lv.absent(kids, lambda r: False, 2.0, 12.5), lv.absent(kids, lambda r: False, 2.0, 13.0)
+        ([], [0])
+        """
+        lost = []
+        for rid, c in children.items():
+            key = (rid, c.nonce)
+            if c.remote or c.ending is not None or c.paused or c.nonce is None or not c.alive() or present(rid):
+                self._absent_since.pop(key, None)
+                continue
+            if now - self._absent_since.setdefault(key, now) >= timeout:
+                del self._absent_since[key]
+                lost.append(rid)
+        return lost
 
     def end(self, children: dict[int, Child]) -> None:
         """At the end of a run: a remote robot that never came is not waited for."""

@@ -119,3 +119,23 @@ def assert_no_process_left(pids: list[int], timeout: float = 10.0) -> None:
         if alive:
             time.sleep(0.1)
     assert not alive, f"processes of the run still alive: {alive}"
+
+
+def tear_down(*held) -> None:
+    """A test's teardown, whatever happened: each Proc given (or in a list given) killed with its
+    process group, each zenoh session closed; None (not started yet) skipped."""
+    for h in held:
+        if isinstance(h, list | tuple):
+            tear_down(*h)
+        elif isinstance(h, Proc):
+            h.kill()
+        elif h is not None:
+            h.close()
+
+
+def summary_of(sw: Proc, rc: int) -> tuple[dict, dict[int, dict]]:
+    """The launcher exited 0 (else the tail of its stderr): its ``--json`` summary, and its
+    ``per_robot`` by robot id."""
+    assert rc == 0, "".join(sw.stderr)[-2000:]
+    s = json.loads("".join(sw.stdout))
+    return s, {p["id"]: p for p in s["per_robot"]}

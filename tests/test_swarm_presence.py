@@ -6,13 +6,12 @@ router refuses it) and a second token of robot 1's id is ignored and counted."""
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
 import time
 
-from swarm_support import Proc, assert_no_process_left, ctl, run_pids, status, wait_for
+from swarm_support import Proc, assert_no_process_left, ctl, run_pids, status, summary_of, tear_down, wait_for
 from test_swarm_acl import _open
 from test_swarm_hosts import WAITING, robot, swarm
 
@@ -65,16 +64,42 @@ def test_tokens_tell_who_is_there_and_a_member_holds_only_its_own(tmp_path):
         assert r.returncode == 0, r.stderr
         rc = sw.finish()
     finally:
-        if rogue is not None:
-            rogue.close()
-        sw.kill()
-        if far is not None:
-            far.kill()
-    assert rc == 0, "".join(sw.stderr)[-2000:]
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
+        tear_down(rogue, sw, far)
+    s, per = summary_of(sw, rc)
     assert (per[0]["present"], per[0]["alive"], per[0]["ended_by"]) == (False, False, "exited (-9)")
     assert (per[1]["present"], per[1]["alive"], per[1]["ended_by"]) == (True, True, None)
     assert (per[2]["present"], per[2]["alive"], per[2]["ended_by"], per[2]["exit_code"]) == (False, False, "lost", -1)
     assert s["control_dropped"] == {"alive_foreign": 1}
     assert_no_process_left(run_pids(out))
+
+
+def test_a_local_robot_whose_session_died_is_lost_and_started_again(tmp_path):
+    """SIGSTOP on a local robot (not ``ctl pause``: the launcher does not know): its link's lease
+    expires and zenoh withdraws its token while its process lives; ``--remote-timeout`` later the
+    launcher counts it lost, as a remote robot, kills it and starts a new process for its id, which
+    steps on beside the untouched other robot."""
+    out = tmp_path / "run"
+    sw = swarm(out, "--duration", "0", "--remote-timeout", "2", remote=0)
+    try:
+        sw.wait_line(re.compile(r"pherocom swarm: ready:"))
+        st = wait_for(out, lambda s: all(r["present"] and r["steps"] > 5 for r in s["robots"]), "every token held")
+        victim = _robots(st)[0]["pid"]
+        os.kill(victim, signal.SIGSTOP)
+        stopped_at = time.monotonic()
+        m = sw.wait_line(re.compile(rf"robot 0 \(pid {victim}\) held no liveliness token for 2 s while its process "
+                                    rf"lived: counted as lost; robot 0 restarted \(pid {victim} -> (\d+)\)"), 90)
+        assert time.monotonic() - stopped_at >= 2.0
+        new = int(m.group(1))
+        st = wait_for(out, lambda s: _robots(s)[0]["present"] and _robots(s)[0]["steps"] > 5, "the new robot 0 stepping")
+        assert _robots(st)[0]["pid"] == new and _robots(st)[1]["alive"]
+        r = ctl(out, "stop", timeout=60)
+        assert r.returncode == 0, r.stderr
+        rc = sw.finish()
+    finally:
+        tear_down(sw)
+    s, per = summary_of(sw, rc)
+    assert (per[0]["pids"], per[0]["restarts"], per[0]["alive"], per[0]["ended_by"]) == ([victim, new], 1, True, None)
+    assert (per[1]["restarts"], per[1]["alive"], per[1]["ended_by"]) == (0, True, None)
+    assert [(e["op"], e["arg"], e["via"]) for e in s["events"]] == [("robot-lost", {"robot": 0}, "launcher"),
+                                                                      ("stop", {}, "ctl")]
+    assert_no_process_left(run_pids(out) + [victim])
