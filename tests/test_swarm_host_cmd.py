@@ -17,7 +17,9 @@ from pathlib import Path
 import pytest
 
 from pherocom.deploy.host import parse_robots
-from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, wait_for
+from swarm_support import (
+    PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, summary_of, tear_down, wait_for,
+)
 
 HOST_LINE = re.compile(r"pherocom swarm: host (\d+) of (\d+): robots (\S+): on that host run `pherocom host "
                        r"--join FILE` with FILE a copy of (\S+/join_host_\d+\.json)")
@@ -153,11 +155,7 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
         assert r.returncode == 0, r.stderr
         rc = sw.finish(90)
     finally:
-        if sess is not None:
-            sess.close()
-        sw.kill()
-        if hp is not None:
-            hp.kill()
+        tear_down(sess, sw, hp)
     assert hrc == 130, "".join(hp.stderr)[-2000:]
     hs = json.loads("".join(hp.stdout))
     assert [r["ended"] for r in hs["robots"]] == ["ok", "ok"] and hs["exit_status"] == 130
@@ -165,9 +163,7 @@ def test_a_host_block_joins_its_user_hears_only_its_robots_and_ctrl_c_leaves_not
     assert [r["present"] for r in hs["robots"]] == [True, True] and hs["control_dropped"] == {}  # their tokens
     assert "interrupted (SIGINT): 2 of 2 robots ended cleanly; exit status 130" in "".join(hp.stderr)
     assert not (tmp_path / "far" / "out" / "auth").exists()  # the per-robot credential copies are gone
-    assert rc == 0, "".join(sw.stderr)[-2000:]
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
+    s, per = summary_of(sw, rc)
     assert [per[i]["pid"] for i in (2, 3)] == [r["pid"] for r in hs["robots"]]
     assert all(per[i]["remote"] and per[i]["ended_by"] == "ended" and per[i]["steps"] > 20 for i in (2, 3))
     assert all(per[i]["alive"] and per[i]["steps"] > per[2]["steps"] for i in (0, 1))
@@ -195,9 +191,7 @@ def test_two_hosts_end_when_their_run_goes_away(tmp_path):
         os.kill(sw.p.pid, signal.SIGKILL)
         codes = [hp.finish(60) for hp in hosts]
     finally:
-        sw.kill()
-        for hp in hosts:
-            hp.kill()
+        tear_down(sw, hosts)
     assert codes == [3, 3], [("".join(hp.stderr))[-1000:] for hp in hosts]
     left = [p for p in pids if p != sw.p.pid]
     for k, hp in enumerate(hosts):
@@ -250,10 +244,8 @@ def _block_on_host_b(tmp_path, two_hosts, local: int, remote: int, env: str, vic
         rc = sw.finish(120)
         hrc = hp.finish(60)
     finally:
-        sw.kill()
-        if hp is not None:
-            hp.kill()
-    assert rc == 0, "".join(sw.stderr)[-2000:]
+        tear_down(sw, hp)
+    s, per = summary_of(sw, rc)
     assert hrc == 1, "".join(hp.stderr)[-2000:]
     hs = json.loads("".join(hp.stdout))
     ended = {r["id"]: r["ended"] for r in hs["robots"]}
@@ -261,8 +253,6 @@ def _block_on_host_b(tmp_path, two_hosts, local: int, remote: int, env: str, vic
     assert {r["id"]: r["present"] for r in hs["robots"]} == {i: i != victim for i in ids}  # its token went with it
     assert f"the run ended: {remote - 1} of {remote} robots ended cleanly; died: {victim} (pid {pid}, killed by " \
            "SIGKILL); exit status 1" in "".join(hp.stderr)
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
     assert {i: per[i]["pid"] for i in ids} == {r["id"]: r["pid"] for r in hs["robots"]}
     assert per[victim]["alive"] is False and per[victim]["ended_by"] == "lost" and per[victim]["remote"]
     for i in per:

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_support import PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, wait_for
+from swarm_support import (
+    PHEROCOM, Proc, assert_no_process_left, ctl, run_pids, status, summary_of, tear_down, wait_for,
+)
 
 # a secure run (the default) prints where the join files are; each holds a remote robot's credentials
 WAITING = re.compile(r"waiting for robots ([\d,]+) from other hosts \(endpoint (\S+), run (\S+)\): on each, run "
@@ -85,12 +87,8 @@ def test_remote_robot_joins_then_is_lost(tmp_path):
         ctl_stop(out)
         rc = sw.finish()
     finally:
-        sw.kill()
-        if far is not None:
-            far.kill()
-    assert rc == 0, "".join(sw.stderr)[-2000:]
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
+        tear_down(sw, far)
+    s, per = summary_of(sw, rc)
     assert [per[i]["remote"] for i in range(3)] == [False, False, True]
     assert per[2]["pid"] == far.p.pid and per[2]["host"]
     assert per[2]["alive"] is False and per[2]["ended_by"] == "lost" and per[2]["exit_code"] == -1
@@ -135,14 +133,10 @@ def test_lost_remote_robot_rejoins(tmp_path):
                 os.kill(far.p.pid, signal.SIGCONT)
             except ProcessLookupError:
                 pass
-        sw.kill()
-        if far is not None:
-            far.kill()
+        tear_down(sw, far)
     assert before["alive"] is False and before["remote"]
-    assert rc == 0, "".join(sw.stderr)[-2000:]
     assert far_rc == 0, "".join(far.stderr)[-2000:]  # stopped with the run, not told it is a twin
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
+    s, per = summary_of(sw, rc)
     assert per[2]["alive"] and per[2]["ended_by"] is None and per[2]["exit_code"] == 0
     assert per[2]["rejoins"] == 1 and per[2]["silent_s"] >= 2.0, per[2]  # at least the timeout
     assert per[2]["steps"] > before["steps"] and per[2]["disseminations"] == per[2]["steps"]
@@ -166,9 +160,7 @@ def test_remote_robot_gives_up_when_the_launcher_dies(tmp_path):
         os.kill(sw.p.pid, signal.SIGKILL)
         assert far.finish(30) == 0
     finally:
-        sw.kill()
-        if far is not None:
-            far.kill()
+        tear_down(sw, far)
     assert "giving up" in "".join(far.stderr)
     st = json.loads((tmp_path / "far" / "robots" / "robot_2.json").read_text())
     assert st["pid"] == far.p.pid and st["steps"] > 10
@@ -204,14 +196,10 @@ def test_remote_robots_join_apart_and_an_id_is_taken_once(tmp_path):
         rc = sw.finish()
         assert all(p.finish(20) == 0 for p in procs[:2])
     finally:
-        sw.kill()
-        for p in procs:
-            p.kill()
+        tear_down(sw, procs)
     err = "".join(twin.stderr).strip()
     assert re.fullmatch(rf"pherocom robot: error: robot id 2 of run {run} is taken by pid {procs[1].p.pid} on \S+", err), err
-    assert rc == 0, "".join(sw.stderr)[-2000:]
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
+    s, per = summary_of(sw, rc)
     assert [per[i]["pid"] for i in (1, 2)] == [procs[0].p.pid, procs[1].p.pid]
     assert all(per[i]["alive"] and per[i]["steps"] > 20 for i in range(3))
     assert per[2]["step_timeouts"] == 0
@@ -234,11 +222,9 @@ def test_ctl_stop_while_waiting_for_a_remote_robot(tmp_path):
         rc = sw.finish(30)
         took = time.monotonic() - t0
     finally:
-        sw.kill()
-    assert rc == 0, "".join(sw.stderr)[-2000:]
+        tear_down(sw)
+    s, per = summary_of(sw, rc)
     assert took < 8.0, took  # not the 10 s a vanished robot gets
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
     assert per[2]["ended_by"] == "never joined" and per[2]["alive"] is False and per[2]["pid"] is None
     assert "ready:" not in "".join(sw.stderr)
     assert_no_process_left(run_pids(out))
@@ -271,14 +257,10 @@ def test_robot_on_another_host(tmp_path, two_hosts):
         rc = sw.finish()
         far_rc = far.finish(20)
     finally:
-        sw.kill()
-        if far is not None:
-            far.kill()
+        tear_down(sw, far)
     assert probe.stdout.strip() == "refused"  # B cannot reach A's router but through the veth
-    assert rc == 0, "".join(sw.stderr)[-2000:]
     assert far_rc == 0, "".join(far.stderr)[-2000:]
-    s = json.loads("".join(sw.stdout))
-    per = {p["id"]: p for p in s["per_robot"]}
+    s, per = summary_of(sw, rc)
     assert per[2]["remote"] and per[2]["alive"] and per[2]["pid"] == far.p.pid
     assert all(per[i]["steps"] > 50 and per[i]["disseminations"] == per[i]["steps"] for i in range(3))
     assert per[2]["aggregations"] > 0 and per[2]["bytes_received"] > 0  # B heard A's robots
