@@ -8,6 +8,10 @@ About 20 swarm runs of ~1-3 min each (speed-up 300; longer on a loaded machine).
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import pytest
 
 from pherocom.tools import study_fidelity as fid
@@ -29,3 +33,16 @@ def test_swarm_lands_within_3_5_se_of_the_mass_engine(tmp_path, case):
     # against the paper's rule the table reports z as well (222/r_t 0 sits near -3.6 there, README)
     assert row.mass_x is not None and row.mass_x["n"] == len(b.mass_seeds)
     assert row.ok() and abs(row.z_x) <= fid.Z_MAX, row.line()
+
+
+@pytest.mark.parametrize("flags", [(), ("--exclusive-cells",)], ids=["paper's rule", "exclusive cells"])
+def test_the_mass_column_is_what_pherocom_mass_reports(flags):
+    """The table's mass side, seed by seed, is the ``metrics`` block ``pherocom mass --json`` prints
+    for the same setup (the block a swarm's summary.json carries too)."""
+    b = fid.Budget(300, (), (1, 2))
+    p = subprocess.run([sys.executable, "-m", "pherocom", "mass", "--env", "E1", "--robots", "3", "--strategies",
+                        "552", "--radius", "6", "--steps", "300", "--seeds", "2", "--json", *flags],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    want = json.loads(p.stdout)["metrics"]["task_points"]["per_seed"]
+    assert fid.mass_values(fid.CASES[0], b, exclusive=bool(flags)) == want and len(want) == 2

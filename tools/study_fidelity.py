@@ -111,6 +111,18 @@ def run_dir(work: Path, case: Case, seed: int, b: Budget) -> Path:
     return work / (f"swarm_{case.slug}_T{b.steps}_s{seed}" + (f"_think{b.think:g}" if b.think else ""))
 
 
+def per_run(summaries, name: str) -> list:
+    """Metric ``name`` run by run from the one ``metrics`` block (world/metrics.py) both engines'
+    summaries carry: a mass summary gives one value per seed, a swarm's summary.json one. A swarm
+    summary written before that block existed gives its top-level ``task_points``.
+
+    >>> mass = {"metrics": {"task_points": {"n": 2, "mean": 8.0, "per_seed": [7, 9]}}}
+    >>> per_run([mass, {"metrics": {"task_points": {"n": 1, "per_seed": [5]}}}, {"task_points": 4}], "task_points")
+    [7, 9, 5, 4]
+    """
+    return [v for s in summaries for v in (s["metrics"][name]["per_seed"] if "metrics" in s else [s[name]])]
+
+
 def budget_task_points(summary: dict, steps: int) -> int | None:
     """Task-points when the last robot made its ``steps``-th step; None if some robot did not."""
     b = summary.get("steps_budget") or {}
@@ -122,7 +134,7 @@ def budget_task_points(summary: dict, steps: int) -> int | None:
     if per and len(per) == summary.get("robots_total") and all(p.get("steps") == steps for p in per):
         # every robot's own count reached the budget (the world missed a refused step, as before it counted
         # them): nothing moved after the last robot stopped, so the final count is the one at its moment
-        return summary.get("task_points")
+        return per_run([summary], "task_points")[0]
     return None
 
 
@@ -216,9 +228,10 @@ def mass_values(case: Case, b: Budget, store=None, exclusive: bool = False) -> l
         got = {r["seed"]: r["task_points"] for r in store.runs(s.key)}
         if all(seed in got for seed in b.mass_seeds):
             return [got[seed] for seed in b.mass_seeds]
-    from pherocom.world.mass import run_many
+    from pherocom.world.mass import run_many, summarize
 
-    return [r.task_points for r in run_many(replace(s.config(), seeds=b.mass_seeds, exclusive=exclusive))]
+    cfg = replace(s.config(), seeds=b.mass_seeds, exclusive=exclusive)
+    return per_run([summarize(cfg, list(run_many(cfg)), 0.0)], "task_points")  # as `pherocom mass --json` gives them
 
 
 def compare(case: Case, b: Budget, work: Path, run_swarm: SwarmRunner | None, log: Callable[[str], None],
