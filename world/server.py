@@ -57,7 +57,7 @@ from pherocom.transport.acl import WORLD as WORLD_USER
 from pherocom.transport.keys import parse_robot_key
 from pherocom.transport.node import child_parser, fetch_config, run_child, run_maybe_profiled
 from pherocom.transport.protocol import (
-    ARRIVED, BLOCKED, INVALID, Arrival, Cmd, CmdAdd, CmdStart, CmdStop, Poses, ProtocolError, Target, WorldStatus,
+    ARRIVED, BLOCKED, INVALID, Arrival, Cmd, CmdAdd, CmdStart, CmdStop, Poses, Target, WorldStatus, decode_or_none,
 )
 
 from . import recovery, rundir
@@ -116,7 +116,7 @@ class WorldServer:
         self._wall_end = None
         self.targets_received = 0
         self.arrivals_sent = 0
-        self.bad_cmds = 0
+        self._cmd_drops: collections.Counter[str] = collections.Counter()
         # crash recovery (see the module doc): files in spec.out, opened by open_recovery()
         self.out = Path(spec.out) if spec.out else None
         self.journal: rundir.WorldJournal | None = None
@@ -167,6 +167,14 @@ class WorldServer:
         self.targets.put(rid, t)
 
     @property
+    def bad_cmds(self) -> int:
+        return self._cmd_drops["malformed"]
+
+    @bad_cmds.setter
+    def bad_cmds(self, n: int) -> None:  # a restart's recovery (world/recovery.py) carries the count on
+        self._cmd_drops["malformed"] = n
+
+    @property
     def bad_targets(self) -> int:
         return sum(self.targets.refused.values())
 
@@ -176,10 +184,8 @@ class WorldServer:
         return dict(sorted(self.targets.refused.items()))
 
     def _on_cmd(self, sample) -> None:
-        try:
-            cmd = Cmd.decode(sample.payload.to_bytes())
-        except ProtocolError:  # a malformed command is counted, never fatal
-            self.bad_cmds += 1
+        cmd = decode_or_none(Cmd, sample, self._cmd_drops)  # a malformed command is counted, never fatal
+        if cmd is None:
             return
         self.inbox.append((None, cmd))
         self.wake.set()
