@@ -7,8 +7,8 @@ are delta's parameters (``repeat`` also sync's); ``catch_up``, ``enter`` and ``q
 delta's ablations (the mass engine's, no flag). Both engines' specs hold one (world/mass.py's
 MassConfig, world/specs.py's SwarmSpec) and agent.robot.RobotModel takes it. Their JSON keeps
 the flat keys they always had (``vibit``, ``delta_period``, ...). The bounds of the numbers are
-each command's (the swarm caps them, the mass does not) and checked there, with its message.
-Light: no numpy, no numba.
+:meth:`VibitRule.check`'s: the swarm caps them (its flags' messages), the mass engine only keeps
+them non-negative (its spec's message). Light: no numpy, no numba.
 
 >>> r = VibitRule("delta", period=20)
 >>> r.is_delta, r.is_sync, r.tag, VibitRule().tag, VibitRule("sync", repeat=3).tag
@@ -17,6 +17,11 @@ Light: no numpy, no numba.
 {'vibit': 'delta', 'delta_period': 20, 'delta_gap': 50, 'delta_repeat': 2}
 >>> VibitRule.from_json({"vibit": "sync", "steps": 5}) == VibitRule("sync"), VibitRule.from_json(r.to_json()) == r
 (True, True)
+>>> VibitRule("delta", repeat=5000).check(ValueError, capped=False)   # the mass engine's bounds
+>>> VibitRule("delta", repeat=5000).check(ValueError, capped=True)
+Traceback (most recent call last):
+...
+ValueError: --delta-repeat must be in 1..1000, got 5000
 >>> VibitRule("sparse")
 Traceback (most recent call last):
 ...
@@ -40,6 +45,9 @@ _KEYS = {"variant": "vibit", "period": "delta_period", "gap": "delta_gap", "repe
          "catch_up": "delta_catchup", "enter": "delta_enter", "quiet": "delta_quiet"}
 JSON_KEYS = tuple(_KEYS.values())
 _ABLATIONS = ("catch_up", "enter", "quiet")
+# the swarm's caps (its robots' step counters and a message's repeat list stay small)
+PERIOD_MAX = GAP_MAX = 1_000_000
+REPEAT_MAX = 1000
 
 
 @dataclass(frozen=True)
@@ -65,6 +73,18 @@ class VibitRule:
                 raise ModelError(f"{_KEYS[name]} must be an integer, got {v!r}") from None
         for name in _ABLATIONS:
             object.__setattr__(self, name, bool(getattr(self, name)))
+
+    def check(self, error: type[Exception], *, capped: bool, bytes_every: int = 0) -> None:
+        """Raise ``error`` for a number out of bounds: with ``capped`` the swarm's (period and gap
+        0..PERIOD_MAX, repeat 1..REPEAT_MAX, in its flags' words), else the mass engine's (>= 0,
+        repeat >= 1, with its byte sampling ``bytes_every``, which its message names too)."""
+        if capped:
+            if not 0 <= self.period <= PERIOD_MAX or not 0 <= self.gap <= GAP_MAX:
+                raise error(f"--delta-period and --delta-gap must be in 0..{PERIOD_MAX}")
+            if not 1 <= self.repeat <= REPEAT_MAX:
+                raise error(f"--delta-repeat must be in 1..{REPEAT_MAX}, got {self.repeat}")
+        elif min(self.period, self.gap, bytes_every) < 0 or self.repeat < 1:
+            raise error("delta_period, delta_gap and bytes_every must be >= 0, delta_repeat >= 1")
 
     @property
     def is_delta(self) -> bool:

@@ -142,8 +142,8 @@ def auth_costs(number: int = 300) -> dict:
     from pherocom.world.mass import MassConfig, run_one
 
     free = load_env("E4").free
-    res = run_one(MassConfig(env="E4", robots=12, strategies="552", radius=13, seeds=(1,), steps=3000,
-                             record_trails=True), 1)
+    res = run_one(MassConfig.of(env="E4", robots=12, strategies="552", radius=13, seeds=(1,), steps=3000,
+                                record_trails=True), 1)
     y, x = (int(v) for v in res.trails[-1, 0])
     y0, x0 = max(0, y - 13), max(0, x - 13)
     vals = res.heatmaps[0].astype(np.float64)[y0:y + 14, x0:x + 14]

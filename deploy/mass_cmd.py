@@ -218,7 +218,7 @@ def cmd_mass(args: argparse.Namespace) -> int:
     if not results:
         print("pherocom mass: interrupted before any run finished; nothing to write", file=sys.stderr)
         return 130
-    summary = summarize(cfg, results, wall)
+    summary = summarize(cfg, results, wall, stated_radius(args))
     summary["interrupted"] = interrupted
     if out is not None:
         write_summary(out, results, summary, plots=not args.no_plots)
@@ -239,6 +239,13 @@ def cmd_mass(args: argparse.Namespace) -> int:
         print(f"pherocom mass: interrupted; kept {len(results)} of {len(cfg.seeds)} seeds", file=sys.stderr)
         return 130
     return 1 if failed else 0
+
+
+def stated_radius(args: argparse.Namespace) -> int | str:
+    """--radius as the summary shows it (beside IACA-DI too, which ignores it)."""
+    from pherocom.agent.radius import Radius
+
+    return Radius.parse(args.radius, iaca=False).label
 
 
 def _human(s: dict, out: Path | None) -> str:
@@ -372,7 +379,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if done == 0:
         print("pherocom bench: interrupted before any step was timed", file=sys.stderr)
         return 130
-    s = summarize(cfg, results, wall) if results else None
+    s = summarize(cfg, results, wall, stated_radius(args)) if results else None
     at_once = min(workers, len(cfg.seeds))
     # one core: the runs' own timings (each run is timed inside its thread) are inflated by
     # sharing cores, so time one more run alone (at most about ONE_CORE_SECONDS) unless interrupted
@@ -388,8 +395,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             interrupted = True
             single = (cfg.n_steps * n / results[0].wall_seconds) if results else done / (wall * at_once)
     report = {
-        "config": f"{cfg.gridmap.name} robots={n} strategies={cfg.strategies} radius={cfg.radius_label}"
-                  f"{' iaca' if cfg.iaca else ''}{f' replay={cfg.replay}' if cfg.replay else ''}"
+        "config": f"{cfg.gridmap.name} robots={n} strategies={cfg.scenario.strategies} radius={stated_radius(args)}"
+                  f"{' iaca' if cfg.scenario.radius.iaca else ''}{f' replay={cfg.replay}' if cfg.replay else ''}"
                   f"{f' radio={cfg.radio}' if cfg.radio != 'disc' else ''}"
                   f" steps={cfg.n_steps} seeds={len(results)}",
         "workers": workers,

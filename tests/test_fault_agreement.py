@@ -55,8 +55,8 @@ def test_loss_half_agrees_between_swarm_and_mass(tmp_path):
     for seed in SWARM_SEEDS:
         swarm.append(_swarm_tp(tmp_path / f"s{seed}", seed))
     mass = [int(np.sum(r.tp_steps <= STEPS)) for r in
-            run_many(MassConfig(env="E1", robots=3, strategies="552", radius=6, loss=LOSS, seeds=MASS_SEEDS,
-                                steps=STEPS))]
+            run_many(MassConfig.of(env="E1", robots=3, strategies="552", radius=6, loss=LOSS, seeds=MASS_SEEDS,
+                                   steps=STEPS))]
     ms, ss = np.mean(mass), np.mean(swarm)
     se = math.hypot(np.std(mass, ddof=1) / math.sqrt(len(mass)), np.std(swarm, ddof=1) / math.sqrt(len(swarm)))
     z = (ss - ms) / se

@@ -9,7 +9,7 @@ from pherocom.world.mass import MassConfig, run_one
 def cfg(**kw):
     base = dict(env="E1", robots=3, strategies="552", radius=6, seeds=(1,), steps=1500)
     base.update(kw)
-    return MassConfig(**base)
+    return MassConfig.of(**base)
 
 
 def test_same_seed_same_result_different_seed_different_run():
@@ -22,7 +22,7 @@ def test_same_seed_same_result_different_seed_different_run():
 
 @pytest.mark.parametrize("env", ["E1", "E2", "E3", "E1x2", "E2x2", "E3x2", "E4"])
 def test_every_environment_runs_with_its_defaults(env):
-    c = MassConfig(env=env, strategies="552", radius=3, steps=300)
+    c = MassConfig.of(env=env, strategies="552", radius=3, steps=300)
     r = run_one(c, 1)
     m = c.gridmap
     assert r.cellsteps.sum() == 300 * c.n_robots

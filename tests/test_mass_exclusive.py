@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 from pherocom.agent.errors import ModelError
+from pherocom.agent.radius import Radius
 from pherocom.world.mass import MassConfig, run_one
 
 # a crowded room makes robots meet often: 12 robots on E1's 20 x 30 map
-CROWD = MassConfig(env="E1", robots=12, strategies="222", radius=0, steps=400, record_trails=True)
+CROWD = MassConfig.of(env="E1", robots=12, strategies="222", radius=0, steps=400, record_trails=True)
 
 
 def _meetings(trails: np.ndarray) -> tuple[int, int]:
@@ -44,16 +45,16 @@ def test_the_papers_rule_lets_robots_swap_cells_and_exclusive_never_does():
 
 
 def test_exclusive_changes_nothing_for_a_robot_alone():
-    one = replace(CROWD, robots=1, strategies="5", radius=6, record_trails=True)
+    one = replace(CROWD, scenario=replace(CROWD.scenario, robots=1, strategies="5", radius=Radius(6)), record_trails=True)
     a, b = run_one(one, 7), run_one(replace(one, exclusive=True), 7)
     assert a.task_points == b.task_points and np.array_equal(a.trails, b.trails)
 
 
 def test_exclusive_is_part_of_the_config_and_its_json():
-    c = MassConfig(exclusive=True)
-    assert MassConfig.from_json(c.to_json()) == c and c != MassConfig()
+    c = MassConfig.of(exclusive=True)
+    assert MassConfig.from_json(c.to_json()) == c and c != MassConfig.of()
     with pytest.raises(ModelError, match="exclusive"):
-        MassConfig(exclusive=True, replay="authors", robots=3, strategies="552", radius=6)
+        MassConfig.of(exclusive=True, replay="authors", robots=3, strategies="552", radius=6)
 
 
 def test_the_mass_command_takes_the_flag_and_refuses_it_with_the_authors_replay():

@@ -15,11 +15,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pherocom.agent.radius import Radius
 from pherocom.agent.rng import make_state
 from pherocom.world import faults, lockstep
 from pherocom.world.mass import MassConfig, _kernel_args, run_one
 
-BASE = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=3000)
+BASE = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=3000)
+
+
+def _with(cfg: MassConfig, **scenario) -> MassConfig:
+    return replace(cfg, scenario=replace(cfg.scenario, **scenario))
 
 
 def _digest(r) -> str:
@@ -43,7 +48,7 @@ def test_total_loss_is_a_team_that_hears_nobody():
     """Loss 1: no aggregation at all; the run is then the r_t = 0 run step for step (the model's
     generator is untouched by the loss draws)."""
     r = run_one(replace(BASE, loss="1"), 5)
-    deaf = run_one(replace(BASE, radius=0), 5)
+    deaf = run_one(_with(BASE, radius=Radius(0)), 5)
     assert r.aggregations.sum() == 0 and r.lost.sum() > 1000
     assert r.task_points == deaf.task_points and np.array_equal(r.cellsteps, deaf.cellsteps)
     assert np.array_equal(r.heatmaps, deaf.heatmaps)
@@ -51,7 +56,7 @@ def test_total_loss_is_a_team_that_hears_nobody():
 
 def test_bernoulli_loss_drops_its_share_of_the_draws():
     """Each in-range fresh message meets one draw per receiver: lost / (lost + accepted) ~ p."""
-    r = run_one(replace(BASE, loss="0.3", radius=None, steps=4000), 2)
+    r = run_one(replace(_with(BASE, radius=Radius.UNLIMITED), loss="0.3", steps=4000), 2)
     lost, got = int(r.lost.sum()), int(r.aggregations.sum())
     n = lost + got
     assert n > 10_000
@@ -62,7 +67,7 @@ def test_gilbert_elliott_loss_has_its_mean_and_its_bursts():
     """ge:0.1,0.3 loses 25 % of the draws (the stationary share of the bad state). Successive draws of
     a link are correlated (lag-one correlation rho = 1 - p_gb - p_bg = 0.6): the tolerance carries the
     chain's variance inflation (1 + rho) / (1 - rho) = 4. Runs of losses on one link last 1 / p_bg."""
-    r = run_one(replace(BASE, loss="ge:0.1,0.3", radius=None, steps=4000), 2)
+    r = run_one(replace(_with(BASE, radius=Radius.UNLIMITED), loss="ge:0.1,0.3", steps=4000), 2)
     lost, got = int(r.lost.sum()), int(r.aggregations.sum())
     n = lost + got
     assert abs(lost / n - 0.25) <= 4 * math.sqrt(0.25 * 0.75 * 4 / n), (lost, n)
@@ -78,7 +83,7 @@ def test_gilbert_elliott_loss_has_its_mean_and_its_bursts():
 
 def test_loss_draws_do_not_depend_on_the_order_senders_are_visited_in():
     """The bucket grid visits senders in another order than the scan: with loss the run is the same."""
-    cfg = MassConfig(env="E4", robots=70, strategies="552", radius=3, steps=300, loss="ge:0.2,0.3,0.1,0.9")
+    cfg = MassConfig.of(env="E4", robots=70, strategies="552", radius=3, steps=300, loss="ge:0.2,0.3,0.1,0.9")
     m, p, n, strat, starts, radius = _kernel_args(cfg)
     out = []
     for bucket in (0, 2):
@@ -113,7 +118,7 @@ def test_failed_and_joining_robots_take_exactly_their_turns():
     starts = cfg.start_cells
     assert len(set(starts)) == 5  # joiners start on cells nobody started on
     # the failed robot's message leaves the channel: nobody aggregates from it after it stopped
-    cfg2 = replace(BASE, radius=None, robots=2, fail=((1, 10),), steps=400)
+    cfg2 = replace(_with(BASE, radius=Radius.UNLIMITED, robots=2), fail=((1, 10),), steps=400)
     r2 = run_one(cfg2, 1)
     assert r2.aggregations[1] <= 10 and r2.aggregations[0] <= 10
 
@@ -131,7 +136,7 @@ def test_latency_holds_every_message_back_by_its_steps():
     range which message each turn accepts, do not depend on what the maps hold. With latency L the
     accept pattern is the same from step L on (messages exist only from then): the run accepts
     what the run without latency accepts after its first L steps, give or take one step."""
-    cfg = replace(BASE, robots=4, strategies="222", radius=None, steps=600)
+    cfg = replace(_with(BASE, robots=4, strategies="222", radius=Radius.UNLIMITED), steps=600)
     a0 = run_one(cfg, 1).aggregations
     for lat in (1, 5):
         a = run_one(replace(cfg, latency=lat), 1).aggregations
@@ -141,8 +146,8 @@ def test_latency_holds_every_message_back_by_its_steps():
 
 
 def test_latency_changes_what_is_merged():
-    r0 = run_one(replace(BASE, radius=None), 1)
-    r3 = run_one(replace(BASE, radius=None, latency=3), 1)
+    r0 = run_one(_with(BASE, radius=Radius.UNLIMITED), 1)
+    r3 = run_one(replace(_with(BASE, radius=Radius.UNLIMITED), latency=3), 1)
     assert _digest(r0) != _digest(r3) and r3.aggregations.sum() > 0.9 * r0.aggregations.sum()
 
 

@@ -50,15 +50,15 @@ OLD_KERNEL = {
 
 
 def _cfg(env, robots, strategies, radius, iaca, steps):
-    return MassConfig(env=env, robots=robots, strategies=strategies, radius=radius, iaca=iaca, steps=steps)
+    return MassConfig.of(env=env, robots=robots, strategies=strategies, radius=radius, iaca=iaca, steps=steps)
 
 
 def _inputs(cfg):
     m, p = cfg.gridmap, cfg.params
     n = cfg.n_robots
-    strat = np.array([int(s) for s in parse_strategy_code(cfg.strategies, n)], np.int64)
+    strat = np.array([int(s) for s in parse_strategy_code(cfg.scenario.strategies, n)], np.int64)
     starts = np.array([(y, x) for x, y in cfg.start_cells], np.int64)
-    radius = 0 if cfg.iaca else effective_radius(cfg.radius, m.shape)
+    radius = 0 if cfg.scenario.radius.iaca else effective_radius(cfg.scenario.radius.cells, m.shape)
     return m, p, strat, starts, radius
 
 
@@ -74,7 +74,7 @@ def _digest(arrays):
 def _whole_run(cfg, seed):
     m, p, strat, starts, radius = _inputs(cfg)
     trails = np.zeros((cfg.n_steps, cfg.n_robots, 2), np.int16)
-    out = lockstep.run_lockstep(m.free, m.rooms, m.n_rooms, starts, strat, radius, cfg.iaca, cfg.n_steps, p.beta,
+    out = lockstep.run_lockstep(m.free, m.rooms, m.n_rooms, starts, strat, radius, cfg.scenario.radius.iaca, cfg.n_steps, p.beta,
                                 p.psi_min, p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force,
                                 make_state(seed), trails)
     return _digest([*out, trails])
@@ -84,11 +84,11 @@ def _chunked_run(cfg, seed, bucket, chunks):
     """The same run in uneven chunks of steps, with the bucket side forced (0: scan everyone)."""
     m, p, strat, starts, radius = _inputs(cfg)
     trails = np.zeros((cfg.n_steps, cfg.n_robots, 2), np.int16)
-    st = lockstep.new_state(m.free, m.n_rooms, starts, cfg.n_steps, cfg.iaca, radius, p.psi_min, bucket=bucket)
+    st = lockstep.new_state(m.free, m.n_rooms, starts, cfg.n_steps, cfg.scenario.radius.iaca, radius, p.psi_min, bucket=bucket)
     rng = make_state(seed)
     ends = sorted({*np.linspace(0, cfg.n_steps, chunks + 1).astype(int)[1:], 1, cfg.n_steps})
     for t1 in ends:
-        lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta, p.psi_min,
+        lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.scenario.radius.iaca, t1, p.beta, p.psi_min,
                          p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, rng, trails)
     return _digest([*lockstep.outputs(st), trails])
 
@@ -113,7 +113,7 @@ def test_scan_any_bucket_side_and_chunks_give_the_same_run(key):
 
 
 def test_run_one_in_one_step_chunks_equals_the_whole_run(monkeypatch):
-    cfg = MassConfig(env="E4", robots=30, strategies="552", radius=13, steps=120, record_trails=True)
+    cfg = MassConfig.of(env="E4", robots=30, strategies="552", radius=13, steps=120, record_trails=True)
     whole = run_one(cfg, 5)
     monkeypatch.setattr(mass_run, "CHUNK_SECONDS", 0.0)  # every chunk one step
     monkeypatch.setattr(mass_run, "FIRST_CHUNK_ROBOT_STEPS", 1)
@@ -128,19 +128,19 @@ def test_run_one_in_one_step_chunks_equals_the_whole_run(monkeypatch):
 
 def test_engine_memory_is_linear_in_robots_with_no_n_by_n_table():
     def total(n):
-        return engine_bytes(MassConfig(env="E4", robots=n, radius=13, steps=1000))["total"]
+        return engine_bytes(MassConfig.of(env="E4", robots=n, radius=13, steps=1000))["total"]
 
     per_robot = (total(1000) - total(300)) / 700
     assert per_robot == (total(300) - total(100)) / 200 == (total(1024) - total(1000)) / 24
     grid = 80 * 120 * 8
     assert grid < per_robot < grid + 9600 * 4 + 200, per_robot  # its grid, its float32 heatmap, a few counters
-    b = engine_bytes(MassConfig(env="E4", robots=1000, radius=13, steps=1000))
+    b = engine_bytes(MassConfig.of(env="E4", robots=1000, radius=13, steps=1000))
     assert b["grids"] == 1000 * grid and b["heatmaps"] == 1000 * 80 * 120 * 4
-    assert engine_bytes(MassConfig(env="E4", robots=1000, iaca=True, steps=1000))["grids"] == grid
+    assert engine_bytes(MassConfig.of(env="E4", robots=1000, iaca=True, steps=1000))["grids"] == grid
 
 
 def test_a_thousand_robots_fit_on_e4_and_run():
-    cfg = MassConfig(env="E4", robots=1000, strategies="552", radius=13, steps=25)
+    cfg = MassConfig.of(env="E4", robots=1000, strategies="552", radius=13, steps=25)
     cells = cfg.start_cells
     assert len(set(cells)) == 1000
     r = run_one(cfg, 1)
@@ -152,7 +152,7 @@ def test_a_thousand_robots_fit_on_e4_and_run():
 
 @pytest.mark.slow
 def test_a_thousand_robots_for_three_hundred_steps():
-    cfg = MassConfig(env="E4", robots=1000, strategies="552", radius=13, steps=300, record_trails=True)
+    cfg = MassConfig.of(env="E4", robots=1000, strategies="552", radius=13, steps=300, record_trails=True)
     r = run_one(cfg, 2)
     t = r.trails.astype(int)
     assert t.shape == (300, 1000, 2) and np.abs(np.diff(t, axis=0)).max() <= 1
@@ -176,7 +176,7 @@ def test_bench_reports_memory_and_keeps_its_fields():
     assert set(OLD_FIELDS) | set(NEW_FIELDS) <= set(r)
     assert r["runs_planned"] == r["runs_finished"] == 2  # 240 / 100 robots, at least one per worker
     assert r["robot_steps"] == 2 * 40 * 100 and r["one_core_steps"] == 40 and not r["interrupted"]
-    want = engine_bytes(MassConfig(env="E4", robots=100, radius=13, steps=40))
+    want = engine_bytes(MassConfig.of(env="E4", robots=100, radius=13, steps=40))
     assert r["engine_mib_per_run"] == round(want["total"] / 2**20, 2)
     assert r["engine_bytes_per_robot"] == round(want["total"] / 100)
     assert r["peak_rss_mib"] >= r["rss_before_runs_mib"] > 0
@@ -223,7 +223,7 @@ def test_cycle_counters_change_no_result_and_add_up():
     robot-step's phases add up to a positive time."""
     from pherocom.world import cycles
 
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=300, record_trails=True)
+    cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=300, record_trails=True)
     prof = cycles.new_profile()
     a, b = run_one(cfg, 2, prof=prof), run_one(cfg, 2)
     assert a.task_points == b.task_points

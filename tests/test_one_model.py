@@ -18,8 +18,8 @@ def python_lockstep(cfg: MassConfig, seed: int):
     m = cfg.gridmap
     n, steps = cfg.n_robots, cfg.n_steps
     rng = make_state(seed)
-    strategies = parse_strategy_code(cfg.strategies, n)
-    robots = [RobotModel(i, m.free, m.rooms, cfg.params, strategies[i], cfg.radius, c, seed)
+    strategies = parse_strategy_code(cfg.scenario.strategies, n)
+    robots = [RobotModel(i, m.free, m.rooms, cfg.params, strategies[i], cfg.scenario.radius.cells, c, seed)
               for i, c in enumerate(cfg.start_cells)]
     for r in robots:
         r.rng = rng  # the kernel draws everything from one stream
@@ -45,7 +45,7 @@ def python_lockstep(cfg: MassConfig, seed: int):
 
 @pytest.mark.parametrize("code,radius", [("552", 6), ("13", 3), ("4", None), ("555", 0)])
 def test_robot_model_reproduces_the_kernel(code, radius):
-    cfg = MassConfig(env="E1", robots=3, strategies=code, radius=radius, steps=1500, record_trails=True)
+    cfg = MassConfig.of(env="E1", robots=3, strategies=code, radius=radius, steps=1500, record_trails=True)
     k = run_one(cfg, 11)
     trails, aggs, cells = python_lockstep(cfg, 11)
     np.testing.assert_array_equal(k.trails, trails)

@@ -36,7 +36,7 @@ def assert_aspect(path: Path, ratio: float, tol: float = 0.02) -> None:
 
 @pytest.fixture(scope="module")
 def e1_run():
-    cfg = MassConfig(env="E1", robots=3, steps=1500, record_trails=True)
+    cfg = MassConfig.of(env="E1", robots=3, steps=1500, record_trails=True)
     return cfg, run_one(cfg, 1)
 
 
@@ -91,7 +91,7 @@ def test_task_points_timeline(tmp_path):
 
 
 def _mass_dir(tmp_path, seeds=(1, 2), trails=True):
-    cfg = MassConfig(env="E2", robots=3, steps=800, record_trails=trails, seeds=tuple(seeds))
+    cfg = MassConfig.of(env="E2", robots=3, steps=800, record_trails=trails, seeds=tuple(seeds))
     m = cfg.gridmap
     d = tmp_path / "run"
     d.mkdir()
@@ -121,7 +121,7 @@ def test_write_run_pictures_mass_dir(tmp_path):
 
 def test_write_run_pictures_without_map_in_npz(tmp_path):
     """csv-format mass dirs carry no map: it comes from summary.json's env."""
-    cfg = MassConfig(env="E1", robots=3, steps=300)
+    cfg = MassConfig.of(env="E1", robots=3, steps=300)
     r = run_one(cfg, 1)
     d = tmp_path / "csvrun"
     sd = d / "seed_0001"

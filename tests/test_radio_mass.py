@@ -21,7 +21,7 @@ from pherocom.transport.wire import encode
 from pherocom.world import lockstep, radio_link
 from pherocom.world.mass import MassConfig, _kernel_args, delta_state, run_one, summarize
 
-BASE = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=400)
+BASE = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=400)
 
 
 def _logged_run(cfg: MassConfig, seed: int, log: int = 20_000):
@@ -65,7 +65,7 @@ def test_the_receiver_agrees_on_sync_frames_whose_length_is_the_cells_they_carry
     """The same under ViBIT sync (a frame's length on air: the cells it carries; 70 s of compiling
     from a fresh clone): multiwall loses short frames less often than the full window does."""
     log = _agree(replace(BASE, radio="multiwall:shadow=4", vibit=VibitRule("sync"), steps=600), 12)
-    window = (2 * BASE.radius + 1) ** 2
+    window = (2 * BASE.scenario.radius.cells + 1) ** 2
     assert (log[:, 7] < window).sum() > len(log) // 2
 
 
@@ -73,11 +73,11 @@ def _agree(cfg: MassConfig, seed: int) -> np.ndarray:
     log, rl, st = _logged_run(cfg, seed)
     free = cfg.gridmap.free
     model = cfg.radio_model
-    rxs = [Receiver(i, free, radius=cfg.radius, radio=model, radio_seed=seed) for i in range(cfg.n_robots)]
+    rxs = [Receiver(i, free, radius=cfg.scenario.radius.cells, radio=model, radio_seed=seed) for i in range(cfg.n_robots)]
     for i, j, c, my, mx, y, x, n_cells, ok in log.tolist():
         rx = rxs[i]
         before = (rx.counters.dropped_radio, rx.counters.dropped_range, rx.counters.dropped_stale)
-        buf = _frame(j, c, (mx, my), free, cfg.radius, n_cells)
+        buf = _frame(j, c, (mx, my), free, cfg.scenario.radius.cells, n_cells)
         rx.offer(buf, now=0.0, my_cell=(x, y), sender_cell_truth=(mx, my), key_sender=j)
         after = (rx.counters.dropped_radio, rx.counters.dropped_range, rx.counters.dropped_stale)
         assert after == (before[0] + (not ok), before[1], before[2]), (i, j, c, ok)
@@ -91,7 +91,7 @@ def test_los_is_disc_exactly_on_a_map_without_inner_walls(tmp_path):
     rows = ["#" * 24] + ["#" + "." * 22 + "#" for _ in range(14)] + ["#" * 24]
     path = tmp_path / "hall.txt"
     path.write_text("\n".join(rows) + "\n")
-    cfg = MassConfig(env=None, map_path=str(path), robots=4, strategies="552", radius=5, steps=1500)
+    cfg = MassConfig.of(env=None, map_path=str(path), robots=4, strategies="552", radius=5, steps=1500)
     a, b = run_one(cfg, 4), run_one(replace(cfg, radio="los"), 4)
     for k in ("tp_steps", "cellsteps", "heatmaps", "aggregations", "cells_received", "disseminations"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k

@@ -24,7 +24,7 @@ OTHER_RADII = tuple(r for r in range(21) if r not in FULL_RADII)
 
 
 def replayed(code: str, radius: int | None, seeds: tuple[int, ...]) -> list:
-    cfg = MassConfig(env="E1", robots=3, strategies=code, radius=radius, seeds=seeds, replay="authors")
+    cfg = MassConfig.of(env="E1", robots=3, strategies=code, radius=radius, seeds=seeds, replay="authors")
     return list(run_many(cfg, workers=2))
 
 
@@ -78,7 +78,7 @@ def test_cli_json_reports_the_published_runs():
 
 def test_shorter_runs_are_a_prefix_and_compare_with_nothing(capsys):
     full = replayed("222", 6, (1,))[0]
-    short = MassConfig(env="E1", robots=3, strategies="222", radius=6, steps=2000, replay="authors")
+    short = MassConfig.of(env="E1", robots=3, strategies="222", radius=6, steps=2000, replay="authors")
     r = list(run_many(short, workers=1))[0]
     assert r.task_points == sum(int(s) < 2000 for s in full.tp_steps)  # step 2000's marks are the last, unchecked
     assert main(["mass", "--replay", "authors", "--strategies", "222", "--steps", "2000", "--seeds", "1",

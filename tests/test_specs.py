@@ -213,9 +213,10 @@ def test_mass_spec_round_trip_and_command_line():
     add_model_args(p)
     a = p.parse_args(["--env", "E2", "--robots", "4", "--radius", "inf", "--seeds", "3", "--seed-start", "5"])
     cfg = MassConfig.from_args(a)
-    assert cfg == MassConfig(env="E2", robots=4, radius=None, seeds=(5, 6, 7))
+    assert cfg == MassConfig.of(env="E2", robots=4, radius=None, seeds=(5, 6, 7))
     assert MassConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
-    assert cfg.rt == Radius.UNLIMITED and replace(cfg, iaca=True).rt == Radius.IACA and cfg.radius_label == "inf"
+    assert cfg.scenario.radius == Radius.UNLIMITED and cfg.scenario.radius.label == "inf"
+    assert MassConfig.from_args(p.parse_args(["--radius", "13", "--iaca"])).scenario.radius == Radius.IACA
     for argv, message in ((["--radius", "99"], "radius 99 out of range"), (["--seeds", "0"], "--seeds must be in 1.."),
                           (["--beta", "2"], "--beta (evaporation rate) must be in [0, 1]"),
                           (["--strategies", "7"], "strategy code '7' has unknown digit(s) 7")):

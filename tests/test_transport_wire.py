@@ -21,8 +21,8 @@ R = 13  # the paper's headline radius: 27x27 windows
 def e4():
     """Robot-centred r=13 windows of every robot's map after an E4 run (12 robots, 552)."""
     free = load_env("E4").free
-    res = run_one(MassConfig(env="E4", robots=12, strategies="552", radius=R, seeds=(1,), steps=3000,
-                             record_trails=True), 1)
+    res = run_one(MassConfig.of(env="E4", robots=12, strategies="552", radius=R, seeds=(1,), steps=3000,
+                                record_trails=True), 1)
     msgs = []
     for g in range(res.heatmaps.shape[0]):
         x, y = (int(v) for v in res.trails[-1, g])

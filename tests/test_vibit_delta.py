@@ -30,7 +30,7 @@ R = 13
 def windows():
     """27x27 windows of real E4 maps (after 3,000 steps) with random 'new cell' masks."""
     free = load_env("E4").free
-    res = run_one(MassConfig(env="E4", robots=12, strategies="552", radius=R, steps=3000, record_trails=True), 1)
+    res = run_one(MassConfig.of(env="E4", robots=12, strategies="552", radius=R, steps=3000, record_trails=True), 1)
     rng = np.random.default_rng(5)
     out = []
     for g in range(12):
@@ -151,21 +151,21 @@ def test_robot_model_and_kernel_run_the_same_delta(rule, monkeypatch):
     import pherocom.agent.robot as ar
 
     period, gap, repeat, catch, enter, quiet = rule
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True,
-                     vibit=VibitRule("delta", period, gap, repeat, catch, enter, quiet))
+    cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True,
+                        vibit=VibitRule("delta", period, gap, repeat, catch, enter, quiet))
     k = run_one(cfg, 11)
     orig = ar.RobotModel.__init__
     monkeypatch.setattr(ar.RobotModel, "__init__", lambda self, *a, **kw: orig(self, *a, **kw, vibit=VibitRule("delta", *rule)))
     trails, aggs, cells = python_lockstep(cfg, 11)
     np.testing.assert_array_equal(k.trails, trails)
     assert k.aggregations.sum() == aggs and k.cells_received.sum() == cells
-    full = run_one(MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500), 11)
+    full = run_one(MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=1500), 11)
     assert cells < full.cells_received.sum() / 3  # it does send less
 
 
 def test_accounting_does_not_change_the_run():
     """Counting bytes (full window) leaves the paper's run as it is."""
-    base = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=3000)
+    base = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=3000)
     a = run_one(base, 4)
     b = run_one(replace(base, seeds=(1,), bytes_every=1), 4)
     assert a.task_points == b.task_points and np.array_equal(a.tp_steps, b.tp_steps)
@@ -178,8 +178,8 @@ def test_accounting_does_not_change_the_run():
 def test_sampled_byte_count_is_unbiased(variant):
     """1 in 5 disseminations (hash-sampled) estimates the mean of all of them within 4 standard errors."""
     kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=4000, vibit=VibitRule(variant))
-    every = [run_one(MassConfig(**kw, bytes_every=1), s).vibit for s in (1, 2, 3)]
-    some = [run_one(MassConfig(**kw, bytes_every=5), s).vibit for s in (1, 2, 3)]
+    every = [run_one(MassConfig.of(**kw, bytes_every=1), s).vibit for s in (1, 2, 3)]
+    some = [run_one(MassConfig.of(**kw, bytes_every=5), s).vibit for s in (1, 2, 3)]
     for a, b in zip(every, some):
         assert 0.15 < b["counted"] / a["counted"] < 0.25
         mean, var = a["bytes"] / a["counted"], a["bytes_sq"] / a["counted"] - (a["bytes"] / a["counted"]) ** 2
@@ -190,7 +190,7 @@ def test_sampled_byte_count_is_unbiased(variant):
 def test_per_frame_loss_in_the_engine_follows_the_frames():
     """With loss per frame, full windows (6 frames) lose about 1-(1-p)**6 of the receptions, deltas fewer."""
     kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=4000, bytes_every=1, frame_loss=0.1)
-    full, delta = run_one(MassConfig(**kw), 2), run_one(MassConfig(**kw, vibit=VibitRule("delta")), 2)
+    full, delta = run_one(MassConfig.of(**kw), 2), run_one(MassConfig.of(**kw, vibit=VibitRule("delta")), 2)
     for r in (full, delta):
         lost = r.vibit["lost_receptions"]
         tried = lost + int(r.aggregations.sum())
@@ -198,7 +198,7 @@ def test_per_frame_loss_in_the_engine_follows_the_frames():
         assert abs(lost / tried - (1 - 0.9 ** frames)) < 0.1
     assert delta.vibit["lost_receptions"] / (delta.vibit["lost_receptions"] + delta.aggregations.sum()) < \
         full.vibit["lost_receptions"] / (full.vibit["lost_receptions"] + full.aggregations.sum())
-    again = run_one(MassConfig(**kw), 2)
+    again = run_one(MassConfig.of(**kw), 2)
     assert again.task_points == full.task_points and again.vibit == full.vibit  # deterministic
 
 
@@ -300,6 +300,6 @@ def test_cells_entering_the_window_are_carried():
 def test_a_delta_of_full_windows_is_the_full_window():
     """With a full window every message ('delta', period 1) the run is the paper's, step for step."""
     kw = dict(env="E1", robots=3, strategies="552", radius=6, steps=3000, record_trails=True)
-    full, every = run_one(MassConfig(**kw), 5), run_one(MassConfig(**kw, vibit=VibitRule("delta", period=1)), 5)
+    full, every = run_one(MassConfig.of(**kw), 5), run_one(MassConfig.of(**kw, vibit=VibitRule("delta", period=1)), 5)
     np.testing.assert_array_equal(full.trails, every.trails)
     assert full.task_points == every.task_points and np.array_equal(full.cells_received, every.cells_received)

@@ -44,7 +44,7 @@ def _raised_by_full(receiver: RobotModel, msg: Message, sender_vals: np.ndarray)
 def test_kernel_receiver_in_step_lacks_nothing():
     """Over a whole E4 team (12 robots, r_t 13), no merge leaves a receiver in step short of a cell
     that a full window would have raised; receivers not yet in step do lack some (the check can fail)."""
-    cfg = MassConfig(env="E4", robots=12, strategies="552", radius=13, steps=4000, vibit=VibitRule("sync"), diagnose=True)
+    cfg = MassConfig.of(env="E4", robots=12, strategies="552", radius=13, steps=4000, vibit=VibitRule("sync"), diagnose=True)
     dg = np.array(run_one(cfg, 3).vibit["diagnosis"])
     assert dg[D.D_RX] > 10_000
     assert dg[D.D_TAKEN] == 0
@@ -103,9 +103,9 @@ def _kernel_and_robot_models_agree(cfg, seed, monkeypatch):
 
 def test_robot_model_and_kernel_run_the_same_sync(monkeypatch):
     """The robot process's model (RobotModel) and the lockstep kernel send and merge the same cells."""
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True, vibit=VibitRule("sync"))
+    cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=1500, record_trails=True, vibit=VibitRule("sync"))
     cells = _kernel_and_robot_models_agree(cfg, 11, monkeypatch)
-    full = run_one(MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=1500), 11)
+    full = run_one(MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=1500), 11)
     assert cells < full.cells_received.sum() / 3  # it does send less
 
 
@@ -114,8 +114,8 @@ def test_kernel_marking_by_events_equals_the_robot_models_scan(monkeypatch):
     _mark_sync_events); the robot model scans the whole window (agent.delta.mark_sync). At a high
     evaporation rate (0.5) the grids renormalise every 500 steps (whole windows), six robots
     meet and part often (old bases: the logs, and the scan when they do not reach back)."""
-    cfg = MassConfig(env="E1", robots=6, strategies="552", radius=4, steps=1200, beta=0.5, record_trails=True,
-                     vibit=VibitRule("sync"))
+    cfg = MassConfig.of(env="E1", robots=6, strategies="552", radius=4, steps=1200, beta=0.5, record_trails=True,
+                        vibit=VibitRule("sync"))
     _kernel_and_robot_models_agree(cfg, 5, monkeypatch)
 
 
@@ -192,7 +192,7 @@ def test_fuzzed_sync_frames_raise_only_wire_errors():
 def test_engine_byte_count_is_the_encoders_for_sync():
     """In a run the kernel's count of every sync frame's bytes (acks included) equals the encoder's:
     the robot model runs the same rule, so its messages' encoded lengths must match the kernel's total."""
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=600, vibit=VibitRule("sync"), bytes_every=1)
+    cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=600, vibit=VibitRule("sync"), bytes_every=1)
     k = run_one(cfg, 11)
     free = cfg.gridmap.free
     import pherocom.agent.robot as ar
@@ -222,7 +222,7 @@ def _paired(env, robots, radius, seeds, steps=None, every=16):
     from pherocom.world.mass import run_many
     out = {}
     for v in ("full", "sync"):
-        rs = list(run_many(MassConfig(**kw, vibit=VibitRule(v)), workers=2))
+        rs = list(run_many(MassConfig.of(**kw, vibit=VibitRule(v)), workers=2))
         tp = np.array([r.task_points for r in rs], float)
         b = sum(r.vibit["bytes"] for r in rs) / sum(r.vibit["counted"] for r in rs)
         out[v] = (tp.mean(), tp.std(ddof=1) / np.sqrt(len(tp)), b)

@@ -41,7 +41,7 @@ def column(path, entity, component):
 
 @pytest.fixture(scope="module")
 def mass_rrd(tmp_path_factory):
-    cfg = MassConfig(env="E1", robots=3, steps=600, record_trails=True)
+    cfg = MassConfig.of(env="E1", robots=3, steps=600, record_trails=True)
     r = run_one(cfg, 1)
     path = tmp_path_factory.mktemp("rrd") / "mass.rrd"
     assert rl.log_mass_run(r, cfg.gridmap, str(path)) == str(path)
@@ -80,7 +80,7 @@ def test_mass_recording_entities(mass_rrd):
 
 
 def test_mass_recording_without_trails(tmp_path):
-    cfg = MassConfig(env="E2", robots=4, steps=200)
+    cfg = MassConfig.of(env="E2", robots=4, steps=200)
     r = run_one(cfg, 2)
     path = tmp_path / "sub" / "m.rrd"
     rl.log_mass_run(r, cfg.gridmap, f"rrd:{path}")

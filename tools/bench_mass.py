@@ -69,8 +69,8 @@ def profile_table(base: MassConfig, teams: tuple[int, ...], variants: tuple[str,
     rows = []
     for v in variants:
         for n in teams:
-            cfg = replace(base, robots=n, vibit=replace(base.vibit, variant=v), steps=profile_steps(n, steps),
-                          seeds=(base.seeds[0],)).validate()
+            cfg = replace(base, scenario=replace(base.scenario, robots=n), vibit=replace(base.vibit, variant=v),
+                          steps=profile_steps(n, steps), seeds=(base.seeds[0],)).validate()
             rows.append(profile_one(cfg, base.seeds[0]))
     return rows
 
@@ -138,8 +138,8 @@ def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: i
              "merged_per_robot_step": round(sum(merged[m]) / (rounds * cfg.n_steps * cfg.n_robots), 4),
              "ns_per_verdict": verdict[m]}
             for m, cfg in enumerate(cfgs)]
-    return {"config": f"{base.gridmap.name} robots={base.n_robots} strategies={base.strategies} "
-                      f"radius={base.radius_label} vibit={base.vibit.variant} steps={cfgs[0].n_steps} rounds={rounds}",
+    return {"config": f"{base.gridmap.name} robots={base.n_robots} strategies={base.scenario.strategies} "
+                      f"radius={base.scenario.radius.label} vibit={base.vibit.variant} steps={cfgs[0].n_steps} rounds={rounds}",
             "rows": rows, "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
 
 
@@ -152,7 +152,7 @@ def _verdict_ns(cfg: MassConfig, links: int = 20_000, reps: int = 10) -> float |
     if rl is None:
         return None
     free = cfg.gridmap.free
-    q = radio_link.in_range_links(free, cfg.rt.kernel(free.shape), links)
+    q = radio_link.in_range_links(free, cfg.scenario.radius.kernel(free.shape), links)
     radio_link.verdict_loop(rl, free, q[:2], 1)  # compile (or load)
     t0 = time.thread_time()
     radio_link.verdict_loop(rl, free, q, reps)
@@ -202,8 +202,10 @@ def _child_cpu(cmd: list[str]) -> tuple[float, float, str]:
 
 def mass_command(cfg: MassConfig) -> list[str]:
     """``pherocom mass`` on one core for the configuration (as the C runs single-threaded)."""
+    r = cfg.scenario.radius
     cmd = [sys.executable, "-m", "pherocom", "mass", "--env", cfg.gridmap.name, "--robots", str(cfg.n_robots),
-           "--strategies", cfg.strategies, "--radius", str(cfg.radius_label), "--steps", str(cfg.n_steps),
+           "--strategies", cfg.scenario.strategies, *(["--iaca"] if r.iaca else ["--radius", str(r.label)]),
+           "--steps", str(cfg.n_steps),
            "--seeds", str(len(cfg.seeds)), "--seed-start", str(cfg.seeds[0]), "--workers", "1", "--json"]
     return cmd + ["--vibit", cfg.vibit.variant] + (["--bytes-every", str(cfg.bytes_every)] if cfg.bytes_every else [])
 

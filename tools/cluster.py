@@ -89,7 +89,7 @@ def run_task(setup, seed: int, kinds: tuple[str, ...]) -> RunResult:
 
 
 def _warm() -> str:
-    warm_up(MassConfig(env="E1", robots=3))
+    warm_up(MassConfig.of(env="E1", robots=3))
     from pherocom import __version__
     return __version__
 

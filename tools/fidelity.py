@@ -54,7 +54,7 @@ def compare(env: str, robots: int, code: str, radius: int | None, iaca: bool, se
     ref = lookup(env, robots, code, radius, iaca)
     if ref is None:
         raise KeyError(f"no reference row for {label(env, robots, code, radius, iaca)}")
-    cfg = MassConfig(env=env, robots=robots, strategies=code, radius=radius, iaca=iaca, seeds=seeds)
+    cfg = MassConfig.of(env=env, robots=robots, strategies=code, radius=radius, iaca=iaca, seeds=seeds)
     res = list(run_many(cfg))
     n = len(res)
     tp = spread(r.task_points for r in res)

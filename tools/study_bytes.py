@@ -71,10 +71,10 @@ class Point:
     steps: int | None = None
 
     def config(self, seeds: tuple[int, ...]) -> MassConfig:
-        return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies, radius=self.radius,
-                          steps=self.steps, seeds=seeds, qbits=self.qbits, frame_loss=self.frame_loss,
-                          vibit=VibitRule(self.vibit, self.delta_period, self.delta_gap, self.delta_repeat),
-                          bytes_every=BYTES_EVERY)
+        return MassConfig.of(env=self.env, robots=self.robots, strategies=self.strategies, radius=self.radius,
+                             steps=self.steps, seeds=seeds, qbits=self.qbits, frame_loss=self.frame_loss,
+                             vibit=VibitRule(self.vibit, self.delta_period, self.delta_gap, self.delta_repeat),
+                             bytes_every=BYTES_EVERY)
 
     def key(self) -> tuple:
         c = self.config((1,))

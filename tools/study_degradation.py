@@ -102,8 +102,9 @@ def mass_runs(b: Budget, envs: Sequence[str] | None = None) -> list[tuple[Setup,
 def wants_tp_steps(s: Setup) -> bool:
     """The setups whose task-point steps the swarm comparison reads (stored as arrays)."""
     env, robots, r = SWARM_CASE
-    return (s.env, s.robots, s.radius, s.fail, s.join, s.latency) == (env, robots, r, (), (), 0) and \
-        s.loss in ("", *SWARM_LOSSES[1:]) and s.strategies == CODE
+    m = s.mass
+    return (s.env, s.robots, s.radius, m.fail, m.join, m.latency) == (env, robots, r, (), (), 0) and \
+        m.loss in ("", *SWARM_LOSSES[1:]) and s.strategies == CODE
 
 
 def estimate_seconds(b: Budget, workers: int = 2, out_dir: Path | None = None, swarm: bool = True,
@@ -131,8 +132,9 @@ def curve_rows(store, b: Budget, envs: Sequence[str] | None = None) -> list[dict
     for s, _ in mass_runs(b, envs):
         tp = [r["task_points"] for r in store.runs(s.key)]
         s_tp = spread(tp)
-        rows.append({"env": s.env, "robots": s.robots + sum(k for k, _ in s.join), "radius": s.radius,
-                     "fault": "fail" if s.fail else ("join" if s.join else "loss"), "loss": float(s.loss or 0),
+        m = s.mass
+        rows.append({"env": s.env, "robots": m.n_robots, "radius": s.radius,
+                     "fault": "fail" if m.fail else ("join" if m.join else "loss"), "loss": float(m.loss or 0),
                      "tag": fault_label(s), "key": s.key, **s_tp.as_dict()})
     base = {(r["env"], r["radius"]): r["mean"] for r in rows if r["tag"] == "none"}
     for r in rows:

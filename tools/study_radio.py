@@ -73,8 +73,8 @@ class Point:
     radius: int
 
     def config(self, seeds: tuple[int, ...], steps: int | None) -> MassConfig:
-        return MassConfig(env=self.env, strategies=self.code, radius=self.radius, steps=steps, seeds=seeds,
-                          vibit=VibitRule(self.rule), radio=self.radio, bytes_every=BYTES_EVERY)
+        return MassConfig.of(env=self.env, strategies=self.code, radius=self.radius, steps=steps, seeds=seeds,
+                             vibit=VibitRule(self.rule), radio=self.radio, bytes_every=BYTES_EVERY)
 
 
 def _key(row: dict) -> tuple:
@@ -207,7 +207,7 @@ def estimate_seconds(mode: str, workers: int = 2) -> float:
     b = MODES[mode]
     total = 0.0
     for e in ENVS:
-        c = MassConfig(env=e, steps=b.steps)
+        c = MassConfig.of(env=e, steps=b.steps)
         base = c.n_steps * c.n_robots * b.seeds[e]
         total += base * len(CODES) * len(RADIOS) * sum(ROBOT_STEP_S.values())
         total += base * len(CODES) * 2 * ROBOT_STEP_S["full"] * sum((r / HEADLINE[e]) ** 2 for r in b.search[e])

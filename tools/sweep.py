@@ -159,57 +159,76 @@ def parse_codes(spec: str) -> list[str]:
 # ---------------------------------------------------------------------------
 # setups and jobs
 # ---------------------------------------------------------------------------
+def setup_key(cfg: MassConfig) -> str:
+    """A sweep point's key, from its scenario (map, robots, strategies, radius, beta), its ViBIT
+    rule and the mass engine's settings; the parts at the environment's or the rule's defaults add
+    nothing (the module's docstring lists them)."""
+    sc, d = cfg.scenario, load_env_cached(cfg.scenario.env).defaults
+    k = f"{sc.env}_{sc.robots}_{sc.strategies}_{radius_tag(sc.radius)}"
+    if cfg.steps != d.steps:
+        k += f"_T{cfg.steps}"
+    if sc.beta != d.beta:
+        k += f"_b{sc.beta:g}"
+    if cfg.replay:
+        k += f"_{cfg.replay}"
+    if cfg.fault_tag:
+        k += f"_{cfg.fault_tag}"
+    if cfg.vibit.tag:
+        k += f"_{cfg.vibit.tag}"
+    if cfg.qbits is not None:
+        k += f"_q{cfg.qbits}"
+    if cfg.frame_loss:
+        k += f"_fl{cfg.frame_loss:g}"
+    if cfg.radio != "disc":
+        k += f"_{RadioModel.parse(cfg.radio, 1).tag}"
+    return k
+
+
+def radius_tag(r: Radius) -> str:
+    """'iaca', else 'r' and the radius ('r6', 'rinf')."""
+    return "iaca" if r.iaca else f"r{r}"
+
+
 @dataclass(frozen=True)
 class Setup:
-    """One sweep point; ``radius`` is '0'..'20', 'inf' or 'iaca'."""
+    """One sweep point: the mass run it is (``mass``, seeds aside; robots, steps and beta resolved
+    to the environment's), built by :func:`make_setup`. Its key is derived from it (setup_key);
+    env, robots, strategies, radius ('0'..'20', 'inf' or 'iaca'), steps and beta are its columns
+    in the store and the CSV exports."""
 
-    env: str
-    robots: int
-    strategies: str
-    radius: str
-    steps: int
-    beta: float
-    replay: str | None = None  # 'authors': world.replay's seed-exact path
-    loss: str = ""  # faults (world/faults.py), canonical; the defaults add nothing to the key
-    latency: int = 0
-    fail: tuple[tuple[int, int], ...] = ()
-    join: tuple[tuple[int, int], ...] = ()
-    # ViBIT rule (issue 12); the defaults keep every existing key and stored result
-    vibit: VibitRule = VibitRule()  # full | delta | sync; delta's parameters off their defaults add _K/_G/_R to the key
-    qbits: int | None = None  # wire precision of the byte count (None: from beta)
-    frame_loss: float = 0.0  # loss per 100-byte frame (world/vibit_loss.py)
-    count_bytes: bool = False  # count bytes per dissemination (hash-sampled; the run is the same, the key too)
-    radio: str = "disc"  # radio model, canonical (agent/radio.py); the disc adds nothing to the key
+    mass: MassConfig
+
+    @property
+    def env(self) -> str:
+        return self.mass.scenario.env
+
+    @property
+    def robots(self) -> int:
+        return self.mass.scenario.robots
+
+    @property
+    def strategies(self) -> str:
+        return self.mass.scenario.strategies
+
+    @property
+    def radius(self) -> str:
+        return str(self.mass.scenario.radius)
+
+    @property
+    def steps(self) -> int:
+        return self.mass.steps
+
+    @property
+    def beta(self) -> float:
+        return self.mass.scenario.beta
 
     @property
     def fault_tag(self) -> str:
-        return faults.tag(self.loss, self.latency, self.fail, self.join)
-
-    @property
-    def radius_tag(self) -> str:
-        return "iaca" if self.radius == "iaca" else f"r{self.radius}"
+        return self.mass.fault_tag
 
     @property
     def key(self) -> str:
-        d = load_env_cached(self.env).defaults
-        k = f"{self.env}_{self.robots}_{self.strategies}_{self.radius_tag}"
-        if self.steps != d.steps:
-            k += f"_T{self.steps}"
-        if self.beta != d.beta:
-            k += f"_b{self.beta:g}"
-        if self.replay:
-            k += f"_{self.replay}"
-        if self.fault_tag:
-            k += f"_{self.fault_tag}"
-        if self.vibit.tag:
-            k += f"_{self.vibit.tag}"
-        if self.qbits is not None:
-            k += f"_q{self.qbits}"
-        if self.frame_loss:
-            k += f"_fl{self.frame_loss:g}"
-        if self.radio != "disc":
-            k += f"_{RadioModel.parse(self.radio, 1).tag}"
-        return k
+        return setup_key(self.mass)
 
     @property
     def group(self) -> tuple[str, int, str, int, float]:
@@ -217,24 +236,20 @@ class Setup:
         return (self.env, self.robots, self.strategies, self.steps, self.beta)
 
     def as_dict(self) -> dict:
+        """The store's setup row: the columns, and the ViBIT accounting off its defaults."""
+        m = self.mass
         return {"env": self.env, "robots": self.robots, "strategies": self.strategies,
                 "radius": self.radius, "steps": self.steps, "beta": self.beta,
-                **{k: v for k, v in (("vibit", self.vibit.variant), ("qbits", self.qbits),
-                                     ("frame_loss", self.frame_loss), ("radio", self.radio))
+                **{k: v for k, v in (("vibit", m.vibit.variant), ("qbits", m.qbits),
+                                     ("frame_loss", m.frame_loss), ("radio", m.radio))
                    if v != {"vibit": "full", "qbits": None, "frame_loss": 0.0, "radio": "disc"}[k]}}
 
     def config(self, record_trails: bool = False) -> MassConfig:
-        r = Radius.parse(self.radius)
-        return MassConfig(env=self.env, robots=self.robots, strategies=self.strategies,
-                          radius=0 if r.iaca else r.cells, iaca=r.iaca, steps=self.steps, beta=self.beta,
-                          record_trails=record_trails, replay=self.replay, loss=self.loss, latency=self.latency,
-                          fail=self.fail, join=self.join, vibit=self.vibit, qbits=self.qbits,
-                          frame_loss=self.frame_loss, radio=self.radio, bytes_every=64 if self.counts_bytes else 0)
+        return replace(self.mass, record_trails=True) if record_trails else self.mass
 
     @property
     def counts_bytes(self) -> bool:
-        """Asked to, or a ViBIT point off the paper's (its bytes are the point)."""
-        return self.count_bytes or (self.vibit.variant, self.qbits, self.frame_loss) != ("full", None, 0.0)
+        return self.mass.bytes_every > 0
 
 
 @lru_cache(maxsize=None)
@@ -250,24 +265,22 @@ def make_setup(env: str, robots: int | None, strategies: str, radius: str,
     parse_strategy_code(strategies, robots or d.robots)
     if radius not in RADIUS_ORDER:
         raise ModelError(f"radius {radius!r} must be 0..{RADIUS_MAX}, 'inf' or 'iaca'")
+    r = Radius.parse(radius)
     v = vibit or Vibit()
-    r = v.rule  # only delta's parameters are the sweep's (the others' would not change the key)
-    rule = VibitRule(r.variant, *((r.period, r.gap, r.repeat) if r.is_delta else ()))
-    s = Setup(env, int(robots or d.robots), str(strategies), radius, int(steps or d.steps),
-              float(d.beta if beta is None else beta), replay, faults.loss_tag(loss), int(latency),
-              tuple((int(n), int(k)) for n, k in fail), tuple((int(n), int(k)) for n, k in join),
-              rule, v.qbits, float(v.frame_loss), v.count_bytes, "disc")
-    cfg = MassConfig(radio=radio, radius=None if radius in ("inf", "iaca") else int(radius), iaca=radius == "iaca")
-    s = replace(s, radio=cfg.radio)  # canonical; a bad model (or multiwall without a radius) is named here
-    MassConfig(env=env, robots=s.robots, strategies=s.strategies, steps=s.steps, beta=s.beta,
-               iaca=radius == "iaca", replay=replay, loss=s.loss, latency=s.latency, fail=s.fail,
-               join=s.join, vibit=s.vibit, qbits=s.qbits, frame_loss=s.frame_loss)  # validates
-    if s.fault_tag:
-        faults.check(s.loss, s.latency, s.fail, s.join, s.steps, s.robots)
+    given = v.rule  # only delta's parameters are the sweep's (the others' would not change the key)
+    rule = VibitRule(given.variant, *((given.period, given.gap, given.repeat) if given.is_delta else ()))
+    MassConfig.of(radio=radio, radius=r)  # a bad model (or multiwall without a radius) is named first
+    counts = v.count_bytes or (rule.variant, v.qbits, v.frame_loss) != ("full", None, 0.0)  # a ViBIT point: its bytes
+    cfg = MassConfig.of(env=env, robots=int(robots or d.robots), strategies=str(strategies), radius=r,
+                        steps=int(steps or d.steps), beta=float(d.beta if beta is None else beta), replay=replay,
+                        loss=loss, latency=int(latency), fail=fail, join=join, vibit=rule, qbits=v.qbits,
+                        frame_loss=float(v.frame_loss), radio=radio, bytes_every=64 if counts else 0)
+    if cfg.fault_tag:
+        faults.check(cfg.loss, cfg.latency, cfg.fail, cfg.join, cfg.steps, cfg.n_start)
     n_free = int(load_env_cached(env).free.sum())
-    if s.robots > n_free:  # found at planning (and --dry-run), not when runs start
-        raise MapError(f"{env} has {n_free} free cells, fewer than {s.robots} robots")
-    return s
+    if cfg.n_start > n_free:  # found at planning (and --dry-run), not when runs start
+        raise MapError(f"{env} has {n_free} free cells, fewer than {cfg.n_start} robots")
+    return Setup(cfg)
 
 
 @dataclass(frozen=True)
@@ -277,7 +290,7 @@ class Vibit:
     rule: VibitRule = VibitRule()
     qbits: int | None = None
     frame_loss: float = 0.0
-    count_bytes: bool = False
+    count_bytes: bool = False  # count its bytes even on the paper's path (hash-sampled; the run and key stay)
 
 
 def grid(envs: Sequence[str], robots: Sequence[int | None], codes: Sequence[str], radii: Sequence[str],
@@ -306,9 +319,15 @@ class Job:
 
 
 def sort_key(s: Setup) -> tuple:
-    env_i = ENVIRONMENTS.index(s.env) if s.env in ENVIRONMENTS else 99
-    order = {"E1": 0, "E1x2": 1, "E4": 2}
-    return (order.get(s.env, 3), env_i, s.robots, s.strategies, s.steps, s.beta, RADIUS_ORDER.index(s.radius))
+    return _order(s.as_dict())
+
+
+def _order(row: dict) -> tuple:
+    """A setup's place in tables: by env (E1, E1x2, E4 first), robots, code, steps, beta, radius."""
+    env = row["env"]
+    env_i = ENVIRONMENTS.index(env) if env in ENVIRONMENTS else 99
+    return ({"E1": 0, "E1x2": 1, "E4": 2}.get(env, 3), env_i, row["robots"], row["strategies"], row["steps"],
+            row["beta"], RADIUS_ORDER.index(row["radius"]))
 
 
 # ---------------------------------------------------------------------------
@@ -356,8 +375,9 @@ class CostModel:
             cells = ACCEPT * (s.robots - 1) * _cells_per_message(s.env, s.radius)
             return self.per_run + s.steps * s.robots * (self.c0 + self.c1 * cells)
         # faults: the robot-steps actually taken, and the merges the loss leaves
-        robot_steps = faults.active_robot_steps(*faults.schedule(s.robots, s.fail, s.join, s.steps), s.steps)
-        kept = 1.0 - faults.mean_loss(s.loss)
+        m = s.mass
+        robot_steps = faults.active_robot_steps(*faults.schedule(s.robots, m.fail, m.join, s.steps), s.steps)
+        kept = 1.0 - faults.mean_loss(m.loss)
         cells = kept * ACCEPT * (robot_steps / s.steps - 1) * _cells_per_message(s.env, s.radius)
         return self.per_run + robot_steps * (self.c0 + self.c1 * max(0.0, cells))
 
@@ -610,7 +630,7 @@ class ThreadExecutor:
 
     def start(self, jobs: Sequence[Job], kinds_for, results: queue.Queue) -> None:
         # Load kernels (numba cache) and maps once, before threads.
-        warm_up(MassConfig(env="E1", robots=3))
+        warm_up(MassConfig.of(env="E1", robots=3))
         configs: dict[Setup, MassConfig] = {}
         for j in jobs:
             if j.setup not in configs:
@@ -710,10 +730,7 @@ def _ordered_setups(store: ResultStore, keys: Iterable[str] | None) -> list[dict
         want = list(dict.fromkeys(keys))
         pos = {k: i for i, k in enumerate(want)}
         return sorted((r for r in rows if r["key"] in pos), key=lambda r: pos[r["key"]])
-
-    def sk(r):
-        return sort_key(Setup(r["env"], r["robots"], r["strategies"], r["radius"], r["steps"], r["beta"]))
-    return sorted(rows, key=sk)
+    return sorted(rows, key=_order)
 
 
 def export_wide(store: ResultStore, path: str | Path, keys: Iterable[str] | None = None,

@@ -86,8 +86,8 @@ class TuneSpec:
 def make_spec(env: str | None, map_path: str | None, space: Space, objective: str, steps: int | None,
               seeds: Sequence[int], holdout_n: int, rooms_path: str | None = None) -> TuneSpec:
     """The study's spec, every extreme of the space validated now (ModelError/MapError: exit 2)."""
-    base = MassConfig(env=None if map_path else env, map_path=map_path, rooms_path=rooms_path, steps=steps,
-                      bytes_every=BYTES_EVERY if needs_bytes(objective) else 0).to_json()
+    base = MassConfig.of(env=None if map_path else env, map_path=map_path, rooms_path=rooms_path, steps=steps,
+                         bytes_every=BYTES_EVERY if needs_bytes(objective) else 0).to_json()
     base.pop("seeds")
     for p in space.searched:
         for v in p.extremes():

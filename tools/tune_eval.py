@@ -11,8 +11,8 @@ computed from the trials before (the 25th percentile of their quarter values). T
 comes back ``pruned`` with that quarter value only.
 
 >>> cfg = trial_config({"env": "E1", "steps": 400}, {"robots": 2, "beta": 0.01, "radius": None})
->>> cfg.robots, cfg.beta, cfg.radius, cfg.steps
-(2, 0.01, None, 400)
+>>> cfg.scenario.robots, cfg.scenario.beta, cfg.scenario.radius, cfg.steps
+(2, 0.01, Radius('inf'), 400)
 >>> r = evaluate(cfg.to_json(), (1, 2))
 >>> r["state"], [m["seed"] for m in r["seeds"]], r["quarter_step"]
 ('complete', [1, 2], 100)

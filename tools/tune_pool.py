@@ -25,7 +25,7 @@ class LocalPool:
         self.slots = workers or default_workers()
         self.stop = threading.Event()
         self._ex = ThreadPoolExecutor(max_workers=self.slots, thread_name_prefix="tune")
-        warm_up(MassConfig(env="E1", robots=3))  # kernels once, before the threads
+        warm_up(MassConfig.of(env="E1", robots=3))  # kernels once, before the threads
 
     def describe(self) -> str:
         return f"{self.slots} local thread(s)"

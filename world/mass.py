@@ -1,14 +1,18 @@
 """Mass experiments: configure, run many seeds on all cores, summarise.
 
->>> cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, seeds=(1,), steps=200)
+A :class:`MassConfig` is the scenario both engines run (world/scenario.py), the ViBIT rule
+(agent/vibit_rule.py) and the mass engine's own settings; :meth:`MassConfig.of` builds one from
+flat keywords, the keys of its JSON.
+
+>>> cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, seeds=(1,), steps=200)
 >>> r = run_one(cfg, 1)
 >>> bool(r.task_points >= 0 and r.cellsteps.sum() == 200 * 3)
 True
 >>> run_one(cfg, 1).task_points == r.task_points   # same seed, same result
 True
->>> MassConfig.from_json(cfg.to_json()) == cfg
-True
->>> f = MassConfig(env="E1", loss="0.5", latency=2, fail=((1, 100),), join=((2, 50),), steps=200)
+>>> MassConfig.from_json(cfg.to_json()) == cfg, cfg.scenario.radius, MassConfig.of(iaca=True).scenario.radius
+(True, Radius('6'), Radius('iaca'))
+>>> f = MassConfig.of(env="E1", loss="0.5", latency=2, fail=((1, 100),), join=((2, 50),), steps=200)
 >>> f.n_start, f.n_robots, f.fault_tag, MassConfig.from_json(f.to_json()) == f
 (3, 5, 'loss0.5_lat2_fail1@100_join2@50', True)
 """
@@ -17,7 +21,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from functools import cached_property
 
 import numpy as np
 
@@ -41,34 +44,34 @@ MAX_SEED_COUNT = 1_000_000  # seeds of one command: beyond that a typo, not a pl
 TRAILS_MAX_BYTES = 4 << 30  # int16 (x, y) per robot-step
 
 
+# the JSON's keys, in their order: the scenario's (with IACA-DI as its own key), then MassConfig's own
+_SCENARIO_KEYS = ("env", "map_path", "robots", "strategies", "radius", "iaca")
+_JSON_ORDER = (*_SCENARIO_KEYS, "steps", "beta", "seeds", "record_trails", "starts", "replay", "rooms_path", "loss",
+               "latency", "fail", "join", "qbits", "diagnose", "bytes_every", "frame_loss", "unsigned_vibit",
+               "exclusive", "radio")
+
+
 @dataclass(frozen=True)
 class MassConfig:
-    """One mass-experiment setup (the mass spec); ``None`` fields take the environment's defaults.
+    """One mass-experiment setup (the mass spec): the scenario, the ViBIT rule and the engine's own
+    settings; the scenario's ``None`` fields take the environment's defaults.
 
     Cheap checks run on construction; :meth:`validate` also loads the map and checks what needs
     it (strategy code, start cells). ``to_json``/``from_json`` round-trip every field.
     """
 
-    env: str | None = "E1"
-    map_path: str | None = None
-    robots: int | None = None
-    strategies: str = "552"
-    radius: int | None = 6  # None = unlimited range ('inf')
-    iaca: bool = False
+    scenario: Scenario = Scenario(robots=None)  # map, robots at the start, strategies, radius (IACA-DI too), beta
+    vibit: VibitRule = VibitRule()  # full (the paper's whole window) | delta | sync (agent/vibit_rule.py)
     steps: int | None = None
-    beta: float | None = None
     seeds: tuple[int, ...] = (1,)
     record_trails: bool = False
-    starts: tuple[Cell, ...] | None = None  # per robot
     replay: str | None = None  # 'authors': world.replay's seed-exact path instead of the lockstep engine
-    rooms_path: str | None = None  # room labels of map_path (default: its .rooms.csv, else segmented)
     # faults (world/faults.py); the defaults are a perfect network and a fixed team
     loss: str = ""  # P (Bernoulli) or ge:P_GB,P_BG[,LOSS_G,LOSS_B], as the swarm's --loss
     latency: int = 0  # steps
     fail: tuple[tuple[int, int], ...] = ()  # (N, STEP): the N highest ids present fail at STEP
     join: tuple[tuple[int, int], ...] = ()  # (N, STEP): N more robots join at STEP (robots counts the start)
-    # ViBIT rule and its accounting (world/vibit.py; the defaults run the paper's path alone)
-    vibit: VibitRule = VibitRule()  # full (the paper's whole window) | delta | sync (agent/vibit_rule.py)
+    # the ViBIT rule's accounting (world/vibit.py; the defaults run the paper's path alone)
     qbits: int | None = None  # wire precision of the byte count (None: transport.wire.qbits_for(beta))
     diagnose: bool = False  # 'delta': count what a full window would have added (world/vibit_diagnosis.py)
     bytes_every: int = 0  # count the bytes of 1 in k disseminations (hash-sampled; 0 = no count)
@@ -78,15 +81,15 @@ class MassConfig:
     radio: str = "disc"  # radio model (agent/radio.py; world/radio_link.py): disc (the paper's) | los | multiwall[:...]
 
     def __post_init__(self) -> None:
-        Radius(self.radius)  # 0..20 or None
-        if self.robots is not None and not 1 <= self.robots <= MAX_ROBOTS:
-            raise ModelError(f"robots must be in 1..{MAX_ROBOTS}, got {self.robots}")
+        sc = self.scenario
+        if sc.robots is not None and not 1 <= sc.robots <= MAX_ROBOTS:
+            raise ModelError(f"robots must be in 1..{MAX_ROBOTS}, got {sc.robots}")
         if self.steps is not None and not 1 <= self.steps <= MAX_STEPS:
             raise ModelError(f"steps must be in 1..{MAX_STEPS:,}, got {self.steps}")
         if not self.seeds or any(not 1 <= int(s) <= MAX_SEED for s in self.seeds):
             raise ModelError(f"seeds must be in 1..{MAX_SEED:,}, got {list(self.seeds)[:5]}")
-        if self.beta is not None and (math.isnan(self.beta) or not 0 <= self.beta <= 1):
-            raise ModelError(f"evaporation rate beta must be in [0, 1], got {self.beta}")
+        if sc.beta is not None and (math.isnan(sc.beta) or not 0 <= sc.beta <= 1):
+            raise ModelError(f"evaporation rate beta must be in [0, 1], got {sc.beta}")
         object.__setattr__(self, "loss", faults.loss_tag(self.loss))  # canonical: '0.50' and '0.5' are one setup
         for name in ("fail", "join"):
             object.__setattr__(self, name, tuple((int(n), int(k)) for n, k in getattr(self, name)))
@@ -94,8 +97,7 @@ class MassConfig:
             raise ModelError(f"latency must be 0..{faults.MAX_LATENCY} steps, got {self.latency}")
         if self.qbits is not None and not QBITS_MIN <= self.qbits <= QBITS_MAX:
             raise ModelError(f"qbits must be in {QBITS_MIN}..{QBITS_MAX}, got {self.qbits}")
-        if min(self.vibit.period, self.vibit.gap, self.bytes_every) < 0 or self.vibit.repeat < 1:
-            raise ModelError("delta_period, delta_gap and bytes_every must be >= 0, delta_repeat >= 1")
+        self.vibit.check(ModelError, capped=False, bytes_every=self.bytes_every)
         if math.isnan(self.frame_loss) or not 0 <= self.frame_loss < 1:
             raise ModelError(f"frame_loss must be in [0, 1), got {self.frame_loss}")
         if self.latency and self.uses_vibit_state:
@@ -111,9 +113,20 @@ class MassConfig:
                 raise ModelError("--replay authors replays the authors' runs: their radio is the disc (no --radio)")
 
     @classmethod
+    def of(cls, *, env: str | None = "E1", map_path: str | None = None, rooms_path: str | None = None,
+           robots: int | None = None, strategies: str = "552", radius: int | Radius | None = 6, iaca: bool = False,
+           beta: float | None = None, starts: tuple[Cell, ...] | None = None, **own) -> MassConfig:
+        """From flat keywords (the JSON's): the scenario's, ``radius`` 0..20 or None (unlimited) or a
+        Radius, ``iaca`` for IACA-DI; ``own`` are MassConfig's other fields."""
+        r = radius if isinstance(radius, Radius) else Radius(radius)  # a bad radius is named first
+        scenario = Scenario(env=env, map_path=map_path, rooms_path=rooms_path, robots=robots, strategies=strategies,
+                            radius=Radius.IACA if iaca else r, beta=beta, starts=starts)
+        return cls(scenario, **own)
+
+    @classmethod
     def from_args(cls, args) -> MassConfig:
         """The setup of ``pherocom mass``/``bench`` (deploy/mass_cmd.add_model_args), validated."""
-        radius = Radius.parse(args.radius, iaca=False).cells
+        radius = Radius.parse(args.radius, iaca=False)
         if not args.map and not str(args.env or "").strip():
             raise UsageError("--env is empty: give an environment (E1 E2 E3 E1x2 E2x2 E3x2 E4) or --map FILE")
         if getattr(args, "rooms", None) and not args.map:
@@ -123,22 +136,23 @@ class MassConfig:
         if args.beta is not None and not (0.0 <= args.beta <= 1.0):  # also catches NaN
             raise UsageError(f"--beta (evaporation rate) must be in [0, 1], got {args.beta}")
         events = {f: tuple(faults.parse_event(e, f"--{f}") for e in getattr(args, f, None) or ()) for f in ("fail", "join")}
-        return cls(env=None if args.map else args.env, map_path=args.map, rooms_path=getattr(args, "rooms", None),
-                   robots=args.robots, strategies=args.strategies, radius=radius,
-                   iaca=args.iaca, steps=args.steps, beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
-                   record_trails=getattr(args, "trails", False), replay=args.replay,
-                   loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
-                   exclusive=getattr(args, "exclusive_cells", False), radio=getattr(args, "radio", None) or "disc",
-                   vibit=VibitRule.from_json({k: getattr(args, k) for k in VIBIT_KEYS if hasattr(args, k)}),
-                   **events, **{k: getattr(args, k) for k in ("bytes_every", "frame_loss", "qbits") if hasattr(args, k)}
-                   ).validate()
+        return cls.of(env=None if args.map else args.env, map_path=args.map, rooms_path=getattr(args, "rooms", None),
+                      robots=args.robots, strategies=args.strategies, radius=radius, iaca=args.iaca, steps=args.steps,
+                      beta=args.beta, seeds=seed_range(args.seeds, args.seed_start),
+                      record_trails=getattr(args, "trails", False), replay=args.replay,
+                      loss=getattr(args, "loss", None) or "", latency=getattr(args, "latency", None) or 0,
+                      exclusive=getattr(args, "exclusive_cells", False), radio=getattr(args, "radio", None) or "disc",
+                      vibit=VibitRule.from_json({k: getattr(args, k) for k in VIBIT_KEYS if hasattr(args, k)}),
+                      **events, **{k: getattr(args, k) for k in ("bytes_every", "frame_loss", "qbits") if hasattr(args, k)}
+                      ).validate()
 
     def validate(self) -> MassConfig:
         """Load (and check) the map now, before any work; then the strategy code and start cells."""
         _ = self.gridmap
-        parse_strategy_code(self.strategies, self.n_robots)
+        parse_strategy_code(self.scenario.strategies, self.n_robots)
         faults.check(self.loss, self.latency, self.fail, self.join, self.n_steps, self.n_start)
-        ring = faults.ring_bytes(self.n_robots, self.latency, self.rt.kernel(self.gridmap.shape), self.gridmap.shape)
+        ring = faults.ring_bytes(self.n_robots, self.latency, self.scenario.radius.kernel(self.gridmap.shape),
+                                 self.gridmap.shape)
         if ring > faults.RING_MAX_BYTES:
             raise ModelError(f"--latency {self.latency} keeps {ring / 2**30:.1f} GiB of messages in flight per run "
                              f"(at most {faults.RING_MAX_BYTES / 2**30:g}); use fewer steps of latency")
@@ -148,27 +162,24 @@ class MassConfig:
         return self
 
     def to_json(self) -> dict:
-        """Flat keys (the rule's as the flags: vibit, delta_period, ...)."""
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "vibit"} | self.vibit.to_json()
-        d["seeds"] = list(self.seeds)
-        d["starts"] = None if self.starts is None else [list(c) for c in self.starts]
-        d["fail"], d["join"] = [list(e) for e in self.fail], [list(e) for e in self.join]
-        return d
+        """Flat keys: the scenario's (``radius`` and ``iaca``), the engine's, the rule's as the flags
+        (vibit, delta_period, ...)."""
+        sc = self.scenario
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("scenario", "vibit")}
+        d |= {"env": sc.env, "map_path": sc.map_path, "rooms_path": sc.rooms_path, "robots": sc.robots,
+              "strategies": sc.strategies, "radius": sc.radius.cells, "iaca": sc.radius.iaca, "beta": sc.beta,
+              "seeds": list(self.seeds), "starts": None if sc.starts is None else [list(c) for c in sc.starts],
+              "fail": [list(e) for e in self.fail], "join": [list(e) for e in self.join]}
+        return {k: d[k] for k in _JSON_ORDER} | self.vibit.to_json()
 
     @classmethod
     def from_json(cls, d: dict) -> MassConfig:
+        """From to_json's keys (tune's stored studies have them all, or some: the others take the defaults)."""
         d = {k: v for k, v in d.items() if k not in VIBIT_KEYS} | {"vibit": VibitRule.from_json(d)}
         d["seeds"] = tuple(d.get("seeds") or (1,))
         if d.get("starts") is not None:
             d["starts"] = tuple(map(Cell.of, d["starts"]))
-        return cls(**d)
-
-    @cached_property
-    def scenario(self) -> Scenario:
-        """What runs (world/scenario.py, the swarm's type): its map, robots at the start, strategies,
-        radius, beta and start cells; the map and the model's parameters come from there."""
-        return Scenario(env=self.env, map_path=self.map_path, rooms_path=self.rooms_path, robots=self.robots,
-                        strategies=self.strategies, radius=self.rt, beta=self.beta, starts=self.starts)
+        return cls.of(**d)
 
     @property
     def gridmap(self) -> GridMap:
@@ -189,7 +200,8 @@ class MassConfig:
     @property
     def radio_model(self) -> RadioModel:
         """The run's radio model; multiwall's distance scale is r_t (no communication: any scale)."""
-        radius = 1 if self.iaca or self.radius == 0 else self.radius
+        r = self.scenario.radius
+        radius = 1 if r.iaca or r.cells == 0 else r.cells
         if radius is None and str(self.radio).strip().lower().startswith("multiwall"):
             raise ModelError("--radio multiwall needs a radius of 1..20 cells (its distance scale), got inf")
         return RadioModel.parse(self.radio, radius)
@@ -226,19 +238,11 @@ class MassConfig:
         return self.scenario.params
 
     @property
-    def rt(self) -> Radius:
-        """The radius as one value (IACA-DI included)."""
-        return Radius.IACA if self.iaca else Radius(self.radius)
-
-    @property
-    def radius_label(self) -> int | str:
-        return Radius(self.radius).label
-
-    @property
     def start_cells(self) -> tuple[tuple[int, int], ...]:
         m = self.gridmap
-        cells = self.starts or m.start_cells(self.n_start)
-        if not self.starts and self.n_robots > len(cells):  # joiners: the run's spread, cells not started on
+        starts = self.scenario.starts
+        cells = starts or m.start_cells(self.n_start)
+        if not starts and self.n_robots > len(cells):  # joiners: the run's spread, cells not started on
             from .maps import spread_starts
 
             spare = [c for c in spread_starts(m.free, m.rooms, self.n_robots) if c not in cells]

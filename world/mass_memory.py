@@ -15,13 +15,14 @@ def engine_bytes(cfg: MassConfig) -> dict[str, int]:
     'trails' (int16 (x, y) per robot-step when recorded) and 'total'. Linear in robots: no
     n x n table."""
     m = cfg.gridmap
-    radius = cfg.rt.kernel(m.shape)
+    iaca = cfg.scenario.radius.iaca
+    radius = cfg.scenario.radius.kernel(m.shape)
     n = cfg.n_robots
-    out = state_bytes(n, m.shape, m.n_rooms, cfg.n_steps, cfg.iaca, radius)
+    out = state_bytes(n, m.shape, m.n_rooms, cfg.n_steps, iaca, radius)
     out.pop("total")
     if cfg.fault_tag:  # the Gilbert-Elliott links and the latency ring
         out["faults"] = (n * n if cfg.loss.startswith("ge:") else 0) + faults.ring_bytes(n, cfg.latency, radius, m.shape)
-    out["heatmaps"] = (1 if cfg.iaca else n) * m.shape[0] * m.shape[1] * 4
+    out["heatmaps"] = (1 if iaca else n) * m.shape[0] * m.shape[1] * 4
     out["trails"] = cfg.n_steps * n * 4 if cfg.record_trails else 0
     out["total"] = sum(out.values())
     return out

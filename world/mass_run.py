@@ -65,16 +65,16 @@ def _kernel_args(cfg: MassConfig):
     m = cfg.gridmap
     p = cfg.params
     n = cfg.n_robots
-    strat = np.array([int(s) for s in parse_strategy_code(cfg.strategies, n)], np.int64)
+    strat = np.array([int(s) for s in parse_strategy_code(cfg.scenario.strategies, n)], np.int64)
     starts = np.array([(y, x) for x, y in cfg.start_cells], np.int64)
-    radius = cfg.rt.kernel(m.shape)
+    radius = cfg.scenario.radius.kernel(m.shape)
     return m, p, n, strat, starts, radius
 
 
 def delta_state(cfg: MassConfig, seed: int) -> vibit.FullState | vibit.DeltaState | vibit.SyncState | None:
     """The run's ViBIT rule state (world/vibit.py), or None on the paper's path."""
     m, p, n, _, _, radius = _kernel_args(cfg)
-    if not (cfg.uses_vibit_state and radius > 0 and not cfg.iaca):
+    if not (cfg.uses_vibit_state and radius > 0 and not cfg.scenario.radius.iaca):
         return None
     rule = cfg.vibit
     return vibit.new_rule_state(n, m.shape, radius, rule.variant, rule.period, rule.gap,
@@ -98,6 +98,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece.
     ``prof`` (world/cycles.py) adds the cycles of each phase of the kernel (``pherocom bench --profile``)."""
     m, p, n, strat, starts, radius = _kernel_args(cfg)
+    iaca = cfg.scenario.radius.iaca
     steps = cfg.n_steps
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
@@ -112,9 +113,9 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
         if cfg.fault_tag:
             fail_at, join_at = cfg.fault_schedule()
             fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
-        st = new_state(m.free, m.n_rooms, starts, steps, cfg.iaca, radius, p.psi_min, fx=fx)
+        st = new_state(m.free, m.n_rooms, starts, steps, iaca, radius, p.psi_min, fx=fx)
         dx = delta_state(cfg, seed)
-        rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not cfg.iaca else None
+        rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not iaca else None
         rng = make_state(seed)
         gains = p.gains()
         done = 0
@@ -126,7 +127,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             t1 = min(steps, done + chunk)
             if check_at is not None and done < check_at < t1:
                 t1 = check_at
-            advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.iaca, t1, p.beta,
+            advance(st, m.free, m.rooms, m.n_rooms, strat, radius, iaca, t1, p.beta,
                     p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
                     cfg.exclusive, prof, rl)
             dt = time.perf_counter() - c0

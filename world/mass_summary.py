@@ -14,9 +14,12 @@ def _stats(values: list[float]) -> dict:
     return spread(values).mean_sd_se()
 
 
-def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) -> dict:
-    """The JSON summary (contract of ``pherocom mass --json``)."""
+def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float,
+              stated_radius: int | str | None = None) -> dict:
+    """The JSON summary (contract of ``pherocom mass --json``). ``stated_radius``: the command's
+    --radius, shown as ``radius`` beside ``"iaca": true`` (IACA-DI has none of its own)."""
     n = cfg.n_robots
+    sc = cfg.scenario
     per_run = faults.active_robot_steps(*cfg.fault_schedule(), cfg.n_steps)
     m = metrics.block([run_metrics(r, per_run) for r in results])
 
@@ -27,11 +30,11 @@ def summarize(cfg: MassConfig, results: list[RunResult], wall_seconds: float) ->
     robot_steps = len(results) * per_run
     summary = {
         "env": cfg.gridmap.name,
-        "map": cfg.map_path,
+        "map": sc.map_path,
         "robots": n,
-        "strategies": cfg.strategies,
-        "radius": cfg.radius_label,
-        "iaca": cfg.iaca,
+        "strategies": sc.strategies,
+        "radius": sc.radius.label if stated_radius is None else stated_radius,
+        "iaca": sc.radius.iaca,
         "steps": cfg.n_steps,
         "beta": cfg.params.beta,
         "seeds": [r.seed for r in results],

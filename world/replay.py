@@ -17,7 +17,7 @@ Steps and beta are theirs to vary too, so they are allowed; fewer steps give a
 prefix of the authors' run.
 
 >>> from pherocom.world.mass import MassConfig, run_one
->>> cfg = MassConfig(env="E1", robots=3, strategies="222", radius=6, steps=10_000, replay="authors")
+>>> cfg = MassConfig.of(env="E1", robots=3, strategies="222", radius=6, steps=10_000, replay="authors")
 >>> run_one(cfg, 1).task_points   # the authors' run 1 of E1/3/222 at r_t = 6
 100
 """
@@ -52,20 +52,21 @@ RANDOM_SCORE = 0.01
 
 def check(cfg) -> None:
     """ModelError (one line) unless ``cfg`` is a setup the authors ran: E1, 3 robots, their start cells, no IACA-DI."""
+    sc = cfg.scenario
     if cfg.replay not in MODES:
         raise ModelError(f"replay mode {cfg.replay!r} is unknown; the only one is 'authors'")
-    if cfg.map_path or cfg.env != ENV:
-        where = f"--map {cfg.map_path}" if cfg.map_path else cfg.env
+    if sc.map_path or sc.env != ENV:
+        where = f"--map {sc.map_path}" if sc.map_path else sc.env
         raise ModelError(f"--replay authors runs the paper's E1 only (the authors published start cells and "
                          f"rooms for no other map), not {where}")
-    if (cfg.robots or ROBOTS) != ROBOTS:
-        raise ModelError(f"--replay authors runs 3 robots only (the authors' E1 runs), not {cfg.robots}")
-    if cfg.iaca:
+    if (sc.robots or ROBOTS) != ROBOTS:
+        raise ModelError(f"--replay authors runs 3 robots only (the authors' E1 runs), not {sc.robots}")
+    if sc.radius.iaca:
         raise ModelError("--replay authors has no IACA-DI: the paper's IACA-DI column is the authors' "
                          "unlimited-range gossip, so replay radius inf instead")
     theirs = load_env(ENV).start_cells(ROBOTS)
-    if cfg.starts is not None and tuple(map(tuple, cfg.starts)) != theirs:
-        raise ModelError(f"--replay authors starts from the authors' cells (x, y) {theirs}, not {cfg.starts}")
+    if sc.starts is not None and tuple(map(tuple, sc.starts)) != theirs:
+        raise ModelError(f"--replay authors starts from the authors' cells (x, y) {theirs}, not {sc.starts}")
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -280,5 +281,5 @@ def run(cfg, seed: int, strategies: np.ndarray, starts_yx: np.ndarray, radius: i
 def summary_fields(cfg, results) -> dict:
     """Extra keys of the JSON summary: the mode and how the runs compare with the authors' published ones."""
     return {"replay": cfg.replay,
-            "published": comparison(cfg.strategies, cfg.radius, cfg.n_steps, cfg.params.beta,
+            "published": comparison(cfg.scenario.strategies, cfg.scenario.radius.cells, cfg.n_steps, cfg.params.beta,
                                     [r.seed for r in results], [r.task_points for r in results])}

@@ -1,8 +1,9 @@
 """The scenario both engines run: the map and its rooms, the robots, their start cells, strategies and model.
 
-A frozen value: part of the swarm's spec (world/specs.py, which holds one), and of the mass
-engine's (world/mass.py: ``MassConfig.scenario``, derived from its fields), so that the map, the
-model's parameters and the start cells come from one place. ``validate()`` is the swarm's check,
+A frozen value held by both engines' specs (world/specs.py's SwarmSpec, world/mass.py's
+MassConfig), so that the map, the model's parameters and the start cells come from one place.
+``robots`` None and an IACA-DI ``radius`` are the mass engine's only; ``seed`` and the fields
+``resolved()`` fills are the swarm's (the mass engine runs its own seeds). ``validate()`` is the swarm's check,
 with its command line's messages. ``resolved()`` fills what every process of a swarm run must
 agree on (the start cells, and a user's map itself, so that a robot on another host, where the
 launcher's file does not exist, has the same cells and rooms).

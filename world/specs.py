@@ -262,14 +262,10 @@ class SwarmSpec:
         return self
 
     def _validate_run(self) -> None:
-        """The step budget and the ViBIT rule's bounds (the swarm's; the mass engine has none)."""
+        """The step budget and the ViBIT rule's bounds (the swarm's caps: agent/vibit_rule.py)."""
         if self.steps is not None and not (isinstance(self.steps, int) and 1 <= self.steps <= MAX_STEPS):
             raise UsageError(f"--steps must be in 1..{MAX_STEPS:,} FSM steps per robot, got {self.steps}")
-        v = self.vibit
-        if not 0 <= v.period <= 1_000_000 or not 0 <= v.gap <= 1_000_000:
-            raise UsageError("--delta-period and --delta-gap must be in 0..1000000")
-        if not 1 <= v.repeat <= 1000:
-            raise UsageError(f"--delta-repeat must be in 1..1000, got {v.repeat}")
+        self.vibit.check(UsageError, capped=True)
 
     # -- derived ---------------------------------------------------------------------
     @property

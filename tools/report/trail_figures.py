@@ -87,7 +87,7 @@ def _trail_figure(d: ReportDraft, i: int, code: str, trails: str, m3) -> tuple[s
     else:
         if trails == "swarm":
             d.problems.append(f"trails {code}: {note}")
-        cfg = MassConfig(env="E3x2", robots=3, strategies=code, radius=6, steps=plan.trail_steps, record_trails=True)
+        cfg = MassConfig.of(env="E3x2", robots=3, strategies=code, radius=6, steps=plan.trail_steps, record_trails=True)
         res = run_one(cfg, 1)
         p = d.figure(fig_trails, res.trails, m3.free, path,
                      f"E3x2, 3 robots, {CODE_NAMES.get(code, code)}, r_t = 6: first {plan.trail_steps} steps "
