@@ -82,6 +82,8 @@ class MassConfig:
 
     def __post_init__(self) -> None:
         sc = self.scenario
+        if sc.seed != Scenario.seed:  # the swarm's; silently ignored it would look like a seed that was run
+            raise ModelError(f"the mass engine runs its seeds (seeds=...), not a scenario's seed (got {sc.seed})")
         if sc.robots is not None and not 1 <= sc.robots <= MAX_ROBOTS:
             raise ModelError(f"robots must be in 1..{MAX_ROBOTS}, got {sc.robots}")
         if self.steps is not None and not 1 <= self.steps <= MAX_STEPS:
