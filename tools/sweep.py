@@ -247,10 +247,6 @@ class Setup:
     def config(self, record_trails: bool = False) -> MassConfig:
         return replace(self.mass, record_trails=True) if record_trails else self.mass
 
-    @property
-    def counts_bytes(self) -> bool:
-        return self.mass.bytes_every > 0
-
 
 @lru_cache(maxsize=None)
 def load_env_cached(env: str):

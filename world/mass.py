@@ -44,11 +44,10 @@ MAX_SEED_COUNT = 1_000_000  # seeds of one command: beyond that a typo, not a pl
 TRAILS_MAX_BYTES = 4 << 30  # int16 (x, y) per robot-step
 
 
-# the JSON's keys, in their order: the scenario's (with IACA-DI as its own key), then MassConfig's own
-_SCENARIO_KEYS = ("env", "map_path", "robots", "strategies", "radius", "iaca")
-_JSON_ORDER = (*_SCENARIO_KEYS, "steps", "beta", "seeds", "record_trails", "starts", "replay", "rooms_path", "loss",
-               "latency", "fail", "join", "qbits", "diagnose", "bytes_every", "frame_loss", "unsigned_vibit",
-               "exclusive", "radio")
+# the JSON's keys in the order of the flat spec before it (tune's stored studies compare them)
+_JSON_ORDER = ("env", "map_path", "robots", "strategies", "radius", "iaca", "steps", "beta", "seeds", "record_trails",
+               "starts", "replay", "rooms_path", "loss", "latency", "fail", "join", "qbits", "diagnose", "bytes_every",
+               "frame_loss", "unsigned_vibit", "exclusive", "radio")
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,10 @@ class Scenario:
         _ = self.params  # ModelError for a bad beta
         return self
 
+    def __getstate__(self) -> dict:
+        """Pickled without the cached map: a Dask task ships the scenario, the worker loads its map."""
+        return {k: v for k, v in self.__dict__.items() if k != "gridmap"}
+
     @cached_property
     def gridmap(self):
         import numpy as np
