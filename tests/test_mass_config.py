@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import pytest
 
 from pherocom.agent.errors import ModelError, UsageError
@@ -53,3 +55,12 @@ def test_each_engine_bounds_the_rule_with_its_own_message(rule, mass_ok, swarm_m
     with pytest.raises(UsageError) as e:
         SwarmSpec(vibit=rule).validate()
     assert str(e.value) == swarm_message
+
+
+def test_a_config_ships_without_its_map():
+    """A Dask task pickles its setup's MassConfig: the map stays behind, the worker loads its own."""
+    cfg = MassConfig.of(env="E4", robots=12, radius=13)
+    before = len(pickle.dumps(cfg))
+    assert cfg.start_cells and len(pickle.dumps(cfg)) == before < 1000
+    back = pickle.loads(pickle.dumps(cfg))
+    assert back == cfg and back.start_cells == cfg.start_cells
