@@ -350,7 +350,7 @@ def cmd_bench_radio(args: argparse.Namespace) -> int:
     cfg = MassConfig.from_args(args)
     _ = [replace(cfg, radio=spec) for spec in specs]  # a bad model is named before any work
     with Progress(bm.RADIO_ROUNDS * len(specs), "bench --radio") as bar:
-        report = bm.radio_table(cfg, specs, args.steps, on_run=bar.advance)
+        report = bm.radio_table(cfg, specs, args.steps, on_run=bar.advance, stated_radius=stated_radius(args))
     print(json.dumps(report) if args.json else bm.format_radio(report))
     return 0
 

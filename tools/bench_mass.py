@@ -107,7 +107,7 @@ RADIO_ROUNDS = 5  # rounds of one run per model, the models in turn, each round 
 
 
 def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: int = RADIO_ROUNDS,
-                on_run=None) -> dict:
+                on_run=None, stated_radius: int | str | None = None) -> dict:
     """ns per robot-step (thread CPU time, one core) of each radio model on ``base``'s setup, the
     models timed in turn within each round (a shared machine's drift hits them alike), and each
     model's ratio to the first: the median over rounds of the ratios within a round. A model that
@@ -138,8 +138,9 @@ def radio_table(base: MassConfig, specs: list[str], steps: int | None, rounds: i
              "merged_per_robot_step": round(sum(merged[m]) / (rounds * cfg.n_steps * cfg.n_robots), 4),
              "ns_per_verdict": verdict[m]}
             for m, cfg in enumerate(cfgs)]
+    shown = base.scenario.radius.label if stated_radius is None else stated_radius  # --iaca shows the --radius given
     return {"config": f"{base.gridmap.name} robots={base.n_robots} strategies={base.scenario.strategies} "
-                      f"radius={base.scenario.radius.label} vibit={base.vibit.variant} steps={cfgs[0].n_steps} rounds={rounds}",
+                      f"radius={shown} vibit={base.vibit.variant} steps={cfgs[0].n_steps} rounds={rounds}",
             "rows": rows, "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
 
 
