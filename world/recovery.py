@@ -67,8 +67,9 @@ def resume(server) -> dict:
         server.lag_dropped = float(meta["lag_dropped"])
         server.physics_seconds = float(meta["physics_seconds"])
         server.pose_seq = int(meta["pose_seq"])
-        for k in ("targets_received", "arrivals_sent", "bad_cmds"):
+        for k in ("targets_received", "arrivals_sent"):
             setattr(server, k, int(meta[k]))
+        server.cmd_drops["malformed"] = int(meta["bad_cmds"])
         server.targets.refused.update({str(k): int(v) for k, v in meta["refused"].items()})
         server._wall_start = meta["wall_start"]
         server.recovery = list(meta.get("recovery") or [])

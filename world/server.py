@@ -116,7 +116,7 @@ class WorldServer:
         self._wall_end = None
         self.targets_received = 0
         self.arrivals_sent = 0
-        self._cmd_drops: collections.Counter[str] = collections.Counter()
+        self.cmd_drops: collections.Counter[str] = collections.Counter()
         # crash recovery (see the module doc): files in spec.out, opened by open_recovery()
         self.out = Path(spec.out) if spec.out else None
         self.journal: rundir.WorldJournal | None = None
@@ -168,11 +168,7 @@ class WorldServer:
 
     @property
     def bad_cmds(self) -> int:
-        return self._cmd_drops["malformed"]
-
-    @bad_cmds.setter
-    def bad_cmds(self, n: int) -> None:  # a restart's recovery (world/recovery.py) carries the count on
-        self._cmd_drops["malformed"] = n
+        return self.cmd_drops["malformed"]
 
     @property
     def bad_targets(self) -> int:
@@ -184,7 +180,7 @@ class WorldServer:
         return dict(sorted(self.targets.refused.items()))
 
     def _on_cmd(self, sample) -> None:
-        cmd = decode_or_none(Cmd, sample, self._cmd_drops)  # a malformed command is counted, never fatal
+        cmd = decode_or_none(Cmd, sample, self.cmd_drops)  # a malformed command is counted, never fatal
         if cmd is None:
             return
         self.inbox.append((None, cmd))
