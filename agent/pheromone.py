@@ -17,8 +17,10 @@ renormalised once (amortised O(1)).  ``scale`` is a float64[2] array holding
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
+from . import simd
 from .vibit import accepts as _accepts_rule
 
 # the aggregation rule (agent.vibit.accepts) compiled for the lockstep kernel
@@ -101,14 +103,40 @@ def merge_window(S, scale, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
     source value is floored first, exactly as a message snapshot is, so both
     engines compute bit-identical grids; floor cells can raise nothing.
     """
-    inv = scale[1]
+    _merge_rows(S, scale[1], src, src_scale, y0, x0, sy0, sx0, h, w, psi_min)
+
+
+def _merge_rows(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
+    """merge_window's rows: 4-cell vectors (agent.simd) on C-contiguous float64 grids, else cell by cell."""
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _merge_cells(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
     for i in range(h):
         drow = S[y0 + i, x0:x0 + w]
         srow = src[sy0 + i, sx0:sx0 + w]
-        for j in range(w):  # branch-free row loop: LLVM vectorises it
+        for j in range(w):
             v = srow[j] * src_scale
             nv = v * inv if v > psi_min else 0.0
             drow[j] = max(drow[j], nv)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _merge_vectors(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
+    if w < simd.LANES:
+        _merge_cells(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min)
+        return
+    dw = S.shape[1]
+    sw = src.shape[1]
+    for i in range(h):
+        simd.merge_row(S, (y0 + i) * dw + x0, src, (sy0 + i) * sw + sx0, w, src_scale, inv, psi_min)
+
+
+@overload(_merge_rows, inline="always")
+def _merge_rows_impl(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
+    flat = all(isinstance(a, types.Array) and a.ndim == 2 and a.layout == "C" and a.dtype == types.float64
+               for a in (S, src))
+    return (_merge_vectors if flat else _merge_cells).py_func
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,66 @@
+"""The window max-merge's row loop in 4-lane vectors (agent.pheromone.merge_window's fast path).
+
+Numba leaves LLVM's SLP vectoriser off and its loop vectoriser unrolls by 16 cells, so a
+window's row (27 cells at r_t 13) ran 16 cells in vectors and 11 one by one. ``merge_row``
+emits the row as 4-cell vectors: ``floor(w / 4)`` chunks from the left, and one chunk ending at
+the row's last cell, computed before the others and stored after them. That chunk overlaps the
+last ones, which is harmless: each cell's result, max(dst, floored src), depends only on its own
+inputs, so a cell written twice gets the same value twice. Each lane does the scalar loop's
+operations in its order (no fused or reassociated arithmetic), so the grids are bit-identical.
+"""
+
+from __future__ import annotations
+
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+LANES = 4
+_F64x4 = ir.VectorType(ir.DoubleType(), LANES)
+
+
+def _splat(builder, x):
+    v = builder.insert_element(ir.Constant(_F64x4, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+    return builder.shuffle_vector(v, ir.Constant(_F64x4, ir.Undefined), ir.Constant(ir.VectorType(ir.IntType(32), LANES), [0] * LANES))
+
+
+def _chunk_ptrs(builder, dptr, sptr, doff, soff, k):
+    vp = _F64x4.as_pointer()
+    return (builder.bitcast(builder.gep(dptr, [builder.add(doff, k)]), vp),
+            builder.bitcast(builder.gep(sptr, [builder.add(soff, k)]), vp))
+
+
+def _merged(builder, dp, sp, sc, inv, floor):
+    """max(d, s * sc * inv if s * sc > floor else 0) on one chunk, as merge_window's scalar loop."""
+    d = builder.load(dp, align=8)
+    v = builder.fmul(builder.load(sp, align=8), sc)
+    nv = builder.select(builder.fcmp_ordered(">", v, floor), builder.fmul(v, inv), ir.Constant(_F64x4, 0.0))
+    return builder.select(builder.fcmp_ordered(">", nv, d), nv, d)
+
+
+@intrinsic
+def merge_row(typingctx, dst, doff, src, soff, w, src_scale, inv, psi_min):
+    """dst.flat[doff + j] = max(dst.flat[doff + j], floored src.flat[soff + j] * src_scale * inv)
+    for j < w (w >= 4; dst, src: C-contiguous float64 arrays, distinct or disjoint rows)."""
+    if not all(isinstance(a, types.Array) and a.dtype == types.float64 and a.layout == "C" for a in (dst, src)):
+        return None
+
+    def codegen(context, builder, sig, args):
+        d_arr, doff_v, s_arr, soff_v, w_v, sc_v, inv_v, pmin_v = args
+        dptr = context.make_array(sig.args[0])(context, builder, d_arr).data
+        sptr = context.make_array(sig.args[2])(context, builder, s_arr).data
+        sc, inv, floor = _splat(builder, sc_v), _splat(builder, inv_v), _splat(builder, pmin_v)
+        last = builder.sub(w_v, ir.Constant(w_v.type, LANES))
+        tail_d, tail_s = _chunk_ptrs(builder, dptr, sptr, doff_v, soff_v, last)
+        tail = _merged(builder, tail_d, tail_s, sc, inv, floor)
+        n = builder.ashr(w_v, ir.Constant(w_v.type, 2))
+        with cgutils.for_range(builder, n) as loop:
+            k = builder.shl(loop.index, ir.Constant(w_v.type, 2))
+            dp, sp = _chunk_ptrs(builder, dptr, sptr, doff_v, soff_v, k)
+            builder.store(_merged(builder, dp, sp, sc, inv, floor), dp, align=8)
+        builder.store(tail, tail_d, align=8)
+        return context.get_dummy_value()
+
+    return types.void(dst, types.intp, src, types.intp, types.intp, types.float64, types.float64,
+                      types.float64), codegen
