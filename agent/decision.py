@@ -19,23 +19,26 @@ RANDOM, DETERMINISTIC, STOCHASTIC, ELITIST, INERTIAL = 1, 2, 3, 4, 5
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _roulette(w, n, rng):
-    """First index whose cumulative normalised weight reaches u ~ U[0, 1)."""
+def _roulette(fscr, n, rng):
+    """First index whose cumulative normalised weight (``fscr[1, :n]``) reaches u ~ U[0, 1)."""
     total = 0.0
     for i in range(n):
-        total += w[i]
+        total += fscr[1, i]
     if total <= 0.0:
         return 0
     u = uniform(rng) * total
+    # the partial sums rise (weights >= 0), so the first one to reach u is after all that do not:
+    # counting those needs no branch that a random u mispredicts
     acc = 0.0
+    below = 0
     for i in range(n):
-        acc += w[i]
-        if acc >= u:
-            return i
-    return n - 1
+        acc += fscr[1, i]
+        below += acc < u
+    return min(below, n - 1)
 
 
 SCRATCH_ROWS = 5  # int rows of a decision's scratch (decide_into): order, kept, rest, cy, cx
+_ORDER, _KEPT, _REST, _CY, _CX = range(SCRATCH_ROWS)
 
 
 def new_scratch() -> tuple[np.ndarray, np.ndarray]:
@@ -43,61 +46,70 @@ def new_scratch() -> tuple[np.ndarray, np.ndarray]:
     return np.empty((SCRATCH_ROWS, 8), np.int64), np.empty((2, 8), np.float64)
 
 
-@njit(cache=True, nogil=True)
-def choose_into(scores, n, strategy, ahead, rng, mu, nu, inertial_force, iscr, w):
-    """``choose`` on scratch rows (``iscr``: int64 rows order, kept, rest of >= n; ``w``: float64
-    of >= n), so a kernel that decides millions of times allocates nothing."""
+# The scratch is indexed by (row, cell), never sliced into row views: a view taken inside a
+# compiled function costs two atomic reference-count updates, which cost more than the decision.
+@njit(cache=True, nogil=True, inline="always")
+def choose_into(n, strategy, ahead, rng, mu, nu, inertial_force, iscr, fscr):
+    """``choose`` on scratch: the scores in ``fscr[0, :n]``, ``fscr[1]`` and the int64 rows order,
+    kept, rest of ``iscr`` (each >= n long) overwritten, so a kernel that decides millions of
+    times allocates nothing."""
     if strategy == RANDOM:
         return randint(rng, n)
-    # stable ranking by descending score (insertion sort, n <= 8)
-    order = iscr[0]
+    if strategy == DETERMINISTIC:  # the first of the best
+        best = 0
+        for i in range(1, n):
+            if fscr[0, i] > fscr[0, best]:
+                best = i
+        return best
+    # stable ranking by descending score: i's place is the count of cells that score more, or as
+    # much and come first (n * n comparisons and no branch: random scores mispredicted a sort's)
     for i in range(n):
-        j = i
-        while j > 0 and scores[order[j - 1]] < scores[i]:
-            order[j] = order[j - 1]
-            j -= 1
-        order[j] = i
-    if strategy == DETERMINISTIC:
-        return order[0]
+        si = fscr[0, i]
+        place = 0
+        for j in range(n):
+            sj = fscr[0, j]
+            place += (sj > si) | ((sj == si) & (j < i))
+        iscr[_ORDER, place] = i
     if strategy == STOCHASTIC:
         for i in range(n):
-            w[i] = scores[order[i]]
-        return order[_roulette(w, n, rng)]
+            fscr[1, i] = fscr[0, iscr[_ORDER, i]]
+        return iscr[_ORDER, _roulette(fscr, n, rng)]
     # elitist and inertial
     n_elite = int(math.ceil(mu * n - 1e-9))
     n_stoch = int(math.floor(nu * n + 1e-9))
-    kept = iscr[1]
     nk = 0
     for i in range(n_elite):
-        kept[nk] = order[i]
-        w[nk] = scores[order[i]]
-        if strategy == INERTIAL and order[i] == ahead:
-            w[nk] *= inertial_force
+        o = iscr[_ORDER, i]
+        iscr[_KEPT, nk] = o
+        fscr[1, nk] = fscr[0, o]
+        if strategy == INERTIAL and o == ahead:
+            fscr[1, nk] *= inertial_force
         nk += 1
-    rest = iscr[2]
     nr = 0
     ahead_in_rest = False
     for i in range(n_elite, n):
-        if strategy == INERTIAL and order[i] == ahead and n_stoch >= 1:
+        o = iscr[_ORDER, i]
+        if strategy == INERTIAL and o == ahead and n_stoch >= 1:
             ahead_in_rest = True
         else:
-            rest[nr] = order[i]
+            iscr[_REST, nr] = o
             nr += 1
     if ahead_in_rest:  # the cell straight ahead takes the first stochastic slot
-        kept[nk] = ahead
-        w[nk] = scores[ahead]
+        iscr[_KEPT, nk] = ahead
+        fscr[1, nk] = fscr[0, ahead]
         nk += 1
         n_stoch -= 1
     # uniform draws without replacement (partial Fisher-Yates)
     for s in range(min(n_stoch, nr)):
         r = s + randint(rng, nr - s)
-        tmp = rest[s]
-        rest[s] = rest[r]
-        rest[r] = tmp
-        kept[nk] = rest[s]
-        w[nk] = scores[rest[s]]
+        tmp = iscr[_REST, s]
+        iscr[_REST, s] = iscr[_REST, r]
+        iscr[_REST, r] = tmp
+        o = iscr[_REST, s]
+        iscr[_KEPT, nk] = o
+        fscr[1, nk] = fscr[0, o]
         nk += 1
-    return kept[_roulette(w, nk, rng)]
+    return iscr[_KEPT, _roulette(fscr, nk, rng)]
 
 
 @njit(cache=True, nogil=True)
@@ -107,17 +119,15 @@ def choose(scores, n, strategy, ahead, rng, mu, nu, inertial_force):
     ``scores`` holds s = 1 - psi for n >= 1 candidates; ``ahead`` is the index
     of the cell straight ahead or -1.
     """
-    return choose_into(scores, n, strategy, ahead, rng, mu, nu, inertial_force,
-                       np.empty((3, n), np.int64), np.empty(n, np.float64))
+    fscr = np.empty((2, n), np.float64)
+    fscr[0, :] = scores[:n]
+    return choose_into(n, strategy, ahead, rng, mu, nu, inertial_force, np.empty((3, n), np.int64), fscr)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, mu, nu, inertial_force, iscr, fscr):
     """``decide`` on scratch (``new_scratch``): the lockstep kernel's call, allocation-free."""
     h, w = free.shape
-    scores = fscr[0]
-    cy = iscr[3]
-    cx = iscr[4]
     n = 0
     ahead = -1
     for dy in range(-1, 2):
@@ -132,14 +142,14 @@ def decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, m
                 continue
             if dy == hy and dx == hx:
                 ahead = n
-            scores[n] = 1.0 - read(S, scale, yy, xx, psi_min)
-            cy[n] = yy
-            cx[n] = xx
+            fscr[0, n] = 1.0 - read(S, scale, yy, xx, psi_min)
+            iscr[_CY, n] = yy
+            iscr[_CX, n] = xx
             n += 1
     if n == 0:
         return y, x
-    k = choose_into(scores, n, strategy, ahead, rng, mu, nu, inertial_force, iscr, fscr[1])
-    return cy[k], cx[k]
+    k = choose_into(n, strategy, ahead, rng, mu, nu, inertial_force, iscr, fscr)
+    return iscr[_CY, k], iscr[_CX, k]
 
 
 @njit(cache=True, nogil=True)
