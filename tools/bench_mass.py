@@ -3,7 +3,8 @@
 ``profile_one`` runs one seed of a setup with the kernel's cycle counters on (world/cycles.py)
 and returns the ns per robot-step of each phase, then times the same run again without them
 (thread CPU time): the counters cost a few ns an interval, which the figures take out, and the
-unprofiled total says what the phases add up to in a normal run. ``profile_table`` prints
+unprofiled total says what the phases add up to in a normal run. The counter reads wall cycles, so
+the phases are scaled by the profiled run's CPU share (thread CPU time over wall time). ``profile_table`` prints
 several setups side by side (by default E4/552/r_t 13 at 12, 100 and 1,000 robots, full and
 sync windows).
 
@@ -46,10 +47,15 @@ def profile_one(cfg: MassConfig, seed: int = 1) -> dict:
     run_one(short, seed)  # compile (or load) both kernels before anything is timed
     run_one(short, seed, prof=cycles.new_profile())
     prof = cycles.new_profile()
+    w0, c0 = time.perf_counter(), time.thread_time()
     r = run_one(cfg, seed, prof=prof)
+    share = min(1.0, (time.thread_time() - c0) / max(1e-9, time.perf_counter() - w0))
     robot_steps = r.steps * cfg.n_robots
     ns_per_cycle, overhead = cycles.calibrate()
-    phases = cycles.per_robot_step(prof, robot_steps, ns_per_cycle, overhead)
+    # the counter ticks while the thread waits for a core too: on a loaded machine each phase's
+    # wall cycles are scaled by the run's share of CPU time (preemption lands on the phases in
+    # proportion to their length, so the scaled figures are what each phase cost the CPU)
+    phases = {k: v * share for k, v in cycles.per_robot_step(prof, robot_steps, ns_per_cycle, overhead).items()}
     t0 = time.thread_time()
     plain = run_one(cfg, seed)
     cpu = time.thread_time() - t0
@@ -58,6 +64,7 @@ def profile_one(cfg: MassConfig, seed: int = 1) -> dict:
         "robots": cfg.n_robots, "vibit": cfg.vibit.variant, "bytes_every": cfg.bytes_every, "steps": r.steps,
         "phases_ns": {k: round(v, 1) for k, v in phases.items()},
         "profiled_ns": round(sum(phases.values()), 1),
+        "profiled_cpu_share": round(share, 3),
         "unprofiled_ns": round(cpu * 1e9 / robot_steps, 1),
         "accepted_per_robot_step": round(float(r.aggregations.sum()) / robot_steps, 3),
         "cells_merged_per_robot_step": round(float(r.cells_received.sum()) / robot_steps, 1),

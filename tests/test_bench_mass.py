@@ -1,0 +1,14 @@
+"""bench --profile's phases are CPU figures: the counter's wall cycles scaled by the run's CPU share."""
+
+from pherocom.tools.bench_mass import profile_one
+from pherocom.world.mass import MassConfig
+
+
+def test_phases_are_cpu_figures_that_add_up_to_the_profiled_total():
+    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=3000, seeds=(1,)).validate()
+    row = profile_one(cfg, 1)
+    assert 0 < row["profiled_cpu_share"] <= 1
+    assert abs(sum(row["phases_ns"].values()) - row["profiled_ns"]) < 1
+    assert row["phases_ns"]["decision"] > 0 and row["phases_ns"]["send_rule"] == 0
+    # a preempted run's wall cycles would exceed its CPU time many times over on a loaded machine
+    assert row["profiled_ns"] < 4 * row["unprofiled_ns"]
