@@ -27,6 +27,7 @@ from .vibit import accepts as _accepts_rule
 accepts = njit(cache=True, nogil=True, inline="always")(_accepts_rule)
 
 _RENORM_BELOW = 1e-150
+_AHEAD = 6  # rows a merge prefetches ahead (agent.simd.prefetch_row); its first rows before it starts
 
 
 def new_grid(h: int, w: int, psi_min: float) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +129,13 @@ def _merge_vectors(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
         return
     dw = S.shape[1]
     sw = src.shape[1]
+    for i in range(min(h, _AHEAD)):
+        simd.prefetch_row(S, (y0 + i) * dw + x0, w)
+        simd.prefetch_row(src, (sy0 + i) * sw + sx0, w)
     for i in range(h):
+        if i + _AHEAD < h:
+            simd.prefetch_row(S, (y0 + i + _AHEAD) * dw + x0, w)
+            simd.prefetch_row(src, (sy0 + i + _AHEAD) * sw + sx0, w)
         simd.merge_row(S, (y0 + i) * dw + x0, src, (sy0 + i) * sw + sx0, w, src_scale, inv, psi_min)
 
 

@@ -7,6 +7,7 @@ the row's last cell, computed before the others and stored after them. That chun
 last ones, which is harmless: each cell's result, max(dst, floored src), depends only on its own
 inputs, so a cell written twice gets the same value twice. Each lane does the scalar loop's
 operations in its order (no fused or reassociated arithmetic), so the grids are bit-identical.
+``prefetch_row`` asks for a row's cache lines before the merge reaches it.
 """
 
 from __future__ import annotations
@@ -64,3 +65,32 @@ def merge_row(typingctx, dst, doff, src, soff, w, src_scale, inv, psi_min):
 
     return types.void(dst, types.intp, src, types.intp, types.intp, types.float64, types.float64,
                       types.float64), codegen
+
+
+_LINE = 64  # bytes of a cache line
+
+
+@intrinsic
+def prefetch_row(typingctx, arr, off, w):
+    """Ask the cache for the lines of ``arr.flat[off:off + w]`` (w >= 1), for writing: a hint that
+    changes no value (a large team's grids are in DRAM, and a window's rows are short)."""
+    if not (isinstance(arr, types.Array) and arr.layout == "C"):
+        return None
+
+    def codegen(context, builder, sig, args):
+        a, off_v, w_v = args
+        ptr = builder.bitcast(context.make_array(sig.args[0])(context, builder, a).data, ir.IntType(8).as_pointer())
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32]),
+                                            "llvm.prefetch.p0i8")
+        size = context.get_abi_sizeof(context.get_data_type(sig.args[0].dtype))
+        start = builder.mul(off_v, ir.Constant(off_v.type, size))
+        nbytes = builder.mul(w_v, ir.Constant(w_v.type, size))
+        last = builder.sub(nbytes, ir.Constant(nbytes.type, 1))
+        end = builder.add(nbytes, ir.Constant(nbytes.type, _LINE - 1))  # a line more: the row may start mid-line
+        with cgutils.for_range_slice(builder, ir.Constant(off_v.type, 0), end, ir.Constant(off_v.type, _LINE)) as (k, _):
+            at = builder.add(start, builder.select(builder.icmp_signed("<", k, last), k, last))
+            builder.call(fn, [builder.gep(ptr, [at]), ir.Constant(i32, 1), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.void(arr, types.intp, types.intp), codegen
