@@ -5,7 +5,7 @@ from pherocom.world.mass import MassConfig
 
 
 def test_phases_are_cpu_figures_that_add_up_to_the_profiled_total():
-    cfg = MassConfig(env="E1", robots=3, strategies="552", radius=6, steps=3000, seeds=(1,)).validate()
+    cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=3000, seeds=(1,)).validate()
     row = profile_one(cfg, 1)
     assert 0 < row["profiled_cpu_share"] <= 1
     assert abs(sum(row["phases_ns"].values()) - row["profiled_ns"]) < 1
