@@ -52,7 +52,7 @@ class Message:
     # a delta frame's cells (bool (h, w)); None = the whole window. Cells not carried hold
     # psi_min in ``values``, which raises nothing in a max-merge.
     present: np.ndarray | None = None
-    # ViBIT 'sync' (agent/delta.py): the sender's acknowledgements, (robot id, that robot's latest
+    # ViBIT 'sync' (agent/vibit_sync.py): the sender's acknowledgements, (robot id, that robot's latest
     # counter the sender accepted, its counter the sender is in step at (0 = never), served: the
     # sender counts it as hearing it), one per robot accepted lately, ids ascending; None = not a
     # 'sync' frame. ``base``: a receiver in step at a counter >= base is in step after merging this

@@ -1,8 +1,8 @@
 """The ViBIT rule a robot sends by: its variant and parameters, with their defaults written once.
 
 Three variants: 'full' (the paper's whole window at every dissemination), 'delta' (the cells new
-since the last send, open loop; agent/delta.py) and 'sync' (a delta kept exact by
-acknowledgements riding on the broadcasts; agent/delta.py). ``period``, ``gap`` and ``repeat``
+since the last send, open loop; agent/vibit_delta.py) and 'sync' (a delta kept exact by
+acknowledgements riding on the broadcasts; agent/vibit_sync.py). ``period``, ``gap`` and ``repeat``
 are delta's parameters (``repeat`` also sync's); ``catch_up``, ``enter`` and ``quiet`` False are
 delta's ablations (the mass engine's, no flag). Both engines' specs hold one (world/mass.py's
 MassConfig, world/specs.py's SwarmSpec) and agent.robot.RobotModel takes it. Their JSON keeps
@@ -44,7 +44,7 @@ _ABLATIONS = ("catch_up", "enter", "quiet")
 
 @dataclass(frozen=True)
 class VibitRule:
-    """How a robot disseminates: ``variant`` and the delta rule's parameters (agent/delta.py)."""
+    """How a robot disseminates: ``variant`` and the delta rule's parameters (agent/vibit_delta.py)."""
 
     variant: str = "full"  # full | delta | sync
     period: int = DEFAULT_PERIOD  # delta: a full window every this many disseminations (0: never)

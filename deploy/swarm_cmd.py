@@ -107,7 +107,7 @@ def _add_emulation_flags(m, n, e) -> None:
                    help="ViBIT variant: full = the whole window every step (the paper's, default); delta = the "
                         "cells that rose in the last --delta-repeat messages (further back for a robot heard "
                         "again after a gap) or entered the window, nothing while nobody is in range, and full "
-                        "windows on meeting a robot unheard for --delta-gap steps; sync = a delta kept exact by acknowledgements riding on the broadcasts: the cells new since the oldest message a neighbour in range is in step with (agent/delta.py)")
+                        "windows on meeting a robot unheard for --delta-gap steps; sync = a delta kept exact by acknowledgements riding on the broadcasts: the cells new since the oldest message a neighbour in range is in step with (agent/vibit_sync.py)")
     m.add_argument("--radio", default=n.radio, metavar="MODEL",
                    help="what walls and distance do to a frame: disc (the paper's: everyone within r_t hears, the "
                         "default), los (and no wall on the straight line between the two robots) or "

@@ -111,7 +111,7 @@ def test_robot_model_and_kernel_run_the_same_sync(monkeypatch):
 
 def test_kernel_marking_by_events_equals_the_robot_models_scan(monkeypatch):
     """The kernel visits only the cells that can change or be carried (world/vibit_sync.py
-    _mark_sync_events); the robot model scans the whole window (agent.delta.mark_sync). At a high
+    _mark_sync_events); the robot model scans the whole window (agent.vibit_sync.mark_sync). At a high
     evaporation rate (0.5) the grids renormalise every 500 steps (whole windows), six robots
     meet and part often (old bases: the logs, and the scan when they do not reach back)."""
     cfg = MassConfig(env="E1", robots=6, strategies="552", radius=4, steps=1200, beta=0.5, record_trails=True,

@@ -3,9 +3,9 @@
 Points of the Pareto figure, per environment (E1/3/552, E4/12/552):
 
 * the paper's full window at r_t = 0..20 (bytes grow with the square of r_t);
-* the 'delta' variant (agent/delta.py) at the headline radius: its default rule (no periodic
+* the 'delta' variant (agent/vibit_delta.py) at the headline radius: its default rule (no periodic
   full window) and, for comparison, a full window every K disseminations besides;
-* the 'sync' variant (agent/delta.py, a delta kept exact by acknowledgements on the broadcasts)
+* the 'sync' variant (agent/vibit_sync.py, a delta kept exact by acknowledgements on the broadcasts)
   at a few radii (``SYNC_RADII``, the headline one among them): its own curve next to the full
   window's;
 * the full window at a few precisions (qbits; the mass engine merges exact values, so there
@@ -280,10 +280,10 @@ def write_section(out: Path, quick: bool, seeds: int, workers: int | None = None
     md = ["## Bytes against task-points: ViBIT variants (issue 12)", "",
           "Each point: mean task-points (± SE) over the seeds against the mean bytes per dissemination, "
           f"counted with the wire's encoder on 1 dissemination in {BYTES_EVERY} (hash-sampled). "
-          "'delta' (agent/delta.py) sends the cells that rose in its last 2 messages (further back on "
+          "'delta' (agent/vibit_delta.py) sends the cells that rose in its last 2 messages (further back on "
           "meeting a robot again after a gap), the cells that entered its window, nothing while nobody is "
           "in range, and two full windows on meeting a robot unheard for 50 steps; K = a full window every "
-          "K disseminations besides (0: none, the default). 'sync' (agent/delta.py) is a delta kept exact "
+          "K disseminations besides (0: none, the default). 'sync' (agent/vibit_sync.py) is a delta kept exact "
           "by acknowledgements on the broadcasts: each message names, for the robots its sender heard in "
           "the last 3 steps, the latest counter taken and the one each is in step at, and carries every "
           "cell that rose (or entered its window) since the oldest in-step counter of its hearers, except "

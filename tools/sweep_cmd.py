@@ -53,8 +53,8 @@ def add_sweep_commands(subparsers) -> None:
                    help="in every setup the N highest-numbered robots present stop at global step STEP (repeatable)")
     f.add_argument("--join", action="append", default=[], metavar="N@STEP",
                    help="in every setup N more robots join at global step STEP (repeatable)")
-    v = p.add_argument_group("ViBIT variant and bytes (agent/delta.py, world/vibit.py); any of these counts the "
-                             "bytes per dissemination (hash-sampled, --long-csv columns)")
+    v = p.add_argument_group("ViBIT variant and bytes (agent/vibit_delta.py, agent/vibit_sync.py, world/vibit.py); "
+                             "any of these counts the bytes per dissemination (hash-sampled, --long-csv columns)")
     v.add_argument("--vibit", metavar="full,delta,sync", help="ViBIT variants (full, delta, sync), one setup each (default full)")
     v.add_argument("--qbits", metavar="Q,Q,...", help="wire precisions (bits), one setup each (default: from beta)")
     v.add_argument("--frame-loss", metavar="P,P,...", help="loss per 100-byte frame, one setup each (e.g. 0,0.1,0.3)")

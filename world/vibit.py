@@ -5,8 +5,8 @@ sender's rule, counts the bytes of messages (world/vibit_bytes.py) and loses mes
 frame (world/vibit_loss.py). One module and one state type per rule:
 
 * 'full' (world/vibit_full.py, :class:`FullState`): the whole window, as the paper's path;
-* 'delta' (world/vibit_delta.py, :class:`DeltaState`): the cells that are new (agent.delta);
-* 'sync' (world/vibit_sync.py, :class:`SyncState`): a delta kept exact by acknowledgements.
+* 'delta' (world/vibit_delta.py, :class:`DeltaState`): the cells that are new (agent/vibit_delta.py);
+* 'sync' (world/vibit_sync.py, :class:`SyncState`): a delta kept exact by acknowledgements (agent/vibit_sync.py).
 
 :func:`send`, :func:`count_bytes` and :func:`receive` pick the rule's kernel from the state's type
 when numba compiles the caller (``overload``), so each rule's engine is compiled for that rule
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from numba.extending import overload
 
-from pherocom.agent.delta import DEFAULT_REPEAT
+from pherocom.agent.vibit_rule import DEFAULT_REPEAT
 from pherocom.transport.wire_header import SIGNED_EXTRA_BYTES
 from pherocom.transport.wire_quant import PSI_MIN
 
@@ -39,7 +39,7 @@ def new_rule_state(n: int, shape: tuple[int, int], radius: int, variant: str, pe
     """The state of rule ``variant`` ('full', 'delta' or 'sync') before the first step; ``diagnose``
     also counts, per receiver, what a full window would have added to a delta ('delta', 'sync');
     ``catch`` / ``enter`` / ``quiet`` = False turn the catch-up / the entering cells / the silence
-    of a robot alone off ('delta' ablations: agent.delta; with repeat 1, period 20 and all three
+    of a robot alone off ('delta' ablations: agent/vibit_delta.py; with repeat 1, period 20 and all three
     off, the rule of before them)."""
     h, w = shape
     side = min(2 * radius + 1, max(h, w))

@@ -1,4 +1,4 @@
-"""ViBIT 'delta' in the lockstep engine (the sender's rule of agent.delta), with its bytes and
+"""ViBIT 'delta' in the lockstep engine (the sender's rule of agent/vibit_delta.py), with its bytes and
 per-frame loss; world/vibit.py dispatches on :class:`DeltaState`.
 
 A message carries the cells that are new: ``carried[j]`` lists the cells of ``j``'s latest
@@ -15,7 +15,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import NEVER, after_send, alone, ask, catch_up, full_now, mark_sent, since
+from pherocom.agent.vibit_delta import after_send, alone, ask, catch_up, full_now, mark_sent, since
+from pherocom.agent.vibit_sent import NEVER
 from pherocom.agent.pheromone import merge_window
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
@@ -34,7 +35,7 @@ class DeltaState(NamedTuple):
     pscale: np.ndarray  # (N, 1) each grid's scale at its last send
     stamp: np.ndarray  # (N, H, W) counter of the message that last carried each cell
     rose: np.ndarray  # (N, H, W) counter of the message that carried each cell's latest rise
-    look: np.ndarray  # (N, 2) messages back the next one carries again, and for how many (agent.delta.ask)
+    look: np.ndarray  # (N, 2) messages back the next one carries again, and for how many (agent.vibit_delta.ask)
     lastfull: np.ndarray  # (N,) counter of the latest full window
     prevwin: np.ndarray  # (N, 4) window of each robot's previous message that was not quiet
     lastany: np.ndarray  # (N,) latest step at which each robot accepted a message

@@ -1,10 +1,10 @@
-"""ViBIT 'sync' in the lockstep engine (agent.delta's second rule: a delta kept exact by
+"""ViBIT 'sync' in the lockstep engine (agent/vibit_sync.py's rule: a delta kept exact by
 acknowledgements riding on the broadcasts), with its bytes and per-frame loss; world/vibit.py
 dispatches on :class:`SyncState`.
 
 The sender's marking visits only the cells that can change or be carried (:func:`_mark_sync_events`:
 the cells entering its window, those its turn raised, and those in the logs of its last sends),
-bit for bit agent.delta.mark_sync.
+bit for bit agent.vibit_sync.mark_sync.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.delta import (NEVER, SYNC_NEAR, _renormalised, _slot_of, in_step_after, served, sync_base,
-                                  sync_cell, sync_excl, whole)
+from pherocom.agent.vibit_sent import NEVER, renormalised
+from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, slot_of, sync_base, sync_cell, sync_excl, whole
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
@@ -34,7 +34,7 @@ class SyncState(NamedTuple):
     stamp: np.ndarray  # (N, H, W) counter of the message that last carried each cell
     rose: np.ndarray  # (N, H, W) counter of the message that carried each cell's latest rise
     inwin: np.ndarray  # (N, H, W) counter of the message from which each cell has been in every window
-    src: np.ndarray  # (N, H, W) the robot whose merge set each cell's stored value (-1 none; agent.delta.merge_noting)
+    src: np.ndarray  # (N, H, W) the robot whose merge set each cell's stored value (-1 none; agent.vibit_sync.merge_noting)
     srcval: np.ndarray  # (N, H, W) the stored value it set
     lastfull: np.ndarray  # (N,) counter of the latest full window
     prevwin: np.ndarray  # (N, 4) window of each robot's previous message
@@ -50,7 +50,7 @@ class SyncState(NamedTuple):
     ack_step: np.ndarray  # (N, N) and in step at
     ack_served: np.ndarray  # (N, N) its acks mark the robot served (hearing the sender)
     base: np.ndarray  # (N,) the base of each latest message (0 = full)
-    echo: np.ndarray  # (N,) cells that came from a neighbour were left out of it (agent.delta.sync_excl)
+    echo: np.ndarray  # (N,) cells that came from a neighbour were left out of it (agent.vibit_sync.sync_excl)
     ackbytes: np.ndarray  # (N,) bytes of the latest message's base and acks
     sbuf: np.ndarray  # scratch (4, N): neighbours' peer_heard, peer_step, the bases without each, robot ids
     echo1: np.ndarray  # scratch (1,): cells a message left out as echoes
@@ -112,7 +112,7 @@ def _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, ex
 @njit(cache=True, nogil=True, inline="always")
 def _cell(dx, i, c, base, full, yy, xx, entering, S, P, rose, inwin, src, srcval, ids, excl):
     """One cell of robot i's window that message ``c`` may carry or whose state may change
-    (``entering``: not in the previous message's window): agent.delta.sync_cell, then the log of
+    (``entering``: not in the previous message's window): agent.vibit_sync.sync_cell, then the log of
     the send (its rise or stay started now) and the carried list. Returns 1 when carried."""
     new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, dx.echo1)
     if entering or rose[yy, xx] == c:
@@ -138,13 +138,13 @@ def _log_cell(dx, i, c, base, yy, xx, S, rose, inwin, src, srcval, ids, excl, to
     """A cell of the log of a send after the base (packed), in the window and the previous one and
     not visited yet this send (so not entering, raised or deposited on now: its value and stay did
     not change since the previous send, and its rise or stay started after the base): carried
-    unless it is an echo (agent.delta.sync_cell's rule on such a cell). Returns 1 when carried."""
+    unless it is an echo (agent.vibit_sync.sync_cell's rule on such a cell). Returns 1 when carried."""
     if not (_inside(win, yy, xx) and _inside(pw, yy, xx)) or dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
     k = src[yy, xx]
     if k >= 0 and srcval[yy, xx] == S[yy, xx]:
-        q = _slot_of(ids, k)
+        q = slot_of(ids, k)
         if q >= 0 and rose[yy, xx] <= excl[q] and inwin[yy, xx] <= excl[q]:
             dx.echo1[0] += 1
             return 0
@@ -200,7 +200,7 @@ def _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids,
 
 @njit(cache=True, nogil=True, inline="always")
 def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids, excl):
-    """agent.delta.mark_sync for robot i's message c, bit for bit, visiting only the cells that can
+    """agent.vibit_sync.mark_sync for robot i's message c, bit for bit, visiting only the cells that can
     change or be carried: those entering the window, those this turn raised (its deposit around
     (y, x), the cells its merges raised: ``raised``) and those whose rise or stay started after
     the base (the logs of sends base + 1 .. c - 1). Every other cell of the
@@ -210,7 +210,7 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     (the whole window when the base or a renormalised grid says so)."""
     P, rose, inwin, src, srcval, pw = dx.P[i], dx.rose[i], dx.inwin[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
     full = base <= 0
-    full = _renormalised(S, P, scale0, dx.pscale[i]) or full
+    full = renormalised(S, P, scale0, dx.pscale[i]) or full
     dx.echo1[0] = 0
     dx.ncarried[i] = 0
     dx.token[0] += 1
@@ -238,7 +238,7 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
 def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
     """Dissemination number ``c`` of robot i at step t (after its counter moved on), its deposit of
     radius ``r_v`` this turn (cells it must look at): the acks of the message (its neighbours:
-    accepted in the last SYNC_NEAR steps), its base from theirs (agent.delta.sync_base), the cells
+    accepted in the last SYNC_NEAR steps), its base from theirs (agent.vibit_sync.sync_base), the cells
     it carries."""
     n = dx.step.shape[0]
     ph, ps, excl, ids = dx.sbuf[0], dx.sbuf[1], dx.sbuf[2], dx.sbuf[3]
@@ -278,7 +278,7 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
 
 @njit(cache=True, nogil=True, inline="always")
 def _raise(dx, S, src, srcval, yy, xx, nv, j, tok):
-    """agent.delta.merge_noting's raise of a cell, also listed once for the receiver's send."""
+    """agent.vibit_sync.merge_noting's raise of a cell, also listed once for the receiver's send."""
     S[yy, xx] = nv
     src[yy, xx] = j
     srcval[yy, xx] = nv
@@ -291,7 +291,7 @@ def _raise(dx, S, src, srcval, yy, xx, nv, j, tok):
 
 @njit(cache=True, nogil=True)
 def _merge_window_listing(dx, S, scale, V, v_scale, y0, x0, hh, ww, psi_min, src, srcval, j, tok):
-    """agent.delta.merge_noting of j's whole window, bit for bit, listing the cells it raised."""
+    """agent.vibit_sync.merge_noting of j's whole window, bit for bit, listing the cells it raised."""
     inv = scale[1]
     for a in range(hh):
         yy = y0 + a
@@ -304,7 +304,7 @@ def _merge_window_listing(dx, S, scale, V, v_scale, y0, x0, hh, ww, psi_min, src
 
 @njit(cache=True, nogil=True)
 def _merge_cells_listing(dx, S, scale, V, v_scale, cells, psi_min, src, srcval, j, tok):
-    """agent.delta's merge_noting on the cells of j's delta, bit for bit, listing the cells it raised."""
+    """agent.vibit_sync.merge_noting on the cells of j's delta, bit for bit, listing the cells it raised."""
     inv = scale[1]
     for k in range(cells.size):
         yy, xx = cells[k] >> 16, cells[k] & 0xFFFF
