@@ -8,7 +8,10 @@
   (deploy/presence.py, children.RemoteProc); its token back, *rejoined*; a local child that exited
   on its own is marked with its exit status; a local child whose process lives but whose token has
   been gone for ``--remote-timeout`` (its session died: a stall or a cut longer than zenoh's lease)
-  is *absent*: the launcher counts it lost, kills it and starts it again (``absent``).
+  is *absent*: the launcher counts it lost, kills it and starts it again (``absent``). A robot
+  the launcher paused is not judged; paused past zenoh's lease it loses its token, and on resume
+  its client session reconnects by itself and declares it again (tests/test_swarm_presence.py),
+  so its clock starts at the resume and it goes on.
 * After a live loss or partition change, a robot that becomes ready (it may have read an older
   config) or rejoins (it may have missed the commands) is queued for a *resync*.
 

@@ -2,7 +2,9 @@
 (explicit endpoints, scouting off), a secure run with one remote robot. A SIGKILLed local robot's
 token goes with it; a SIGKILLed remote robot's token goes, and it is counted as lost once
 ``--remote-timeout`` passed without it; robot 1's credentials cannot declare robot 2's token (the
-router refuses it) and a second token of robot 1's id is ignored and counted."""
+router refuses it) and a second token of robot 1's id is ignored and counted. A local robot whose
+session died while its process lived is restarted; one the operator paused past the lease goes on
+once resumed."""
 
 from __future__ import annotations
 
@@ -18,6 +20,13 @@ from test_swarm_hosts import WAITING, robot, swarm
 
 def _robots(st: dict) -> dict[int, dict]:
     return {r["id"]: r for r in st["robots"]}
+
+
+def _stop(sw: Proc, out) -> int:
+    """``ctl stop``, and the launcher's exit status."""
+    r = ctl(out, "stop", timeout=60)
+    assert r.returncode == 0, r.stderr
+    return sw.finish()
 
 
 def test_tokens_tell_who_is_there_and_a_member_holds_only_its_own(tmp_path):
@@ -60,9 +69,7 @@ def test_tokens_tell_who_is_there_and_a_member_holds_only_its_own(tmp_path):
         sw.wait_line(re.compile(r"robot 2 \(pid \d+ on .*\) sent no status for 2 s: counted as lost"), 30)
         assert time.monotonic() - killed_at >= 2.0
         assert _robots(status(out))[1]["present"]
-        r = ctl(out, "stop", timeout=60)
-        assert r.returncode == 0, r.stderr
-        rc = sw.finish()
+        rc = _stop(sw, out)
     finally:
         tear_down(rogue, sw, far)
     s, per = summary_of(sw, rc)
@@ -92,9 +99,7 @@ def test_a_local_robot_whose_session_died_is_lost_and_started_again(tmp_path):
         new = int(m.group(1))
         st = wait_for(out, lambda s: _robots(s)[0]["present"] and _robots(s)[0]["steps"] > 5, "the new robot 0 stepping")
         assert _robots(st)[0]["pid"] == new and _robots(st)[1]["alive"]
-        r = ctl(out, "stop", timeout=60)
-        assert r.returncode == 0, r.stderr
-        rc = sw.finish()
+        rc = _stop(sw, out)
     finally:
         tear_down(sw)
     s, per = summary_of(sw, rc)
@@ -103,3 +108,39 @@ def test_a_local_robot_whose_session_died_is_lost_and_started_again(tmp_path):
     assert [(e["op"], e["arg"], e["via"]) for e in s["events"]] == [("robot-lost", {"robot": 0}, "launcher"),
                                                                       ("stop", {}, "ctl")]
     assert_no_process_left(run_pids(out) + [victim])
+
+
+def test_a_robot_paused_past_the_lease_and_resumed_goes_on(tmp_path):
+    """``ctl pause`` for longer than zenoh's 10 s link lease: the router withdraws the stopped
+    robot's token, and the launcher, which paused it, does not judge it meanwhile; on ``ctl resume``
+    its client session reconnects by itself and declares its token again (measured: 11-22 ms after
+    the SIGCONT), and the same process steps on: neither lost nor restarted, twice --remote-timeout
+    after the resume."""
+    out = tmp_path / "run"
+    timeout = 2.0
+    sw = swarm(out, "--duration", "0", "--remote-timeout", f"{timeout:g}", remote=0)
+    try:
+        sw.wait_line(re.compile(r"pherocom swarm: ready:"))
+        st = wait_for(out, lambda s: all(r["present"] and r["steps"] > 5 for r in s["robots"]), "every token held")
+        pid = _robots(st)[0]["pid"]
+        r = ctl(out, "pause", "0")
+        assert r.returncode == 0, r.stderr
+        st = wait_for(out, lambda s: _robots(s)[0]["present"] is False, "robot 0's lease expired", 60)
+        held = _robots(st)[0]["steps"]
+        assert (_robots(st)[0]["pid"], _robots(st)[0]["paused"], _robots(st)[0]["alive"]) == (pid, True, True)
+        r = ctl(out, "resume", "0")
+        assert r.returncode == 0, r.stderr
+        resumed_at = time.monotonic()
+        wait_for(out, lambda s: _robots(s)[0]["present"] and _robots(s)[0]["steps"] > held + 20, "robot 0 stepping on")
+        while time.monotonic() - resumed_at < 2 * timeout:  # a lost robot would be restarted by now
+            st = status(out)
+        assert (_robots(st)[0]["pid"], _robots(st)[0]["present"], _robots(st)[0]["paused"]) == (pid, True, False)
+        rc = _stop(sw, out)
+    finally:
+        tear_down(sw)
+    s, per = summary_of(sw, rc)
+    assert not any("counted as lost" in line for line in sw.stderr), "".join(sw.stderr)
+    assert (per[0]["pids"], per[0]["restarts"], per[0]["alive"], per[0]["ended_by"]) == ([pid], 0, True, None)
+    assert per[0]["steps"] > held + 20
+    assert [(e["op"], e["via"]) for e in s["events"]] == [("pause", "ctl"), ("resume", "ctl"), ("stop", "ctl")]
+    assert_no_process_left(run_pids(out))
