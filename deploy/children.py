@@ -85,7 +85,8 @@ class Child:
                 pass
 
 
-def _tail(path: Path, n: int = 6) -> str:
+def log_tail(path: Path, n: int = 6) -> str:
+    """The last ``n`` lines of a child's log on one line ("" when it cannot be read)."""
     try:
         lines = path.read_text(errors="replace").strip().splitlines()
     except OSError:

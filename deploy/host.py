@@ -63,7 +63,7 @@ from pathlib import Path
 from pherocom.agent.errors import UsageError
 from pherocom.transport.node import GIVE_UP_S
 
-from .children import Child, Ending, _tail, exit_text
+from .children import Child, Ending, log_tail, exit_text
 from .presence import Presence
 from .robot_options import RobotOptions, id_taken
 from .swarm_liveness import READY, steps_of
@@ -316,7 +316,7 @@ class Host:
             code = c.proc.returncode
             how = exit_text(code) if code < 0 else f"exited with status {code}"
             self.say(f"pherocom host: robot {rid} (pid {c.pid}) {how} after {steps_of(self.status, rid)} steps"
-                     + ("" if code < 0 else f": {_tail(c.log, 2)}"))
+                     + ("" if code < 0 else f": {log_tail(c.log, 2)}"))
 
     def died(self) -> list[int]:
         return [rid for rid, c in self.robots.items() if c.ending is Ending.EXITED]

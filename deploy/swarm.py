@@ -94,6 +94,9 @@ Run directory (``--out``, default ``runs/swarm-<env>-<time>``)
 This module is the launcher: it supervises (spawns, waits for readiness, runs the main loop, stops
 and reaps every process) and composes units that are tested without a process:
 
+* deploy/swarm_bus.py: the run's zenoh session (the router, what the launcher hears, its commands);
+* deploy/swarm_fleet.py: the robot processes (which process holds each id, starting one, a remote one);
+* deploy/swarm_ending.py: the run's end (every process stopped, results written, secrets removed);
 * deploy/swarm_control.py: one handler per command (faults and ctl), the ctl queries, ``ctl status``;
 * deploy/swarm_schedule.py: the event schedule (commands due at wall seconds after the start);
 * deploy/swarm_liveness.py: which statuses count, remote robots lost/rejoined, imposters, resyncs;
@@ -108,7 +111,6 @@ handles (local, forked, remote) and their reaping; transport/control.py the comm
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import secrets
@@ -121,28 +123,26 @@ from pherocom.agent.errors import UsageError
 from pherocom.agent.params import MAX_ROBOTS
 from pherocom.tools.paths import make_out_dir
 from pherocom.transport import node
-from pherocom.transport.protocol import CmdStart, CmdStop, RobotStatus, WorldStatus
+from pherocom.transport.protocol import CmdStart, RobotStatus, WorldStatus
 from pherocom.transport.control import Command
 from pherocom.world import rundir
 from pherocom.world.specs import SwarmSpec
 
 from . import zenoh_auth
-from .children import Child, RemoteProc
+from .children import Child
 from .presence import Presence
-from .robot_options import RobotOptions
-from .supervisor import Loop, Processes, Signals, close_session
+from .supervisor import Loop, Processes, Signals
+from .swarm_bus import RunBus, router_config
 from .swarm_control import Control, live_status
+from .swarm_ending import end_run
+from .swarm_errors import SwarmError
+from .swarm_fleet import Fleet, modules
 from .swarm_inbox import Inbox
 from .swarm_liveness import Liveness, died_starting, not_ready, not_ready_message, progress_line, world_steps
 from .swarm_resources import ResourceMeter
-from .swarm_results import RunEnd, last_status, robot_ends, write_results
 from .swarm_schedule import EventSchedule
 from .world_keeper import WorldKeeper
 
-
-
-class SwarmError(RuntimeError):
-    """The run could not go on (a child failed to start, the world died...)."""
 
 
 @dataclass(frozen=True)
@@ -191,24 +191,18 @@ class Launcher:
         self.launch = launch = launch or LaunchOptions()
         self.quiet = launch.quiet
         self._log = log or (lambda m: print(m, file=sys.stderr, flush=True))
-        self.children: dict[int, Child] = {}  # robot id -> its current process
+        self.fleet = Fleet(self)  # the robot processes (deploy/swarm_fleet.py)
+        self.children = self.fleet.children  # robot id -> its current process
         self.procs = Processes(lambda record: rundir.write_pids(self.out, record))  # deploy/supervisor.py
         self.history = self.procs.history  # every process ever started
         self.world: Child | None = None
-        self.previous: dict[int, list[dict]] = {}  # robot id -> final statuses of older incarnations
         self.signals = Signals()  # a second signal: stop without waiting for the children's goodbyes
         self.stop_requested = False
         self.events_done: list[dict] = []
-        self.session = None
         self.t_start: float | None = None
-        self.t_end: float | None = None
-        self.alive_at_end: dict[int, bool] = {}
-        self.present_at_end: dict[int, bool] = {}  # holding its liveliness token when the run ended
-        self.resources: dict = {}
-        self.next_id = 0
         self.error: str | None = None
         # the units it composes (deploy/swarm_*.py): each testable without a process
-        self.control = Control(self)
+        self.control = Control(self, self.fleet)
         self.events = EventSchedule()
         self.liveness = Liveness()
         self.inbox = Inbox(self.liveness, self.children)
@@ -223,9 +217,8 @@ class Launcher:
         self.config: SwarmSpec | None = None  # the run's spec as config.json has it
         self.endpoint: str | None = None  # what children here dial
         self.join_endpoint: str | None = None  # what robots of other hosts dial
-        self.keys = self._cmd_world = self._cmd_robots = None  # the run's key builders, two publishers
-        self._zsubs, self._zq = [], []  # subscribers and queryables: kept, or zenoh undeclares them
-        self._viewer = None  # --viewer: the rerun bridge's process
+        self.bus = RunBus(launch)  # the run's zenoh session (deploy/swarm_bus.py), opened by open_zenoh()
+        self.viewer = None  # --viewer: the rerun bridge's process
         self.security = zenoh_auth.RunSecurity()  # set by prepare()
         self.keeper = WorldKeeper(self, self.spawn_world)  # a world that dies mid-run is restarted
 
@@ -256,11 +249,11 @@ class Launcher:
         self.run_id = f"{base}-{secrets.token_hex(3)}"
         node.name_process(f"pherocom swarm (run {self.run_id})")
         # a bad --cfg/--connect/--listen is refused before any file is touched (the real port is taken later)
-        _zenoh_config(self.launch, list(self.launch.listen) or ["tcp/127.0.0.1:0"])
+        router_config(self.launch, list(self.launch.listen) or ["tcp/127.0.0.1:0"])
         zenoh_auth.check_secure(spec, self.launch)  # secure runs: clients of this router only
         make_out_dir(self.out)
         rundir.prepare_swarm_dir(self.out)  # an earlier run's results in the same folder are replaced
-        self.next_id = n
+        self.fleet.new_robot_ids(n)
         self.remote_ids = list(spec.remote_ids)
         # zenoh users and passwords (0600 files), with --tls the run's certificates
         self.security = sec = zenoh_auth.provision(self.launch, self.run_id, self.out, _run_robot_ids(spec),
@@ -277,10 +270,13 @@ class Launcher:
         self.liveness.live_changes = True
 
     def tell_world(self, payload: bytes) -> None:
-        self._cmd_world.put(payload)
+        self.bus.tell_world(payload)
 
     def tell_robots(self, payload: bytes) -> None:
-        self._cmd_robots.put(payload)
+        self.bus.tell_robots(payload)
+
+    def request_stop(self) -> None:
+        self.stop_requested = True
 
     def robot_id_room(self) -> int:
         return _vibit_key_room(self, MAX_ROBOTS)  # ``ctl add`` brings ids below it
@@ -289,62 +285,19 @@ class Launcher:
         rundir.write_config(self.out, self.config.to_json())
 
     def open_zenoh(self) -> None:
-        import zenoh
-
-        from pherocom.transport.keys import Keys
-
-        listen = _router_listen(self.launch)
-        self.session = _open_router(self.launch, self.config, self.security, listen)
-        self.endpoint, self.join_endpoint = _endpoints(listen[0])
+        self.endpoint, self.join_endpoint = self.bus.open(
+            self.config, self.security, self.remote_ids, self.inbox, self.presence,
+            lambda: {**self.config.to_json(), "taken": self.inbox.taken()})
         self.config = replace(self.config, connect=(self.endpoint,))
-        self.keys = Keys(self.run_id)
-        s = self.session
-        self._zsubs = [
-            s.declare_subscriber(self.keys.status_all, self.inbox.on_status),
-            s.declare_subscriber(self.keys.world_status, self.inbox.on_world_status),
-            # maps of remote robots only (a local one leaves its final map in robots/; deploy/robot.py)
-            *(s.declare_subscriber(self.keys.map(rid), self.inbox.on_map) for rid in self.remote_ids),
-            # who is there: every robot process's token, those declared before us too (deploy/presence.py)
-            s.liveliness().declare_subscriber(self.keys.alive_all, self.presence.on_sample, history=True),
-        ]
-        self._zq = [
-            s.declare_queryable(self.keys.config, self._on_config_query),
-            s.declare_queryable(self.keys.ctl, self.inbox.on_ctl),
-        ]
-        block = zenoh.CongestionControl.BLOCK
-        self._cmd_world = s.declare_publisher(self.keys.cmd_world, congestion_control=block)
-        self._cmd_robots = s.declare_publisher(self.keys.cmd_robots, congestion_control=block)
-
-    def _on_config_query(self, q) -> None:
-        with q:
-            q.reply(self.keys.config, json.dumps({**self.config.to_json(), "taken": self.inbox.taken()}))
 
     # -- children ----------------------------------------------------------------
     def spawn_world(self, restart: int = 0) -> Child:
         """The world process (``restart`` > 0: resumed from its checkpoint, deploy/world_keeper.py)."""
         name = f"world.{restart}" if restart else "world"
         argv = ["--config", str(rundir.config_path(self.out)), "--parent-pid", str(os.getpid())]
-        self.world = self.procs.spawn(name, _modules(self.spec)[0], argv + (["--resume"] if restart else []),
+        self.world = self.procs.spawn(name, modules(self.spec)[0], argv + (["--resume"] if restart else []),
                                       rundir.log_path(self.out, name), None, restart)
         return self.world
-
-    def spawn_robot(self, rid: int, incarnation: int = 0) -> Child:
-        name = f"robot_{rid}" + (f".{incarnation}" if incarnation else "")
-        opts = RobotOptions(rid, config=str(rundir.config_path(self.out)), parent_pid=os.getpid(), incarnation=incarnation)
-        c = self.procs.spawn(name, _modules(self.spec)[1], opts.argv(), rundir.log_path(self.out, name), rid, incarnation)
-        self.children[rid] = c
-        self.status.pop(rid, None)
-        return c
-
-    def add_remote(self, rid: int) -> Child:
-        """A robot id that a process on another host will take (``pherocom robot``)."""
-        stop = lambda: self.session.put(self.keys.cmd_robot(rid), CmdStop().encode())  # noqa: E731
-        c = Child(f"robot_{rid}", rid, RemoteProc(rid, stop, self.spec.network.remote_timeout, self.presence.nonces(rid)),
-                  rundir.log_path(self.out, f"robot_{rid}"))
-        self.procs.add(c)
-        self.children[rid] = c
-        self.status.pop(rid, None)
-        return c
 
     def wait_ready(self, timeout: float) -> None:
         """Until every process reported ready (SwarmError: one died, or ``timeout`` passed), a stop or a signal."""
@@ -365,9 +318,9 @@ class Launcher:
 
     def _housekeeping(self) -> None:
         """Main-thread chores: ctl queries, robots to resynchronise, id claims to refuse."""
-        self.control.serve(self.ctlq, self.keys.ctl_reply)
+        self.control.serve(self.ctlq, self.bus.keys.ctl_reply)
         for rid, payload in self.liveness.orders(self.config.network, self.children, self.say):
-            self.session.put(self.keys.cmd_robot(rid), payload)
+            self.bus.tell_robot(rid, payload)
 
     # -- control (deploy/swarm_control.py) ---------------------------------------------
     def act(self, cmd: Command) -> str:
@@ -406,25 +359,25 @@ class Launcher:
                 from . import zygote  # noqa: F401 - warms the numba disk cache before children start
             self.open_zenoh()
             self.write_config()
-            self._viewer = _viewer_hook_start(self)  # --viewer: the rerun bridge (tools/viewer.py)
-            self.log(f"pherocom swarm: run {self.run_id}: starting the world and {self.next_id} robot processes "
+            self.viewer = _viewer_hook_start(self)  # --viewer: the rerun bridge (tools/viewer.py)
+            self.log(f"pherocom swarm: run {self.run_id}: starting the world and {self.fleet.next_id} robot processes "
                      f"on {self.endpoint} (kernels ready in {time.monotonic() - t0:.1f} s)")
             self.spawn_world()
-            for rid in range(self.next_id):
+            for rid in range(self.fleet.next_id):
                 if rid in self.remote_ids:
-                    self.add_remote(rid)
+                    self.fleet.add_remote(rid)
                 else:
-                    self.spawn_robot(rid)
+                    self.fleet.spawn_robot(rid)
             for line in [_remote_join_hint(self), *zenoh_auth.host_hint(self)] if self.remote_ids else []:
                 self.say(line)
             self.wait_ready(spec.emulation.ready_timeout
-                            or 30.0 + 1.5 * self.next_id + (300.0 if self.remote_ids else 0.0))
+                            or 30.0 + 1.5 * self.fleet.next_id + (300.0 if self.remote_ids else 0.0))
             if not self.signal_received and not self.stop_requested:
                 self.meter.mark(self.history, self.status)
                 if self.remote_ids:
                     self.procs.write_pids()  # now with the remote robots' pids and hosts
                 self.say(_ready_line(self, time.monotonic() - t0))
-                self._cmd_world.put(CmdStart().encode())
+                self.tell_world(CmdStart().encode())
                 self.t_start = time.monotonic()
                 self.loop()
         except SwarmError as e:
@@ -462,28 +415,8 @@ class Launcher:
         self.log(progress_line(now, self.world_status, self.children, self.status))
 
     def shutdown(self) -> dict | None:
-        """Stop everything and write the results; None when nothing ever started (no session, no child)."""
-        if self.session is None and not self.history:
-            self.procs.end()
-            return None
-        self.t_end = time.monotonic()
-        self.liveness.end(self.children)
-        self.alive_at_end = {rid: c.alive() for rid, c in self.children.items()}
-        self.present_at_end = {rid: self.presence.present(rid) for rid in self.children}
-        world_alive = bool(self.world and self.world.alive())
-        self.resources = self.meter.measure(self.children, self.world, self.status)
-        self.procs.stop(self.signals.hurry, lambda _procs: _ask_to_stop(self))
-        _viewer_hook_stop(self)
-        summary = _write_results(self, world_alive)
-        zenoh_auth.end_secrets(self.out, self.launch.keep_secrets, self.say)
-        self.procs.end()
-        _pictures_hook(self)
-        close_session(self.session)
-        return summary
-
-    def final_status(self, rid: int, c: Child) -> dict | None:
-        """The last status of process ``c``: its final file in robots/, else the last one heard."""
-        return last_status(rundir.read_robot_status(self.out, rid), self.status.get(rid), c.pid)
+        """Stop everything and write the results (deploy/swarm_ending.py); None when nothing ever started."""
+        return end_run(self)
 
 
 def _replace_lost(launcher: Launcher) -> None:
@@ -499,48 +432,11 @@ def _replace_lost(launcher: Launcher) -> None:
                                      "via": "launcher", "result": msg})
 
 
-def _ask_to_stop(launcher: Launcher) -> None:
-    """The run's stop command to every robot and the world (not when hurried: reap signals them)."""
-    if launcher.session is None or launcher.signals.hurry:
-        return
-    try:
-        launcher.tell_robots(CmdStop().encode())
-        launcher.tell_world(CmdStop().encode())
-    except Exception:  # noqa: BLE001
-        pass
-
-
-def _write_results(launcher: Launcher, world_alive: bool) -> dict:
-    """summary.json, robots.csv and the arrays (deploy/swarm_results.py) from what the run kept."""
-    truth = rundir.read_world_truth(launcher.out)
-    duration = (launcher.t_end - launcher.t_start) if launcher.t_start is not None else 0.0
-    run = RunEnd(launcher.spec, launcher.config, launcher.gridmap.name, launcher.run_id, launcher.out, duration, truth,
-                 launcher.world_status, launcher.world.pid if launcher.world else None, world_alive, launcher.events_done,
-                 launcher.endpoint, launcher.signal_received, launcher.error,
-                 extra=_summary_extra(launcher, truth))
-    robots = robot_ends(launcher.children, launcher.history, launcher.previous, launcher.final_status,
-                        launcher.alive_at_end, launcher.present_at_end)
-    return write_results(run, robots, launcher.resources, lambda tot: _vibit_summary_hook(launcher, tot),
-                         launcher.gridmap, launcher.maps)
-
-
 def _ready_line(launcher: Launcher, took: float) -> str:
     c = launcher.children
     return (f"pherocom swarm: ready: run {launcher.run_id}, world pid {launcher.world.pid}, "
             f"{len(c)} robots (pids {' '.join(str(k.pid) for k in c.values())}) "
             f"in {took:.1f} s; connect {launcher.endpoint}; out {launcher.out}")
-
-
-def _endpoints(ep: str) -> tuple[str, str]:
-    """What children here dial, and what other hosts dial: the address as listened on (a wildcard
-    means 127.0.0.1 here, "this host's address" there)."""
-    wild = r"^(tcp|udp|tls)/(0\.0\.0\.0|\[::\])"
-    return re.sub(wild, r"\1/127.0.0.1", ep), re.sub(wild, r"\1/<this host's address>", ep)
-
-
-def _modules(spec: SwarmSpec) -> tuple[str, str]:
-    """The world's and a robot's module: deploy/floor.py's stand-ins in a floor run (bench-swarm --floor)."""
-    return ("pherocom.deploy.floor",) * 2 if spec.floor else ("pherocom.world.server", "pherocom.deploy.robot")
 
 
 def _all_done(children: dict, status: dict[int, RobotStatus], world_status: WorldStatus | None, budget: int) -> bool:
@@ -591,48 +487,6 @@ def _vibit_key_room(launcher, max_robots: int) -> int:
     return room
 
 
-def _open_router(z: LaunchOptions, config: SwarmSpec, sec: zenoh_auth.RunSecurity, listen: list[str]):
-    """The launcher's zenoh session: the router every child dials, hardened (transport/zconf.py),
-    each member's ViBIT puts capped, and for a secure run its users and access control."""
-    import zenoh
-
-    from pherocom.transport.keys import Keys
-    from pherocom.transport.link import max_step_hz
-    from pherocom.transport.zconf import VIBIT_CAP_FACTOR, cap_vibit, zenoh_message
-
-    conf = _zenoh_config(z, listen)
-    if z.mode == "router":
-        em = config.emulation
-        cap_vibit(conf, Keys(config.run).vibit_all, VIBIT_CAP_FACTOR * em.speedup * max_step_hz(em.think, em.physics_hz))
-    users_fd = zenoh_auth.secure_router(sec, config.run, conf)  # usrpwd + ACL (transport/acl.py)
-    try:
-        return zenoh.open(conf)
-    except Exception as e:  # noqa: BLE001 - zenoh.ZError: e.g. the port is taken
-        raise SwarmError(f"cannot open the zenoh session on {', '.join(listen)}: {zenoh_message(e)}") from None
-    finally:
-        zenoh_auth.close_dictionary(users_fd)  # zenoh read it at open
-
-
-def _router_listen(z: LaunchOptions) -> list[str]:
-    """Where the launcher's router listens: --listen, else a free loopback port; tls/ for --tls."""
-    from pherocom.transport.zconf import free_tcp_port, loopback_endpoint
-
-    listen = list(z.listen) or [loopback_endpoint(free_tcp_port())]
-    return zenoh_auth.tls_endpoints(listen) if z.tls else listen  # the certificates: zenoh_auth.provision
-
-
-def _zenoh_config(z: LaunchOptions, listen: list[str]):
-    """The launcher's zenoh config (router mode unless told otherwise, then one whose pending links a
-    stranger's idle sockets cannot fill); a bad one is a UsageError."""
-    from pherocom.transport.zconf import harden_router, zenoh_config
-
-    try:
-        conf = zenoh_config(z.mode, list(z.connect), listen, z.zenoh_cfg, z.multicast_scouting)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    return harden_router(conf) if z.mode == "router" else conf
-
-
 def _remote_join_hint(launcher) -> str:
     """The line that tells how robots of other hosts join: a join file per remote id (0600) when the
     run is secure, else the command with --connect and --run."""
@@ -650,25 +504,7 @@ def _vibit_key_hint(launcher) -> str:
             "that folder is readable)")
 
 
-def _vibit_summary_hook(launcher, tot: dict) -> dict:
-    """What the signatures cost in bytes: every signed frame is SIGNED_EXTRA_BYTES longer."""
-    from pherocom.transport.wire import SIGNED_EXTRA_BYTES
-
-    signed = launcher.config.vibit_keys is not None
-    extra = SIGNED_EXTRA_BYTES if signed else 0
-    bpd = tot["bytes_sent"] / tot["disseminations"] if tot["disseminations"] else 0.0
-    return {"signed": signed, "scheme": "ed25519" if signed else None, "bytes_per_frame": extra,
-            "bytes_per_dissemination_unsigned": bpd - extra if bpd else 0.0,
-            "signature_share": extra / bpd if bpd else 0.0}
-
-
-def _summary_extra(launcher, truth: dict) -> dict:
-    """The summary's launcher-side fields: world restarts (deploy/world_keeper.py), the control
-    payloads the inbox dropped (deploy/swarm_inbox.py)."""
-    return {**launcher.keeper.summary(truth), "control_dropped": dict(sorted(launcher.inbox.dropped.items()))}
-
-
-# -- hooks into tools/ (viewer bridge, pictures); owned by tools/viewer.py, tools/plots.py --
+# -- hook into tools/ (the viewer bridge; its stop and the pictures: deploy/swarm_ending.py) --
 def _viewer_hook_start(launcher):
     """``--viewer SPEC``: start the Zenoh -> rerun bridge as a child process on our endpoint."""
     spec = launcher.launch.viewer
@@ -677,24 +513,3 @@ def _viewer_hook_start(launcher):
     from pherocom.tools.viewer import start_viewer_process
 
     return start_viewer_process(spec, launcher.run_id, [launcher.endpoint], config=rundir.config_path(launcher.out))
-
-
-def _viewer_hook_stop(launcher) -> None:
-    """After the children ended: the bridge logs their last words, flushes and exits."""
-    p = launcher._viewer
-    if p is not None:
-        from pherocom.tools.viewer import stop_viewer_process
-
-        stop_viewer_process(p)
-
-
-def _pictures_hook(launcher) -> None:
-    """PNGs of the run directory (tools/plots.py), unless --no-plots."""
-    if not launcher.launch.plots or not (launcher.out / rundir.WORLD_NPZ).exists():
-        return
-    try:
-        from pherocom.tools.plots import write_run_pictures
-
-        write_run_pictures(launcher.out)
-    except Exception as e:  # noqa: BLE001 - pictures must never cost the run's results
-        launcher.say(f"pherocom swarm: pictures failed: {type(e).__name__}: {e}")

@@ -1,8 +1,9 @@
 """The launcher's control: one handler per transport.control op (scheduled faults and ``pherocom
 ctl`` alike), the ctl queries it answers, and the live status ``ctl status`` shows.
 
-The handlers act on a ``ControlHost`` (the Launcher; a fake one in the tests): its robot
-processes and the few things it does for them (spawn, tell the world or the robots, schedule).
+The handlers act on a ``ControlHost`` (the Launcher; a fake one in the tests: what it does for
+the robots, tell the world or the robots, schedule) and on its robot processes, ``Robots``
+(deploy/swarm_fleet.Fleet: which process holds each id, and a new one started).
 A refused command is a UsageError whose one-line message is the ctl reply's ``error``.
 """
 
@@ -25,17 +26,24 @@ from pherocom.transport.protocol import CmdAdd, CmdLoss, CmdPartition, RobotStat
 from .children import Child, Ending
 
 
-class ControlHost(Protocol):
-    """What the control handlers need of the launcher."""
+class Robots(Protocol):
+    """The launcher's robot processes (deploy/swarm_fleet.Fleet)."""
 
     children: dict[int, Child]  # robot id -> its current process
     previous: dict[int, list[dict]]  # robot id -> final statuses of older incarnations
-    next_id: int
-    stop_requested: bool
-    events_done: list[dict]
+    next_id: int  # ids below it are given out
 
+    def new_robot_ids(self, n: int) -> list[int]: ...
     def spawn_robot(self, rid: int, incarnation: int = 0) -> Child: ...
     def final_status(self, rid: int, c: Child) -> dict | None: ...
+
+
+class ControlHost(Protocol):
+    """What the control handlers need of the launcher."""
+
+    events_done: list[dict]
+
+    def request_stop(self) -> None: ...
     def robot_id_room(self) -> int: ...
     def set_network(self, **changes) -> None: ...
     def tell_world(self, payload: bytes) -> None: ...
@@ -47,8 +55,9 @@ class ControlHost(Protocol):
 
 
 class Control:
-    def __init__(self, host: ControlHost) -> None:
+    def __init__(self, host: ControlHost, robots: Robots) -> None:
         self.host = host
+        self.robots = robots
 
     # -- actions (scheduled faults and ctl): one handler per transport.control op --------
     def act(self, cmd: Command) -> str:
@@ -104,30 +113,30 @@ class Control:
     def replace_lost(self, rid: int) -> str:
         """A local robot lost while its process lived (swarm_liveness.Liveness.absent): killed, its
         ending LOST, and a new process started for its id, as ``restart`` does."""
-        c = self.host.children[rid]
+        c = self.robots.children[rid]
         _kill(c, Ending.LOST)
         return self._start_again(rid, c)
 
     def _start_again(self, rid: int, c: Child) -> str:
         """A new process for robot ``rid`` after ``c`` ended (its last status kept as an older life)."""
-        last = self.host.final_status(rid, c)
+        robots = self.robots
+        last = robots.final_status(rid, c)
         if last:
-            self.host.previous.setdefault(rid, []).append(last)
-        n = self.host.spawn_robot(rid, c.incarnation + 1)
+            robots.previous.setdefault(rid, []).append(last)
+        n = robots.spawn_robot(rid, c.incarnation + 1)
         return f"robot {rid} restarted (pid {c.pid} -> {n.pid})"
 
     def _add(self, cmd: Command) -> str:
         from pherocom.agent.params import MAX_ROBOTS
 
-        h = self.host
-        room = h.robot_id_room() - h.next_id
+        robots = self.robots
+        room = self.host.robot_id_room() - robots.next_id
         if not 1 <= cmd.n <= room:
             raise UsageError(f"add: N must be in 1..{room} (a run has at most {MAX_ROBOTS} robot ids), got {cmd.n}")
-        ids = list(range(h.next_id, h.next_id + cmd.n))
-        h.next_id += cmd.n
-        h.tell_world(CmdAdd(ids).encode())
+        ids = robots.new_robot_ids(cmd.n)
+        self.host.tell_world(CmdAdd(ids).encode())
         time.sleep(0.05)  # the world places the discs before the robots look for them
-        pids = [h.spawn_robot(r).pid for r in ids]
+        pids = [robots.spawn_robot(r).pid for r in ids]
         return f"robots {ids} added (pids {pids})"
 
     def _loss(self, cmd: Command) -> str:
@@ -143,11 +152,11 @@ class Control:
         return f"partition {cmd.spec}" if cmd.spec else "partition healed"
 
     def _stop(self, cmd: Command) -> str:
-        self.host.stop_requested = True
+        self.host.request_stop()
         return "stopping"
 
     def _robot(self, rid: int) -> Child:
-        children = self.host.children
+        children = self.robots.children
         c = children.get(int(rid))
         if c is None:
             ids = sorted(children)
@@ -165,7 +174,7 @@ class Control:
             if op == "status":
                 return {"ok": True, **h.live_status()}
             if op == "partition":  # command-line ones may name robots --add brings later; ctl's not
-                command.check_robots(h.next_id)
+                command.check_robots(self.robots.next_id)
             msg = self.act(command)
             h.events_done.append({"t": round(h.now(), 3), "op": op, "arg": command.payload(),
                                   "via": "ctl", "result": msg})

@@ -26,7 +26,7 @@ from collections.abc import Callable
 from pherocom.transport.protocol import CmdLoss, CmdPartition, CmdStop, RobotStatus, WorldStatus
 from pherocom.world.specs import Network
 
-from .children import Child, Ending, _tail
+from .children import Child, Ending, log_tail
 
 
 class Liveness:
@@ -94,7 +94,7 @@ class Liveness:
             if c.ending is None and not c.alive():
                 c.ending = Ending.EXITED
                 say(f"pherocom swarm: robot {rid} (pid {c.pid}) exited with status {c.proc.returncode}: "
-                    f"{_tail(c.log, 2)}")
+                    f"{log_tail(c.log, 2)}")
 
     def absent(self, children: dict[int, Child], present: Callable[[int], bool], timeout: float,
                now: float) -> list[int]:
@@ -135,10 +135,10 @@ class Liveness:
 def died_starting(world: Child, children: dict[int, Child]) -> str | None:
     """Why the run cannot start: a process that exited while starting (None if none did)."""
     if not world.alive():
-        return f"the world server exited with status {world.proc.returncode} while starting: {_tail(world.log)}"
+        return f"the world server exited with status {world.proc.returncode} while starting: {log_tail(world.log)}"
     for rid, c in children.items():
         if not c.alive():
-            return f"robot {rid} (pid {c.pid}) exited with status {c.proc.returncode} while starting: {_tail(c.log)}"
+            return f"robot {rid} (pid {c.pid}) exited with status {c.proc.returncode} while starting: {log_tail(c.log)}"
     return None
 
 

@@ -88,10 +88,10 @@ class WorldKeeper:
             self._down_since, self._tries = now, 0
             self._next_try = now
         if now - self._down_since >= self.window_s:
-            from .children import _tail
+            from .children import log_tail
 
             more = (f" (after {self._tries} restarts in {now - self._down_since:.1f} s)" if self._tries else "")
-            return f"the world server exited with status {code}{more}: {_tail(w.log)}"
+            return f"the world server exited with status {code}{more}: {log_tail(w.log)}"
         if now < self._next_try:
             return None
         self.restarts += 1

@@ -329,7 +329,8 @@ def test_an_interrupted_run_without_truth_falls_back_to_the_worlds_last_status(t
 
 # -- control ---------------------------------------------------------------------------
 class FakeHost:
-    """What Control needs of the launcher, recorded."""
+    """What Control needs of the launcher and of its robot processes (swarm_control.ControlHost
+    and Robots), recorded."""
 
     def __init__(self, kids: dict[int, Child], room: int = 10) -> None:
         self.children = kids
@@ -345,6 +346,13 @@ class FakeHost:
         self.statuses: dict[int, dict] = {}
         self.room = room
         self.t = 3.0
+
+    def request_stop(self):
+        self.stop_requested = True
+
+    def new_robot_ids(self, n):
+        self.next_id += n
+        return list(range(self.next_id - n, self.next_id))
 
     def spawn_robot(self, rid, incarnation=0):
         c = local(rid, 1000 + rid + 100 * incarnation)
@@ -388,7 +396,8 @@ def a_host(clock=None) -> FakeHost:
 
 @pytest.mark.parametrize("op", ["kill", "pause", "resume", "restart"])
 def test_control_refuses_to_signal_a_remote_robot_and_an_out_of_range_id(op, clock):
-    ctl = Control(a_host())
+    h = a_host()
+    ctl = Control(h, h)
     with pytest.raises(UsageError) as e:
         ctl.act(Command(op, robot=2))
     assert str(e.value) == (f"{op}: robot 2 runs on another host (pid 77 on hostb); only its own host can signal it")
@@ -404,7 +413,7 @@ def test_control_refuses_to_signal_a_remote_robot_and_an_out_of_range_id(op, clo
 
 def test_kill_pause_resume_and_restart_a_local_robot(clock):
     h = a_host()
-    ctl = Control(h)
+    ctl = Control(h, h)
     c0 = h.children[0]
     assert ctl.act(Command("pause", robot=0, seconds=4.0)) == "robot 0 (pid 500) paused for 4 s"
     assert c0.paused and c0.signals == [signal.SIGSTOP]
@@ -422,7 +431,7 @@ def test_kill_pause_resume_and_restart_a_local_robot(clock):
 def test_add_loss_partition_and_stop(clock):
     h = a_host()
     h.room = 5
-    ctl = Control(h)
+    ctl = Control(h, h)
     assert ctl.act(Command("add", n=2)) == "robots [3, 4] added (pids [1003, 1004])"
     assert h.world == [CmdAdd([3, 4]).encode()] and h.next_id == 5
     with pytest.raises(UsageError, match=r"^add: N must be in 1..0 \(a run has at most \d+ robot ids\), got 1$"):
@@ -438,7 +447,7 @@ def test_add_loss_partition_and_stop(clock):
 
 def test_ctl_answers_records_and_refuses_with_one_line(clock):
     h = a_host()
-    ctl = Control(h)
+    ctl = Control(h, h)
     assert ctl.answer("status", None) == {"ok": True, "robots": [0, 1, 2]}
     assert ctl.answer("partition", b'{"spec": "0/5"}') == {
         "ok": False, "error": "partition: robot 5 out of range: this run has robots 0..2"}
@@ -476,7 +485,7 @@ def test_ctl_serves_every_waiting_query():
     waiting: queue.Queue = queue.Queue()
     for q in qs:
         waiting.put(q)
-    Control(h).serve(waiting, lambda op: f"reply/{op}")
+    Control(h, h).serve(waiting, lambda op: f"reply/{op}")
     assert qs[0].replies == [("reply/status", {"ok": True, "robots": [0]})]
     assert qs[1].replies == [("reply/stop", {"ok": True, "message": "stopping"})]
     assert waiting.empty() and h.stop_requested
