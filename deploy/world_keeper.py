@@ -20,7 +20,7 @@ events log an entry ``world-restart`` per restart. No-orphan guarantees stay the
 each world process is a Child in its history, reaped at the end like every other.
 
 >>> class L:  # the launcher's few fields the keeper reads, without processes
-...     world = None; world_status = None; events_done = []; t_end = None
+...     world = None; world_status = None; events_done = []
 ...     def now(self): return 1.0
 >>> k = WorldKeeper(L(), spawn=None, window_s=0)
 >>> k.summary({})["world_restarts"], k.summary({})["world_down_s"]
