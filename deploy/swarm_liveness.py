@@ -8,7 +8,10 @@
   (deploy/presence.py, children.RemoteProc); its token back, *rejoined*; a local child that exited
   on its own is marked with its exit status; a local child whose process lives but whose token has
   been gone for ``--remote-timeout`` (its session died: a stall or a cut longer than zenoh's lease)
-  is *absent*: the launcher counts it lost, kills it and starts it again (``absent``).
+  is *absent*: the launcher counts it lost, kills it and starts it again (``absent``). A robot
+  the launcher paused is not judged; paused past zenoh's lease it loses its token, and on resume
+  its client session reconnects by itself and declares it again (tests/test_swarm_presence.py),
+  so its clock starts at the resume and it goes on.
 * After a live loss or partition change, a robot that becomes ready (it may have read an older
   config) or rejoins (it may have missed the commands) is queued for a *resync*.
 
@@ -23,7 +26,7 @@ from collections.abc import Callable
 from pherocom.transport.protocol import CmdLoss, CmdPartition, CmdStop, RobotStatus, WorldStatus
 from pherocom.world.specs import Network
 
-from .children import Child, Ending, _tail
+from .children import Child, Ending, log_tail
 
 
 class Liveness:
@@ -91,7 +94,7 @@ class Liveness:
             if c.ending is None and not c.alive():
                 c.ending = Ending.EXITED
                 say(f"pherocom swarm: robot {rid} (pid {c.pid}) exited with status {c.proc.returncode}: "
-                    f"{_tail(c.log, 2)}")
+                    f"{log_tail(c.log, 2)}")
 
     def absent(self, children: dict[int, Child], present: Callable[[int], bool], timeout: float,
                now: float) -> list[int]:
@@ -132,10 +135,10 @@ class Liveness:
 def died_starting(world: Child, children: dict[int, Child]) -> str | None:
     """Why the run cannot start: a process that exited while starting (None if none did)."""
     if not world.alive():
-        return f"the world server exited with status {world.proc.returncode} while starting: {_tail(world.log)}"
+        return f"the world server exited with status {world.proc.returncode} while starting: {log_tail(world.log)}"
     for rid, c in children.items():
         if not c.alive():
-            return f"robot {rid} (pid {c.pid}) exited with status {c.proc.returncode} while starting: {_tail(c.log)}"
+            return f"robot {rid} (pid {c.pid}) exited with status {c.proc.returncode} while starting: {log_tail(c.log)}"
     return None
 
 

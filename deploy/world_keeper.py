@@ -20,7 +20,7 @@ events log an entry ``world-restart`` per restart. No-orphan guarantees stay the
 each world process is a Child in its history, reaped at the end like every other.
 
 >>> class L:  # the launcher's few fields the keeper reads, without processes
-...     world = None; world_status = None; events_done = []; t_end = None
+...     world = None; world_status = None; events_done = []
 ...     def now(self): return 1.0
 >>> k = WorldKeeper(L(), spawn=None, window_s=0)
 >>> k.summary({})["world_restarts"], k.summary({})["world_down_s"]
@@ -88,10 +88,10 @@ class WorldKeeper:
             self._down_since, self._tries = now, 0
             self._next_try = now
         if now - self._down_since >= self.window_s:
-            from .children import _tail
+            from .children import log_tail
 
             more = (f" (after {self._tries} restarts in {now - self._down_since:.1f} s)" if self._tries else "")
-            return f"the world server exited with status {code}{more}: {_tail(w.log)}"
+            return f"the world server exited with status {code}{more}: {log_tail(w.log)}"
         if now < self._next_try:
             return None
         self.restarts += 1
