@@ -315,15 +315,6 @@ def _merge_cells_listing(dx, S, scale, V, v_scale, cells, psi_min, src, srcval, 
 
 
 @njit(cache=True, nogil=True)
-def _radio_lost(rl, free, i, j, c, my, mx, y, x, full, carried, hh, ww):
-    """Does the radio model ``rl`` (world/radio_link.py; None: the disc) lose j's frame (the cells it
-    carries) on its way to i? (Out of receive, which is inlined: numba prunes ``rl is None`` here.)"""
-    return rl is not None and not radio_link.passes(rl, free, i, j, c, my, mx, y, x,
-                                                    frame_cells(full, carried, free, hh, ww))
-
-
-# inline, as send
-@njit(cache=True, nogil=True, inline="always")
 def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww, psi_min, rl, y, x):
     """Receiver i (on cell (y, x)) takes sender j's latest message (counter c) that the aggregation
     rule accepted: per-frame loss, the radio model ``rl`` (world/radio_link.py, on the cells the
@@ -332,7 +323,8 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
     if vibit_loss.frame_lost(dx.wire, i, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww, dx.full[j], dx.stamp,
                              dx.ackbytes[j]):
         return -1
-    if _radio_lost(rl, free, i, j, c, my, mx, y, x, dx.full[j], dx.carried[j, :dx.ncarried[j]], hh, ww):
+    if rl is not None and not radio_link.passes(rl, free, i, j, c, my, mx, y, x,
+                                                frame_cells(dx.full[j], dx.carried[j, :dx.ncarried[j]], free, hh, ww)):
         return -1
     dx.heard[i, j] = t
     tok = dx.token[0] + 1  # i's send this turn: the cells raised are listed for it (_mark_sync_events)
