@@ -234,8 +234,7 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     return hh * ww if full else n
 
 
-# inline: a call passes SyncState's ~40 arrays one by one (about a fifth of a sync robot-step at E4/12)
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
     """Dissemination number ``c`` of robot i at step t (after its counter moved on), its deposit of
     radius ``r_v`` this turn (cells it must look at): the acks of the message (its neighbours:
