@@ -1,9 +1,12 @@
 """bench --profile's phases are CPU figures: the counter's wall cycles scaled by the run's CPU share."""
 
+import pytest
+
 from pherocom.tools.bench_mass import profile_one
 from pherocom.world.mass import MassConfig
 
 
+@pytest.mark.slow  # 31 s with a cold numba cache: the counted kernel is compiled for it alone (make test-slow)
 def test_phases_are_cpu_figures_that_add_up_to_the_profiled_total():
     cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=3000, seeds=(1,)).validate()
     row = profile_one(cfg, 1)

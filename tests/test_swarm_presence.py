@@ -13,6 +13,8 @@ import re
 import signal
 import time
 
+import pytest
+
 from swarm_support import Proc, assert_no_process_left, ctl, run_pids, status, summary_of, tear_down, wait_for
 from test_swarm_acl import _open
 from test_swarm_hosts import WAITING, robot, swarm
@@ -80,6 +82,7 @@ def test_tokens_tell_who_is_there_and_a_member_holds_only_its_own(tmp_path):
     assert_no_process_left(run_pids(out))
 
 
+@pytest.mark.slow  # 21 s: zenoh's 10 s lease plus the timeout (make test-slow)
 def test_a_local_robot_whose_session_died_is_lost_and_started_again(tmp_path):
     """SIGSTOP on a local robot (not ``ctl pause``: the launcher does not know): its link's lease
     expires and zenoh withdraws its token while its process lives; ``--remote-timeout`` later the
@@ -110,6 +113,7 @@ def test_a_local_robot_whose_session_died_is_lost_and_started_again(tmp_path):
     assert_no_process_left(run_pids(out) + [victim])
 
 
+@pytest.mark.slow  # 24 s: a 10 s lease twice over (make test-slow); it failed once with a cold numba cache compiling beside it
 def test_a_robot_paused_past_the_lease_and_resumed_goes_on(tmp_path):
     """``ctl pause`` for longer than zenoh's 10 s link lease: the router withdraws the stopped
     robot's token, and the launcher, which paused it, does not judge it meanwhile; on ``ctl resume``
