@@ -66,13 +66,6 @@ class RobotModel:
         self.cells_received = 0
         self.sender = SENDERS[vibit.variant](vibit, self.id, self.S, self.scale)
 
-    def __getattr__(self, name: str):
-        """The rule's own state, read through the model (e.g. 'sync''s ``took``, ``heard``, ``in_step``)."""
-        sender = self.__dict__.get("sender")
-        if sender is None:
-            raise AttributeError(name)
-        return getattr(sender, name)
-
     # -- FSM states -------------------------------------------------------
     def forget(self, sender: int) -> None:
         """Forget the last counter accepted from ``sender`` (it restarted: its counter may begin again)."""

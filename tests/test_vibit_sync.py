@@ -68,10 +68,10 @@ def test_robot_model_receiver_in_step_lacks_nothing_under_loss(loss):
             heard = [m for m in latest if m is not None and m.sender != i and rnd.random() >= loss]
             me.aggregate(heard)  # RobotModel.cycle, with the check right after the merges
             for m in heard:
-                if me.took.get(m.sender) != m.counter or me.heard[m.sender] != me.steps:
+                if me.sender.took.get(m.sender) != m.counter or me.sender.heard[m.sender] != me.steps:
                     continue  # not accepted now (out of range, or taken before)
                 checked += 1
-                if me.in_step.get(m.sender) == m.counter:
+                if me.sender.in_step.get(m.sender) == m.counter:
                     assert _raised_by_full(me, m, full_of[m.sender]) == 0, (i, m.sender, m.counter, m.base)
                     in_step += 1
             target = me.decide()
@@ -136,7 +136,7 @@ def test_alone_nothing_then_a_full_window_then_deltas():
         kinds.append("full" if ma.present is None else "delta")
     assert kinds[0] == "delta"  # b's first message does not name a yet: a does not know b hears it
     assert "full" in kinds[:3] and kinds[-1] == "delta"
-    assert b.in_step[0] == ma.counter and ma.n_cells < ma.values.size
+    assert b.sender.in_step[0] == ma.counter and ma.n_cells < ma.values.size
 
 
 def test_sync_frames_round_trip_and_sign():
