@@ -201,16 +201,20 @@ def rankings(agg: dict[tuple, dict]) -> list[dict]:
     return out
 
 
-def estimate_seconds(mode: str, workers: int = 2) -> float:
+def estimate_seconds(mode: str, workers: int = 2, cost: dict[tuple[str, str], float] | None = None) -> float:
     """Wall seconds of the section's runs (the reproduce plan line): the main points and, at worst,
-    every radius of the search (larger windows merge more: cost grows with (r / r_headline)^2)."""
+    every radius of the search (larger windows merge more: cost grows with (r / r_headline)^2).
+    ``cost``: seconds per robot-step of each (rule, radio) at E4 r_t 13 measured now
+    (tools/report/rule_timing.py), else the constants (the same for every radio)."""
+    per = cost or {(v, r): ROBOT_STEP_S[v] for v in RULES for r in RADIOS}
     b = MODES[mode]
     total = 0.0
     for e in ENVS:
         c = MassConfig.of(env=e, steps=b.steps)
         base = c.n_steps * c.n_robots * b.seeds[e]
-        total += base * len(CODES) * len(RADIOS) * sum(ROBOT_STEP_S.values())
-        total += base * len(CODES) * 2 * ROBOT_STEP_S["full"] * sum((r / HEADLINE[e]) ** 2 for r in b.search[e])
+        total += base * len(CODES) * sum(per[(v, r)] for v in RULES for r in RADIOS)
+        searched = per[("full", "los")] + per[("full", "multiwall")]
+        total += base * len(CODES) * searched * sum((r / HEADLINE[e]) ** 2 for r in b.search[e])
     return total / max(1, workers)
 
 

@@ -388,6 +388,18 @@ STORE_SECONDS = 0.004  # committing one run (and its homogeneity) to the store, 
 CALIBRATION_BIAS = 0.85
 
 
+def timed_run(cfg: MassConfig, workers: int, seed: int = 1) -> float:
+    """Mean wall seconds of one run of ``cfg``, run on ``workers`` threads at once (as a sweep runs them)."""
+    out: list[float] = []
+    threads = [threading.Thread(target=lambda: out.append(run_one(cfg, seed).wall_seconds))
+               for _ in range(max(1, workers))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return float(np.mean(out))
+
+
 def calibrate(workers: int, cost: CostModel = DEFAULT_COST) -> CostModel:
     """``cost`` scaled to this machine under its present load: the calibration runs (about a
     second of work in all), each on ``workers`` threads at once as the sweep runs them, against
@@ -396,20 +408,10 @@ def calibrate(workers: int, cost: CostModel = DEFAULT_COST) -> CostModel:
     a, b, c = (make_setup(e, n, code, r, steps) for e, n, code, r, steps in CALIBRATION)
     for s in (a, b):  # compiled (or loaded from numba's cache) before any timing
         run_one(make_setup(s.env, s.robots, s.strategies, s.radius, 2).config(), 1)
-
-    def timed(s: Setup) -> float:
-        out: list[float] = []
-        threads = [threading.Thread(target=lambda: out.append(run_one(s.config(), 1).wall_seconds))
-                   for _ in range(max(1, workers))]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        return float(np.mean(out))
-
-    per_run = timed(c) + STORE_SECONDS
+    per_run = timed_run(c.config(), workers) + STORE_SECONDS
     base = replace(cost, per_run=0.0)
-    k = CALIBRATION_BIAS * max(timed(a) + timed(b) - 2 * per_run, 1e-3) / (base.seconds(a) + base.seconds(b))
+    k = CALIBRATION_BIAS * max(timed_run(a.config(), workers) + timed_run(b.config(), workers) - 2 * per_run,
+                               1e-3) / (base.seconds(a) + base.seconds(b))
     return CostModel(cost.c0 * k, cost.c1 * k, per_run, f"calibrated just now on {workers} thread(s): x{k:.2f}")
 
 

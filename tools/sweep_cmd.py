@@ -301,10 +301,12 @@ def _cmd_reproduce(args, ex) -> int:
             # the mass engine's speed now, under this machine's load (a cluster's workers: the constants)
             cost = sw.calibrate(workers) if pending and ex is None else None
             figure_s = report.reference_figure_seconds()  # and the figures' (they are drawn here)
+            # and the ViBIT rules' and radio models', which the bytes and radio sections run
+            rules = report.rule_costs(workers, cost.per_run) if cost is not None and mode != "tiny" else None
 
             def on_plan(jobs, skipped: int, est: float) -> None:
                 parts = report.section_estimates(plan, args.trails, out_dir, swarm=run_swarm is not None,
-                                                 figure_s=figure_s)
+                                                 figure_s=figure_s, rules=rules)
                 _err(f"pherocom reproduce --{mode}: {len(plan.setups)} setups, "
                      + sw.plan_line(len(jobs), skipped, est, workers, cost)
                      + (f" ({ex.describe()})" if ex is not None else "")

@@ -53,10 +53,12 @@ def trails_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None 
 
 
 def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None,
-                      swarm: bool = True, figure_s: float | None = None) -> list[tuple[str, float]]:
+                      swarm: bool = True, figure_s: float | None = None,
+                      rules: dict[tuple[str, str], float] | None = None) -> list[tuple[str, float]]:
     """(name, wall seconds) of everything after the sweep, one entry per section: the plan line
     states each and their sum. A new section adds its own estimate function here. ``figure_s``:
-    :func:`reference_figure_seconds` measured now."""
+    :func:`reference_figure_seconds` measured now; ``rules``: the ViBIT rules' and radio models'
+    cost measured now (rule_timing.rule_costs)."""
     out = Path(out_dir) if out_dir is not None else None
     n_configs = len({g.config for g in plan.groups})
     return [
@@ -69,7 +71,8 @@ def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | No
                                                           swarm=swarm)),
         ("team sizes", study_scale.estimate_seconds(plan.scale, out / "scale" if out else None, swarm=swarm)),
         ("homogeneity", study_homogeneity.estimate_seconds(n_configs)),
-        ("ViBIT bytes", study_bytes.estimate_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30)
-         if plan.mode in ("quick", "full") else 0.0),
-        ("radio models", study_radio.estimate_seconds(plan.mode) if plan.mode in ("quick", "full") else 0.0),
+        ("ViBIT bytes", study_bytes.estimate_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30,
+                                                     cost=rules) if plan.mode in ("quick", "full") else 0.0),
+        ("radio models", study_radio.estimate_seconds(plan.mode, cost=rules) if plan.mode in ("quick", "full")
+         else 0.0),
     ]
