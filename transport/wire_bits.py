@@ -1,13 +1,15 @@
 """The bit streams of the ViBIT payload (docs/wire.md, "Payload"): the CODEC_LOG stream (runs of
 code-0 cells, then LOCO-I residuals as Exp-Golomb codes) and CODEC_DELTA's positions stream, packed
 and unpacked by numba kernels (a Python loop would cost ~1 ms a message). The ``*_into`` packers take
-scratch arrays and allocate nothing: the mass engine's byte count calls them (world/vibit_bytes.py).
+scratch arrays and allocate nothing; ``log_size`` and ``delta_size`` give the bytes they would write
+without writing them (the mass engine's byte count, world/vibit_bytes.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import leading_zeros
 
 _EG_MAX = 40  # longest Exp-Golomb prefix + order a decoder accepts (values < 2**41)
 
@@ -36,10 +38,7 @@ def _predict(g, y, x, prev):
 
 @njit(cache=True, nogil=True, inline="always")
 def _eg_len(z, k):
-    x = z + (1 << k)
-    b = 0
-    while (x >> (b + 1)) > 0:
-        b += 1
+    b = 63 - leading_zeros(np.uint64(z + (1 << k)))  # floor(log2(z + 2**k)): z >= 0
     return 2 * b - k + 1
 
 
@@ -64,7 +63,8 @@ def _put_eg(out, pos, z, k):
 
 @njit(cache=True, nogil=True, inline="always")
 def _best_order(vals, n, k_max):
-    """The Exp-Golomb order k < k_max that codes vals[:n] in the fewest bits (the smallest on ties)."""
+    """(k, bits): the Exp-Golomb order k < k_max that codes vals[:n] in the fewest bits (the
+    smallest on ties), and those bits."""
     kb, best = 0, -1
     for k in range(k_max):
         if best >= 0 and n * (k + 1) > best:
@@ -74,19 +74,14 @@ def _best_order(vals, n, k_max):
             s += _eg_len(vals[i], k)
         if best < 0 or s < best:
             kb, best = k, s
-    return kb
+    return kb, best
 
 
-@njit(cache=True, nogil=True)
-def pack_log(grid, out):
-    """Write the stream for ``grid`` (codes, -1 = not sent) into zeroed ``out``; returns bytes used."""
-    return pack_log_into(grid, out, np.empty(grid.size + 1, np.int64), np.empty(grid.size + 1, np.int64))
-
-
-@njit(cache=True, nogil=True)
-def pack_log_into(grid, out, runs, resid):
-    """``pack_log`` on scratch ``runs`` and ``resid`` (int64, at least grid.size + 1 each): the mass
-    engine's byte count, which allocates nothing (world/vibit_bytes.py)."""
+@njit(cache=True, nogil=True, inline="always")
+def _log_symbols(grid, runs, resid):
+    """The CODEC_LOG stream's symbols of ``grid``: its runs (alternating zero and non-zero codes,
+    zeros first) into ``runs`` and its non-zero codes' LOCO-I residuals, zigzagged, into ``resid``;
+    returns (number of runs, number of residuals)."""
     h, w = grid.shape
     n = 0
     for y in range(h):
@@ -112,8 +107,22 @@ def pack_log_into(grid, out, runs, resid):
             prev = q
     if n == 0:
         nr = 0  # nothing sent (an all-wall window): the decoder reads no runs
+    return nr, nz
+
+
+@njit(cache=True, nogil=True)
+def pack_log(grid, out):
+    """Write the stream for ``grid`` (codes, -1 = not sent) into zeroed ``out``; returns bytes used."""
+    return pack_log_into(grid, out, np.empty(grid.size + 1, np.int64), np.empty(grid.size + 1, np.int64))
+
+
+@njit(cache=True, nogil=True)
+def pack_log_into(grid, out, runs, resid):
+    """``pack_log`` on scratch ``runs`` and ``resid`` (int64, at least grid.size + 1 each), which
+    allocates nothing."""
+    nr, nz = _log_symbols(grid, runs, resid)
     pos = _put_runs(out, 0, runs, nr)
-    kv = _best_order(resid, nz, 32)
+    kv = _best_order(resid, nz, 32)[0]
     pos = _put(out, pos, kv, 5)
     for i in range(nz):
         pos = _put_eg(out, pos, resid[i], kv)
@@ -125,7 +134,7 @@ def _put_runs(out, pos, runs, nr):
     """An order (3 bits), then ``runs[:nr]`` (the first as is, the others minus 1: changed in place)."""
     for i in range(1, nr):
         runs[i] -= 1
-    k = _best_order(runs, nr, 8)
+    k = _best_order(runs, nr, 8)[0]
     pos = _put(out, pos, k, 3)
     for i in range(nr):
         pos = _put_eg(out, pos, runs[i], k)
@@ -140,9 +149,9 @@ def pack_delta(flags, grid, out):
     return pack_delta_into(flags, grid, out, np.empty(m, np.int64), np.empty(m, np.int64))
 
 
-@njit(cache=True, nogil=True)
-def pack_delta_into(flags, grid, out, runs, resid):
-    """``pack_delta`` on scratch (as ``pack_log_into``; at least max(flags.size, grid.size) + 1)."""
+@njit(cache=True, nogil=True, inline="always")
+def _flag_runs(flags, runs):
+    """The runs of ``flags`` (alternating, unset first) into ``runs``; their number (0: no flags)."""
     n = flags.size
     runs[:n + 1] = 0
     nr, cur = 1, False
@@ -151,8 +160,36 @@ def pack_delta_into(flags, grid, out, runs, resid):
             cur = not cur
             nr += 1
         runs[nr - 1] += 1
-    off = (_put_runs(out, 0, runs, nr if n else 0) + 7) >> 3
+    return nr if n else 0
+
+
+@njit(cache=True, nogil=True)
+def pack_delta_into(flags, grid, out, runs, resid):
+    """``pack_delta`` on scratch (as ``pack_log_into``; at least max(flags.size, grid.size) + 1)."""
+    off = (_put_runs(out, 0, runs, _flag_runs(flags, runs)) + 7) >> 3
     return off + pack_log_into(grid, out[off:], runs, resid)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _runs_bits(runs, nr):
+    """Bits ``_put_runs`` writes for ``runs[:nr]`` (changed in place as it changes them)."""
+    for i in range(1, nr):
+        runs[i] -= 1
+    return 3 + _best_order(runs, nr, 8)[1]
+
+
+@njit(cache=True, nogil=True)
+def log_size(grid, runs, resid):
+    """Bytes ``pack_log_into`` would write for ``grid``, without writing them (the mass engine's
+    byte count: world/vibit_bytes.py); scratch as ``pack_log_into``'s."""
+    nr, nz = _log_symbols(grid, runs, resid)
+    return (_runs_bits(runs, nr) + 5 + _best_order(resid, nz, 32)[1] + 7) >> 3
+
+
+@njit(cache=True, nogil=True)
+def delta_size(flags, grid, runs, resid):
+    """Bytes ``pack_delta_into`` would write, without writing them (as ``log_size``)."""
+    return ((_runs_bits(runs, _flag_runs(flags, runs)) + 7) >> 3) + log_size(grid, runs, resid)
 
 
 @njit(cache=True, nogil=True)

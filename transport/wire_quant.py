@@ -16,6 +16,7 @@ from pherocom.agent.params import PSI_MAX, PSI_MIN
 
 QBITS_MIN, QBITS_MAX = 8, 24
 DEFAULT_QBITS = 14  # max relative error 7.0e-4 (see qbits_for)
+_NEAR = 1e-4  # of a code: where :func:`code` checks its rounding with an exp
 
 
 def log_step(qbits: int) -> float:
@@ -75,8 +76,14 @@ def quantise_into(v, step, qmax, q):
 @njit(cache=True, nogil=True, inline="always")
 def code(v, step, qmax):
     v = min(max(v, PSI_MIN), PSI_MAX)
-    q = int(min(max(math.floor(math.log(v / PSI_MIN) / step), 0.0), float(qmax)))
-    if min(PSI_MIN * math.exp(q * step), PSI_MAX) > v:  # undo float rounding that would round up
+    if v == PSI_MIN:
+        return 0  # what the lines below give, without a log and an exp: the floor is most of a window
+    f = math.log(v / PSI_MIN) / step
+    q = int(min(max(math.floor(f), 0.0), float(qmax)))
+    # undo float rounding that would round up; it can only have happened when f lies within
+    # rounding (about 1e-14 of ln) of the integer q (NEAR is >= 1e-11 of ln for any qbits), or q
+    # was clipped: elsewhere exp(q * step) < v / PSI_MIN with room to spare, and exp is skipped
+    if (f - q < _NEAR or q == qmax) and min(PSI_MIN * math.exp(q * step), PSI_MAX) > v:
         q -= 1
     return q
 

@@ -1,8 +1,8 @@
 """The lockstep engine's byte count of ViBIT messages, common to every rule (world/vibit.py).
 
 Bytes are counted with the wire's own encoder kernels (transport.wire_quant.code,
-transport.wire_bits.pack_*_into, transport.wire_header.frame_bytes: the same codes, bit streams
-and header sizes as ``encode``, with the map's walls masked and no run id), on every
+transport.wire_bits.log_size/delta_size, transport.wire_header.frame_bytes: the same codes, bit
+streams and header sizes as ``encode``, the streams sized without being written, with the map's walls masked and no run id), on every
 dissemination or on those whose hash of (seed, sender, counter) is 0 modulo ``bytes_every``: a
 rule blind to the content and to the periodic full windows (those fall on counters that are
 multiples of the period), so the sample is unbiased.
@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.transport.wire_bits import pack_delta_into, pack_log_into
+from pherocom.transport.wire_bits import delta_size, log_size
 from pherocom.transport.wire_header import SIGNED_EXTRA_BYTES, frame_bytes
 from pherocom.transport.wire_quant import code, log_step
 
@@ -37,7 +37,6 @@ class Wire(NamedTuple):
     nbytes: np.ndarray  # (N,) unsigned bytes of the latest message, -1 = not counted yet
     present: np.ndarray  # scratch (side, side) bool: a window's flags (also the rules' carried cells)
     grid: np.ndarray  # scratch (side, side) codes
-    out: np.ndarray  # scratch bytes
     packbuf: np.ndarray  # scratch (2, side * side + 1) of the wire's packers (runs, residuals)
 
 
@@ -46,7 +45,7 @@ def new_wire(n: int, side: int, qbits: int, bytes_every: int, loss: float, seed:
     return Wire(opt=np.array([qbits, max(1, bytes_every), seed, int(signed)], np.int64),
                 fopt=np.array([log_step(qbits), float(loss)]), tot=np.zeros((n, 6), np.int64),
                 nbytes=np.full(n, -1, np.int64), present=np.zeros((side, side), np.bool_),
-                grid=np.zeros((side, side), np.int64), out=np.zeros(16 * side * side + 64, np.uint8),
+                grid=np.zeros((side, side), np.int64),
                 packbuf=np.zeros((2, side * side + 1), np.int64))
 
 
@@ -93,10 +92,8 @@ def message_bytes(wb, j, c, S, scale0, free, my, mx, y0, x0, hh, ww, full, stamp
                 if on:
                     v = S[y0 + a, x0 + b] * scale0
                     grid[a, b] = code(v, step, qmax)
-    out = wb.out
-    out[:] = 0
     runs, resid = wb.packbuf[0], wb.packbuf[1]
-    used = pack_log_into(grid, out, runs, resid) if full else pack_delta_into(flags[:nf], grid, out, runs, resid)
+    used = log_size(grid, runs, resid) if full else delta_size(flags[:nf], grid, runs, resid)
     used += extra
     h, w = free.shape
     return frame_bytes(used, j, 0, c, mx, my, x0, y0, ww, hh, w, h, False)
