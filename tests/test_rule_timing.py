@@ -18,21 +18,22 @@ def test_measured_costs_price_the_sections_as_the_constants_do(mode):
     assert sr.estimate_seconds(mode, cost=radio) == pytest.approx(sr.estimate_seconds(mode))
     double = {k: 2 * v for k, v in radio.items()}
     assert sr.estimate_seconds(mode, cost=double) == pytest.approx(2 * sr.estimate_seconds(mode))
-    table = {(v, "disc"): s for v, s in sb._ROBOT_STEP_S.items()}
+    table = {(v, r): s for v, s in sb._ROBOT_STEP_S.items() for r in ("disc", sb.LOSSY)}
     plain = sb.estimate_seconds(quick, seeds) - (0.0 if sb._kernels_cached() else sb._COMPILE_S)
     assert sb.estimate_seconds(quick, seeds, cost=table) == pytest.approx(plain)
     double = {k: 2 * v for k, v in table.items()}
     assert sb.estimate_seconds(quick, seeds, cost=double) == pytest.approx(2 * plain)
 
 
-def test_rule_costs_take_off_a_runs_fixed_cost(monkeypatch):
-    """Each pair is one timed run of its own config less the per-run cost, per robot-step, with
-    the sweep's calibration bias."""
+def test_rule_costs_are_the_slope_between_two_lengths(monkeypatch):
+    """Each pair is a long and a short timed run of its own config: the difference per robot-step
+    (a run's set-up cancels), with the sweep's calibration bias, on the sweep's threads."""
     seen = []
+    short, long = rc.CAL_STEPS
     monkeypatch.setattr(rc, "run_one", lambda cfg, seed: None)
-    monkeypatch.setattr(rc, "timed_run", lambda cfg, workers: seen.append((cfg, workers)) or 0.5)
-    out = rc.rule_costs(2, per_run=0.1)
-    assert set(out) == set(rc.PAIRS) == {(c.vibit.variant, c.radio.split(":")[0]) for c, _ in seen}
-    assert all(w == 2 for _, w in seen)
-    per = rc.CALIBRATION_BIAS * 0.4 / (rc.CAL_STEPS * 12)
-    assert all(v == pytest.approx(per) for v in out.values())
+    monkeypatch.setattr(rc, "timed_run", lambda cfg, workers: seen.append((cfg, workers)) or 0.1 + cfg.n_steps * 1e-5)
+    out = rc.rule_costs(2)
+    assert set(out) == set(rc.PAIRS) == {(c.vibit.variant, sb.LOSSY if c.frame_loss else c.radio.split(":")[0])
+                                         for c, _ in seen}
+    assert all(w == 2 for _, w in seen) and sorted({c.n_steps for c, _ in seen}) == [short, long]
+    assert all(v == pytest.approx(rc.CALIBRATION_BIAS * 1e-5 / 12) for v in out.values())

@@ -54,6 +54,7 @@ SYNC_RADII = {True: (2, 6, 13, 20), False: (2, 4, 6, 9, 13, 16, 20)}
 # variants with delta_period / delta_gap / delta_repeat; the others store them as 0
 _DELTA_PARAMS = ("delta",)
 _COMPILE_S = 30.0
+LOSSY = "disc, frame loss"  # a cost key (tools/report/rule_timing.py): with frame loss every message received is sized
 
 
 @dataclass(frozen=True)
@@ -109,16 +110,16 @@ def points(env: str, quick: bool) -> list[Point]:
 def estimate_seconds(quick: bool, seeds: int, workers: int = 2,
                      cost: dict[tuple[str, str], float] | None = None) -> float:
     """Cost of the section on ``workers`` cores (the reproduce plan line). ``cost``: seconds per
-    robot-step of each (rule, radio) at E4 r_t 13 measured now (tools/report/rule_timing.py; its
+    robot-step of each (rule, radio or LOSSY) at E4 r_t 13 measured now (tools/report/rule_timing.py; its
     kernels are then compiled), else the constants."""
-    per = {v: cost[(v, "disc")] for v in _ROBOT_STEP_S} if cost else _ROBOT_STEP_S
     total = 0.0
     for env in SETUPS:
         for p in points(env, quick):
             c = p.config((1,))
             scale = ((p.radius / 13) ** 2 if p.vibit == "full"  # merges grow with the window
                      else _SYNC_FIXED + (1 - _SYNC_FIXED) * (p.radius / 13) ** 2 if p.vibit == "sync" else 1.0)
-            total += c.n_steps * c.n_robots * per[p.vibit] * max(0.1, scale) * seeds
+            per = cost[(p.vibit, LOSSY if p.frame_loss else "disc")] if cost else _ROBOT_STEP_S[p.vibit]
+            total += c.n_steps * c.n_robots * per * max(0.1, scale) * seeds
     # plus compiling the variant's kernels when numba's cache (one folder per source, see
     # pherocom/__init__.py) has none yet: 21 s measured at load 0.6, 0 once cached
     return total / max(1, workers) + (0.0 if cost or _kernels_cached() else _COMPILE_S)
