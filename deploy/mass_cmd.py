@@ -258,6 +258,12 @@ def _human(s: dict, out: Path | None) -> str:
         f"aggregations  {s['aggregations']['mean']:.1f}    cells received {s['cells_received']['mean']:.1f}",
         f"speed         {s['robot_steps_per_second'] or 0:,.0f} robot-steps/s, {s['wall_seconds']:.2f} s wall",
     ]
+    v = s.get("vibit") or {}
+    if v.get("bytes_per_dissemination"):
+        b, sampled = v["bytes_per_dissemination"], v["bytes_every"] > 1
+        lines.append(f"bytes         {b['mean']:,.1f} per dissemination signed, "
+                     f"{v['bytes_per_dissemination_unsigned']['mean']:,.1f} unsigned, se {b['se']:.1f} over seeds"
+                     + (f"; 1 in {v['bytes_every']} counted: sampling se {v['bytes_sampling_se']:.1f}" if sampled else ""))
     if "radio" in s:
         lines.append(f"radio         {s['radio']}: {s['dropped']['radio']['mean']:,.1f} frames lost per run (dropped.radio)")
     pub = s.get("published")

@@ -84,4 +84,25 @@ def vibit_summary(cfg: MassConfig, results: list[RunResult]) -> dict:
                 "full_fraction", "lost_receptions"):
         vals = [v[key] for v in runs if v[key] is not None]
         out[key] = _stats(vals) if vals else None
+    counted = [(r.vibit, int(r.disseminations.sum())) for r in results if r.vibit and r.vibit["counted"]]
+    out["bytes_sampling_se"] = sampling_se(counted) if counted else None
     return out
+
+
+def sampling_se(runs: list[tuple[dict, int]]) -> float:
+    """Standard error that counting 1 dissemination in K puts on the runs' mean bytes per
+    dissemination (each run's sample variance over its counted messages, with the finite-population
+    correction: 0 when every dissemination was counted). The seeds' own spread is the ``se`` beside it.
+
+    >>> sampling_se([({"counted": 4, "bytes": 400, "bytes_sq": 40_200}, 4)])  # every one counted
+    0.0
+    >>> round(sampling_se([({"counted": 4, "bytes": 400, "bytes_sq": 40_200}, 8)]), 3)  # var 200/3, half counted
+    2.887
+    """
+    total = 0.0
+    for v, diss in runs:
+        k = v["counted"]
+        mean = v["bytes"] / k
+        var = max(0.0, (v["bytes_sq"] - k * mean * mean) / (k - 1)) if k > 1 else 0.0
+        total += var / k * max(0.0, 1.0 - k / diss) if diss else 0.0
+    return (total ** 0.5) / len(runs)
