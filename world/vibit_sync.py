@@ -24,6 +24,8 @@ from .vibit_diagnosis import Diagnosis
 
 SYNC_LOG = 64  # the last sends of each robot whose new cells the kernel keeps (_mark_sync_events)
 SYNC_LOG_CELLS = 4096  # cells those logs hold, per robot (older bases: every cell of the window is visited)
+SRC_MAX = (1 << 15) - 1  # robots: SyncState.src is int16
+COUNTER_MAX = (1 << 31) - 1  # disseminations of a robot: stamp, rose and inwin are int32
 
 
 class SyncState(NamedTuple):
@@ -31,10 +33,10 @@ class SyncState(NamedTuple):
     diag: Diagnosis  # opt-in (world/vibit_diagnosis.py)
     P: np.ndarray  # (N, H, W) stored values as last sent
     pscale: np.ndarray  # (N, 1) each grid's scale at its last send
-    stamp: np.ndarray  # (N, H, W) counter of the message that last carried each cell
-    rose: np.ndarray  # (N, H, W) counter of the message that carried each cell's latest rise
-    inwin: np.ndarray  # (N, H, W) counter of the message from which each cell has been in every window
-    src: np.ndarray  # (N, H, W) the robot whose merge set each cell's stored value (-1 none; agent.vibit_sync.merge_noting)
+    stamp: np.ndarray  # (N, H, W) int32 counter of the message that last carried each cell
+    rose: np.ndarray  # (N, H, W) int32 counter of the message that carried each cell's latest rise
+    inwin: np.ndarray  # (N, H, W) int32 counter of the message from which each cell has been in every window
+    src: np.ndarray  # (N, H, W) int16 the robot whose merge set each cell's stored value (-1 none; agent.vibit_sync.merge_noting)
     srcval: np.ndarray  # (N, H, W) the stored value it set
     lastfull: np.ndarray  # (N,) counter of the latest full window
     prevwin: np.ndarray  # (N, 4) window of each robot's previous message
@@ -68,11 +70,14 @@ class SyncState(NamedTuple):
 
 
 def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], side: int, psi_min: float) -> SyncState:
-    """The rule's state before the first step (P: the grids' initial psi_min, as lockstep.new_state's)."""
-    g, nn, i8 = (n, *shape), (n, n), np.int64
+    """The rule's state before the first step (P: the grids' initial psi_min, as lockstep.new_state's).
+    The per-cell grids are narrow (int32 counters, int16 robots: a send is bound by its memory traffic)."""
+    if n > SRC_MAX:
+        raise ValueError(f"'sync' keeps at most {SRC_MAX} robots (int16 ids per cell), got {n}")
+    g, nn, i8, i4 = (n, *shape), (n, n), np.int64, np.int32
     return SyncState(
-        wire=wire, diag=diag, P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, i8),
-        rose=np.zeros(g, i8), inwin=np.zeros(g, i8), src=np.full(g, -1, i8), srcval=np.zeros(g),
+        wire=wire, diag=diag, P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, i4),
+        rose=np.zeros(g, i4), inwin=np.zeros(g, i4), src=np.full(g, -1, np.int16), srcval=np.zeros(g),
         lastfull=np.zeros(n, i8), prevwin=np.zeros((n, 4), i8), carried=np.zeros((n, side * side), i8),
         ncarried=np.zeros(n, i8), full=np.ones(n, np.bool_), heard=np.full(nn, NEVER, i8),
         step=np.zeros(nn, i8), took=np.zeros(nn, i8), peer_heard=np.zeros(nn, i8), peer_step=np.zeros(nn, i8),
@@ -240,6 +245,8 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
     radius ``r_v`` this turn (cells it must look at): the acks of the message (its neighbours:
     accepted in the last SYNC_NEAR steps), its base from theirs (agent.vibit_sync.sync_base), the cells
     it carries."""
+    if c > COUNTER_MAX:
+        raise OverflowError("'sync': more than 2**31 - 1 disseminations of one robot (int32 counters per cell)")
     n = dx.step.shape[0]
     ph, ps, excl, ids = dx.sbuf[0], dx.sbuf[1], dx.sbuf[2], dx.sbuf[3]
     m, ab = 0, 0
