@@ -32,12 +32,28 @@ def _chunk_ptrs(builder, dptr, sptr, doff, soff, k):
             builder.bitcast(builder.gep(sptr, [builder.add(soff, k)]), vp))
 
 
-def _merged(builder, dp, sp, sc, inv, floor):
+def _merged(builder, dp, sp, sc, inv, floor, avx):
     """max(d, s * sc * inv if s * sc > floor else 0) on one chunk, as merge_window's scalar loop."""
     d = builder.load(dp, align=8)
     v = builder.fmul(builder.load(sp, align=8), sc)
     nv = builder.select(builder.fcmp_ordered(">", v, floor), builder.fmul(v, inv), ir.Constant(_F64x4, 0.0))
-    return builder.select(builder.fcmp_ordered(">", nv, d), nv, d)
+    return _max(builder, nv, d, avx)
+
+
+def _has_avx(context) -> bool:
+    """Whether numba compiles for a CPU with AVX (the host's, or NUMBA_CPU_FEATURES)."""
+    return "+avx" in getattr(context.codegen(), "_tm_features", "").split(",")
+
+
+def _max(builder, a, b, avx):
+    """a > b ? a : b per lane. vmaxpd is defined so (NaN and signed zeros included); as a select
+    whose ``b`` was loaded from the address the result goes to, LLVM makes the store a masked
+    store (vmaskmovpd), which halved the merge's speed on this box's AMD cores."""
+    if not avx:
+        return builder.select(builder.fcmp_ordered(">", a, b), a, b)
+    fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F64x4, [_F64x4, _F64x4]),
+                                        "llvm.x86.avx.max.pd.256")
+    return builder.call(fn, [a, b])
 
 
 @intrinsic
@@ -54,12 +70,13 @@ def merge_row(typingctx, dst, doff, src, soff, w, src_scale, inv, psi_min):
         sc, inv, floor = _splat(builder, sc_v), _splat(builder, inv_v), _splat(builder, pmin_v)
         last = builder.sub(w_v, ir.Constant(w_v.type, LANES))
         tail_d, tail_s = _chunk_ptrs(builder, dptr, sptr, doff_v, soff_v, last)
-        tail = _merged(builder, tail_d, tail_s, sc, inv, floor)
+        avx = _has_avx(context)
+        tail = _merged(builder, tail_d, tail_s, sc, inv, floor, avx)
         n = builder.ashr(w_v, ir.Constant(w_v.type, 2))
         with cgutils.for_range(builder, n) as loop:
             k = builder.shl(loop.index, ir.Constant(w_v.type, 2))
             dp, sp = _chunk_ptrs(builder, dptr, sptr, doff_v, soff_v, k)
-            builder.store(_merged(builder, dp, sp, sc, inv, floor), dp, align=8)
+            builder.store(_merged(builder, dp, sp, sc, inv, floor, avx), dp, align=8)
         builder.store(tail, tail_d, align=8)
         return context.get_dummy_value()
 
