@@ -2,9 +2,10 @@
 
 ``profile_one`` runs one seed of a setup with the kernel's cycle counters on (world/cycles.py)
 and returns the ns per robot-step of each phase, then times the same run again without them
-(thread CPU time): the counters cost a few ns an interval, which the figures take out, and the
-unprofiled total says what the phases add up to in a normal run. The counter reads wall cycles, so
-the phases are scaled by the profiled run's CPU share (thread CPU time over wall time). ``profile_table`` prints
+(thread CPU time less a 1-step run's, so the steps alone and not the run's set-up): the counters
+cost a few ns an interval, which the figures take out, and the unprofiled total says what the
+phases add up to in a normal run. The counter reads wall cycles, so the phases are scaled by the
+profiled run's CPU share (thread CPU time over wall time). ``profile_table`` prints
 several setups side by side (by default E4/552/r_t 13 at 12, 100 and 1,000 robots, full and
 sync windows).
 
@@ -56,20 +57,33 @@ def profile_one(cfg: MassConfig, seed: int = 1) -> dict:
     # wall cycles are scaled by the run's share of CPU time (preemption lands on the phases in
     # proportion to their length, so the scaled figures are what each phase cost the CPU)
     phases = {k: v * share for k, v in cycles.per_robot_step(prof, robot_steps, ns_per_cycle, overhead).items()}
-    t0 = time.thread_time()
-    plain = run_one(cfg, seed)
-    cpu = time.thread_time() - t0
+    plain, cpu = _kernel_cpu(cfg, seed)
     assert plain.task_points == r.task_points  # the counters change no result
     return {
         "robots": cfg.n_robots, "vibit": cfg.vibit.variant, "bytes_every": cfg.bytes_every, "steps": r.steps,
         "phases_ns": {k: round(v, 1) for k, v in phases.items()},
         "profiled_ns": round(sum(phases.values()), 1),
         "profiled_cpu_share": round(share, 3),
-        "unprofiled_ns": round(cpu * 1e9 / robot_steps, 1),
+        "unprofiled_ns": round(cpu * 1e9 / max(1, robot_steps - cfg.n_robots), 1),
         "accepted_per_robot_step": round(float(r.aggregations.sum()) / robot_steps, 3),
         "cells_merged_per_robot_step": round(float(r.cells_received.sum()) / robot_steps, 1),
         "task_points": r.task_points,
     }
+
+
+def _kernel_cpu(cfg: MassConfig, seed: int):
+    """(result, thread CPU seconds of its steps after the first): a run's set-up (state, rule,
+    outputs, summaries) is taken out by subtracting a 1-step run's, the smaller of two around it."""
+    def timed(c):
+        t0 = time.thread_time()
+        res = run_one(c, seed)
+        return res, time.thread_time() - t0
+
+    one = replace(cfg, steps=1)
+    _, s0 = timed(one)
+    plain, cpu = timed(cfg)
+    _, s1 = timed(one)
+    return plain, max(0.0, cpu - min(s0, s1))
 
 
 def profile_table(base: MassConfig, teams: tuple[int, ...], variants: tuple[str, ...], steps: int | None) -> list[dict]:
