@@ -46,6 +46,18 @@ def new_scratch() -> tuple[np.ndarray, np.ndarray]:
     return np.empty((SCRATCH_ROWS, 8), np.int64), np.empty((2, 8), np.float64)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _rank(m, iscr, fscr):
+    """iscr[_ORDER, place of i] = i for the first m scores of fscr[0] (see choose_into)."""
+    for i in range(m):
+        si = fscr[0, i]
+        place = 0
+        for j in range(m):
+            sj = fscr[0, j]
+            place += (sj > si) | ((sj == si) & (j < i))
+        iscr[_ORDER, place] = i
+
+
 # The scratch is indexed by (row, cell), never sliced into row views: a view taken inside a
 # compiled function costs two atomic reference-count updates, which cost more than the decision.
 @njit(cache=True, nogil=True, inline="always")
@@ -63,13 +75,12 @@ def choose_into(n, strategy, ahead, rng, mu, nu, inertial_force, iscr, fscr):
         return best
     # stable ranking by descending score: i's place is the count of cells that score more, or as
     # much and come first (n * n comparisons and no branch: random scores mispredicted a sort's)
-    for i in range(n):
-        si = fscr[0, i]
-        place = 0
-        for j in range(n):
-            sj = fscr[0, j]
-            place += (sj > si) | ((sj == si) & (j < i))
-        iscr[_ORDER, place] = i
+    if fscr.shape[1] == 8:  # the kernels' scratch: a fixed 8 x 8 count, unrolled, its padding scored -inf
+        for i in range(n, 8):  # (a finite score ranks every pad after it; pad i gets place i, past the n real ones)
+            fscr[0, i] = -np.inf
+        _rank(8, iscr, fscr)
+    else:
+        _rank(n, iscr, fscr)
     if strategy == STOCHASTIC:
         for i in range(n):
             fscr[1, i] = fscr[0, iscr[_ORDER, i]]

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from pherocom.agent.decision import DETERMINISTIC, ELITIST, INERTIAL, RANDOM, STOCHASTIC, choose
+from pherocom.agent.decision import DETERMINISTIC, ELITIST, INERTIAL, RANDOM, STOCHASTIC, choose, choose_into, new_scratch
 from pherocom.agent.rng import make_state, randint, uniform
 
 
@@ -56,6 +56,27 @@ def test_every_strategy_draws_as_the_reference_with_ties():
         got = choose(s, n, strategy, ahead, a, 0.3, 0.3, 2.0)
         assert got == _reference(list(s), strategy, ahead, b), (s, strategy, ahead)
         assert a[0] == b[0]  # the same number of draws
+
+
+def test_the_kernels_8_cell_scratch_draws_as_the_reference_whatever_it_held():
+    """The lockstep kernel decides on (., 8) scratch, whose cells past the n candidates hold the last
+    decision's values (here NaN, 0 and big scores): the fixed-length ranking must rank them after
+    the candidates and keep them out of the draws."""
+    gen = np.random.default_rng(7)
+    iscr, fscr = new_scratch()
+    for trial in range(3000):
+        n = int(gen.integers(1, 9))
+        levels = int(gen.integers(1, 4)) if trial % 2 else 1 << 20
+        s = np.round(gen.random(n) * levels) / levels
+        strategy = int(gen.integers(2, 6))
+        ahead = int(gen.integers(-1, n))
+        fscr[:, :] = (np.nan, 0.0, 5.0)[trial % 3]
+        iscr[:, :] = -7
+        fscr[0, :n] = s
+        a, b = make_state(trial), make_state(trial)
+        got = choose_into(n, strategy, ahead, a, 0.3, 0.3, 2.0, iscr, fscr)
+        assert got == _reference(list(s), strategy, ahead, b), (s, strategy, ahead)
+        assert a[0] == b[0]
 
 
 def test_elitist_and_inertial_with_zero_weights_take_the_first_kept():
