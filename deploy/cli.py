@@ -24,7 +24,10 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     return (UsageError, ModelError, MapError)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole tree, or with ``command`` only the sub-commands of the module that registers it:
+    a subparser's help, defaults and errors do not depend on its siblings, and the other modules'
+    imports (zenoh, the launcher, the sweeps, matplotlib's users) are seconds of a short run's CPU."""
     from pherocom import __version__
 
     p = Parser(prog="pherocom", description="PheroCom: swarm coordination with virtual pheromone")
@@ -33,17 +36,29 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     from . import commands
 
-    for register in commands.registrations():
+    for register in commands.registrations(command):
         register(sub)
     # the composition root: tools/ does not import deploy/, so reproduce's swarm runs get the launcher here
-    from .swarm_cmd import run_swarm_quietly
-
-    p.set_defaults(run_swarm=run_swarm_quietly)
+    p.set_defaults(run_swarm=_run_swarm_quietly)
     return p
 
 
+def _run_swarm_quietly(spec) -> dict:
+    from .swarm_cmd import run_swarm_quietly
+
+    return run_swarm_quietly(spec)
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The sub-command named first, if it is one (options before it, such as --help, need the whole tree)."""
+    from . import commands
+
+    return argv[0] if argv and commands.is_known(argv[0]) else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
