@@ -92,7 +92,7 @@ def test_loss_draws_do_not_depend_on_the_order_senders_are_visited_in():
         st = lockstep.new_state(m.free, m.n_rooms, starts, cfg.n_steps, False, radius, p.psi_min, bucket, fx)
         lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, False, cfg.n_steps, p.beta, p.psi_min,
                          p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, make_state(9),
-                         np.zeros((0, n, 2), np.int16))
+                         np.zeros((0, n, 2), np.int16), None, False, None, None)  # as mass runs: no signature of its own
         out.append((st.S.copy(), st.aggs.copy(), st.fx.lost.copy(), st.cellsteps.copy()))
     assert out[0][1].sum() > 0 and out[0][2].sum() > 0
     for a, b in zip(*out):

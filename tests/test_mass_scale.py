@@ -89,7 +89,7 @@ def _chunked_run(cfg, seed, bucket, chunks):
     ends = sorted({*np.linspace(0, cfg.n_steps, chunks + 1).astype(int)[1:], 1, cfg.n_steps})
     for t1 in ends:
         lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.scenario.radius.iaca, t1, p.beta, p.psi_min,
-                         p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, rng, trails)
+                         p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, None, False, None, None)
     return _digest([*lockstep.outputs(st), trails])
 
 

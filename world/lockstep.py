@@ -394,8 +394,9 @@ def run_lockstep(
     """One whole run. Returns (task_points, tp_steps, cellsteps, grids, scales, aggregations,
     cells_received, disseminations) with per-robot counters."""
     st = new_state(free, n_rooms, starts_yx, steps, iaca, radius, psi_min)
+    # the optionals as world/mass_run.py passes them: omitted, numba would compile a signature of their own
     advance(st, free, rooms, n_rooms, strategies, radius, iaca, steps, beta,
-            psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails)
+            psi_min, psi_max, gains, r_v, mu, nu, inertial_force, rng, trails, None, False, None, None)
     return outputs(st)
 
 
