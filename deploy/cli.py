@@ -10,6 +10,7 @@ stderr and exit status 2; Ctrl-C ends with status 130 after the command saved it
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from collections.abc import Sequence
 
@@ -57,7 +58,9 @@ def _command_in(argv: Sequence[str]) -> str | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    """The command; ``argv`` None: the process's own (sys.argv), and the process ends after it."""
+    as_program = argv is None
+    argv = sys.argv[1:] if as_program else list(argv)
     parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
     try:
@@ -70,3 +73,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    finally:
+        if as_program:
+            # the interpreter's teardown would collect numba's and LLVM's objects one by one (about
+            # 0.25 s of CPU after a mass run): frozen, the OS frees them; atexit handlers still run
+            gc.freeze()
