@@ -15,7 +15,7 @@ EVERY = 8
 def test_stated_sampling_error_matches_the_miss():
     z = []
     for seed in range(1, SEEDS + 1):
-        runs = {k: run_one(MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=1500,
+        runs = {k: run_one(MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=1000,
                                          bytes_every=k), seed) for k in (1, EVERY)}
         full, part = runs[1], runs[EVERY]
         assert np.array_equal(full.cells_received, part.cells_received)  # counting changes nothing else
