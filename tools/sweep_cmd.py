@@ -302,7 +302,7 @@ def _cmd_reproduce(args, ex) -> int:
             cost = sw.calibrate(workers) if pending and ex is None else None
             figure_s = report.reference_figure_seconds()  # and the figures' (they are drawn here)
             # and the ViBIT rules' and radio models', which the bytes and radio sections run
-            rules = report.rule_costs(workers) if cost is not None and mode != "tiny" else None
+            rules = report.rule_costs(workers) if cost is not None and report.runs_rule_sections(plan) else None
 
             def on_plan(jobs, skipped: int, est: float) -> None:
                 parts = report.section_estimates(plan, args.trails, out_dir, swarm=run_swarm is not None,

@@ -37,9 +37,14 @@ def _predict(g, y, x, prev):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _log2(x):
+    """floor(log2(x)) of an integer x >= 1: one leading-zero count."""
+    return 63 - leading_zeros(np.uint64(x))
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _eg_len(z, k):
-    b = 63 - leading_zeros(np.uint64(z + (1 << k)))  # floor(log2(z + 2**k)): z >= 0
-    return 2 * b - k + 1
+    return 2 * _log2(z + (1 << k)) - k + 1
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -54,9 +59,7 @@ def _put(out, pos, value, nbits):
 @njit(cache=True, nogil=True, inline="always")
 def _put_eg(out, pos, z, k):
     x = z + (1 << k)
-    b = 0
-    while (x >> (b + 1)) > 0:
-        b += 1
+    b = _log2(x)
     pos += b - k  # the zero prefix: out is zero-initialised
     return _put(out, pos, x, b + 1)
 

@@ -2,10 +2,10 @@
 
 Bytes are counted with the wire's own encoder kernels (transport.wire_quant.code,
 transport.wire_bits.log_size/delta_size, transport.wire_header.frame_bytes: the same codes, bit
-streams and header sizes as ``encode``, the streams sized without being written, with the map's walls masked and no run id), on every
-dissemination or on those whose hash of (seed, sender, counter) is 0 modulo ``bytes_every``: a
-rule blind to the content and to the periodic full windows (those fall on counters that are
-multiples of the period), so the sample is unbiased.
+streams and header sizes as ``encode``, the streams sized without being written, with the map's
+walls masked and no run id), on every dissemination or on those whose hash of (seed, sender,
+counter) is 0 modulo ``bytes_every``: a rule blind to the content and to the periodic full windows
+(those fall on counters that are multiples of the period), so the sample is unbiased.
 
 Totals per robot (``Wire.tot``): bytes counted (unsigned frames; a signed frame is exactly
 transport.wire.SIGNED_EXTRA_BYTES longer), messages counted, full windows sent, receptions lost

@@ -52,6 +52,11 @@ def trails_seconds(plan: Plan, trails: str = "auto", out_dir: str | Path | None 
     return total
 
 
+def runs_rule_sections(plan: Plan) -> bool:
+    """Does the plan run the ViBIT-bytes and radio sections (whose estimates rule_timing prices)?"""
+    return plan.mode in ("quick", "full")
+
+
 def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | None = None,
                       swarm: bool = True, figure_s: float | None = None,
                       rules: dict[tuple[str, str], float] | None = None) -> list[tuple[str, float]]:
@@ -72,7 +77,6 @@ def section_estimates(plan: Plan, trails: str = "auto", out_dir: str | Path | No
         ("team sizes", study_scale.estimate_seconds(plan.scale, out / "scale" if out else None, swarm=swarm)),
         ("homogeneity", study_homogeneity.estimate_seconds(n_configs)),
         ("ViBIT bytes", study_bytes.estimate_seconds(plan.mode == "quick", 2 if plan.mode == "quick" else 30,
-                                                     cost=rules) if plan.mode in ("quick", "full") else 0.0),
-        ("radio models", study_radio.estimate_seconds(plan.mode, cost=rules) if plan.mode in ("quick", "full")
-         else 0.0),
+                                                     cost=rules) if runs_rule_sections(plan) else 0.0),
+        ("radio models", study_radio.estimate_seconds(plan.mode, cost=rules) if runs_rule_sections(plan) else 0.0),
     ]

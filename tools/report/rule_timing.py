@@ -1,7 +1,7 @@
 """What a robot-step of each ViBIT rule and radio model costs now, for the plan line's estimates
-of the bytes and radio sections: a short E4/12/552/r_t 13 run of each pair those sections run
-(bytes counted as they count them), timed on the sweep's threads under the machine's present
-load, as tools/sweep.calibrate times the full window for the sweep. Without it those sections fall
+of the bytes and radio sections: a short and a longer E4/12/552/r_t 13 run of each pair those
+sections run (bytes counted as they count them), timed on the sweep's threads under the machine's
+present load, as tools/sweep.calibrate times the full window for the sweep. Without it those sections fall
 back on constants measured once (tools/study_bytes.py, tools/study_radio.py)."""
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ def rule_costs(workers: int) -> RuleCosts:
     short, long = CAL_STEPS
     for rule, radio in PAIRS:
         run_one(config(rule, radio, 2), 1)
-        took = timed_run(config(rule, radio, long), workers) - timed_run(config(rule, radio, short), workers)
-        out[(rule, radio)] = CALIBRATION_BIAS * max(took, 1e-4) / ((long - short) * 12)
+        a, b = config(rule, radio, short), config(rule, radio, long)
+        took = timed_run(b, workers) - timed_run(a, workers)
+        out[(rule, radio)] = CALIBRATION_BIAS * max(took, 1e-4) / ((b.n_steps - a.n_steps) * b.n_robots)
     return out
