@@ -280,7 +280,7 @@ def test_a_members_flood_is_capped_at_the_router_and_counted_at_the_robots(tmp_p
         sw.kill()
     assert rc == 0
     per = {p["id"]: p for p in summary["per_robot"]}
-    assert per[0]["dropped"]["flood"] + per[2]["dropped"]["flood"] > 0, per[0]["dropped"]
+    assert per[0]["dropped"]["flood"] > 0, per[0]["dropped"]  # its region's flood, however often it drains
     for rid in (0, 2):
         p = per[rid]
         assert p["ring_full"] == 0, p

@@ -252,15 +252,45 @@ def test_a_full_receive_ring_is_reported():
 def test_one_senders_burst_is_counted_as_flood_and_leaves_the_others_frames():
     """Robot 1's 200 frames in one drain (a robot at 20 steps per simulated second sends about one
     in 0.05 s): its newest 8 + 1.5 * 20 * 0.05 = 9 are taken, the rest counted as flood, never
-    offered; the one frame of each of robots 2..4 in the same ring goes through."""
+    offered; the one frame of each of robots 2..4 in the same ring goes through. Its next 9 frames
+    0.05 s later find 0.5 + 1.5 of allowance left: 2 taken."""
     rp, Sub = _drain_only_radio(1024, sender_of=lambda i: 1 if i < 200 else i - 198)
     rp.clock.t = 0.05
     rp.drain_one(Sub(203))
     assert rp.rx.flood == 191 and rp.heard == 203
     assert rp.rx.got == list(range(191, 203)), rp.rx.got  # robot 1's newest 9, then 2, 3, 4
     rp.clock.t = 0.10
-    rp.drain_one(Sub(9))  # within the budget: nothing counted
-    assert rp.rx.flood == 191 and len(rp.rx.got) == 21
+    rp.drain_one(Sub(9))
+    assert rp.rx.flood == 198 and rp.rx.got[-2:] == [7, 8], rp.rx.got
+
+
+def test_a_flooder_is_held_to_its_rate_however_often_the_robot_drains():
+    """A robot draining once a step (every 0.05 s at 20 steps/s) while robot 1 puts 4 frames a step
+    (4x, what the router lets in) and robot 2 one, with a drain 0.5 s late now and then: robot 2
+    never counts as flood; robot 1 gets through its 1.5 frames a step plus the 8 frames of slack,
+    whatever the drains' spacing, the rest is flood."""
+    from pherocom.transport.link import FLOOD_MARGIN, FLOOD_SLACK, FloodGate
+
+    def run(spacing: list[float]) -> tuple[int, int, int]:
+        gate, t, took1, took2, flood = FloodGate(20.0, 0.0), 0.0, 0, 0, 0
+        sent1 = 0
+        for dt in spacing:
+            t += dt
+            n = round(dt / 0.05)
+            items = [(1, b"x")] * (4 * n) + [(2, b"y")] * n
+            kept, f = gate.admit(items, t)
+            took1 += sum(1 for k in kept if k[0] == 1)
+            took2 += sum(1 for k in kept if k[0] == 2)
+            flood, sent1 = flood + f, sent1 + 4 * n
+        steps = round(t / 0.05)
+        assert took2 == steps, (took2, steps)  # every honest frame
+        assert flood == sent1 - took1, (flood, sent1, took1)
+        assert FLOOD_MARGIN * steps - 1 <= took1 <= FLOOD_SLACK + FLOOD_MARGIN * steps, (took1, steps)
+        return took1, flood, steps
+
+    every_step = run([0.05] * 200)
+    with_late = run(([0.05] * 9 + [0.5]) * 10)
+    assert every_step[1] >= 2.5 * every_step[2] - FLOOD_SLACK - 1 and with_late[1] > 0
 
 
 def test_a_users_map_travels_in_the_configuration(tmp_path):

@@ -208,7 +208,7 @@ class RadioRange:
         return self.radius, METRIC_CODES[self.metric], self.cell_size, self.limit_m
 
 
-FLOOD_SLACK = 8  # frames of one sender a drain takes beyond its step rate (batching, a late drain)
+FLOOD_SLACK = 8  # frames of one sender's allowance a drain leaves for the next (batching, a late drain)
 FLOOD_MARGIN = 1.5  # times the fastest honest step rate, before a sender's frames count as flood
 
 
@@ -223,17 +223,22 @@ def max_step_hz(think: float, physics_hz: float) -> float:
 
 
 class FloodGate:
-    """How many frames of each sender one drain takes: ``FLOOD_SLACK`` plus ``FLOOD_MARGIN`` times
-    the fastest honest step rate over the simulated time since the last drain. A sender over it
-    keeps its newest frames (the model reads a sender's latest only); the rest are flood. A drain
-    that is within every sender's budget (all honest traffic) costs one count per frame.
+    """How many frames of each sender a robot takes: a sender's allowance grows by ``FLOOD_MARGIN``
+    times the fastest honest step rate per simulated second, and what a drain leaves unused carries
+    to the next up to ``FLOOD_SLACK`` frames (so a sender's allowance at a drain is at most the slack
+    plus the rate times the time since the last drain). A sender over it keeps its newest frames (the
+    model reads a sender's latest only); the rest are flood. What a flooder gets through is thus set
+    by the rates, not by how often the robot drains: a fresh slack per drain let 8 frames of a
+    sender through at every drain, 9.5x the honest rate for a robot that drains once a step.
 
     >>> g = FloodGate(20.0, now=0.0)
     >>> items = [(1, b"a")] * 30 + [(2, b"b"), (1, b"z")]
-    >>> kept, flood = g.admit(items, now=0.1)  # budget 8 + 1.5 * 20 * 0.1 = 11
+    >>> kept, flood = g.admit(items, now=0.1)  # allowance 8 + 1.5 * 20 * 0.1 = 11
     >>> flood, len(kept), kept[-2:], kept.count((2, b"b"))
     (20, 12, [(2, b'b'), (1, b'z')], 1)
-    >>> g.admit(items[:9], now=0.2)[1]
+    >>> g.admit([(1, b"a")] * 4, now=0.15)[1]  # robot 1 used all of it: 1.5 now, 3 over
+    3
+    >>> g.admit([(2, b"b")] * 9, now=0.2)[1]  # robot 2 kept its slack: 8 + 1.5
     0
     """
 
@@ -241,28 +246,33 @@ class FloodGate:
         if not (math.isfinite(max_hz) and max_hz > 0):
             raise ValueError(f"a flood gate needs a step rate > 0, got {max_hz}")
         self.max_hz = float(max_hz)
+        self.rate = FLOOD_MARGIN * self.max_hz
         self.last = float(now)
-
-    def budget(self, dt: float) -> int:
-        return FLOOD_SLACK + int(FLOOD_MARGIN * self.max_hz * max(0.0, dt))
+        self.left: dict[int | None, tuple[float, float]] = {}  # sender -> (allowance left, at that drain's time)
 
     def admit(self, items: list[tuple], now: float) -> tuple[list[tuple], int]:
         """``items``: tuples (key sender, frame, ...) in arrival order. Returns those taken, in
         order, and the number dropped as flood."""
-        budget = self.budget(now - self.last)
-        self.last = max(self.last, now)
-        if len(items) <= budget:
-            return items, 0
+        last, rate = self.last, self.rate
+        grant = rate * max(0.0, now - last)
+        self.last = max(last, now)
         counts: dict[int | None, int] = {}
         for it in items:
             counts[it[0]] = counts.get(it[0], 0) + 1
-        if max(counts.values()) <= budget:
+        take, over = {}, False
+        for s, n in counts.items():
+            left, at = self.left.get(s, (FLOOD_SLACK, last))
+            allowed = min(FLOOD_SLACK, left + rate * max(0.0, last - at)) + grant
+            k = min(n, int(allowed))
+            self.left[s] = (allowed - k, now)
+            take[s] = k
+            over = over or k < n
+        if not over:
             return items, 0
-        left = dict.fromkeys(counts, budget)
         kept = []
         for it in reversed(items):  # newest first
-            if left[it[0]] > 0:
-                left[it[0]] -= 1
+            if take[it[0]] > 0:
+                take[it[0]] -= 1
                 kept.append(it)
         kept.reverse()
         return kept, len(items) - len(kept)
