@@ -46,11 +46,12 @@ def randint(state, n):
     return k if k < n else n - 1
 
 
-def make_state(seed: int, stream: int = 0) -> np.ndarray:
-    """Seed a generator; ``stream`` separates e.g. robots that share a seed."""
+def make_state(seed: int, stream: int = 0, step=next_u64) -> np.ndarray:
+    """Seed a generator; ``stream`` separates e.g. robots that share a seed. ``step`` is next_u64
+    or the same kernel compiled ahead of time (world/aot_kernels.py)."""
     st = np.array([np.uint64((int(seed) * 0x2545F4914F6CDD1D + int(stream) * 0x9E3779B97F4A7C15) % (1 << 64))], dtype=np.uint64)
     for _ in range(4):  # decorrelate nearby seeds
-        next_u64(st)
+        step(st)
     return st
 
 

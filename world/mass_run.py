@@ -17,8 +17,8 @@ from pherocom.agent.params import parse_strategy_code
 from pherocom.agent.pheromone import concentrations
 from pherocom.agent.rng import make_state
 
-from . import faults, radio_link, replay, vibit
-from .lockstep import advance, new_state, outputs
+from . import aot_kernels, faults, radio_link, replay, vibit
+from .lockstep import new_state, outputs
 from .vibit import vibit_totals
 
 
@@ -83,6 +83,28 @@ def delta_state(cfg: MassConfig, seed: int) -> vibit.FullState | vibit.DeltaStat
                                 diagnose=cfg.diagnose, catch=rule.catch_up, enter=rule.enter, quiet=rule.quiet)
 
 
+def lockstep_setup(cfg: MassConfig, seed: int, trails: np.ndarray, prof: np.ndarray | None = None):
+    """A lockstep run's state before its first step, its ViBIT rule and radio states (None on the
+    paper's path) and ``args(t1)``: world.lockstep.advance's arguments to run up to step ``t1``."""
+    m, p, n, strat, starts, radius = _kernel_args(cfg)
+    iaca = cfg.scenario.radius.iaca
+    fx = None
+    if cfg.fault_tag:
+        fail_at, join_at = cfg.fault_schedule()
+        fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, cfg.n_steps, seed, radius, m.shape)
+    st = new_state(m.free, m.n_rooms, starts, cfg.n_steps, iaca, radius, p.psi_min, fx=fx)
+    dx = delta_state(cfg, seed)
+    rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not iaca else None
+    rng = make_state(seed, step=aot_kernels.next_u64)
+    gains = p.gains()
+
+    def args(t1: int) -> tuple:
+        return (st, m.free, m.rooms, m.n_rooms, strat, radius, iaca, t1, p.beta, p.psi_min, p.psi_max, gains, p.r_v,
+                p.mu, p.nu, p.inertial_force, rng, trails, dx, cfg.exclusive, prof, rl)
+
+    return st, dx, rl, args
+
+
 def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None = None,
             stop: threading.Event | None = None, max_seconds: float | None = None,
             on_chunk: Callable[[int, int], None] | None = None, check_at: int | None = None,
@@ -97,27 +119,20 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
     first chunk that reaches it (timing runs): its result then covers the steps done
     (``RunResult.steps``), not ``cfg.n_steps``. A replay (``cfg.replay``) runs in one piece.
     ``prof`` (world/cycles.py) adds the cycles of each phase of the kernel (``pherocom bench --profile``)."""
-    m, p, n, strat, starts, radius = _kernel_args(cfg)
-    iaca = cfg.scenario.radius.iaca
     steps = cfg.n_steps
+    n = cfg.n_robots
     trails = np.zeros((steps if cfg.record_trails else 0, n, 2), np.int16)
     t0 = time.perf_counter()
-    rl = None
+    rl = dx = None
     if cfg.replay:
+        _, _, _, strat, starts, radius = _kernel_args(cfg)
         tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = replay.run(cfg, seed, strat, starts, radius, trails)
         done = steps
         if on_steps is not None:
             on_steps(steps)
     else:
-        fx = None
-        if cfg.fault_tag:
-            fail_at, join_at = cfg.fault_schedule()
-            fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, steps, seed, radius, m.shape)
-        st = new_state(m.free, m.n_rooms, starts, steps, iaca, radius, p.psi_min, fx=fx)
-        dx = delta_state(cfg, seed)
-        rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not iaca else None
-        rng = make_state(seed)
-        gains = p.gains()
+        st, dx, rl, args = lockstep_setup(cfg, seed, trails, prof)
+        advance = aot_kernels.advance_for(args(steps))
         done = 0
         chunk = max(1, min(steps, FIRST_CHUNK_ROBOT_STEPS // n))  # then sized from the measured pace
         while done < steps:
@@ -127,9 +142,7 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
             t1 = min(steps, done + chunk)
             if check_at is not None and done < check_at < t1:
                 t1 = check_at
-            advance(st, m.free, m.rooms, m.n_rooms, strat, radius, iaca, t1, p.beta,
-                    p.psi_min, p.psi_max, gains, p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, dx,
-                    cfg.exclusive, prof, rl)
+            advance(*args(t1))
             dt = time.perf_counter() - c0
             if on_steps is not None:
                 on_steps(t1 - done)
@@ -141,9 +154,10 @@ def run_one(cfg: MassConfig, seed: int, on_steps: Callable[[int], None] | None =
                 break
         tp, tp_steps, cellsteps, S, scales, aggs, cells, diss = outputs(st)
     wall = time.perf_counter() - t0
+    psi_min = cfg.params.psi_min
     heat = np.empty(S.shape, np.float32)  # one grid at a time: no float64 copy of all of them
     for g in range(S.shape[0]):
-        heat[g] = concentrations(S[g], scales[g], p.psi_min)
+        heat[g] = concentrations(S[g], scales[g], psi_min)
     lost = None if cfg.replay or not cfg.loss else st.fx.lost.copy()
     totals = vibit_totals(dx, int(diss.sum())) if not cfg.replay and dx is not None else None
     radio_lost = rl.lost.copy() if rl is not None else None if cfg.radio == "disc" else np.zeros(n, np.int64)

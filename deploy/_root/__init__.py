@@ -10,16 +10,11 @@ import os as _os
 __version__ = "0.1.0"
 
 
-def _numba_cache_dir() -> None:
-    """Key numba's on-disk cache by the kernels' source.
-
-    numba invalidates a cached function when its own file changes, not when a
-    kernel it calls (in another module) does, so an edited agent/ kernel could
-    run stale inside the lockstep engine. One cache folder per source hash
-    avoids that; set NUMBA_CACHE_DIR yourself to override.
-    """
-    if "NUMBA_CACHE_DIR" in _os.environ:
-        return
+def source_hash() -> str | None:
+    """16 hex digits of the kernels' sources (every .py of agent, world and transport), or None
+    when they cannot be read. Compiled kernels (numba's cache, world/aot_build.py's module) are
+    kept per hash: numba invalidates a cached function when its own file changes, not when a
+    kernel it calls (in another module) does."""
     import hashlib
     from pathlib import Path
 
@@ -34,19 +29,45 @@ def _numba_cache_dir() -> None:
                     h.update(f.name.encode())
                     h.update(f.read_bytes())
     except (OSError, ImportError, ValueError):
-        return
-    name = f"numba-{h.hexdigest()[:16]}"
-    import tempfile
+        return None
+    return h.hexdigest()[:16]
 
-    for base in (Path(_os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pherocom",
-                 Path(tempfile.gettempdir()) / "pherocom"):
-        try:  # numba refuses to cache (RuntimeError) into a folder it cannot write
+
+def _cache_bases():
+    import tempfile
+    from pathlib import Path
+
+    return (Path(_os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pherocom",
+            Path(tempfile.gettempdir()) / "pherocom")
+
+
+def cache_folder(name: str, create: bool = True):
+    """A writable folder ``name`` under the user's cache (else the temporary folder), created;
+    None if neither can hold it. ``create=False``: the first such folder that exists, or None."""
+    for base in _cache_bases():
+        if not create:
+            if (base / name).is_dir():
+                return base / name
+            continue
+        try:
             (base / name).mkdir(parents=True, exist_ok=True)
             if _os.access(base / name, _os.W_OK):
-                _os.environ["NUMBA_CACHE_DIR"] = str(base / name)
-                return
+                return base / name
         except OSError:
             continue
+    return None
+
+
+def _numba_cache_dir() -> None:
+    """Key numba's on-disk cache by the kernels' source (one folder per source_hash(), so an
+    edited agent/ kernel never runs stale inside the lockstep engine); set NUMBA_CACHE_DIR
+    yourself to override."""
+    if "NUMBA_CACHE_DIR" in _os.environ:
+        return
+    h = source_hash()
+    folder = cache_folder(f"numba-{h}") if h else None  # numba refuses to cache into a folder it cannot write
+    if folder is not None:
+        _os.environ["NUMBA_CACHE_DIR"] = str(folder)
 
 
 _numba_cache_dir()

@@ -1,0 +1,179 @@
+"""The mass engine's kernels compiled ahead of time, when a current build exists; else numba's JIT.
+
+``make`` builds the paper's path (world.lockstep.advance with no ViBIT rule, radio model or
+cycle counters, faults and ``exclusive`` included) into an extension module (world/aot_build.py).
+A run that calls only that module never calls a numba dispatcher, so it skips numba's first-call
+set-up (type resolution, the CPU target, LLVM, loading the cached kernels). The module is used
+only when it was built from these sources (``pherocom.source_hash()``), by this Python, numpy and
+numba, on a CPU whose features this one has, and only for arguments of the types it was compiled
+for (it does not check them itself); anything else runs the JIT, whose results are the same.
+
+``PHEROCOM_AOT``: unset or ``auto`` as above, ``off`` always the JIT, ``verbose`` also says on
+stderr which kernel runs and why. A failed build leaves a note (one line on stderr per process).
+Nothing here imports numba unless the JIT runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import threading
+from importlib import machinery, util
+from pathlib import Path
+
+import numpy as np
+
+import pherocom
+
+MODULE = "lockstep_aot"  # the extension's name (its init function is PyInit_lockstep_aot)
+INFO = MODULE + ".json"  # what it was built from and for: build_key() and the arguments' spec
+FAILED = MODULE + ".failed"  # a failed build's error, so runs say why they use the JIT
+# numba settings that change the JIT's code: with any set, the JIT compiles what they ask for
+_NOT_BUILT = "not built for these sources (make builds it: python -m pherocom.world.aot_build)"
+_NUMBA_CODEGEN_VARS = ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_ENABLE_AVX", "NUMBA_OPT", "NUMBA_DISABLE_JIT",
+                       "NUMBA_BOUNDSCHECK", "NUMBA_FASTMATH")
+
+
+def folder(create: bool = False) -> Path | None:
+    """Where the build of the current sources lives (None: not there; ``create``: made for a build)."""
+    h = pherocom.source_hash()
+    return pherocom.cache_folder(f"aot-{h}", create) if h else None
+
+
+def cpu_flags() -> list[str]:
+    """The CPU's feature flags (Linux's /proc/cpuinfo), sorted; [] where unknown."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return sorted(set(line.split(":", 1)[1].split()))
+    except OSError:
+        pass
+    return []
+
+
+def _dist_version(name: str) -> str:
+    mod = sys.modules.get(name)
+    if mod is not None:
+        return str(mod.__version__)
+    from importlib.metadata import version
+
+    return version(name)
+
+
+def build_key() -> dict:
+    """What a build depends on besides its sources' hash (its folder)."""
+    return {"python": sys.version.split()[0], "numpy": np.__version__, "numba": _dist_version("numba"),
+            "suffix": machinery.EXTENSION_SUFFIXES[0]}
+
+
+def arg_spec(a) -> list | str:
+    """The types numba would give an argument, as JSON: arrays by dtype, dimensions, layout and
+    writability, named tuples field by field, scalars by their Python type."""
+    if isinstance(a, np.ndarray):
+        layout = "C" if a.flags.c_contiguous else "F" if a.flags.f_contiguous else "A"
+        return f"{a.dtype.str}:{a.ndim}:{layout}:{'w' if a.flags.writeable else 'r'}"
+    if isinstance(a, tuple):
+        return [type(a).__name__] + [arg_spec(x) for x in a]
+    return type(a).__name__
+
+
+class _Kernels:
+    """The loaded module (or None) and why; loaded once per process, on first use."""
+
+    def __init__(self) -> None:
+        self.module = None
+        self.spec: list | None = None
+        self.why = ""
+        self.loaded = False
+        self.verbose = self.told = False
+
+    def load(self, where: Path | None = None) -> None:
+        mode = os.environ.get("PHEROCOM_AOT", "auto").strip().lower()
+        self.why = self._find(mode, where or folder())
+        self.loaded = True
+        self.verbose = mode == "verbose"
+        if self.verbose or (self.module is None and self.why.startswith("the build failed")):
+            kind = "kernels compiled ahead of time from" if self.module else "numba's JIT kernels:"
+            print(f"pherocom: {kind} {self.why}", file=sys.stderr)
+
+    def _find(self, mode: str, where: Path | None) -> str:
+        if mode == "off":
+            return "PHEROCOM_AOT=off"
+        asked = [v for v in _NUMBA_CODEGEN_VARS if v in os.environ]
+        if asked:
+            return f"{asked[0]} is set"
+        if where is None:
+            return _NOT_BUILT
+        if (where / FAILED).exists():
+            return f"the build failed: {where / FAILED}"
+        try:
+            info = json.loads((where / INFO).read_text())
+        except (OSError, ValueError):
+            return _NOT_BUILT
+        if info.get("key") != build_key():
+            return f"built for {info.get('key')}, not {build_key()}"
+        missing = set(info.get("cpu_flags", ["?"])) - set(cpu_flags())
+        if missing:
+            return f"built for a CPU with {' '.join(sorted(missing)[:4])}, which this one lacks"
+        try:
+            spec = util.spec_from_file_location(MODULE, where / (MODULE + build_key()["suffix"]))
+            mod = util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
+        except (ImportError, OSError) as e:
+            return f"the build cannot be loaded: {e}"
+        self.module, self.spec = mod, info["advance"]
+        return str(where)
+
+
+_K = _Kernels()
+_LOCK = threading.Lock()  # run_many's threads may start their runs together
+
+
+def _kernels() -> _Kernels:
+    if not _K.loaded:
+        with _LOCK:
+            if not _K.loaded:
+                _K.load()
+    return _K
+
+
+def reload(where: Path | None = None) -> str:
+    """Look for the build again (in ``where``, else the current sources' folder), reading
+    PHEROCOM_AOT anew; returns what was found or why the JIT runs."""
+    global _K
+    k = _Kernels()
+    k.load(where)
+    _K = k
+    return k.why
+
+
+def advance_for(args: tuple):
+    """world.lockstep.advance compiled ahead of time if it was built for these arguments' types,
+    else the JIT's (same results)."""
+    k = _kernels()
+    if k.module is not None:
+        if arg_spec(args) == k.spec:
+            return k.module.advance
+        if k.verbose and not k.told:  # a ViBIT rule, a radio model or counters: the JIT's own signatures
+            k.told = True
+            print("pherocom: numba's JIT kernels for runs off the paper's path", file=sys.stderr)
+    from .lockstep import advance
+
+    return advance
+
+
+def next_u64(state: np.ndarray):
+    """agent.rng.next_u64 (seeding a run's generator), compiled ahead of time if built."""
+    k = _kernels()
+    if k.module is not None and arg_spec(state) == "<u8:1:C:w":
+        return k.module.next_u64(state)
+    from pherocom.agent.rng import next_u64 as jit
+
+    return jit(state)
+
+
+def using_aot() -> bool:
+    """Whether the compiled module is loaded (for tests and ``PHEROCOM_AOT=verbose``)."""
+    return _kernels().module is not None
