@@ -54,9 +54,15 @@ def cpu_flags() -> list[str]:
 
 
 def _dist_version(name: str) -> str:
+    """An installed distribution's version without importing it (importlib.metadata costs ~80 ms)."""
     mod = sys.modules.get(name)
     if mod is not None:
         return str(mod.__version__)
+    spec = util.find_spec(name)
+    if spec is not None and spec.origin:
+        site = Path(spec.origin).parent.parent
+        for d in site.glob(f"{name}-*.dist-info"):
+            return d.name[len(name) + 1:-len(".dist-info")]
     from importlib.metadata import version
 
     return version(name)
