@@ -5,11 +5,13 @@ lockstep mass engine, the pymunk world server), ``transport`` (ViBIT over
 Zenoh), ``deploy`` (CLI and launcher), ``tools`` (viewer, sweeps, reports).
 """
 
+import functools as _functools
 import os as _os
 
 __version__ = "0.1.0"
 
 
+@_functools.cache  # 7 ms of reading and hashing, wanted twice by a run (numba's cache, the compiled kernels)
 def source_hash() -> str | None:
     """16 hex digits of the kernels' sources (every .py of agent, world and transport), or None
     when they cannot be read. Compiled kernels (numba's cache, world/aot_build.py's module) are
