@@ -15,6 +15,7 @@ import pherocom
 from pherocom.agent.vibit_rule import VibitRule
 from pherocom.world import aot_build, aot_kernels, lockstep
 from pherocom.world.mass import MassConfig, run_many, run_one
+from pherocom.world.mass_run import lockstep_setup
 
 CONFIGS = {
     "E4/12": dict(env="E4", robots=12, strategies="552", radius=13, steps=3000),
@@ -53,7 +54,8 @@ def _outputs(r):
 def test_the_compiled_kernel_runs_as_the_jit(name, built, monkeypatch):
     cfg = MassConfig.of(**CONFIGS[name], record_trails=True)
     _use(built, monkeypatch)
-    assert aot_kernels.using_aot()
+    _, _, _, args = lockstep_setup(cfg, 7, np.zeros((cfg.n_steps, cfg.n_robots, 2), np.int16))
+    assert aot_kernels.advance_for(args(1)) is not lockstep.advance  # this run calls the compiled kernel
     aot = run_one(cfg, 7)
     _use(built, monkeypatch, "off")
     assert not aot_kernels.using_aot()
@@ -63,8 +65,6 @@ def test_the_compiled_kernel_runs_as_the_jit(name, built, monkeypatch):
 
 
 def test_the_paper_path_calls_the_compiled_kernel_and_others_the_jit(built, monkeypatch):
-    from pherocom.world.mass_run import lockstep_setup
-
     _use(built, monkeypatch)
     for kw, compiled in ((dict(), True), (dict(vibit=VibitRule.from_json({"vibit": "sync"})), False), (dict(radio="los"), False)):
         cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=10, **kw)
@@ -110,8 +110,6 @@ def _runs_the_jit(where, monkeypatch):
     why = _use(where, monkeypatch)
     assert not aot_kernels.using_aot()
     cfg = MassConfig.of(**CONFIGS["E1/3 222"])
-    from pherocom.world.mass_run import lockstep_setup
-
     _, _, _, args = lockstep_setup(cfg, 1, np.zeros((0, 3, 2), np.int16))
     assert aot_kernels.advance_for(args(10)) is lockstep.advance
     return why
