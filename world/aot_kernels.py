@@ -29,8 +29,8 @@ import pherocom
 MODULE = "lockstep_aot"  # the extension's name (its init function is PyInit_lockstep_aot)
 INFO = MODULE + ".json"  # what it was built from and for: build_key() and the arguments' spec
 FAILED = MODULE + ".failed"  # a failed build's error, so runs say why they use the JIT
-# numba settings that change the JIT's code: with any set, the JIT compiles what they ask for
 _NOT_BUILT = "not built for these sources (make builds it: python -m pherocom.world.aot_build)"
+# numba settings that change the JIT's code: with any set, the JIT compiles what they ask for
 _NUMBA_CODEGEN_VARS = ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_ENABLE_AVX", "NUMBA_OPT", "NUMBA_DISABLE_JIT",
                        "NUMBA_BOUNDSCHECK", "NUMBA_FASTMATH")
 
