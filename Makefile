@@ -1,7 +1,7 @@
 # Set-up is part of every target: the first run creates .venv and installs
 # pherocom (editable) with its test and cluster extras; later runs reuse it.
 # `kernels` compiles the mass engine's paper path ahead of time for the current
-# sources (world/aot_build.py, ~20-40 s of CPU; nothing when current): runs then
+# sources (world/aot_build.py; nothing when current, docs/mass.md: its cost): runs then
 # skip numba's start-up, and use the JIT whenever the build is missing or stale.
 PYTHON ?= python3
 VENV   := .venv
@@ -13,7 +13,6 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,cluster,docs]'
-	$(BIN)/python -m pherocom.world.aot_build || true
 	touch $(STAMP)
 
 kernels: $(STAMP)

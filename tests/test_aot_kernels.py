@@ -70,31 +70,41 @@ def test_the_paper_path_calls_the_compiled_kernel_and_others_the_jit(built, monk
         cfg = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=10, **kw)
         _, _, _, args = lockstep_setup(cfg, 1, np.zeros((0, 3, 2), np.int16))
         assert (aot_kernels.advance_for(args(10)) is not lockstep.advance) == compiled, kw
-    _, _, _, args = lockstep_setup(cfg, 1, np.zeros((0, 3, 2), np.int16), prof=np.zeros(16, np.int64))
-    assert aot_kernels.advance_for(args(10)) is lockstep.advance
+    paper = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=10)
+    _, _, _, args = lockstep_setup(paper, 1, np.zeros((0, 3, 2), np.int16), prof=np.zeros(16, np.int64))
+    assert aot_kernels.advance_for(args(10)) is lockstep.advance  # bench --profile's counters: the JIT
 
 
 def test_the_compiled_kernel_releases_the_gil(built, monkeypatch):
-    """run_many's threads run seeds in parallel only if advance() lets go of the GIL, as the JIT's does."""
+    """run_many's threads run seeds in parallel only if advance() lets go of the GIL, as the JIT's
+    does: while the compiled kernel runs in one thread, this one keeps running Python (its longest
+    pause is a fraction of the kernel's time; a held GIL would pause it for all of it)."""
     _use(built, monkeypatch)
-    cfg = MassConfig.of(env="E4", robots=12, strategies="552", radius=13, steps=30_000)
-    ticks, done = [0], threading.Event()
+    cfg = MassConfig.of(env="E4", robots=12, strategies="552", radius=13, steps=100_000)
+    _, _, _, args = lockstep_setup(cfg, 1, np.zeros((0, 12, 2), np.int16))
+    a = args(cfg.n_steps)
+    kernel = aot_kernels.advance_for(a)
+    assert kernel is not lockstep.advance
+    span: list[float] = []
 
-    def count():
-        while not done.is_set():
-            ticks[0] += 1
+    def run():
+        span.append(time.perf_counter())
+        kernel(*a)
+        span.append(time.perf_counter())
 
-    t = threading.Thread(target=count)
+    t = threading.Thread(target=run)
+    pauses, prev = [], time.perf_counter()
     t.start()
-    try:
-        time.sleep(0.05)
-        before = ticks[0]
-        run_one(cfg, 1)
-        during = ticks[0] - before
-    finally:
-        done.set()
-        t.join()
-    assert during > 10_000  # a held GIL leaves the counter at a few switches' worth
+    while t.is_alive():
+        now = time.perf_counter()
+        if now - prev > 1e-3:
+            pauses.append((prev, now))
+        prev = now
+    t.join()
+    t_in, t_out = span
+    longest = max([min(b, t_out) - max(p, t_in) for p, b in pauses] + [0.0])
+    assert t_out - t_in > 0.1 and longest < 0.5 * (t_out - t_in), (longest, t_out - t_in)
+    cfg = MassConfig.of(env="E4", robots=12, strategies="552", radius=13, steps=20_000)
     two = [r.cellsteps for r in run_many(replace(cfg, seeds=(1, 2)), workers=2)]
     assert all(np.array_equal(a, run_one(cfg, s).cellsteps) for a, s in zip(two, (1, 2), strict=True))
 
@@ -129,6 +139,9 @@ def test_a_missing_or_stale_build_runs_the_jit(built, tmp_path, monkeypatch, cap
         else:  # a build for other arguments' types is loaded but never called with these
             _use(tmp_path, monkeypatch)
             assert aot_kernels.using_aot()
+            cfg = MassConfig.of(**CONFIGS["E1/3 222"])
+            _, _, _, args = lockstep_setup(cfg, 1, np.zeros((0, 3, 2), np.int16))
+            assert aot_kernels.advance_for(args(10)) is lockstep.advance
     assert capsys.readouterr().err == ""  # quiet unless asked or a build failed
 
 

@@ -210,6 +210,7 @@ class RadioRange:
 
 FLOOD_SLACK = 8  # frames of one sender's allowance a drain leaves for the next (batching, a late drain)
 FLOOD_MARGIN = 1.5  # times the fastest honest step rate, before a sender's frames count as flood
+FLOOD_SENDERS = 256  # senders in debt a flood gate keeps before it forgets those back at rest
 
 
 def max_step_hz(think: float, physics_hz: float) -> float:
@@ -228,8 +229,8 @@ class FloodGate:
     to the next up to ``FLOOD_SLACK`` frames (so a sender's allowance at a drain is at most the slack
     plus the rate times the time since the last drain). A sender over it keeps its newest frames (the
     model reads a sender's latest only); the rest are flood. What a flooder gets through is thus set
-    by the rates, not by how often the robot drains: a fresh slack per drain let 8 frames of a
-    sender through at every drain, 9.5x the honest rate for a robot that drains once a step.
+    by the rates, not by how often the robot drains (a fresh slack per drain would let 8 frames of
+    a sender through at every drain: 9.5x the honest rate for a robot that drains once a step).
 
     >>> g = FloodGate(20.0, now=0.0)
     >>> items = [(1, b"a")] * 30 + [(2, b"b"), (1, b"z")]
@@ -248,25 +249,35 @@ class FloodGate:
         self.max_hz = float(max_hz)
         self.rate = FLOOD_MARGIN * self.max_hz
         self.last = float(now)
-        self.left: dict[int | None, tuple[float, float]] = {}  # sender -> (allowance left, at that drain's time)
+        # the senders whose carried allowance is below the slack: the time it is back at the slack
+        # (allowance carried at time t: FLOOD_SLACK - rate * (full - t)); the others have the slack
+        self.full: dict[int | None, float] = {}
 
     def admit(self, items: list[tuple], now: float) -> tuple[list[tuple], int]:
         """``items``: tuples (key sender, frame, ...) in arrival order. Returns those taken, in
         order, and the number dropped as flood."""
-        last, rate = self.last, self.rate
+        last, rate, full = self.last, self.rate, self.full
         grant = rate * max(0.0, now - last)
-        self.last = max(last, now)
+        self.last = at = max(last, now)
         counts: dict[int | None, int] = {}
         for it in items:
             counts[it[0]] = counts.get(it[0], 0) + 1
+        if not counts or (max(counts.values()) <= grant and not (full and full.keys() & counts.keys())):
+            return items, 0  # every sender within this drain's grant and none in debt: nothing changes
         take, over = {}, False
         for s, n in counts.items():
-            left, at = self.left.get(s, (FLOOD_SLACK, last))
-            allowed = min(FLOOD_SLACK, left + rate * max(0.0, last - at)) + grant
-            k = min(n, int(allowed))
-            self.left[s] = (allowed - k, now)
+            f = full.get(s)
+            allowed = FLOOD_SLACK + grant - (rate * (f - last) if f is not None and f > last else 0.0)
+            k = n if n <= allowed else int(allowed)
+            rest = allowed - k
+            if rest < FLOOD_SLACK:
+                full[s] = at + (FLOOD_SLACK - rest) / rate
+            elif f is not None:
+                del full[s]
             take[s] = k
             over = over or k < n
+        if len(full) > FLOOD_SENDERS:  # forget those at rest again: as large as the senders in debt
+            self.full = {s: f for s, f in full.items() if f > at}
         if not over:
             return items, 0
         kept = []

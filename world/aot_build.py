@@ -66,9 +66,9 @@ def compile_module(out_dir: Path, verbose: bool = False) -> dict:
     from numba.core import typing
     from numba.pycc import CC
 
-    from pherocom.agent import rng
-
     from . import lockstep
+
+    from pherocom.agent import rng
 
     args = sample_args()
     cc = CC(aot_kernels.MODULE, source_module=lockstep)
@@ -84,12 +84,8 @@ def compile_module(out_dir: Path, verbose: bool = False) -> dict:
 
 
 def current(where: Path) -> bool:
-    """Whether ``where`` holds a build for this Python, numpy and numba (a failed one is retried)."""
-    try:
-        info = json.loads((where / aot_kernels.INFO).read_text())
-    except (OSError, ValueError):
-        return False
-    return info.get("key") == aot_kernels.build_key()
+    """Whether ``where`` holds a build a run would use (a failed, stale or unloadable one is rebuilt)."""
+    return aot_kernels.find("auto", where)[0] is not None
 
 
 def build(where: Path, verbose: bool = False) -> bool:
@@ -103,6 +99,9 @@ def build(where: Path, verbose: bool = False) -> bool:
         (tmp / aot_kernels.INFO).write_text(json.dumps(info))
         os.replace(tmp / aot_kernels.INFO, where / aot_kernels.INFO)
         (where / aot_kernels.FAILED).unlink(missing_ok=True)
+        mod, _, why = aot_kernels.find("auto", where)
+        if mod is None:  # e.g. a symbol of numba's runtime the module does not carry
+            raise RuntimeError(f"the module built does not load: {why}")
         return True
     except Exception:  # any failure leaves the JIT in charge, and says why
         (where / aot_kernels.FAILED).write_text(traceback.format_exc())
@@ -116,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--force", action="store_true", help="build even if a current build exists")
     ap.add_argument("--verbose", action="store_true", help="show the compiler's commands")
     a = ap.parse_args(argv)
+    asked = aot_kernels.codegen_settings()
+    if asked:  # the build would compile what they ask for, and runs would not use it
+        print(f"pherocom: {asked[0]} is set: kernels not compiled ahead of time; runs use the JIT", file=sys.stderr)
+        return 1
     where = aot_kernels.folder(create=True)
     if where is None:
         print("pherocom: no writable cache folder for the compiled kernels; runs use the JIT", file=sys.stderr)

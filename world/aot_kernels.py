@@ -85,6 +85,42 @@ def arg_spec(a) -> list | str:
     return type(a).__name__
 
 
+def codegen_settings() -> list[str]:
+    """numba settings in force that change the JIT's code (then neither a build nor its use)."""
+    asked = [v for v in _NUMBA_CODEGEN_VARS if v in os.environ]
+    return asked + [".numba_config.yaml"] if Path(".numba_config.yaml").exists() else asked
+
+
+def find(mode: str, where: Path | None) -> tuple[object, list | None, str]:
+    """The build in ``where`` if a run may use it: (module, its arguments' spec, where), else
+    (None, None, why not). ``mode``: PHEROCOM_AOT's value."""
+    if mode == "off":
+        return None, None, "PHEROCOM_AOT=off"
+    asked = codegen_settings()
+    if asked:
+        return None, None, f"{asked[0]} is set"
+    if where is None:
+        return None, None, _NOT_BUILT
+    if (where / FAILED).exists():
+        return None, None, f"the build failed: {where / FAILED}"
+    try:
+        info = json.loads((where / INFO).read_text())
+    except (OSError, ValueError):
+        return None, None, _NOT_BUILT
+    if info.get("key") != build_key():
+        return None, None, f"built for {info.get('key')}, not {build_key()}"
+    missing = set(info.get("cpu_flags", ["?"])) - set(cpu_flags())
+    if missing:
+        return None, None, f"built for a CPU with {' '.join(sorted(missing)[:4])}, which this one lacks"
+    try:
+        spec = util.spec_from_file_location(MODULE, where / (MODULE + build_key()["suffix"]))
+        mod = util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    except (ImportError, OSError) as e:
+        return None, None, f"the build cannot be loaded: {e}"
+    return mod, info["advance"], str(where)
+
+
 class _Kernels:
     """The loaded module (or None) and why; loaded once per process, on first use."""
 
@@ -97,41 +133,12 @@ class _Kernels:
 
     def load(self, where: Path | None = None) -> None:
         mode = os.environ.get("PHEROCOM_AOT", "auto").strip().lower()
-        self.why = self._find(mode, where or folder())
+        self.module, self.spec, self.why = find(mode, where or folder())
         self.loaded = True
         self.verbose = mode == "verbose"
         if self.verbose or (self.module is None and self.why.startswith("the build failed")):
             kind = "kernels compiled ahead of time from" if self.module else "numba's JIT kernels:"
             print(f"pherocom: {kind} {self.why}", file=sys.stderr)
-
-    def _find(self, mode: str, where: Path | None) -> str:
-        if mode == "off":
-            return "PHEROCOM_AOT=off"
-        asked = [v for v in _NUMBA_CODEGEN_VARS if v in os.environ]
-        if asked:
-            return f"{asked[0]} is set"
-        if where is None:
-            return _NOT_BUILT
-        if (where / FAILED).exists():
-            return f"the build failed: {where / FAILED}"
-        try:
-            info = json.loads((where / INFO).read_text())
-        except (OSError, ValueError):
-            return _NOT_BUILT
-        if info.get("key") != build_key():
-            return f"built for {info.get('key')}, not {build_key()}"
-        missing = set(info.get("cpu_flags", ["?"])) - set(cpu_flags())
-        if missing:
-            return f"built for a CPU with {' '.join(sorted(missing)[:4])}, which this one lacks"
-        try:
-            spec = util.spec_from_file_location(MODULE, where / (MODULE + build_key()["suffix"]))
-            mod = util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-        except (ImportError, OSError) as e:
-            return f"the build cannot be loaded: {e}"
-        self.module, self.spec = mod, info["advance"]
-        return str(where)
-
 
 _K = _Kernels()
 _LOCK = threading.Lock()  # run_many's threads may start their runs together
