@@ -12,7 +12,6 @@ import math
 import numpy as np
 from numba import njit
 
-from .pheromone import read
 from .rng import randint, uniform
 
 RANDOM, DETERMINISTIC, STOCHASTIC, ELITIST, INERTIAL = 1, 2, 3, 4, 5
@@ -67,11 +66,13 @@ def choose_into(n, strategy, ahead, rng, mu, nu, inertial_force, iscr, fscr):
     times allocates nothing."""
     if strategy == RANDOM:
         return randint(rng, n)
-    if strategy == DETERMINISTIC:  # the first of the best
-        best = 0
+    if strategy == DETERMINISTIC:  # the first of the best, kept in registers (selects, not branches on scores)
+        best, top = 0, fscr[0, 0]
         for i in range(1, n):
-            if fscr[0, i] > fscr[0, best]:
-                best = i
+            s = fscr[0, i]
+            better = s > top
+            best = i if better else best
+            top = s if better else top
         return best
     # stable ranking by descending score: i's place is the count of cells that score more, or as
     # much and come first (n * n comparisons and no branch: random scores mispredicted a sort's)
@@ -141,6 +142,7 @@ def decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, m
     h, w = free.shape
     n = 0
     ahead = -1
+    up = scale[0]  # read once: the scratch's stores could alias it as far as the compiler knows
     for dy in range(-1, 2):
         yy = y + dy
         if yy < 0 or yy >= h:
@@ -153,7 +155,8 @@ def decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, m
                 continue
             if dy == hy and dx == hx:
                 ahead = n
-            fscr[0, n] = 1.0 - read(S, scale, yy, xx, psi_min)
+            v = S[yy, xx] * up
+            fscr[0, n] = 1.0 - (v if v > psi_min else psi_min)  # agent.pheromone.read
             iscr[_CY, n] = yy
             iscr[_CX, n] = xx
             n += 1

@@ -27,7 +27,7 @@ from .vibit import accepts as _accepts_rule
 accepts = njit(cache=True, nogil=True, inline="always")(_accepts_rule)
 
 _RENORM_BELOW = 1e-150
-_AHEAD = 6  # rows a merge prefetches ahead (agent.simd.prefetch_row); its first rows before it starts
+AHEAD = 6  # rows a merge prefetches ahead (agent.simd.prefetch_row); its first rows before it starts
 
 
 def new_grid(h: int, w: int, psi_min: float) -> tuple[np.ndarray, np.ndarray]:
@@ -42,30 +42,41 @@ def read(S, scale, y, x, psi_min):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def deposit_cell(S, scale, y, x, gain, psi_min, psi_max):
-    """psi += (psi_max - psi) * gain, capped at psi_max."""
-    p = S[y, x] * scale[0]
+def _deposited(s, up, down, gain, psi_min, psi_max):
+    """The stored value of a cell holding ``s`` after a deposit of ``gain`` (up, down: scale, 1/scale)."""
+    p = s * up
     if p < psi_min:
         p = psi_min
     p = p + (psi_max - p) * gain
     if p > psi_max:
         p = psi_max
-    S[y, x] = p * scale[1]
+    return p * down
+
+
+@njit(cache=True, nogil=True, inline="always")
+def deposit_cell(S, scale, y, x, gain, psi_min, psi_max):
+    """psi += (psi_max - psi) * gain, capped at psi_max."""
+    S[y, x] = _deposited(S[y, x], scale[0], scale[1], gain, psi_min, psi_max)
 
 
 @njit(cache=True, nogil=True)
 def deposit(S, scale, free, rooms, y, x, r_v, gains, psi_min, psi_max):
     """Deposition (state 3) on the cells read in detection around (y, x)."""
     h, w = S.shape
+    up, down = scale[0], scale[1]  # read once: as far as the compiler knows, a store to S could change them
+    if r_v == 1:  # the paper's vision: one room check less and 3 x 3 loops the compiler unrolls (0.6x the time)
+        g0, g1 = gains[0], gains[1]
+        for yy in range(max(0, y - 1), min(h, y + 2)):
+            for xx in range(max(0, x - 1), min(w, x + 2)):
+                if free[yy, xx]:
+                    S[yy, xx] = _deposited(S[yy, xx], up, down, g0 if yy == y and xx == x else g1, psi_min, psi_max)
+        return
     own = rooms[y, x]
     for yy in range(max(0, y - r_v), min(h, y + r_v + 1)):
         for xx in range(max(0, x - r_v), min(w, x + r_v + 1)):
-            if not free[yy, xx]:
-                continue
-            if r_v > 1 and rooms[yy, xx] != own:
-                continue
-            rho = max(abs(yy - y), abs(xx - x))
-            deposit_cell(S, scale, yy, xx, gains[rho], psi_min, psi_max)
+            if free[yy, xx] and (r_v <= 1 or rooms[yy, xx] == own):
+                rho = max(abs(yy - y), abs(xx - x))
+                S[yy, xx] = _deposited(S[yy, xx], up, down, gains[rho], psi_min, psi_max)
 
 
 @njit(cache=True, nogil=True)
@@ -96,18 +107,19 @@ def renormalise(S, scale, psi_min):
 
 
 @njit(cache=True, nogil=True)
-def merge_window(S, scale, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
-    """Aggregation max-merge: psi[y0+i, x0+j] = max(psi, src[sy0+i, sx0+j] * src_scale).
+def merge_window(S, scale, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min, ahead=AHEAD):
+    """Aggregation max-merge: psi[y0+i, x0+j] = max(psi, src[sy0+i, sx0+j] * src_scale); ``ahead``: rows
+    the vector path prefetches ahead, 0 for none (grids a cache holds: the hints cost more than they save).
 
     ``src`` holds concentrations times ``src_scale`` (1.0 for decoded messages,
     the sender's scale when the lockstep engine reads the sender's grid). The
     source value is floored first, exactly as a message snapshot is, so both
     engines compute bit-identical grids; floor cells can raise nothing.
     """
-    _merge_rows(S, scale[1], src, src_scale, y0, x0, sy0, sx0, h, w, psi_min)
+    _merge_rows(S, scale[1], src, src_scale, y0, x0, sy0, sx0, h, w, psi_min, ahead)
 
 
-def _merge_rows(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
+def _merge_rows(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min, ahead):
     """merge_window's rows: 4-cell vectors (agent.simd) on C-contiguous float64 grids, else cell by cell."""
 
 
@@ -123,27 +135,32 @@ def _merge_cells(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _merge_vectors(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
+def _merge_vectors(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min, ahead):
     if w < simd.LANES:
         _merge_cells(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min)
         return
     dw = S.shape[1]
     sw = src.shape[1]
-    for i in range(min(h, _AHEAD)):
+    for i in range(min(h, ahead)):
         simd.prefetch_row(S, (y0 + i) * dw + x0, w)
         simd.prefetch_row(src, (sy0 + i) * sw + sx0, w)
     for i in range(h):
-        if i + _AHEAD < h:
-            simd.prefetch_row(S, (y0 + i + _AHEAD) * dw + x0, w)
-            simd.prefetch_row(src, (sy0 + i + _AHEAD) * sw + sx0, w)
+        if ahead > 0 and i + ahead < h:
+            simd.prefetch_row(S, (y0 + i + ahead) * dw + x0, w)
+            simd.prefetch_row(src, (sy0 + i + ahead) * sw + sx0, w)
         simd.merge_row(S, (y0 + i) * dw + x0, src, (sy0 + i) * sw + sx0, w, src_scale, inv, psi_min)
 
 
 @overload(_merge_rows, inline="always")
-def _merge_rows_impl(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min):
+def _merge_rows_impl(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min, ahead):
     flat = all(isinstance(a, types.Array) and a.ndim == 2 and a.layout == "C" and a.dtype == types.float64
                for a in (S, src))
-    return (_merge_vectors if flat else _merge_cells).py_func
+    return (_merge_vectors if flat else _merge_strided).py_func
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _merge_strided(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min, ahead):
+    _merge_cells(S, inv, src, src_scale, y0, x0, sy0, sx0, h, w, psi_min)
 
 
 @njit(cache=True, nogil=True)

@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.decision import SCRATCH_ROWS, decide_into
-from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_window, window
+from pherocom.agent.pheromone import AHEAD, accepts, deposit, evaporate, merge_window, window
 from pherocom.agent.rng import randint
 
 from . import cycles, faults, radio_link, vibit
@@ -79,6 +79,13 @@ class LockstepState(NamedTuple):
 
 
 SCAN_MAX_ROBOTS = 64  # up to this many robots a receiver scans every sender (measured: buckets cost more)
+PREFETCH_ABOVE = 4 << 20  # bytes of grids above which merges prefetch rows (below, the hints cost more than they save)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def merge_ahead(S):
+    """Rows a merge prefetches ahead in these grids (agent.pheromone.merge_window's ``ahead``)."""
+    return AHEAD if S.size * S.itemsize > PREFETCH_ABOVE else 0
 
 
 def bucket_side(n: int, radius: int, shape: tuple[int, int]) -> int:
@@ -231,10 +238,10 @@ def _hold_cells(claimed, pos, active):
 
 @njit(cache=True, nogil=True, inline="always")
 def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_rank, aggs, cells,
-               head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0, rl):
+               head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0, rl, ahead):
     """Aggregation (state 7) of robot i (``idx``-th in this step's order) on cell (y, x), whose
     previous message stated (py, px): every fresh message in range that the radio model ``rl``
-    (world/radio_link.py; None: the disc) lets through, max-merged. The state's
+    (world/radio_link.py; None: the disc) lets through, max-merged (``ahead``: merge_ahead). The state's
     arrays come in one by one (taking them from the state tuple on every turn costs reference
     counts). Returns the cycle counter (``prof``; 0 without)."""
     lossy, delayed = fx.opt[0] != faults.NONE, fx.opt[1] > 0
@@ -274,7 +281,7 @@ def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_
                                          1.0, y0, x0, 0, 0, hh, ww, psi_min)
                             got = hh * ww
                         else:
-                            merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min)
+                            merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min, ahead)
                             got = hh * ww
                         if got >= 0:
                             aggs[i] += 1
@@ -336,6 +343,7 @@ def advance(
     tp = sc[0]
     n_visited = sc[1]
     communicate = radius > 0 and not iaca
+    ahead = merge_ahead(S)
     c0 = cycles.start(prof)
     for t in range(sc[2], t1):
         faults.apply_events(fx, t, counter)
@@ -354,7 +362,7 @@ def advance(
             c0 = cycles.lap(prof, cycles.BOOK, c0)
             if communicate:  # 1. aggregation
                 c0 = _aggregate(i, idx, y, x, t, own[i, 0], own[i, 1], S, scales, msg_pos, counter, rank, prev_rank,
-                                aggs, cells, head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0, radio)
+                                aggs, cells, head, nxt, brow, bcol, fx, free, radius, psi_min, dx, prof, c0, radio, ahead)
             # 2-3. detection and decision
             if exclusive:
                 claimed[y, x] = False  # released for others once i leaves it (claimed again below if i stays)
