@@ -3,8 +3,9 @@ acknowledgements riding on the broadcasts), with its bytes and per-frame loss; w
 dispatches on :class:`SyncState`.
 
 The sender's marking visits only the cells that can change or be carried (:func:`_mark_sync_events`:
-the cells entering its window, those its turn raised, and those in the logs of its last sends),
-bit for bit agent.vibit_sync.mark_sync.
+the cells entering its window, those that entered it after the base, found from the history of
+its windows as rectangles, those its turn raised, and those in the logs of the rises of its last
+sends), bit for bit agent.vibit_sync.mark_sync.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from pherocom.agent.vibit_sent import NEVER, renormalised
+from pherocom.agent.vibit_sent import NEVER, note_rise, renormalised
 from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, slot_of, sync_base, sync_cell, sync_excl, whole
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
@@ -59,14 +60,17 @@ class SyncState(NamedTuple):
     # marking by events (_mark_sync_events)
     seen: np.ndarray  # (H, W) the send that last visited each cell (token[0] = this one; token[0] + 1: raised this turn)
     token: np.ndarray  # (1,)
-    lg_cells: np.ndarray  # (N, SYNC_LOG_CELLS) int32 ring: cells whose rise or stay started at a send (packed)
+    lg_cells: np.ndarray  # (N, SYNC_LOG_CELLS) int32 ring: cells of the previous window that rose at a send (packed)
     lg_from: np.ndarray  # (N, SYNC_LOG) where in the ring each of the last sends' cells start (absolute)
     lg_to: np.ndarray  # (N, SYNC_LOG) and end
     lg_cnt: np.ndarray  # (N, SYNC_LOG) the counter each slot holds
     lg_pos: np.ndarray  # (N,) cells written to the ring so far
+    wst_c: np.ndarray  # (N, 4, max(H, W) + 1) each robot's window history: counters of each bound's records (_push_window)
+    wst_v: np.ndarray  # (N, 4, max(H, W) + 1) and their values (y0, x0, -y1, -x1)
+    wst_n: np.ndarray  # (N, 4) records per bound
     raised: np.ndarray  # (H * W,) int32 the cells this turn's merges raised, each once (packed)
     ntouch: np.ndarray  # (1,) their number
-    winbuf: np.ndarray  # scratch (4,): the window being marked
+    winbuf: np.ndarray  # scratch (2, 4): the window being marked, and its cells that stayed since the base
 
 
 def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], side: int, psi_min: float) -> SyncState:
@@ -75,6 +79,7 @@ def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], 
     if n > SRC_MAX:
         raise ValueError(f"'sync' keeps at most {SRC_MAX} robots (int16 ids per cell), got {n}")
     g, nn, i8, i4 = (n, *shape), (n, n), np.int64, np.int32
+    hist = max(shape) + 1  # a bound's records have distinct values
     return SyncState(
         wire=wire, diag=diag, P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, i4),
         rose=np.zeros(g, i4), inwin=np.zeros(g, i4), src=np.full(g, -1, np.int16), srcval=np.zeros(g),
@@ -86,7 +91,9 @@ def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], 
         echo1=np.zeros(1, i8), seen=np.zeros(shape, i8), token=np.zeros(1, i8),
         lg_cells=np.zeros((n, SYNC_LOG_CELLS), np.int32), lg_from=np.zeros((n, SYNC_LOG), i8),
         lg_to=np.zeros((n, SYNC_LOG), i8), lg_cnt=np.full((n, SYNC_LOG), -1, i8), lg_pos=np.zeros(n, i8),
-        raised=np.zeros(shape[0] * shape[1], np.int32), ntouch=np.zeros(1, i8), winbuf=np.zeros(4, i8))
+        wst_c=np.zeros((n, 4, hist), i8), wst_v=np.zeros((n, 4, hist), i8),
+        wst_n=np.zeros((n, 4), i8), raised=np.zeros(shape[0] * shape[1], np.int32), ntouch=np.zeros(1, i8),
+        winbuf=np.zeros((2, 4), i8))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -106,25 +113,65 @@ def _inside(r, yy, xx):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw):
-    """A cell of robot i's window that was in the previous one (``pw``), once a send (``tok``)."""
-    if dx.seen[yy, xx] == tok:
-        return 0
-    dx.seen[yy, xx] = tok
-    return _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+def _push_window(dx, i, c, y0, x0, hh, ww):
+    """Window c of robot i onto its four stacks (each bound's records from the right: counters rising,
+    values falling, so at most one per value). A counter that went back (a failed robot rejoins at
+    1) starts the history again."""
+    top = dx.wst_n[i, 0] - 1
+    if top >= 0 and dx.wst_c[i, 0, top] >= c:
+        dx.wst_n[i, :] = 0
+    for d in range(4):
+        v = (y0, x0, -(y0 + hh), -(x0 + ww))[d]
+        n = dx.wst_n[i, d]
+        while n > 0 and dx.wst_v[i, d, n - 1] <= v:
+            n -= 1
+        dx.wst_c[i, d, n] = c
+        dx.wst_v[i, d, n] = v
+        dx.wst_n[i, d] = n + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _bound_since(dx, i, d, k):
+    """The largest value of bound d over robot i's windows k .. (its latest): the oldest record at k or after."""
+    lo, hi = 0, dx.wst_n[i, d] - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if dx.wst_c[i, d, mid] < k:
+            lo = mid + 1
+        else:
+            hi = mid
+    return dx.wst_v[i, d, lo]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _stayed(dx, i, k, pw, q):
+    """Into ``q`` (y0, x0, hh, ww): the cells of the previous window ``pw`` that were in every window of
+    robot i from its message k to its latest (the rectangles' intersection): there, ``inwin`` <= k."""
+    a = max(_bound_since(dx, i, 0, k), pw[0])
+    b = max(_bound_since(dx, i, 1, k), pw[1])
+    q[0], q[1] = a, b
+    q[2] = max(0, min(-_bound_since(dx, i, 2, k), pw[0] + pw[2]) - a)
+    q[3] = max(0, min(-_bound_since(dx, i, 3, k), pw[1] + pw[3]) - b)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _log_rise(dx, i, c, yy, xx, rose):
+    """A cell of the previous window that rose at message c goes into robot i's log of that send."""
+    if rose[yy, xx] == c:
+        p = dx.lg_pos[i]
+        dx.lg_cells[i, p % SYNC_LOG_CELLS] = (yy << 16) | xx
+        dx.lg_pos[i] = p + 1
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _cell(dx, i, c, base, full, yy, xx, entering, S, P, rose, inwin, src, srcval, ids, excl):
     """One cell of robot i's window that message ``c`` may carry or whose state may change
     (``entering``: not in the previous message's window): agent.vibit_sync.sync_cell, then the log of
-    the send (its rise or stay started now) and the carried list. Returns 1 when carried."""
+    its rise and the carried list. Returns 1 when carried."""
     new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, dx.echo1)
-    if entering or rose[yy, xx] == c:
-        p = dx.lg_pos[i]
-        dx.lg_cells[i, p % SYNC_LOG_CELLS] = (yy << 16) | xx
-        dx.lg_pos[i] = p + 1
-    if new:
+    if not entering:
+        _log_rise(dx, i, c, yy, xx, rose)
+    if new and not full:  # a whole window's list is written after (send)
         _carry(dx, i, c, yy, xx)
     return 1 if new else 0
 
@@ -139,18 +186,18 @@ def _carry(dx, i, c, yy, xx):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _log_cell(dx, i, c, base, yy, xx, S, rose, inwin, src, srcval, ids, excl, tok, pw, win):
-    """A cell of the log of a send after the base (packed), in the window and the previous one and
-    not visited yet this send (so not entering, raised or deposited on now: its value and stay did
-    not change since the previous send, and its rise or stay started after the base): carried
-    unless it is an echo (agent.vibit_sync.sync_cell's rule on such a cell). Returns 1 when carried."""
-    if not (_inside(win, yy, xx) and _inside(pw, yy, xx)) or dx.seen[yy, xx] == tok:
+def _log_cell(dx, i, c, yy, xx, S, rose, inwin, src, srcval, ids, excl, tok, q):
+    """A cell of the log of a send after the base (packed), in ``q`` (it stayed in the window since
+    the base) and not visited yet this send (so not raised or deposited on now: its value did not
+    change since the previous send, and it rose after the base): carried unless it is an echo
+    (agent.vibit_sync.sync_cell's rule on such a cell). Returns 1 when carried."""
+    if not _inside(q, yy, xx) or dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
     k = src[yy, xx]
     if k >= 0 and srcval[yy, xx] == S[yy, xx]:
-        q = slot_of(ids, k)
-        if q >= 0 and rose[yy, xx] <= excl[q] and inwin[yy, xx] <= excl[q]:
+        j = slot_of(ids, k)
+        if j >= 0 and rose[yy, xx] <= excl[j] and inwin[yy, xx] <= excl[j]:
             dx.echo1[0] += 1
             return 0
     _carry(dx, i, c, yy, xx)
@@ -158,61 +205,92 @@ def _log_cell(dx, i, c, base, yy, xx, S, rose, inwin, src, srcval, ids, excl, to
 
 
 @njit(cache=True, nogil=True)
-def _logs_kept(dx, i, base, c, cells):
-    """Are the logs of robot i's sends base + 1 .. c - 1 all in the ring, with room for ``cells`` more?"""
+def _logs_walk(dx, i, base, c, cells, area):
+    """Is walking the logs of robot i's sends base + 1 .. c - 1 the cheaper way to find the cells of
+    ``q`` (``area`` of them) that rose after the base? They must all be in the ring, with room for
+    ``cells`` more, and hold fewer cells than q (a large team raises many cells a turn: then q is
+    scanned)."""
     if c - 1 - base >= SYNC_LOG:
         return False
+    m = dx.ntouch[0]
     for k in range(base + 1, c):
         s = k % SYNC_LOG
         if dx.lg_cnt[i, s] != k or dx.lg_pos[i] + cells - dx.lg_from[i, s] > SYNC_LOG_CELLS:
             return False
-    return True
+        m += dx.lg_to[i, s] - dx.lg_from[i, s]
+    return m <= area
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win, y, x, r_v):
-    """The cells entering the window ``win`` (by rows, once each: _cell), then, once a send
-    (``tok``) among those of the previous window: those this turn's merges raised (listed in
-    ``raised``, already marked with ``tok``), its deposit around (y, x) and, unless ``full``,
-    those in the logs of sends base + 1 .. c - 1. Returns the number carried."""
-    y0, x0, hh, ww = win[0], win[1], win[2], win[3]
-    y1, x1 = y0 + hh, x0 + ww
+def _outside(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, pw, win, q, plain):
+    """The cells of the window ``win`` outside ``q`` (by rows): those entering it (``plain``: carried
+    unless the grid must say otherwise, as a base below c and no neighbour needing base c make it)
+    and those of the previous window ``pw`` that entered it after the base. Returns the number carried."""
     n = 0
-    for yy in range(y0, y1):  # entering: the cells of each row outside the previous window
-        inside = pw[0] <= yy < pw[0] + pw[2]
-        for xx in range(x0, min(x1, pw[1]) if inside else x1):
-            n += _cell(dx, i, c, base, full, yy, xx, True, S, P, rose, inwin, src, srcval, ids, excl)
-        for xx in range(max(x0, pw[1] + pw[3]) if inside else x1, x1):
-            n += _cell(dx, i, c, base, full, yy, xx, True, S, P, rose, inwin, src, srcval, ids, excl)
+    y1, x1 = win[0] + win[2], win[1] + win[3]
+    for yy in range(win[0], y1):
+        in_q = q[0] <= yy < q[0] + q[2]
+        in_pw = pw[0] <= yy < pw[0] + pw[2]
+        qa, qb = (q[1], q[1] + q[3]) if in_q else (x1, x1)
+        for xx in range(win[1], x1):
+            if qa <= xx < qb:
+                continue
+            if not (in_pw and pw[1] <= xx < pw[1] + pw[3]):
+                if plain:  # agent.vibit_sync.sync_cell on an entering cell when its carry is known
+                    note_rise(S, P, rose, yy, xx, c)
+                    inwin[yy, xx] = c
+                    _carry(dx, i, c, yy, xx)
+                    n += 1
+                    continue
+                n += _cell(dx, i, c, base, full, yy, xx, True, S, P, rose, inwin, src, srcval, ids, excl)
+            else:
+                n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+    return n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _inside_q(dx, i, c, base, full, scan, S, P, rose, inwin, src, srcval, ids, excl, tok, q, y, x, r_v):
+    """The cells of ``q`` (they stayed in the window since the base) that can change or be carried:
+    those this turn's merges raised (``raised``, marked with ``tok``), its deposit around (y, x) and,
+    unless ``full``, those in the logs of sends base + 1 .. c - 1 (``scan``: every cell of q instead,
+    _logs_walk). Returns the number carried."""
+    n = 0
+    if scan:
+        for yy in range(q[0], q[0] + q[2]):
+            for xx in range(q[1], q[1] + q[3]):
+                n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+        return n
     for k in range(dx.ntouch[0]):  # raised by this turn's merges (each once)
         cell = dx.raised[k]
         yy, xx = cell >> 16, cell & 0xFFFF
-        if _inside(win, yy, xx) and _inside(pw, yy, xx):
+        if _inside(q, yy, xx):
             n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
-    for yy in range(max(y0, y - r_v), min(y1, y + r_v + 1)):  # the deposit
-        for xx in range(max(x0, x - r_v), min(x1, x + r_v + 1)):
-            if _inside(pw, yy, xx):
-                n += _visit(dx, i, c, base, full, yy, xx, S, P, rose, inwin, src, srcval, ids, excl, tok, pw)
-    if not full:  # the cells whose rise or stay started after the base
+    for yy in range(max(q[0], y - r_v), min(q[0] + q[2], y + r_v + 1)):  # the deposit
+        for xx in range(max(q[1], x - r_v), min(q[1] + q[3], x + r_v + 1)):
+            if dx.seen[yy, xx] != tok:
+                dx.seen[yy, xx] = tok
+                n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+    if not full:  # the cells that rose after the base
         for k in range(base + 1, c):
             s = k % SYNC_LOG
             for p in range(dx.lg_from[i, s], dx.lg_to[i, s]):
                 cell = np.int64(dx.lg_cells[i, p % SYNC_LOG_CELLS])
-                n += _log_cell(dx, i, c, base, cell >> 16, cell & 0xFFFF, S, rose, inwin, src, srcval, ids, excl, tok,
-                               pw, win)
+                n += _log_cell(dx, i, c, cell >> 16, cell & 0xFFFF, S, rose, inwin, src, srcval, ids, excl, tok, q)
     return n
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids, excl):
     """agent.vibit_sync.mark_sync for robot i's message c, bit for bit, visiting only the cells that can
-    change or be carried: those entering the window, those this turn raised (its deposit around
-    (y, x), the cells its merges raised: ``raised``) and those whose rise or stay started after
-    the base (the logs of sends base + 1 .. c - 1). Every other cell of the
-    window was in the previous one and kept its value, so it neither rose nor started a stay, and
-    its rise and stay are not newer than the base: not carried. When the logs do not reach back to
-    the base, every cell is visited. Fills the carried list and stamps; returns the number carried
-    (the whole window when the base or a renormalised grid says so)."""
+    change or be carried. A cell's ``inwin`` > base exactly when it left some window since the base,
+    so the cells of the previous window that stayed in every window since (``q``, the intersection
+    of those rectangles: _stayed) are the only ones it need not carry for their stay: there only
+    those this turn raised (its deposit around (y, x), the cells its merges raised: ``raised``) and
+    those that rose after the base (the logs of sends base + 1 .. c - 1, which hold rises only) can
+    change or be carried; every other cell of the window is visited (the entering ones, and those
+    that entered after the base). When the logs do not reach back to the base, every cell of ``q``
+    is visited. Fills the carried list and stamps; returns the number carried (the whole window
+    when the base or a renormalised grid says so)."""
     P, rose, inwin, src, srcval, pw = dx.P[i], dx.rose[i], dx.inwin[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
     full = base <= 0
     full = renormalised(S, P, scale0, dx.pscale[i]) or full
@@ -220,20 +298,19 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     dx.ncarried[i] = 0
     dx.token[0] += 1
     tok = dx.token[0]
-    scan = not full and not _logs_kept(dx, i, base, c, hh * ww)
+    _push_window(dx, i, c, y0, x0, hh, ww)
+    win, q = dx.winbuf[0], dx.winbuf[1]
+    win[0], win[1], win[2], win[3] = y0, x0, hh, ww
+    _stayed(dx, i, c if full else base, pw, q)  # full: q is the window's part of pw (no base)
+    scan = not _logs_walk(dx, i, c - 1 if full else base, c, hh * ww, q[2] * q[3])
     slot = c % SYNC_LOG
     dx.lg_from[i, slot] = dx.lg_pos[i]
     dx.lg_cnt[i, slot] = c
-    win = dx.winbuf
-    win[0], win[1], win[2], win[3] = y0, x0, hh, ww
-    if scan:
-        n = 0
-        for yy in range(y0, y0 + hh):
-            for xx in range(x0, x0 + ww):
-                n += _cell(dx, i, c, base, full, yy, xx, not _inside(pw, yy, xx), S, P, rose, inwin, src, srcval,
-                           ids, excl)
-    else:
-        n = _visit_candidates(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, tok, pw, win, y, x, r_v)
+    plain = not full and base < c
+    for k in range(excl.size):
+        plain = plain and excl[k] < c
+    n = _outside(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, pw, win, q, plain)
+    n += _inside_q(dx, i, c, base, full, scan, S, P, rose, inwin, src, srcval, ids, excl, tok, q, y, x, r_v)
     dx.lg_to[i, slot] = dx.lg_pos[i]
     dx.ntouch[0] = 0
     return hh * ww if full else n
