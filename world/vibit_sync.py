@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.vibit_sent import NEVER, note_rise, renormalised
-from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, slot_of, sync_base, sync_cell, sync_excl, whole
+from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, slot_of, sync_base, sync_excl, whole
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
@@ -26,7 +26,7 @@ from .vibit_diagnosis import Diagnosis
 SYNC_LOG = 64  # the last sends of each robot whose new cells the kernel keeps (_mark_sync_events)
 SYNC_LOG_CELLS = 4096  # cells those logs hold, per robot (older bases: every cell of the window is visited)
 SRC_MAX = (1 << 15) - 1  # robots: SyncState.src is int16
-COUNTER_MAX = (1 << 31) - 1  # disseminations of a robot: stamp, rose and inwin are int32
+COUNTER_MAX = (1 << 31) - 1  # disseminations of a robot: stamp and rose are int32
 
 
 class SyncState(NamedTuple):
@@ -36,7 +36,6 @@ class SyncState(NamedTuple):
     pscale: np.ndarray  # (N, 1) each grid's scale at its last send
     stamp: np.ndarray  # (N, H, W) int32 counter of the message that last carried each cell
     rose: np.ndarray  # (N, H, W) int32 counter of the message that carried each cell's latest rise
-    inwin: np.ndarray  # (N, H, W) int32 counter of the message from which each cell has been in every window
     src: np.ndarray  # (N, H, W) int16 the robot whose merge set each cell's stored value (-1 none; agent.vibit_sync.merge_noting)
     srcval: np.ndarray  # (N, H, W) the stored value it set
     lastfull: np.ndarray  # (N,) counter of the latest full window
@@ -70,7 +69,7 @@ class SyncState(NamedTuple):
     wst_n: np.ndarray  # (N, 4) records per bound
     raised: np.ndarray  # (H * W,) int32 the cells this turn's merges raised, each once (packed)
     ntouch: np.ndarray  # (1,) their number
-    winbuf: np.ndarray  # scratch (2, 4): the window being marked, and its cells that stayed since the base
+    winbuf: np.ndarray  # scratch (3, 4): the window being marked, its cells that stayed since the base, and since excl's larger value
 
 
 def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], side: int, psi_min: float) -> SyncState:
@@ -82,7 +81,7 @@ def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], 
     hist = max(shape) + 1  # a bound's records have distinct values
     return SyncState(
         wire=wire, diag=diag, P=np.full(g, psi_min), pscale=np.ones((n, 1)), stamp=np.zeros(g, i4),
-        rose=np.zeros(g, i4), inwin=np.zeros(g, i4), src=np.full(g, -1, np.int16), srcval=np.zeros(g),
+        rose=np.zeros(g, i4), src=np.full(g, -1, np.int16), srcval=np.zeros(g),
         lastfull=np.zeros(n, i8), prevwin=np.zeros((n, 4), i8), carried=np.zeros((n, side * side), i8),
         ncarried=np.zeros(n, i8), full=np.ones(n, np.bool_), heard=np.full(nn, NEVER, i8),
         step=np.zeros(nn, i8), took=np.zeros(nn, i8), peer_heard=np.zeros(nn, i8), peer_step=np.zeros(nn, i8),
@@ -93,7 +92,7 @@ def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], 
         lg_to=np.zeros((n, SYNC_LOG), i8), lg_cnt=np.full((n, SYNC_LOG), -1, i8), lg_pos=np.zeros(n, i8),
         wst_c=np.zeros((n, 4, hist), i8), wst_v=np.zeros((n, 4, hist), i8),
         wst_n=np.zeros((n, 4), i8), raised=np.zeros(shape[0] * shape[1], np.int32), ntouch=np.zeros(1, i8),
-        winbuf=np.zeros((2, 4), i8))
+        winbuf=np.zeros((3, 4), i8))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -163,17 +162,48 @@ def _log_rise(dx, i, c, yy, xx, rose):
         dx.lg_pos[i] = p + 1
 
 
+ENTERING, LEFT, STAYED = range(3)  # where a cell of the window was since the base (inwin = c, in (base, c), <= base)
+
+
 @njit(cache=True, nogil=True, inline="always")
-def _cell(dx, i, c, base, full, yy, xx, entering, S, P, rose, inwin, src, srcval, ids, excl):
-    """One cell of robot i's window that message ``c`` may carry or whose state may change
-    (``entering``: not in the previous message's window): agent.vibit_sync.sync_cell, then the log of
-    its rise and the carried list. Returns 1 when carried."""
-    new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, dx.echo1)
-    if not entering:
+def _echo(dx, c, base, yy, xx, s, r, where, src, srcval, ids, excl):
+    """agent.vibit_sync.sync_cell's echo test on a cell it would carry (stored value ``s``, rose at
+    ``r``): its value came from a neighbour whose base without it (excl) is not older than its rise
+    and its stay (``where``; a stay between the base and c: is it in every window since excl, the
+    rectangle ``winbuf[2]`` for the larger of excl's two values?). Counts it (``echo1``)."""
+    k = src[yy, xx]
+    if k < 0 or srcval[yy, xx] != s:
+        return False
+    q = slot_of(ids, k)
+    if q < 0 or r > excl[q]:
+        return False
+    v = excl[q]
+    if where == ENTERING:
+        ok = v >= c
+    elif where == LEFT:
+        ok = v > base and _inside(dx.winbuf[2], yy, xx)
+    else:
+        ok = True
+    dx.echo1[0] += ok
+    return ok
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, ids, excl):
+    """agent.vibit_sync.sync_cell on one cell of robot i's window that message ``c`` may carry or whose
+    state may change (``where``: its stay, from the window history instead of a grid), then the
+    log of its rise and the carried list. Returns 1 when carried."""
+    s = note_rise(S, P, rose, yy, xx, c)
+    if where != ENTERING:
         _log_rise(dx, i, c, yy, xx, rose)
-    if new and not full:  # a whole window's list is written after (send)
-        _carry(dx, i, c, yy, xx)
-    return 1 if new else 0
+    if full:  # a whole window's list is written after (send)
+        return 0
+    r = rose[yy, xx]
+    if not (r > base or (where != STAYED and c > base)) or _echo(dx, c, base, yy, xx, s, r, where, src, srcval,
+                                                                 ids, excl):
+        return 0
+    _carry(dx, i, c, yy, xx)
+    return 1
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -186,7 +216,7 @@ def _carry(dx, i, c, yy, xx):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _log_cell(dx, i, c, yy, xx, S, rose, inwin, src, srcval, ids, excl, tok, q):
+def _log_cell(dx, i, c, base, yy, xx, S, rose, src, srcval, ids, excl, tok, q):
     """A cell of the log of a send after the base (packed), in ``q`` (it stayed in the window since
     the base) and not visited yet this send (so not raised or deposited on now: its value did not
     change since the previous send, and it rose after the base): carried unless it is an echo
@@ -194,12 +224,8 @@ def _log_cell(dx, i, c, yy, xx, S, rose, inwin, src, srcval, ids, excl, tok, q):
     if not _inside(q, yy, xx) or dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
-    k = src[yy, xx]
-    if k >= 0 and srcval[yy, xx] == S[yy, xx]:
-        j = slot_of(ids, k)
-        if j >= 0 and rose[yy, xx] <= excl[j] and inwin[yy, xx] <= excl[j]:
-            dx.echo1[0] += 1
-            return 0
+    if _echo(dx, c, base, yy, xx, S[yy, xx], rose[yy, xx], STAYED, src, srcval, ids, excl):
+        return 0
     _carry(dx, i, c, yy, xx)
     return 1
 
@@ -222,7 +248,7 @@ def _logs_walk(dx, i, base, c, cells, area):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _outside(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, pw, win, q, plain):
+def _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, q, plain):
     """The cells of the window ``win`` outside ``q`` (by rows): those entering it (``plain``: carried
     unless the grid must say otherwise, as a base below c and no neighbour needing base c make it)
     and those of the previous window ``pw`` that entered it after the base. Returns the number carried."""
@@ -236,20 +262,19 @@ def _outside(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, pw
             if qa <= xx < qb:
                 continue
             if not (in_pw and pw[1] <= xx < pw[1] + pw[3]):
-                if plain:  # agent.vibit_sync.sync_cell on an entering cell when its carry is known
+                if plain:  # _cell on an entering cell when its carry is known
                     note_rise(S, P, rose, yy, xx, c)
-                    inwin[yy, xx] = c
                     _carry(dx, i, c, yy, xx)
                     n += 1
                     continue
-                n += _cell(dx, i, c, base, full, yy, xx, True, S, P, rose, inwin, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, ENTERING, S, P, rose, src, srcval, ids, excl)
             else:
-                n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, LEFT, S, P, rose, src, srcval, ids, excl)
     return n
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _inside_q(dx, i, c, base, full, scan, S, P, rose, inwin, src, srcval, ids, excl, tok, q, y, x, r_v):
+def _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, tok, q, y, x, r_v):
     """The cells of ``q`` (they stayed in the window since the base) that can change or be carried:
     those this turn's merges raised (``raised``, marked with ``tok``), its deposit around (y, x) and,
     unless ``full``, those in the logs of sends base + 1 .. c - 1 (``scan``: every cell of q instead,
@@ -258,24 +283,24 @@ def _inside_q(dx, i, c, base, full, scan, S, P, rose, inwin, src, srcval, ids, e
     if scan:
         for yy in range(q[0], q[0] + q[2]):
             for xx in range(q[1], q[1] + q[3]):
-                n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, ids, excl)
         return n
     for k in range(dx.ntouch[0]):  # raised by this turn's merges (each once)
         cell = dx.raised[k]
         yy, xx = cell >> 16, cell & 0xFFFF
         if _inside(q, yy, xx):
-            n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+            n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, ids, excl)
     for yy in range(max(q[0], y - r_v), min(q[0] + q[2], y + r_v + 1)):  # the deposit
         for xx in range(max(q[1], x - r_v), min(q[1] + q[3], x + r_v + 1)):
             if dx.seen[yy, xx] != tok:
                 dx.seen[yy, xx] = tok
-                n += _cell(dx, i, c, base, full, yy, xx, False, S, P, rose, inwin, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, ids, excl)
     if not full:  # the cells that rose after the base
         for k in range(base + 1, c):
             s = k % SYNC_LOG
             for p in range(dx.lg_from[i, s], dx.lg_to[i, s]):
                 cell = np.int64(dx.lg_cells[i, p % SYNC_LOG_CELLS])
-                n += _log_cell(dx, i, c, cell >> 16, cell & 0xFFFF, S, rose, inwin, src, srcval, ids, excl, tok, q)
+                n += _log_cell(dx, i, c, base, cell >> 16, cell & 0xFFFF, S, rose, src, srcval, ids, excl, tok, q)
     return n
 
 
@@ -288,10 +313,11 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     those this turn raised (its deposit around (y, x), the cells its merges raised: ``raised``) and
     those that rose after the base (the logs of sends base + 1 .. c - 1, which hold rises only) can
     change or be carried; every other cell of the window is visited (the entering ones, and those
-    that entered after the base). When the logs do not reach back to the base, every cell of ``q``
-    is visited. Fills the carried list and stamps; returns the number carried (the whole window
+    that entered after the base). When the logs do not reach back to the base or hold more cells
+    than ``q``, every cell of ``q`` is visited. No grid keeps ``inwin``: a cell's stay is where it
+    lies against those rectangles (_echo). Fills the carried list and stamps; returns the number carried (the whole window
     when the base or a renormalised grid says so)."""
-    P, rose, inwin, src, srcval, pw = dx.P[i], dx.rose[i], dx.inwin[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
+    P, rose, src, srcval, pw = dx.P[i], dx.rose[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
     full = base <= 0
     full = renormalised(S, P, scale0, dx.pscale[i]) or full
     dx.echo1[0] = 0
@@ -302,6 +328,10 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     win, q = dx.winbuf[0], dx.winbuf[1]
     win[0], win[1], win[2], win[3] = y0, x0, hh, ww
     _stayed(dx, i, c if full else base, pw, q)  # full: q is the window's part of pw (no base)
+    second = base
+    for k in range(excl.size):
+        second = max(second, excl[k])
+    _stayed(dx, i, max(second, 1), pw, dx.winbuf[2])
     scan = not _logs_walk(dx, i, c - 1 if full else base, c, hh * ww, q[2] * q[3])
     slot = c % SYNC_LOG
     dx.lg_from[i, slot] = dx.lg_pos[i]
@@ -309,8 +339,8 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     plain = not full and base < c
     for k in range(excl.size):
         plain = plain and excl[k] < c
-    n = _outside(dx, i, c, base, full, S, P, rose, inwin, src, srcval, ids, excl, pw, win, q, plain)
-    n += _inside_q(dx, i, c, base, full, scan, S, P, rose, inwin, src, srcval, ids, excl, tok, q, y, x, r_v)
+    n = _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, q, plain)
+    n += _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, tok, q, y, x, r_v)
     dx.lg_to[i, slot] = dx.lg_pos[i]
     dx.ntouch[0] = 0
     return hh * ww if full else n
