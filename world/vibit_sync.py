@@ -111,7 +111,7 @@ def _inside(r, yy, xx):
     return r[0] <= yy < r[0] + r[2] and r[1] <= xx < r[1] + r[3]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _push_window(dx, i, c, y0, x0, hh, ww):
     """Window c of robot i onto its four stacks (each bound's records from the right: counters rising,
     values falling, so at most one per value). A counter that went back (a failed robot rejoins at
@@ -142,7 +142,7 @@ def _bound_since(dx, i, d, k):
     return dx.wst_v[i, d, lo]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _stayed(dx, i, k, pw, q):
     """Into ``q`` (y0, x0, hh, ww): the cells of the previous window ``pw`` that were in every window of
     robot i from its message k to its latest (the rectangles' intersection): there, ``inwin`` <= k."""
@@ -247,7 +247,7 @@ def _logs_walk(dx, i, base, c, cells, area):
     return m <= area
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, q, plain):
     """The cells of the window ``win`` outside ``q`` (by rows): those entering it (``plain``: carried
     unless the grid must say otherwise, as a base below c and no neighbour needing base c make it)
@@ -273,7 +273,7 @@ def _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, 
     return n
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, tok, q, y, x, r_v):
     """The cells of ``q`` (they stayed in the window since the base) that can change or be carried:
     those this turn's merges raised (``raised``, marked with ``tok``), its deposit around (y, x) and,
