@@ -141,23 +141,30 @@ def slot_of(ids, k):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, echo):
-    """mark_sync's rule on one cell of the window (``entering``: not in the previous message's
-    window): notes a rise and the start of its stay, and says whether message ``c`` of base
-    ``base`` carries it. A cell whose value came from neighbour ``ids[q]`` needs only base
-    ``excl[q]`` (no echo; ``echo[0]`` counts the cells left out so)."""
-    s = note_rise(S, P, rose, yy, xx, c)
-    if entering:
-        inwin[yy, xx] = c
-    r, e = rose[yy, xx], inwin[yy, xx]
+def sync_carries(r, e, c, base, full, k, same, ids, excl, echo):
+    """Does message ``c`` of base ``base`` carry a cell that rose at message ``r`` and has been in
+    every window since message ``e`` (``c``: it enters now)? Not when its value came from neighbour
+    ``ids[q] == k`` (``same``: its stored value is still the one k's merge set) and that neighbour's
+    base ``excl[q]`` is not older than the rise and the stay (no echo; ``echo[0]`` counts them)."""
     new = full or r > base or e > base
-    k = src[yy, xx]
-    if new and not full and k >= 0 and srcval[yy, xx] == s:
+    if new and not full and k >= 0 and same:
         q = slot_of(ids, k)
         if q >= 0 and r <= excl[q] and e <= excl[q]:
             new = False
             echo[0] += 1
     return new
+
+
+@njit(cache=True, nogil=True, inline="always")
+def sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, echo):
+    """mark_sync's rule on one cell of the window (``entering``: not in the previous message's
+    window): notes a rise and the start of its stay, and says whether message ``c`` of base
+    ``base`` carries it (sync_carries)."""
+    s = note_rise(S, P, rose, yy, xx, c)
+    if entering:
+        inwin[yy, xx] = c
+    return sync_carries(rose[yy, xx], inwin[yy, xx], c, base, full, src[yy, xx], srcval[yy, xx] == s, ids, excl,
+                        echo)
 
 
 @njit(cache=True, nogil=True)
@@ -169,8 +176,8 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
     previous message's window, hh = 0 none). A cell whose value came from neighbour ``ids[q]``
     (``src``/``srcval``, merge_noting; ``ids`` ascending, each once) needs only base ``excl[q]``
     (sync_excl): no echo; ``echo[0]`` counts the cells left out so. A renormalised grid sends
-    the whole window. (The lockstep kernel visits only the cells that can change or be carried,
-    with the same sync_cell: world/vibit_sync.py.)"""
+    the whole window. (The lockstep kernel visits only the cells that can change or be carried, and
+    decides each with the same sync_carries: world/vibit_sync.py.)"""
     full = base <= 0
     full = renormalised(S, P, scale0, pscale) or full
     py0, px0, phh, pww = prev[0], prev[1], prev[2], prev[3]

@@ -16,15 +16,15 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.vibit_sent import NEVER, note_rise, renormalised
-from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, slot_of, sync_base, sync_excl, whole
+from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, sync_base, sync_carries, sync_excl, whole
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
 from .vibit_delta import frame_cells, incoming, note_carried
 from .vibit_diagnosis import Diagnosis
 
-SYNC_LOG = 64  # the last sends of each robot whose new cells the kernel keeps (_mark_sync_events)
-SYNC_LOG_CELLS = 4096  # cells those logs hold, per robot (older bases: every cell of the window is visited)
+SYNC_LOG = 64  # the last sends of each robot whose rises the kernel keeps (_mark_sync_events)
+SYNC_LOG_CELLS = 4096  # cells those logs hold, per robot (older bases: every cell that stayed since the base is visited)
 SRC_MAX = (1 << 15) - 1  # robots: SyncState.src is int16
 COUNTER_MAX = (1 << 31) - 1  # disseminations of a robot: stamp and rose are int32
 
@@ -166,26 +166,17 @@ ENTERING, LEFT, STAYED = range(3)  # where a cell of the window was since the ba
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _echo(dx, c, base, yy, xx, s, r, where, src, srcval, ids, excl):
-    """agent.vibit_sync.sync_cell's echo test on a cell it would carry (stored value ``s``, rose at
-    ``r``): its value came from a neighbour whose base without it (excl) is not older than its rise
-    and its stay (``where``; a stay between the base and c: is it in every window since excl, the
-    rectangle ``winbuf[2]`` for the larger of excl's two values?). Counts it (``echo1``)."""
-    k = src[yy, xx]
-    if k < 0 or srcval[yy, xx] != s:
-        return False
-    q = slot_of(ids, k)
-    if q < 0 or r > excl[q]:
-        return False
-    v = excl[q]
+def _stay(dx, c, base, where, yy, xx):
+    """A counter that compares as the cell's stay (agent.vibit_sync's ``inwin``: in every window
+    since it) does against the base and the bases without each neighbour, which sync_excl takes
+    from two values, the base and the larger ``second``: entering, ``c``; stayed since the base,
+    ``base``; else (in ``(base, c)``) ``base + 1`` when it stayed since ``second`` (the rectangle
+    ``winbuf[2]``), else ``c``."""
     if where == ENTERING:
-        ok = v >= c
-    elif where == LEFT:
-        ok = v > base and _inside(dx.winbuf[2], yy, xx)
-    else:
-        ok = True
-    dx.echo1[0] += ok
-    return ok
+        return c
+    if where == STAYED:
+        return base
+    return base + 1 if _inside(dx.winbuf[2], yy, xx) else c
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -198,9 +189,8 @@ def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, ids, exc
         _log_rise(dx, i, c, yy, xx, rose)
     if full:  # a whole window's list is written after (send)
         return 0
-    r = rose[yy, xx]
-    if not (r > base or (where != STAYED and c > base)) or _echo(dx, c, base, yy, xx, s, r, where, src, srcval,
-                                                                 ids, excl):
+    if not sync_carries(rose[yy, xx], _stay(dx, c, base, where, yy, xx), c, base, False, src[yy, xx],
+                        srcval[yy, xx] == s, ids, excl, dx.echo1):
         return 0
     _carry(dx, i, c, yy, xx)
     return 1
@@ -224,7 +214,8 @@ def _log_cell(dx, i, c, base, yy, xx, S, rose, src, srcval, ids, excl, tok, q):
     if not _inside(q, yy, xx) or dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
-    if _echo(dx, c, base, yy, xx, S[yy, xx], rose[yy, xx], STAYED, src, srcval, ids, excl):
+    if not sync_carries(rose[yy, xx], base, c, base, False, src[yy, xx], srcval[yy, xx] == S[yy, xx], ids, excl,
+                        dx.echo1):
         return 0
     _carry(dx, i, c, yy, xx)
     return 1
@@ -315,7 +306,7 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     change or be carried; every other cell of the window is visited (the entering ones, and those
     that entered after the base). When the logs do not reach back to the base or hold more cells
     than ``q``, every cell of ``q`` is visited. No grid keeps ``inwin``: a cell's stay is where it
-    lies against those rectangles (_echo). Fills the carried list and stamps; returns the number carried (the whole window
+    lies against those rectangles (_stay). Fills the carried list and stamps; returns the number carried (the whole window
     when the base or a renormalised grid says so)."""
     P, rose, src, srcval, pw = dx.P[i], dx.rose[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
     full = base <= 0
