@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .pheromone import read_scaled
 from .rng import randint, uniform
 
 RANDOM, DETERMINISTIC, STOCHASTIC, ELITIST, INERTIAL = 1, 2, 3, 4, 5
@@ -155,8 +156,7 @@ def decide_into(S, scale, psi_min, free, claimed, y, x, hy, hx, strategy, rng, m
                 continue
             if dy == hy and dx == hx:
                 ahead = n
-            v = S[yy, xx] * up
-            fscr[0, n] = 1.0 - (v if v > psi_min else psi_min)  # agent.pheromone.read
+            fscr[0, n] = 1.0 - read_scaled(S, up, yy, xx, psi_min)
             iscr[_CY, n] = yy
             iscr[_CX, n] = xx
             n += 1

@@ -36,9 +36,15 @@ def new_grid(h: int, w: int, psi_min: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def read(S, scale, y, x, psi_min):
-    v = S[y, x] * scale[0]
+def read_scaled(S, up, y, x, psi_min):
+    """psi of cell (y, x) of a grid whose scale is ``up`` (read once by a caller reading many cells)."""
+    v = S[y, x] * up
     return v if v > psi_min else psi_min
+
+
+@njit(cache=True, nogil=True, inline="always")
+def read(S, scale, y, x, psi_min):
+    return read_scaled(S, scale[0], y, x, psi_min)
 
 
 @njit(cache=True, nogil=True, inline="always")
