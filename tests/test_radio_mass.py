@@ -52,7 +52,7 @@ def _frame(sender: int, counter: int, cell, free, radius: int, n_cells: int) -> 
     return encode(m, free)
 
 
-@pytest.mark.parametrize("spec", ["los", "multiwall:shadow=4"])
+@pytest.mark.parametrize("spec", [pytest.param("los", marks=pytest.mark.slow), "multiwall:shadow=4"])  # los: 15-20 s
 def test_the_swarms_receiver_decides_every_link_of_a_mass_run_as_the_kernel_did(spec):
     """Every verdict the kernel gave in a run on E1 (walls, doors, the robots' real positions, the
     run's draws), offered to the swarm's Receiver as the frame the sender sent from the cell it

@@ -102,6 +102,7 @@ def _opens(endpoint: str, cred: credentials.Credential) -> bool:
 
 
 # -- (b) a run on loopback -----------------------------------------------------------------------
+@pytest.mark.slow  # 17-20 s of a swarm run (make test-slow; the default run keeps the TLS rules' unit checks above)
 def test_three_robots_over_tls_on_loopback(tmp_path):
     """Robots, world, ctl and the viewer bridge all connect over tls/ with their own certificates;
     the same user without its certificates, with another CA's, or on plain tcp/ is refused; no
