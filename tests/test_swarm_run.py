@@ -460,6 +460,7 @@ def test_loss_halves_aggregations(tmp_path):
     assert abs(ratio - expected) <= 4 * sigma + 0.02, (ratio, expected, sigma)
 
 
+@pytest.mark.slow  # 13 s of a swarm (make test-slow); partitions' rules: test_transport_link, test_launcher_units, test_specs
 def test_partition_then_heal(tmp_path):
     """--partition 0,1/2@0: robots 0 and 1 hear each other, robot 2 hears nobody and nobody hears it
     (mid-run status); ctl heal: robot 2 aggregates again. Every cut message is counted as a partition drop."""

@@ -93,6 +93,7 @@ def _wait_rows(p: subprocess.Popen, store: Path, n: int) -> None:
         time.sleep(0.01)
 
 
+@pytest.mark.slow  # 12-16 s (make test-slow); a local sweep's Ctrl-C and resume stay in the default run (test_sweep_resume)
 def test_ctrl_c_cancels_keeps_stored_runs_and_resumes(dask_cluster, tmp_path):
     store = tmp_path / "c.sqlite"
     p = _start_sweep(store, "--seeds", "16", "--scheduler", dask_cluster.address)
