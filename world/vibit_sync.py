@@ -327,9 +327,7 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     slot = c % SYNC_LOG
     dx.lg_from[i, slot] = dx.lg_pos[i]
     dx.lg_cnt[i, slot] = c
-    plain = not full and base < c
-    for k in range(excl.size):
-        plain = plain and excl[k] < c
+    plain = not full and second < c  # second: the base and every neighbour's base without it, at most
     n = _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, q, plain)
     n += _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, tok, q, y, x, r_v)
     dx.lg_to[i, slot] = dx.lg_pos[i]
