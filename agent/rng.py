@@ -46,13 +46,17 @@ def randint(state, n):
     return k if k < n else n - 1
 
 
-def make_state(seed: int, stream: int = 0, step=next_u64) -> np.ndarray:
-    """Seed a generator; ``stream`` separates e.g. robots that share a seed. ``step`` is next_u64
-    or the same kernel compiled ahead of time (world/aot_kernels.py)."""
-    st = np.array([np.uint64((int(seed) * 0x2545F4914F6CDD1D + int(stream) * 0x9E3779B97F4A7C15) % (1 << 64))], dtype=np.uint64)
-    for _ in range(4):  # decorrelate nearby seeds
-        step(st)
-    return st
+def make_state(seed: int, stream: int = 0) -> np.ndarray:
+    """Seed a generator; ``stream`` separates e.g. robots that share a seed. The state is where four
+    next_u64 steps from ``seed * 0x2545F4914F6CDD1D + stream * golden`` leave it (splitmix's state
+    only counts: 4 more golden steps), computed without calling a kernel.
+
+    >>> st = np.array([np.uint64(7 * 0x2545F4914F6CDD1D % (1 << 64))]); _ = [next_u64(st) for _ in range(4)]
+    >>> bool(st[0] == make_state(7)[0])
+    True
+    """
+    v = (int(seed) * 0x2545F4914F6CDD1D + (int(stream) + 4) * int(_GOLDEN)) % (1 << 64)
+    return np.array([v], dtype=np.uint64)
 
 
 _K1 = np.uint64(0x9E3779B97F4A7C15)

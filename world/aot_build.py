@@ -77,6 +77,8 @@ def compile_module(out_dir: Path, verbose: bool = False) -> dict:
     cc.use_nrt = False
     cc.verbose = verbose
     cc.export("advance", typing.signature(numba.types.none, *map(numba.typeof, args)))(lockstep.advance.py_func)
+    # advance's generator steps, exported beside it: without it pycc links the JIT's own build of the
+    # callee, compiled with numba's runtime, which the module does not carry
     cc.export("next_u64", "uint64(uint64[::1])")(rng.next_u64.py_func)
     with _as_the_jit(lockstep.advance):
         cc.compile()

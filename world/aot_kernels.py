@@ -177,16 +177,6 @@ def advance_for(args: tuple):
     return advance
 
 
-def next_u64(state: np.ndarray):
-    """agent.rng.next_u64 (seeding a run's generator), compiled ahead of time if built."""
-    k = _kernels()
-    if k.module is not None and arg_spec(state) == "<u8:1:C:w":
-        return k.module.next_u64(state)
-    from pherocom.agent.rng import next_u64 as jit
-
-    return jit(state)
-
-
 def using_aot() -> bool:
     """Whether the compiled module is loaded (for tests and ``PHEROCOM_AOT=verbose``)."""
     return _kernels().module is not None

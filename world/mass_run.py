@@ -95,7 +95,7 @@ def lockstep_setup(cfg: MassConfig, seed: int, trails: np.ndarray, prof: np.ndar
     st = new_state(m.free, m.n_rooms, starts, cfg.n_steps, iaca, radius, p.psi_min, fx=fx)
     dx = delta_state(cfg, seed)
     rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not iaca else None
-    rng = make_state(seed, step=aot_kernels.next_u64)
+    rng = make_state(seed)
     gains = p.gains()
 
     def args(t1: int) -> tuple:
