@@ -17,12 +17,32 @@ def test_phases_are_cpu_figures_that_add_up_to_the_profiled_total():
     assert row["profiled_ns"] < 4 * row["unprofiled_ns"]
 
 
-def test_unprofiled_figure_is_the_steps_alone_without_the_runs_set_up():
+def test_unprofiled_figure_is_the_steps_alone_without_the_runs_set_up(monkeypatch):
     """A short run's set-up (state, summaries: ~6 ms at E4/12) would add ~2,500 ns to each of its
-    2,400 robot-steps; the kernel's steps cost ~500 here."""
+    2,400 robot-steps: the figure subtracts a 1-step run's CPU, the smaller of the two around it.
+    The clock is a fake one the runs advance by a set-up and a per-step cost, so the arithmetic is
+    checked exactly and no machine's speed enters the test."""
+    from pherocom.tools import bench_mass
+
+    clock = [0.0]
+    setups = iter([0.0062, 0.0060, 0.0058])   # one-step run, the run, one-step run
+
+    def fake_run(cfg, seed):
+        clock[0] += next(setups) + cfg.steps * 1e-6
+        return ("result", cfg.steps, seed)
+
+    monkeypatch.setattr(bench_mass, "run_one", fake_run)
+    monkeypatch.setattr(bench_mass.time, "thread_time", lambda: clock[0])
+    cfg = MassConfig.of(env="E4", robots=12, strategies="552", radius=13, steps=200, seeds=(1,)).validate()
+    res, cpu = bench_mass._kernel_cpu(cfg, 1)
+    assert res == ("result", 200, 1)
+    # the run's set-up and 200 steps, less the cheaper one-step run's set-up and step
+    assert cpu == pytest.approx(0.0060 + 200e-6 - (0.0058 + 1e-6))
+
+
+def test_unprofiled_figure_of_a_real_run_is_its_own_result():
     from pherocom.tools.bench_mass import _kernel_cpu
 
     cfg = MassConfig.of(env="E4", robots=12, strategies="552", radius=13, steps=200, seeds=(1,)).validate()
     res, cpu = _kernel_cpu(cfg, 1)
-    assert res.steps == 200
-    assert 0 < cpu * 1e9 / (200 * 12 - 12) < 1500
+    assert res.steps == 200 and cpu >= 0
