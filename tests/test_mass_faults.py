@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from pherocom.agent.radius import Radius
-from pherocom.agent.rng import make_state
 from pherocom.world import faults, lockstep
-from pherocom.world.mass import MassConfig, _kernel_args, run_one
+from pherocom.world.mass_run import lockstep_setup
+from pherocom.world.mass import MassConfig, run_one
 
 BASE = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=3000)
 
@@ -84,15 +84,10 @@ def test_gilbert_elliott_loss_has_its_mean_and_its_bursts():
 def test_loss_draws_do_not_depend_on_the_order_senders_are_visited_in():
     """The bucket grid visits senders in another order than the scan: with loss the run is the same."""
     cfg = MassConfig.of(env="E4", robots=70, strategies="552", radius=3, steps=300, loss="ge:0.2,0.3,0.1,0.9")
-    m, p, n, strat, starts, radius = _kernel_args(cfg)
     out = []
     for bucket in (0, 2):
-        fail_at, join_at = cfg.fault_schedule()
-        fx = faults.new_faults(cfg.loss, 0, fail_at, join_at, cfg.n_steps, 9, radius, m.shape)
-        st = lockstep.new_state(m.free, m.n_rooms, starts, cfg.n_steps, False, radius, p.psi_min, bucket, fx)
-        lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, False, cfg.n_steps, p.beta, p.psi_min,
-                         p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, make_state(9),
-                         np.zeros((0, n, 2), np.int16), None, False, None, None)  # as mass runs: no signature of its own
+        st, _, _, args = lockstep_setup(cfg, 9, np.zeros((0, cfg.n_robots, 2), np.int16), bucket=bucket)
+        lockstep.advance(*args(cfg.n_steps))
         out.append((st.S.copy(), st.aggs.copy(), st.fx.lost.copy(), st.cellsteps.copy()))
     assert out[0][1].sum() > 0 and out[0][2].sum() > 0
     for a, b in zip(*out):

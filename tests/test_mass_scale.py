@@ -25,6 +25,7 @@ from pherocom.agent.params import parse_strategy_code
 from pherocom.agent.rng import make_state
 from pherocom.agent.vibit import effective_radius
 from pherocom.world import lockstep
+from pherocom.world.mass_run import lockstep_setup
 from pherocom.world.mass import MassConfig, engine_bytes, run_one
 
 # (env, robots, strategies, radius, iaca, steps, seed) -> hash from the old kernel
@@ -82,14 +83,11 @@ def _whole_run(cfg, seed):
 
 def _chunked_run(cfg, seed, bucket, chunks):
     """The same run in uneven chunks of steps, with the bucket side forced (0: scan everyone)."""
-    m, p, strat, starts, radius = _inputs(cfg)
     trails = np.zeros((cfg.n_steps, cfg.n_robots, 2), np.int16)
-    st = lockstep.new_state(m.free, m.n_rooms, starts, cfg.n_steps, cfg.scenario.radius.iaca, radius, p.psi_min, bucket=bucket)
-    rng = make_state(seed)
+    st, _, _, args = lockstep_setup(cfg, seed, trails, bucket=bucket)
     ends = sorted({*np.linspace(0, cfg.n_steps, chunks + 1).astype(int)[1:], 1, cfg.n_steps})
     for t1 in ends:
-        lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, cfg.scenario.radius.iaca, t1, p.beta, p.psi_min,
-                         p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, rng, trails, None, False, None, None)
+        lockstep.advance(*args(t1))
     return _digest([*lockstep.outputs(st), trails])
 
 

@@ -12,26 +12,22 @@ import numpy as np
 import pytest
 
 from pherocom.agent.radio import RadioModel
-from pherocom.agent.rng import make_state
 from pherocom.agent.vibit import Message
 from pherocom.agent.vibit_rule import VibitRule
 from pherocom.deploy.cli import main
 from pherocom.transport.link import Receiver
 from pherocom.transport.wire import encode
-from pherocom.world import lockstep, radio_link
-from pherocom.world.mass import MassConfig, _kernel_args, delta_state, run_one, summarize
+from pherocom.world import lockstep
+from pherocom.world.mass_run import lockstep_setup
+from pherocom.world.mass import MassConfig, run_one, summarize
 
 BASE = MassConfig.of(env="E1", robots=3, strategies="552", radius=6, steps=400)
 
 
 def _logged_run(cfg: MassConfig, seed: int, log: int = 20_000):
     """One run of the kernel with every radio verdict logged (world/radio_link.py: RadioLink.log)."""
-    m, p, n, strat, starts, radius = _kernel_args(cfg)
-    st = lockstep.new_state(m.free, m.n_rooms, starts, cfg.n_steps, False, radius, p.psi_min)
-    rl = radio_link.new_link(cfg.radio_model, n, seed, log=log)
-    lockstep.advance(st, m.free, m.rooms, m.n_rooms, strat, radius, False, cfg.n_steps, p.beta, p.psi_min,
-                     p.psi_max, p.gains(), p.r_v, p.mu, p.nu, p.inertial_force, make_state(seed),
-                     np.zeros((0, n, 2), np.int16), delta_state(cfg, seed), False, None, rl)
+    st, _, rl, args = lockstep_setup(cfg, seed, np.zeros((0, cfg.n_robots, 2), np.int16), radio_log=log)
+    lockstep.advance(*args(cfg.n_steps))
     k = int(rl.nlog[0])
     assert 0 < k <= log
     return rl.log[:k], rl, st

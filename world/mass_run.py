@@ -83,18 +83,21 @@ def delta_state(cfg: MassConfig, seed: int) -> vibit.FullState | vibit.DeltaStat
                                 diagnose=cfg.diagnose, catch=rule.catch_up, enter=rule.enter, quiet=rule.quiet)
 
 
-def lockstep_setup(cfg: MassConfig, seed: int, trails: np.ndarray, prof: np.ndarray | None = None):
+def lockstep_setup(cfg: MassConfig, seed: int, trails: np.ndarray, prof: np.ndarray | None = None, *,
+                   bucket: int | None = None, radio_log: int = 0):
     """A lockstep run's state before its first step, its ViBIT rule and radio states (None on the
-    paper's path) and ``args(t1)``: world.lockstep.advance's arguments to run up to step ``t1``."""
+    paper's path) and ``args(t1)``: world.lockstep.advance's arguments to run up to step ``t1``.
+    Tests: ``bucket`` forces the bucket side (world.lockstep.new_state), ``radio_log`` keeps the
+    first that many radio verdicts (world.radio_link.new_link)."""
     m, p, n, strat, starts, radius = _kernel_args(cfg)
     iaca = cfg.scenario.radius.iaca
     fx = None
     if cfg.fault_tag:
         fail_at, join_at = cfg.fault_schedule()
         fx = faults.new_faults(cfg.loss, cfg.latency, fail_at, join_at, cfg.n_steps, seed, radius, m.shape)
-    st = new_state(m.free, m.n_rooms, starts, cfg.n_steps, iaca, radius, p.psi_min, fx=fx)
+    st = new_state(m.free, m.n_rooms, starts, cfg.n_steps, iaca, radius, p.psi_min, bucket, fx)
     dx = delta_state(cfg, seed)
-    rl = radio_link.new_link(cfg.radio_model, n, seed) if radius > 0 and not iaca else None
+    rl = radio_link.new_link(cfg.radio_model, n, seed, radio_log) if radius > 0 and not iaca else None
     rng = make_state(seed)
     gains = p.gains()
 
