@@ -12,7 +12,7 @@ import pytest
 
 
 SUBPACKAGES = ("agent", "world", "transport", "deploy", "tools")
-MODULES = sorted(
+MODULES = ["pherocom"] + sorted(
     m.name
     for sub in SUBPACKAGES
     for m in pkgutil.walk_packages(importlib.import_module(f"pherocom.{sub}").__path__, f"pherocom.{sub}.")

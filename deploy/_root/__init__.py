@@ -43,21 +43,63 @@ def _cache_bases():
             Path(tempfile.gettempdir()) / "pherocom")
 
 
+# Superseded compiled kernels are pruned when a new folder of their kind is made: the most recent
+# KEEP_FOLDERS stay, and nothing used in the last PRUNE_AFTER_S (a run from another checkout or an
+# older source may be loading from it now). Each source edit makes a new folder, ~5 MB each.
+KEEP_FOLDERS = 4
+PRUNE_AFTER_S = 3 * 86400
+
+
 def cache_folder(name: str, create: bool = True):
     """A writable folder ``name`` under the user's cache (else the temporary folder), created;
-    None if neither can hold it. ``create=False``: the first such folder that exists, or None."""
+    None if neither can hold it. ``create=False``: the first such folder that exists, or None.
+    The folder is marked as used now (``prune_folders`` keeps the recently used ones)."""
     for base in _cache_bases():
         if not create:
             if (base / name).is_dir():
                 return base / name
             continue
         try:
+            new = not (base / name).is_dir()
             (base / name).mkdir(parents=True, exist_ok=True)
             if _os.access(base / name, _os.W_OK):
+                _os.utime(base / name)
+                if new:
+                    prune_folders(base, name.split("-", 1)[0] + "-", keep=name)
                 return base / name
         except OSError:
             continue
     return None
+
+
+def prune_folders(base, prefix: str, keep: str = "", now: float | None = None) -> list[str]:
+    """Remove the folders ``prefix*`` of ``base`` past the KEEP_FOLDERS most recently used
+    (modified) that were not used in the last PRUNE_AFTER_S seconds, never ``keep``; their names.
+
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> for i in range(7):
+    ...     (d / f"numba-{i}").mkdir(); _os.utime(d / f"numba-{i}", (i * 86400, i * 86400))
+    >>> (d / "aot-0").mkdir()
+    >>> prune_folders(d, "numba-", now=10 * 86400)  # days 6..3 are the 4 kept; 2 and 1 are 8-9 days old
+    ['numba-2', 'numba-1', 'numba-0']
+    >>> sorted(p.name for p in d.iterdir())
+    ['aot-0', 'numba-3', 'numba-4', 'numba-5', 'numba-6']
+    """
+    import shutil
+    import time
+
+    now = time.time() if now is None else now
+    try:
+        found = [(p.stat().st_mtime, p) for p in base.iterdir() if p.name.startswith(prefix) and p.is_dir()]
+    except OSError:
+        return []
+    gone = []
+    for mtime, p in sorted(found, key=lambda f: f[0], reverse=True)[KEEP_FOLDERS:]:
+        if p.name != keep and now - mtime > PRUNE_AFTER_S:
+            shutil.rmtree(p, ignore_errors=True)
+            gone.append(p.name)
+    return gone
 
 
 def _numba_cache_dir() -> None:
