@@ -68,6 +68,28 @@ def test_reproduce_again_runs_nothing_and_redraws(report_dir, capsys):
     assert (report_dir / "REPORT.md").stat().st_size > 1000
 
 
+def test_plan_prints_the_estimates_and_runs_or_creates_nothing(tmp_path, report_dir, capsys):
+    out = tmp_path / "new"
+    assert main(["reproduce", "--tiny", "--plan", "--out", str(out), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert "0 already stored" in err and "degradation" in err and "in all about" in err, err
+    teams = re.search(r"time by team: (.*); nothing was run", err).group(1)
+    assert {"E1/3", "E1x2/3", "E4/12", "E4/36"} <= {t.split()[0] for t in teams.split(", ")}, teams
+    assert not out.exists()  # a plan makes no folder and no store
+    with ResultStore(report_dir / "results.sqlite") as s:
+        before, sessions = s.count(), len(s.sessions())
+    assert main(["reproduce", "--tiny", "--plan", "--out", str(report_dir), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert "0 to run" in err and "time by team: nothing to run" in err, err
+    with ResultStore(report_dir / "results.sqlite") as s:
+        assert (s.count(), len(s.sessions())) == (before, sessions)
+
+
+def test_plan_and_report_only_together_are_a_usage_error(tmp_path, capsys):
+    assert main(["reproduce", "--tiny", "--plan", "--report-only", "--out", str(tmp_path)]) == 2
+    assert "--plan and --report-only" in capsys.readouterr().err
+
+
 def test_paper_numbers_appear_next_to_ours_with_paper_steps(tmp_path):
     """With the paper's steps (E1 only, 2 seeds), the tables carry the paper's numbers and differences."""
     from pherocom.tools.report import Group, Plan, write_report

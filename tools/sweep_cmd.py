@@ -96,6 +96,8 @@ def add_sweep_commands(subparsers) -> None:
     q.add_argument("--trails", choices=["auto", "swarm", "mass"], default="auto",
                    help="where the E3x2 trails come from (auto: the pymunk swarm if it runs, else the mass engine)")
     q.add_argument("--report-only", action="store_true", help="run nothing; write the report from what is stored")
+    q.add_argument("--plan", action="store_true",
+                   help="run nothing; print what would run, its time estimate per section and per team")
     q.add_argument("--yes", "-y", action="store_true", help="do not ask before a run of more than an hour")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_reproduce)
@@ -273,7 +275,13 @@ class _Declined(Exception):
     """The user answered no to a long run."""
 
 
+class _PlanShown(Exception):
+    """--plan: the plan line is printed, nothing runs."""
+
+
 def cmd_reproduce(args) -> int:
+    if args.plan and args.report_only:
+        raise UsageError("--plan and --report-only: give one (both run nothing)")
     if args.report_only:
         args.scheduler = None  # runs nothing
     return _with_executor(args, "reproduce", _cmd_reproduce, Path(args.out) / "results.sqlite")
@@ -292,9 +300,13 @@ def _cmd_reproduce(args, ex) -> int:
     if not str(args.out).strip():
         raise UsageError("--out is empty: give a folder")
     out_dir = Path(args.out)
-    make_out_dir(out_dir)
+    stored = out_dir / "results.sqlite"
+    if args.plan:  # what is stored counts; nothing is created
+        store = _open_store(stored if stored.is_file() else ":memory:")
+    else:
+        make_out_dir(out_dir)
+        store = _open_store(stored)
     plan = report.make_plan(mode, seeds=args.seeds, steps=args.steps)
-    store = _open_store(out_dir / "results.sqlite")
     try:
         if not args.report_only:
             pending, _ = sw.plan_jobs(plan.setups, (), store, plan.seeds_for)
@@ -312,6 +324,13 @@ def _cmd_reproduce(args, ex) -> int:
                      + (f" ({ex.describe()})" if ex is not None else "")
                      + "; then " + ", ".join(f"{name} {format_duration(v)}" for name, v in parts)
                      + f"; in all about {format_duration(est + sum(v for _, v in parts))}")
+                if args.plan:
+                    by = report.seconds_by_team(jobs, cost)
+                    total = max(1e-9, sum(v for _, v in by))
+                    _err("pherocom reproduce --plan: the mass runs' time by team: " + (", ".join(
+                        f"{name} {format_duration(v / max(1, workers))} ({100 * v / total:.0f} %)" for name, v in by)
+                        or "nothing to run") + "; nothing was run")
+                    raise _PlanShown
                 est += sum(v for _, v in parts)
                 if est > 3600 and not args.yes and sys.stdin.isatty():
                     ans = input(f"This takes about {format_duration(est)}; it can be interrupted and resumed. "
@@ -327,6 +346,8 @@ def _cmd_reproduce(args, ex) -> int:
             except _Declined:
                 _err("pherocom reproduce: nothing run")
                 return 1
+            except _PlanShown:
+                return 0
             if res.interrupted:
                 _err(sw.interrupted_message("reproduce", res, out_dir / "results.sqlite"))
                 return 130

@@ -11,10 +11,10 @@ estimates.py the plan line's time per section (rule_timing.py times the ViBIT ru
 from .data import GroupData, ReportDraft, collect, iaca_equivalent_comm, reach_radius
 from .draft import Draft, SwarmRunner
 from .estimates import reference_figure_seconds, runs_rule_sections, section_estimates
-from .plan import CODES, R_ALL, TRAIL_CODES, Group, Plan, make_plan
+from .plan import CODES, R_ALL, TRAIL_CODES, Group, Plan, make_plan, seconds_by_team
 from .rule_timing import rule_costs
 from .write import write_report
 
 __all__ = ["CODES", "R_ALL", "TRAIL_CODES", "Draft", "Group", "GroupData", "Plan", "ReportDraft", "SwarmRunner",
            "collect", "iaca_equivalent_comm", "make_plan", "reach_radius", "reference_figure_seconds",
-           "rule_costs", "runs_rule_sections", "section_estimates", "write_report"]
+           "rule_costs", "runs_rule_sections", "seconds_by_team", "section_estimates", "write_report"]

@@ -110,6 +110,16 @@ class Plan:
         return study_scale.MODES[self.mode if self.mode in study_scale.MODES else "quick"]
 
 
+def seconds_by_team(jobs, cost: CostModel | None = None) -> list[tuple[str, float]]:
+    """Estimated seconds on one thread of ``jobs`` (tools.sweep.Job) per environment and team
+    ('E4/36'), most first: where a long plan's time goes."""
+    by: dict[str, float] = {}
+    for j in jobs:
+        name = f"{j.setup.env}/{j.setup.robots}"
+        by[name] = by.get(name, 0.0) + estimate_seconds(j.setup, cost)
+    return sorted(by.items(), key=lambda kv: -kv[1])
+
+
 def make_plan(mode: str = "quick", seeds: int | None = None, steps: int | None = None) -> Plan:
     """The setups of ``mode``: 'quick' (~30 min on 2 cores), 'full' (the paper's 100 seeds), 'tiny' (tests)."""
     finite_q12 = ("0", "1", "2", "3", "4", "6", "8", "9", "10", "11", "12", "13", "14", "16", "20")
