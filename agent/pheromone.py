@@ -28,6 +28,9 @@ accepts = njit(cache=True, nogil=True, inline="always")(_accepts_rule)
 
 _RENORM_BELOW = 1e-150
 AHEAD = 6  # rows a merge prefetches ahead (agent.simd.prefetch_row); its first rows before it starts
+# bytes of a team's grids above which merges prefetch rows: below, the hints cost more than they save
+# (measured: 12 robots' 0.9 MB and 36 robots' 2.7 MB on E4, where prefetching cost 5-30 %; 100 robots' 7.7 MB gain)
+PREFETCH_ABOVE = 4 << 20
 
 
 def new_grid(h: int, w: int, psi_min: float) -> tuple[np.ndarray, np.ndarray]:
@@ -110,6 +113,12 @@ def renormalise(S, scale, psi_min):
             S[y, x] = v if v > psi_min else psi_min
     scale[0] = 1.0
     scale[1] = 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def merge_ahead(n, S):
+    """merge_window's ``ahead`` for the merges among a team's ``n`` grids like ``S``."""
+    return AHEAD if n * S.size * S.itemsize > PREFETCH_ABOVE else 0
 
 
 @njit(cache=True, nogil=True)

@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.decision import SCRATCH_ROWS, decide_into
-from pherocom.agent.pheromone import AHEAD, accepts, deposit, evaporate, merge_window, window
+from pherocom.agent.pheromone import accepts, deposit, evaporate, merge_ahead, merge_window, window
 from pherocom.agent.rng import randint
 
 from . import cycles, faults, radio_link, vibit
@@ -79,13 +79,6 @@ class LockstepState(NamedTuple):
 
 
 SCAN_MAX_ROBOTS = 64  # up to this many robots a receiver scans every sender (measured: buckets cost more)
-PREFETCH_ABOVE = 4 << 20  # bytes of grids above which merges prefetch rows (below, the hints cost more than they save)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def merge_ahead(S):
-    """Rows a merge prefetches ahead in these grids (agent.pheromone.merge_window's ``ahead``)."""
-    return AHEAD if S.size * S.itemsize > PREFETCH_ABOVE else 0
 
 
 def bucket_side(n: int, radius: int, shape: tuple[int, int]) -> int:
@@ -278,7 +271,7 @@ def _aggregate(i, idx, y, x, t, py, px, S, scales, msg_pos, counter, rank, prev_
                             got = -1  # the radio lost the frame (the whole window)
                         elif delayed:  # j's window as it was `latency` steps ago (MassConfig refuses a variant with latency)
                             merge_window(S[i], scales[i], fx.ring_v[j, faults.slot(fx, t, rank[j] < idx)],
-                                         1.0, y0, x0, 0, 0, hh, ww, psi_min)
+                                         1.0, y0, x0, 0, 0, hh, ww, psi_min, ahead)
                             got = hh * ww
                         else:
                             merge_window(S[i], scales[i], S[j], scales[j, 0], y0, x0, y0, x0, hh, ww, psi_min, ahead)
@@ -343,7 +336,7 @@ def advance(
     tp = sc[0]
     n_visited = sc[1]
     communicate = radius > 0 and not iaca
-    ahead = merge_ahead(S)
+    ahead = merge_ahead(S.shape[0], S[0])
     c0 = cycles.start(prof)
     for t in range(sc[2], t1):
         faults.apply_events(fx, t, counter)

@@ -17,7 +17,7 @@ from numba import njit
 
 from pherocom.agent.vibit_delta import after_send, alone, ask, catch_up, full_now, mark_sent, since
 from pherocom.agent.vibit_sent import NEVER
-from pherocom.agent.pheromone import merge_window
+from pherocom.agent.pheromone import merge_ahead, merge_window
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
@@ -165,7 +165,7 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
     dx.heard[i, j] = t
     dx.lastany[i] = t
     if dx.full[j]:
-        merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
+        merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min, merge_ahead(dx.wire.tot.shape[0], S))
         got = hh * ww
     else:
         got = merge_cells(S, scale, Sj, scale_j, carried, psi_min)

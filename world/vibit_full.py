@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 from numba import njit
 
-from pherocom.agent.pheromone import merge_window
+from pherocom.agent.pheromone import merge_ahead, merge_window
 
 from . import radio_link, vibit_bytes, vibit_loss
 from .vibit_bytes import Wire
@@ -42,5 +42,5 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
         return -1
     if rl is not None and not radio_link.passes(rl, free, i, j, c, my, mx, y, x, hh * ww):
         return -1
-    merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min)
+    merge_window(S, scale, Sj, scale_j, y0, x0, y0, x0, hh, ww, psi_min, merge_ahead(dx.wire.tot.shape[0], S))
     return hh * ww
