@@ -13,8 +13,8 @@ in step at. A sender takes as base the oldest step counter among the neighbours 
 (their acks say they took one of its last SYNC_HEARS messages), or a full window when one of
 them was never in step (once: not while that window is on its way, ``served``). Nobody to keep
 in step: the message carries nothing. No echo: a cell whose value came from neighbour k is not
-sent back to k (``sync_excl``); a message that leaves such cells out says so, and only the
-receivers it marks served count themselves in step after it. Measured at E4/12/552/r_t 13
+sent back to k (``sync_excl``: without k the base is one of two values); a message that leaves
+such cells out says so, and only the receivers it marks served count themselves in step after it. Measured at E4/12/552/r_t 13
 (README): the full window's task-points over 60 + 60 seeds for 159 bytes signed, 94 unsigned.
 
 >>> import numpy as np
@@ -24,8 +24,10 @@ receivers it marks served count themselves in step after it. Measured at E4/12/5
 7
 >>> sync_base(10, np.array([9]), np.array([0]), 0), sync_base(10, np.array([8]), np.array([0]), 9)  # never in step
 (0, 10)
->>> out = np.zeros(2, np.int64); sync_excl(10, np.array([9, 8]), np.array([7, 5]), 0, out); out.tolist()
-[5, 7]
+>>> sync_excl(10, np.array([9, 8]), np.array([7, 5]), 0)  # base 5, neighbour 1's; without it: 7
+(5, 1, 7)
+>>> sync_excl(10, np.array([9, 8]), np.array([5, 5]), 0), sync_excl(10, np.array([9]), np.array([7]), 0)  # a tie; alone
+((5, 0, 5), (7, 0, 10))
 """
 
 from __future__ import annotations
@@ -64,41 +66,41 @@ def served(c, heard, step, lastfull):
     return hears(c, heard) and not (step <= 0 and heard < lastfull)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def fold_base(low, q_low, second, v, q):
+    """Neighbour q, in step at ``v``, into (the smallest step counter so far, whose, the next)."""
+    if v < low:
+        return v, q, low
+    if v < second:
+        return low, q_low, v
+    return low, q_low, second
+
+
+@njit(cache=True, nogil=True)
+def sync_excl(c, peer_heard, peer_step, lastfull):
+    """(base, q, second) of my message ``c`` from my neighbours' acks (``peer_heard[k]``: my latest
+    counter neighbour k took, 0 = none; ``peer_step[k]``: my counter it is in step at, 0 = never)
+    among those it serves (``served``; ``lastfull``: the counter of my latest full window, -1 =
+    always send one to a neighbour never in step). ``base``: 0 = a full window, ``c`` = nobody to
+    serve (the message carries nothing). Without neighbour k the base would be ``second`` for
+    ``k == q`` (the one in step at the smallest counter, alone; -1 = none) and ``base`` for every
+    other: the only two values there are. A cell whose value came from q in a merge (and has not
+    changed since) needs base ``second`` only: q has it already (it told me), so it is not sent
+    back to q (no echo; no other neighbour's cell can be left out, its base being the message's).
+    Such a message is complete only for the neighbours it serves (those that hear me, marked in
+    its acks): it says so (``echo``), and a receiver it does not serve is not in step after it."""
+    low, q_low, second = c, -1, c
+    for q in range(peer_heard.size):
+        if served(c, peer_heard[q], peer_step[q], lastfull):
+            low, q_low, second = fold_base(low, q_low, second, peer_step[q], q)
+    return low, q_low, second
+
+
 @njit(cache=True, nogil=True)
 def sync_base(c, peer_heard, peer_step, lastfull):
-    """Base of my message ``c`` from my neighbours' acks (``peer_heard[k]``: my latest counter
-    neighbour k took, 0 = none; ``peer_step[k]``: my counter it is in step at, 0 = never) among
-    those it serves (``served``; ``lastfull``: the counter of my latest full window, -1 = always
-    send one to a neighbour never in step): 0 = a full window, ``c`` = nobody to serve (the
-    message carries nothing)."""
-    a = c
-    for k in range(peer_heard.size):
-        if not served(c, peer_heard[k], peer_step[k], lastfull):
-            continue  # it does not hear me (or my full window is on its way): nothing to keep in step
-        if peer_step[k] <= 0:
-            return 0
-        a = min(a, peer_step[k])
-    return a
-
-
-@njit(cache=True, nogil=True)
-def sync_excl(c, peer_heard, peer_step, lastfull, out):
-    """``out[k]``: the base my message ``c`` would have without neighbour k (``c``: nobody else
-    needs anything). A cell whose value came from k in a merge (and has not changed since) needs
-    this base only: k has it already (it told me), so it is not sent back to k. Such a message
-    is complete only for the neighbours it serves (those that hear me, marked in its acks): it
-    says so (``echo``), and a receiver it does not serve is not in step after it."""
-    low, q_low, second = c, -1, c  # the smallest step counter below c among those served, whose, and the next
-    for q in range(peer_heard.size):  # one pass (min without k = the smallest, or the second for its owner)
-        if not served(c, peer_heard[q], peer_step[q], lastfull):
-            continue
-        v = peer_step[q]
-        if v < low:
-            low, q_low, second = v, q, low
-        elif v < second:
-            second = v
-    for k in range(peer_heard.size):
-        out[k] = second if k == q_low else low
+    """The base of my message ``c`` (sync_excl's first value): 0 = a full window, ``c`` = nobody
+    to serve."""
+    return sync_excl(c, peer_heard, peer_step, lastfull)[0]
 
 
 @njit(cache=True, nogil=True)
@@ -126,56 +128,40 @@ def in_step_after(base, full, step, echo, served):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def slot_of(ids, k):
-    """The index q with ids[q] == k in ascending unique ``ids`` (-1: none); O(1) when ids[k] == k."""
-    if k < ids.size and ids[k] == k:
-        return k
-    lo, hi = 0, ids.size
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if ids[mid] < k:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo if lo < ids.size and ids[lo] == k else -1
-
-
-@njit(cache=True, nogil=True, inline="always")
-def sync_carries(r, e, c, base, full, k, same, ids, excl, echo):
-    """Does message ``c`` of base ``base`` carry a cell that rose at message ``r`` and has been in
-    every window since message ``e`` (``c``: it enters now)? Not when its value came from neighbour
-    ``ids[q] == k`` (``same``: its stored value is still the one k's merge set) and that neighbour's
-    base ``excl[q]`` is not older than the rise and the stay (no echo; ``echo[0]`` counts them)."""
+def sync_carries(r, e, c, base, full, src, srcval, yy, xx, s, q, second, echo):
+    """Does message ``c`` of base ``base`` carry cell (yy, xx), of stored value ``s``, that rose at
+    message ``r`` and has been in every window since message ``e`` (``c``: it enters now)? Not when
+    its value came from neighbour ``q`` (``src``, and ``srcval`` is still the value q's merge set)
+    whose base ``second`` (sync_excl) is not older than the rise and the stay (no echo; ``echo[0]``
+    counts them). The grids are read only when the answer depends on them."""
     new = full or r > base or e > base
-    if new and not full and k >= 0 and same:
-        q = slot_of(ids, k)
-        if q >= 0 and r <= excl[q] and e <= excl[q]:
-            new = False
-            echo[0] += 1
+    if (new and not full and q >= 0 and r <= second and e <= second and src[yy, xx] == q
+            and srcval[yy, xx] == s):
+        new = False
+        echo[0] += 1
     return new
 
 
 @njit(cache=True, nogil=True, inline="always")
-def sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, ids, excl, echo):
+def sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, q, second, echo):
     """mark_sync's rule on one cell of the window (``entering``: not in the previous message's
     window): notes a rise and the start of its stay, and says whether message ``c`` of base
     ``base`` carries it (sync_carries)."""
     s = note_rise(S, P, rose, yy, xx, c)
     if entering:
         inwin[yy, xx] = c
-    return sync_carries(rose[yy, xx], inwin[yy, xx], c, base, full, src[yy, xx], srcval[yy, xx] == s, ids, excl,
-                        echo)
+    return sync_carries(rose[yy, xx], inwin[yy, xx], c, base, full, src, srcval, yy, xx, s, q, second, echo)
 
 
 @njit(cache=True, nogil=True)
-def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, present, prev, src, srcval, ids, excl,
+def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, present, prev, src, srcval, q, second,
               echo):
     """Cells of the window (y0, x0, hh, ww) message ``c`` of base ``base`` carries, into
     ``present[:hh, :ww]``; returns their number (base 0: all). ``rose`` as mark_sent's; ``inwin``:
     the counter of the message from which each cell has been in every window (``prev``: the
-    previous message's window, hh = 0 none). A cell whose value came from neighbour ``ids[q]``
-    (``src``/``srcval``, merge_noting; ``ids`` ascending, each once) needs only base ``excl[q]``
-    (sync_excl): no echo; ``echo[0]`` counts the cells left out so. A renormalised grid sends
+    previous message's window, hh = 0 none). A cell whose value came from neighbour ``q``
+    (``src``/``srcval``, merge_noting) needs only base ``second`` (sync_excl): no echo; ``echo[0]``
+    counts the cells left out so. A renormalised grid sends
     the whole window. (The lockstep kernel visits only the cells that can change or be carried, and
     decides each with the same sync_carries: world/vibit_sync.py.)"""
     full = base <= 0
@@ -189,7 +175,7 @@ def mark_sync(S, P, rose, inwin, c, base, scale0, pscale, y0, x0, hh, ww, presen
         for j in range(ww):
             xx = x0 + j
             new = sync_cell(S, P, rose, inwin, c, base, full, yy, xx, not (row_in and px0 <= xx < px0 + pww),
-                            src, srcval, ids, excl, echo)
+                            src, srcval, q, second, echo)
             present[i, j] = new
             n += new
     return n
@@ -234,14 +220,12 @@ class SyncSender(FullSender):
         near = sorted(k for k, s in self.heard.items() if now - s <= SYNC_NEAR)
         peer = np.array([self.peer.get(k, (0, 0)) for k in near], np.int64).reshape(-1, 2)
         ph, ps = peer[:, 0].copy(), peer[:, 1].copy()
-        base = sync_base(c, ph, ps, self.lastfull)
-        excl = np.empty(len(near), np.int64)
-        sync_excl(c, ph, ps, self.lastfull, excl)
+        base, q, second = sync_excl(c, ph, ps, self.lastfull)
         present = np.empty((hh, ww), np.bool_)
         echo = np.zeros(1, np.int64)
         n = mark_sync(self.S, self.sent_S, self.rose, self.inwin, c, base, self.scale[0], self.sent_scale,
-                      y0, x0, hh, ww, present, self.prev_window, self.src, self.srcval, np.array(near, np.int64), excl,
-                      echo)
+                      y0, x0, hh, ww, present, self.prev_window, self.src, self.srcval, near[q] if q >= 0 else -1,
+                      second, echo)
         self.prev_window[:] = (y0, x0, hh, ww)
         acks = tuple((k, self.took[k], self.in_step.get(k, 0), bool(served(c, h, s, self.lastfull)))
                      for k, h, s in zip(near, ph, ps))

@@ -7,7 +7,7 @@ bases, many raised cells, whole windows), and a team whose robots fail and join.
 import numpy as np
 
 from pherocom.agent.vibit_rule import VibitRule
-from pherocom.agent.vibit_sync import SYNC_NEAR, mark_sync, sync_base, sync_excl, whole
+from pherocom.agent.vibit_sync import SYNC_NEAR, mark_sync, sync_excl, whole
 from pherocom.world import aot_kernels
 from pherocom.world.mass import MassConfig
 from pherocom.world.mass_run import lockstep_setup
@@ -31,13 +31,11 @@ def _sends_as_the_rule(cfg: MassConfig, seed: int) -> tuple[int, int, int]:
             c = int(st.counter[i])
             near = np.array([k for k in range(n) if k != i and t - dx.heard[i, k] <= SYNC_NEAR], np.int64)
             ph, ps = dx.peer_heard[i, near].copy(), dx.peer_step[i, near].copy()
-            base = sync_base(c, ph, ps, lastfull[i])
-            excl = np.empty(near.size, np.int64)
-            sync_excl(c, ph, ps, lastfull[i], excl)
+            base, q, second = sync_excl(c, ph, ps, lastfull[i])
             y0, x0, hh, ww = (int(v) for v in dx.prevwin[i])
             present, echo = np.empty((hh, ww), np.bool_), np.zeros(1, np.int64)
             m = mark_sync(st.S[i], P[i], rose[i], inwin[i], c, base, st.scales[i, 0], pscale[i], y0, x0, hh, ww,
-                          present, prevwin[i], dx.src[i].astype(np.int64), dx.srcval[i], near, excl, echo)
+                          present, prevwin[i], dx.src[i].astype(np.int64), dx.srcval[i], near[q] if q >= 0 else -1, second, echo)
             np.testing.assert_array_equal(dx.P[i], P[i])
             np.testing.assert_array_equal(dx.rose[i], rose[i])
             assert bool(dx.full[i]) == whole(m, hh * ww), (t, i, c)

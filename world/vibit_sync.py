@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from pherocom.agent.vibit_sent import NEVER, note_rise, renormalised
-from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, sync_base, sync_carries, sync_excl, whole
+from pherocom.agent.vibit_sync import SYNC_NEAR, fold_base, in_step_after, served, sync_carries, whole
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
@@ -54,7 +54,6 @@ class SyncState(NamedTuple):
     base: np.ndarray  # (N,) the base of each latest message (0 = full)
     echo: np.ndarray  # (N,) cells that came from a neighbour were left out of it (agent.vibit_sync.sync_excl)
     ackbytes: np.ndarray  # (N,) bytes of the latest message's base and acks
-    sbuf: np.ndarray  # scratch (4, N): neighbours' peer_heard, peer_step, the bases without each, robot ids
     echo1: np.ndarray  # scratch (1,): cells a message left out as echoes
     # marking by events (_mark_sync_events)
     seen: np.ndarray  # (H, W) the send that last visited each cell (token[0] = this one; token[0] + 1: raised this turn)
@@ -69,7 +68,7 @@ class SyncState(NamedTuple):
     wst_n: np.ndarray  # (N, 4) records per bound
     raised: np.ndarray  # (H * W,) int32 the cells this turn's merges raised, each once (packed)
     ntouch: np.ndarray  # (1,) their number
-    winbuf: np.ndarray  # scratch (3, 4): the window being marked, its cells that stayed since the base, and since excl's larger value
+    winbuf: np.ndarray  # scratch (3, 4): the window being marked, its cells that stayed since the base, and since the base without q_low (sync_excl's second)
 
 
 def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], side: int, psi_min: float) -> SyncState:
@@ -86,7 +85,7 @@ def new_sync_state(wire: Wire, diag: Diagnosis, n: int, shape: tuple[int, int], 
         ncarried=np.zeros(n, i8), full=np.ones(n, np.bool_), heard=np.full(nn, NEVER, i8),
         step=np.zeros(nn, i8), took=np.zeros(nn, i8), peer_heard=np.zeros(nn, i8), peer_step=np.zeros(nn, i8),
         ack_took=np.zeros(nn, i8), ack_step=np.zeros(nn, i8), ack_served=np.zeros(nn, np.bool_),
-        base=np.zeros(n, i8), echo=np.zeros(n, np.bool_), ackbytes=np.zeros(n, i8), sbuf=np.zeros((4, n), i8),
+        base=np.zeros(n, i8), echo=np.zeros(n, np.bool_), ackbytes=np.zeros(n, i8),
         echo1=np.zeros(1, i8), seen=np.zeros(shape, i8), token=np.zeros(1, i8),
         lg_cells=np.zeros((n, SYNC_LOG_CELLS), np.int32), lg_from=np.zeros((n, SYNC_LOG), i8),
         lg_to=np.zeros((n, SYNC_LOG), i8), lg_cnt=np.full((n, SYNC_LOG), -1, i8), lg_pos=np.zeros(n, i8),
@@ -114,11 +113,8 @@ def _inside(r, yy, xx):
 @njit(cache=True, nogil=True)
 def _push_window(dx, i, c, y0, x0, hh, ww):
     """Window c of robot i onto its four stacks (each bound's records from the right: counters rising,
-    values falling, so at most one per value). A counter that went back (a failed robot rejoins at
-    1) starts the history again."""
-    top = dx.wst_n[i, 0] - 1
-    if top >= 0 and dx.wst_c[i, 0, top] >= c:
-        dx.wst_n[i, :] = 0
+    values falling, so at most one per value; a robot's counters only rise: a failed one never
+    sends again, a joiner is a new robot)."""
     for d in range(4):
         v = (y0, x0, -(y0 + hh), -(x0 + ww))[d]
         n = dx.wst_n[i, d]
@@ -168,8 +164,8 @@ ENTERING, LEFT, STAYED = range(3)  # where a cell of the window was since the ba
 @njit(cache=True, nogil=True, inline="always")
 def _stay(dx, c, base, where, yy, xx):
     """A counter that compares as the cell's stay (agent.vibit_sync's ``inwin``: in every window
-    since it) does against the base and the bases without each neighbour, which sync_excl takes
-    from two values, the base and the larger ``second``: entering, ``c``; stayed since the base,
+    since it) does against the base and the bases without each neighbour, the two values of
+    agent.vibit_sync.sync_excl, the base and the larger ``second``: entering, ``c``; stayed since the base,
     ``base``; else (in ``(base, c)``) ``base + 1`` when it stayed since ``second`` (the rectangle
     ``winbuf[2]``), else ``c``."""
     if where == ENTERING:
@@ -180,7 +176,7 @@ def _stay(dx, c, base, where, yy, xx):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, ids, excl):
+def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, q_low, second):
     """agent.vibit_sync.sync_cell on one cell of robot i's window that message ``c`` may carry or whose
     state may change (``where``: its stay, from the window history instead of a grid), then the
     log of its rise and the carried list. Returns 1 when carried."""
@@ -189,8 +185,8 @@ def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, ids, exc
         _log_rise(dx, i, c, yy, xx, rose)
     if full:  # a whole window's list is written after (send)
         return 0
-    if not sync_carries(rose[yy, xx], _stay(dx, c, base, where, yy, xx), c, base, False, src[yy, xx],
-                        srcval[yy, xx] == s, ids, excl, dx.echo1):
+    if not sync_carries(rose[yy, xx], _stay(dx, c, base, where, yy, xx), c, base, False, src, srcval, yy, xx, s,
+                        q_low, second, dx.echo1):
         return 0
     _carry(dx, i, c, yy, xx)
     return 1
@@ -206,7 +202,7 @@ def _carry(dx, i, c, yy, xx):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _log_cell(dx, i, c, base, yy, xx, S, rose, src, srcval, ids, excl, tok, q):
+def _log_cell(dx, i, c, base, yy, xx, S, rose, src, srcval, q_low, second, tok, q):
     """A cell of the log of a send after the base (packed), in ``q`` (it stayed in the window since
     the base) and not visited yet this send (so not raised or deposited on now: its value did not
     change since the previous send, and it rose after the base): carried unless it is an echo
@@ -214,8 +210,7 @@ def _log_cell(dx, i, c, base, yy, xx, S, rose, src, srcval, ids, excl, tok, q):
     if not _inside(q, yy, xx) or dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
-    if not sync_carries(rose[yy, xx], base, c, base, False, src[yy, xx], srcval[yy, xx] == S[yy, xx], ids, excl,
-                        dx.echo1):
+    if not sync_carries(rose[yy, xx], base, c, base, False, src, srcval, yy, xx, S[yy, xx], q_low, second, dx.echo1):
         return 0
     _carry(dx, i, c, yy, xx)
     return 1
@@ -239,7 +234,7 @@ def _logs_walk(dx, i, base, c, cells, area):
 
 
 @njit(cache=True, nogil=True)
-def _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, q, plain):
+def _outside(dx, i, c, base, full, S, P, rose, src, srcval, q_low, second, pw, win, q, plain):
     """The cells of the window ``win`` outside ``q`` (by rows): those entering it (``plain``: carried
     unless the grid must say otherwise, as a base below c and no neighbour needing base c make it)
     and those of the previous window ``pw`` that entered it after the base. Returns the number carried."""
@@ -258,14 +253,14 @@ def _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, 
                     _carry(dx, i, c, yy, xx)
                     n += 1
                     continue
-                n += _cell(dx, i, c, base, full, yy, xx, ENTERING, S, P, rose, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, ENTERING, S, P, rose, src, srcval, q_low, second)
             else:
-                n += _cell(dx, i, c, base, full, yy, xx, LEFT, S, P, rose, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, LEFT, S, P, rose, src, srcval, q_low, second)
     return n
 
 
 @njit(cache=True, nogil=True)
-def _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, tok, q, y, x, r_v):
+def _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, q_low, second, tok, q, y, x, r_v):
     """The cells of ``q`` (they stayed in the window since the base) that can change or be carried:
     those this turn's merges raised (``raised``, marked with ``tok``), its deposit around (y, x) and,
     unless ``full``, those in the logs of sends base + 1 .. c - 1 (``scan``: every cell of q instead,
@@ -274,29 +269,29 @@ def _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, to
     if scan:
         for yy in range(q[0], q[0] + q[2]):
             for xx in range(q[1], q[1] + q[3]):
-                n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, q_low, second)
         return n
     for k in range(dx.ntouch[0]):  # raised by this turn's merges (each once)
         cell = dx.raised[k]
         yy, xx = cell >> 16, cell & 0xFFFF
         if _inside(q, yy, xx):
-            n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, ids, excl)
+            n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, q_low, second)
     for yy in range(max(q[0], y - r_v), min(q[0] + q[2], y + r_v + 1)):  # the deposit
         for xx in range(max(q[1], x - r_v), min(q[1] + q[3], x + r_v + 1)):
             if dx.seen[yy, xx] != tok:
                 dx.seen[yy, xx] = tok
-                n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, ids, excl)
+                n += _cell(dx, i, c, base, full, yy, xx, STAYED, S, P, rose, src, srcval, q_low, second)
     if not full:  # the cells that rose after the base
         for k in range(base + 1, c):
             s = k % SYNC_LOG
             for p in range(dx.lg_from[i, s], dx.lg_to[i, s]):
                 cell = np.int64(dx.lg_cells[i, p % SYNC_LOG_CELLS])
-                n += _log_cell(dx, i, c, base, cell >> 16, cell & 0xFFFF, S, rose, src, srcval, ids, excl, tok, q)
+                n += _log_cell(dx, i, c, base, cell >> 16, cell & 0xFFFF, S, rose, src, srcval, q_low, second, tok, q)
     return n
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids, excl):
+def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, q_low, second):
     """agent.vibit_sync.mark_sync for robot i's message c, bit for bit, visiting only the cells that can
     change or be carried. A cell's ``inwin`` > base exactly when it left some window since the base,
     so the cells of the previous window that stayed in every window since (``q``, the intersection
@@ -319,17 +314,14 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
     win, q = dx.winbuf[0], dx.winbuf[1]
     win[0], win[1], win[2], win[3] = y0, x0, hh, ww
     _stayed(dx, i, c if full else base, pw, q)  # full: q is the window's part of pw (no base)
-    second = base
-    for k in range(excl.size):
-        second = max(second, excl[k])
     _stayed(dx, i, max(second, 1), pw, dx.winbuf[2])
     scan = not _logs_walk(dx, i, c - 1 if full else base, c, hh * ww, q[2] * q[3])
     slot = c % SYNC_LOG
     dx.lg_from[i, slot] = dx.lg_pos[i]
     dx.lg_cnt[i, slot] = c
     plain = not full and second < c  # second: the base and every neighbour's base without it, at most
-    n = _outside(dx, i, c, base, full, S, P, rose, src, srcval, ids, excl, pw, win, q, plain)
-    n += _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, ids, excl, tok, q, y, x, r_v)
+    n = _outside(dx, i, c, base, full, S, P, rose, src, srcval, q_low, second, pw, win, q, plain)
+    n += _inside_q(dx, i, c, base, full, scan, S, P, rose, src, srcval, q_low, second, tok, q, y, x, r_v)
     dx.lg_to[i, slot] = dx.lg_pos[i]
     dx.ntouch[0] = 0
     return hh * ww if full else n
@@ -339,29 +331,27 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, ids,
 def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
     """Dissemination number ``c`` of robot i at step t (after its counter moved on), its deposit of
     radius ``r_v`` this turn (cells it must look at): the acks of the message (its neighbours:
-    accepted in the last SYNC_NEAR steps), its base from theirs (agent.vibit_sync.sync_base), the cells
-    it carries."""
+    accepted in the last SYNC_NEAR steps), its base from theirs and the base without the neighbour that
+    holds it (agent.vibit_sync.sync_excl, folded into the walk of the acks), the cells it carries."""
     if c > COUNTER_MAX:
         raise OverflowError("'sync': more than 2**31 - 1 disseminations of one robot (int32 counters per cell)")
     n = dx.step.shape[0]
-    ph, ps, excl, ids = dx.sbuf[0], dx.sbuf[1], dx.sbuf[2], dx.sbuf[3]
     m, ab = 0, 0
+    a, q_low, second = c, -1, c  # sync_excl's
     for k in range(n):
         if k != i and t - dx.heard[i, k] <= SYNC_NEAR:
-            ph[k], ps[k] = dx.peer_heard[i, k], dx.peer_step[i, k]
+            ps = dx.peer_step[i, k]
             tk, sk = dx.took[i, k], dx.step[i, k]
-            sv = served(c, ph[k], ps[k], dx.lastfull[i])
+            sv = served(c, dx.peer_heard[i, k], ps, dx.lastfull[i])
+            if sv:
+                a, q_low, second = fold_base(a, q_low, second, ps, k)
             dx.ack_took[i, k], dx.ack_step[i, k], dx.ack_served[i, k] = tk, sk, sv
             m += 1
             d = tk - c
             ab += _uvar(k) + _uvar(2 * d if d >= 0 else -2 * d - 1) + _uvar((tk - sk + 1 if sk > 0 else 0) * 2 + sv)
         else:
-            ph[k] = ps[k] = 0
             dx.ack_took[i, k] = 0
-        ids[k] = k
-    a = sync_base(c, ph, ps, dx.lastfull[i])
-    sync_excl(c, ph, ps, dx.lastfull[i], excl)
-    nc = _mark_sync_events(dx, i, c, a, S, scale[0], y, x, r_v, y0, x0, hh, ww, ids, excl)
+    nc = _mark_sync_events(dx, i, c, a, S, scale[0], y, x, r_v, y0, x0, hh, ww, q_low, second)
     full = whole(nc, hh * ww)
     if full:
         pres = dx.wire.present[:hh, :ww]
