@@ -16,7 +16,7 @@ in place; 214013 * 2**32 fits an int64, so no overflow).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 RAND_MAX = 32767
 

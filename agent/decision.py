@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .pheromone import read_scaled
 from .rng import randint, uniform

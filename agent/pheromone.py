@@ -17,8 +17,7 @@ renormalised once (amortised O(1)).  ``scale`` is a float64[2] array holding
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
-from numba.extending import overload
+from pherocom.agent.jit import njit, types, overload
 
 from . import simd
 from .vibit import accepts as _accepts_rule

@@ -46,7 +46,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .errors import ModelError
 from .rng import hash_uniform, make_state

@@ -12,13 +12,10 @@ operations in its order (no fused or reassociated arithmetic), so the grids are 
 
 from __future__ import annotations
 
-from llvmlite import ir
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from pherocom.agent.jit import cgutils, deferred, intrinsic, ir, types
 
 LANES = 4
-_F64x4 = ir.VectorType(ir.DoubleType(), LANES)
+_F64x4 = deferred(lambda: ir.VectorType(ir.DoubleType(), LANES))
 
 
 def _splat(builder, x):

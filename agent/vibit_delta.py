@@ -66,7 +66,7 @@ the sender had long before.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .vibit import Message
 from .vibit_full import FullSender

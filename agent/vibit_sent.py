@@ -17,7 +17,7 @@ stored value: then ``P`` becomes ``S`` everywhere and the window goes out whole.
 
 from __future__ import annotations
 
-from numba import njit
+from pherocom.agent.jit import njit
 
 NEVER = -(1 << 62)  # "last heard" of a robot never heard
 

@@ -31,7 +31,7 @@ receivers it marks served count themselves in step after it. Measured at E4/12/5
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .vibit import Message
 from .vibit_full import FullSender

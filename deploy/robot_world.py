@@ -21,7 +21,7 @@ whole model step; these read the same rows.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 
 @njit(cache=True, nogil=True)

@@ -162,3 +162,13 @@ def test_other_sources_or_a_numba_codegen_setting_run_the_jit(built, monkeypatch
     assert "numba's JIT kernels: not built" in capsys.readouterr().err
     monkeypatch.setenv("NUMBA_CPU_NAME", "generic")
     assert _runs_the_jit(built, monkeypatch) == "NUMBA_CPU_NAME is set"
+
+
+def test_the_build_key_reads_numbas_version_from_its_metadata_imported_or_not():
+    """A build made with numba loaded (aot_build) is the build a run without numba looks for."""
+    from importlib.metadata import version
+
+    import numba
+
+    assert aot_kernels.build_key()["numba"] == version("numba") == numba.__version__
+    assert aot_kernels._dist_version("numpy") == version("numpy") == np.__version__

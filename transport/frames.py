@@ -29,7 +29,7 @@ import functools
 import math
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.params import PSI_MIN
 from pherocom.agent.vibit import Message

@@ -8,8 +8,7 @@ without writing them (the mass engine's byte count, world/vibit_bytes.py).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
-from numba.cpython.unsafe.numbers import leading_zeros
+from pherocom.agent.jit import njit, leading_zeros
 
 _EG_MAX = 40  # longest Exp-Golomb prefix + order a decoder accepts (values < 2**41)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import msgpack
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.params import PSI_MAX, PSI_MIN
 from pherocom.agent.vibit import Message

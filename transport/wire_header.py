@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import msgpack
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .wire_quant import DEFAULT_QBITS, QBITS_MAX, QBITS_MIN
 

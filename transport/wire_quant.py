@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.params import PSI_MAX, PSI_MIN
 

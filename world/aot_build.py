@@ -68,7 +68,9 @@ def compile_module(out_dir: Path, verbose: bool = False) -> dict:
 
     from . import lockstep
 
-    from pherocom.agent import rng
+    from pherocom.agent import jit, rng
+
+    jit.materialise()  # pycc types advance's callees and overloads: numba's real objects, registered
 
     args = sample_args()
     cc = CC(aot_kernels.MODULE, source_module=lockstep)

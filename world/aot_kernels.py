@@ -54,15 +54,21 @@ def cpu_flags() -> list[str]:
 
 
 def _dist_version(name: str) -> str:
-    """An installed distribution's version without importing it (importlib.metadata costs ~80 ms)."""
-    mod = sys.modules.get(name)
-    if mod is not None:
-        return str(mod.__version__)
+    """An installed distribution's version from its dist-info metadata, the same whether or not it is
+    imported (a build made by a process with numba loaded is then found by one without it);
+    importlib.metadata, the fallback, costs ~60 ms of a run's start-up."""
     spec = util.find_spec(name)
     if spec is not None and spec.origin:
-        site = Path(spec.origin).parent.parent
-        for d in site.glob(f"{name}-*.dist-info"):
-            return d.name[len(name) + 1:-len(".dist-info")]
+        for d in Path(spec.origin).parent.parent.glob(f"{name}-*.dist-info"):
+            try:
+                with open(d / "METADATA", encoding="utf-8") as f:
+                    for line in iter(f.readline, "\n"):  # the headers end at the first blank line
+                        if line.startswith("Version:"):
+                            return line.split(":", 1)[1].strip()
+                        if not line:
+                            break
+            except OSError:
+                pass
     from importlib.metadata import version
 
     return version(name)

@@ -19,10 +19,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic, overload
+from pherocom.agent.jit import cgutils, intrinsic, ir, njit, overload, types
 
 PHASES = ("decision", "deposit", "scan", "merge", "send_rule", "bytes", "bookkeeping")
 DECIDE, DEPOSIT, SCAN, MERGE, RULE, BYTES, BOOK = range(7)

@@ -44,7 +44,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.errors import UsageError
 from pherocom.agent.pheromone import snapshot

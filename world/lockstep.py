@@ -38,7 +38,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.decision import SCRATCH_ROWS, decide_into
 from pherocom.agent.pheromone import AHEAD, accepts, deposit, evaporate, merge_window, window

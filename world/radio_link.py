@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.radio import RadioModel, link_ok, radio_key
 

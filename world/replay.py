@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.crt_rand import RAND_MAX, crt_rand, crt_shuffle, crt_state
 from pherocom.agent.params import PSI_MIN, ModelError

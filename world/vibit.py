@@ -16,7 +16,7 @@ diagnosis of 'delta' and 'sync' (opt-in) is world/vibit_diagnosis.py.
 
 from __future__ import annotations
 
-from numba.extending import overload
+from pherocom.agent.jit import overload
 
 from pherocom.agent.vibit_rule import DEFAULT_REPEAT
 from pherocom.transport.wire_header import SIGNED_EXTRA_BYTES

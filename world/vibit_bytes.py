@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.transport.wire_bits import delta_size, log_size
 from pherocom.transport.wire_header import SIGNED_EXTRA_BYTES, frame_bytes

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.vibit_delta import after_send, alone, ask, catch_up, full_now, mark_sent, since
 from pherocom.agent.vibit_sent import NEVER

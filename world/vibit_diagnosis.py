@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 D_RX, D_ORDER, D_GAP, D_TAKEN, D_OLD, D_NEW = range(6)
 D_LOG, D_FULL = 6, 11  # D_LOG + k - 1: the log sums of category k; D_FULL: carried last by a full window

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.pheromone import merge_window
 

@@ -9,7 +9,7 @@ times, as one lost radio reception would be.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .vibit_bytes import T_LOST, W_SEED, frames, hash4, message_bytes
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from pherocom.agent.vibit_sent import NEVER, note_rise, renormalised
 from pherocom.agent.vibit_sync import SYNC_NEAR, in_step_after, served, sync_base, sync_carries, sync_excl, whole
