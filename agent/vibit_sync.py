@@ -33,7 +33,7 @@ such cells out says so, and only the receivers it marks served count themselves 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from pherocom.agent.jit import njit
 
 from .vibit import Message
 from .vibit_full import FullSender
