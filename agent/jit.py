@@ -7,8 +7,11 @@ imported, ``njit`` and ``intrinsic`` return stand-ins, ``overload`` records its 
 (a call, an attribute such as ``signatures``, or numba typing it) imports numba, makes every real
 object, puts it in place of its stand-in in every loaded module's namespace (so kernels compile
 against real dispatchers, as numba requires for calls and inlining), and runs the recorded
-registrations. A stand-in held elsewhere (a tuple, a closure) keeps working: it forwards to its
-object, and numba types it as that object. Once numba is in, these are numba's own decorators.
+registrations. A kernel's stand-in held elsewhere (a tuple, a closure) keeps working: it forwards
+to its dispatcher, numba types it as that dispatcher, and it pickles by name; intrinsics and numba's
+modules must be module globals, as they are here. The first use is atomic: other threads wait until
+every object is real, and a failure leaves nothing half made (the next use tries again). Once numba
+is in, these are numba's own decorators.
 The dispatchers are the ones ``numba.njit`` makes from the same functions, so the on-disk cache
 (``cache=True``) and the compiled code are unchanged.
 
@@ -30,6 +33,7 @@ from typing import Any
 
 _LOCK = threading.RLock()
 _numba: Any = None  # the numba module once materialise() ran
+_READY = False  # every stand-in made, placed and registered (set last, under _LOCK)
 _STAND_INS: list[_StandIn] = []
 _REGISTRATIONS: list[tuple[Any, dict, Callable]] = []  # overload(target, **options)(impl), not yet run
 
@@ -39,14 +43,17 @@ class _StandIn:
 
     def __init__(self) -> None:
         self._real: Any = None
-        _STAND_INS.append(self)
+        with _LOCK:
+            _STAND_INS.append(self)
 
     def _make(self) -> Any:
         raise NotImplementedError
 
     def _get(self) -> Any:
-        if self._real is None:
+        if not _READY:
             materialise()
+        if self._real is None:  # asked for while materialise() makes the others (this thread holds _LOCK)
+            self._real = self._make()
         return self._real
 
     def __getattr__(self, name: str) -> Any:
@@ -78,6 +85,16 @@ class Kernel(_StandIn):
     def __repr__(self) -> str:
         return f"<kernel {self.__qualname__} (numba not imported yet)>" if self._real is None else repr(self._real)
 
+    def __reduce__(self):  # by name, as numba's dispatchers pickle: the module's kernel at load
+        return _by_name, (self.__module__, self.__qualname__)
+
+
+def _by_name(module: str, qualname: str) -> Any:
+    obj: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
 
 class _Intrinsic(Kernel):
     def _make(self) -> Any:
@@ -108,19 +125,19 @@ class _Value(_StandIn):
 
 def deferred(make: Callable[[], Any]) -> Any:
     """``make()``, computed when numba is imported (a module's constant of llvmlite's types)."""
-    return make() if _numba is not None else _Value(make)
+    return make() if _READY else _Value(make)
 
 
 def _decorator(cls: type[Kernel], eager: Callable[[], Callable]) -> Callable:
     def decorate(*args, **options):
-        if _numba is not None:
-            return eager()(*args, **options)
-        if len(args) == 1 and inspect.isfunction(args[0]):  # @njit, or njit(py_func, **options)
-            return cls(args[0], options)
-        if args:  # an eager signature: numba compiles at decoration, so numba now
-            materialise()
-            return eager()(*args, **options)
-        return lambda py_func: cls(py_func, options)
+        if args and not (len(args) == 1 and inspect.isfunction(args[0])):
+            materialise()  # an eager signature: numba compiles at decoration, so numba now
+        with _LOCK:  # a stand-in made while another thread materialises would miss its turn
+            if not _READY:
+                if args:  # @njit, or njit(py_func, **options)
+                    return cls(args[0], options)
+                return lambda py_func: decorate(py_func, **options)
+        return eager()(*args, **options)
 
     return decorate
 
@@ -133,7 +150,7 @@ def overload(target: Any, **options) -> Callable:
     """numba.extending.overload, registered when numba is imported (it returns ``impl`` itself)."""
     def register(impl: Callable) -> Callable:
         with _LOCK:
-            if _numba is None:
+            if not _READY:
                 _REGISTRATIONS.append((target, options, impl))
                 return impl
         return importlib.import_module("numba.extending").overload(target, **options)(impl)
@@ -149,35 +166,44 @@ ir = _Attr("llvmlite.ir")
 
 def materialise() -> None:
     """Import numba and put the real objects in place of the stand-ins (once; later calls do nothing)."""
-    global _numba
+    global _numba, _READY
     with _LOCK:
-        if _numba is not None:
+        if _READY or _numba is not None:  # done, or under way in this thread (a _make asked for numba)
             return
         import numba
         from numba.core.typing.typeof import typeof_impl
         from numba.extending import overload as numba_overload
 
         _numba = numba
-        for s in _STAND_INS:
-            s._real = s._make()
+        try:
+            for s in _STAND_INS:
+                if s._real is None:
+                    s._real = s._make()
+            while _REGISTRATIONS:  # one at a time: a retry after a failure registers none twice
+                target, options, impl = _REGISTRATIONS[0]
+                numba_overload(target, **options)(impl)
+                _REGISTRATIONS.pop(0)
+        except BaseException:
+            for s in _STAND_INS:
+                s._real = None
+            _numba = None
+            raise
         real = {id(s): s._real for s in _STAND_INS}
         for mod in list(sys.modules.values()):
             _replace_in(getattr(mod, "__dict__", None), real)
-        for target, options, impl in _REGISTRATIONS:
-            numba_overload(target, **options)(impl)
-        _REGISTRATIONS.clear()
         for cls in (Kernel, _Intrinsic, _Attr, _Value):
             typeof_impl.register(cls)(lambda val, c: typeof_impl(val._get(), c))
+        _READY = True
 
 
 def _replace_in(namespace: dict | None, real: dict[int, Any]) -> None:
     if not isinstance(namespace, dict):
         return
     for name, value in list(namespace.items()):
-        if isinstance(value, _StandIn):
+        if isinstance(value, _StandIn) and id(value) in real:
             namespace[name] = real[id(value)]
 
 
 def loaded() -> bool:
     """Whether numba has been imported for the kernels (for tests and diagnostics)."""
-    return _numba is not None
+    return _READY

@@ -83,3 +83,45 @@ def test_kernels_are_numbas_own_dispatchers_once_one_is_called(tmp_path):
     assert "".join(first[:3]) == "(False,False,'Kernel')"
     assert first[3:6] == ["True", "True", "True"]
     assert first[6] == "False" and second[6] == "True"  # compiled by the first process, loaded by the second
+
+
+_FIRST_USE = """import pickle, sys, threading
+from pherocom.agent import jit, pheromone
+from pherocom.world import lockstep
+real_make = jit.Kernel._make
+fails = [1]
+def make_once_failing(self):
+    if fails and self.py_func is pheromone.window.py_func:
+        fails.pop()
+        raise RuntimeError("no locator")
+    return real_make(self)
+jit.Kernel._make = make_once_failing
+try:
+    pheromone.window(5, 5, 2, 8, 8)
+    print("no error")
+except RuntimeError as e:
+    print("first use failed:", e)
+print(jit.loaded(), type(lockstep.advance).__name__)
+k = pickle.loads(pickle.dumps(pheromone.window))  # a stand-in pickles by name
+print(k is pheromone.window)
+want = pheromone.window.py_func(5, 5, 2, 8, 8)
+go = threading.Barrier(4)
+got = []
+def first_call():
+    go.wait()
+    got.append(pheromone.window(5, 5, 2, 8, 8) == want and lockstep.advance.__class__.__name__ == "CPUDispatcher")
+ts = [threading.Thread(target=first_call) for _ in range(4)]
+for t in ts: t.start()
+for t in ts: t.join()
+print(jit.loaded(), got)
+"""
+
+
+def test_a_failed_first_use_leaves_nothing_half_made_and_threads_wait_for_the_real_kernels(tmp_path):
+    """A first use that fails (numba cannot make one dispatcher) raises and leaves every stand-in as it
+    was; the next first use, from four threads at once, gives each the real dispatchers' result."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    p = subprocess.run([sys.executable, "-c", _FIRST_USE], capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines() == ["first use failed: no locator", "False Kernel", "True",
+                                     "True [True, True, True, True]"]
