@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -157,14 +156,18 @@ def parse_map_text(text: str, source: str) -> np.ndarray:
     return free
 
 
+# a row of integer labels; blanks and tabs around them are what str.strip() and int() both drop
+_ROOMS_ROW = re.compile(r"[ \t]*-?[0-9]+[ \t]*(?:,[ \t]*-?[0-9]+[ \t]*)*")
+
+
 def parse_rooms_csv(text: str, free: np.ndarray, source: str) -> np.ndarray:
     rows = []
     for i, ln in enumerate((ln for ln in text.splitlines() if ln.strip()), 1):
-        cells = [v.strip() for v in ln.split(",")]
-        bad = next((v for v in cells if not re.fullmatch(r"-?[0-9]+", v)), None)
-        if bad is not None:
-            raise MapError(f"{source}: row {i}: room label {bad!r} is not an integer")
-        rows.append([int(v) for v in cells])
+        if not _ROOMS_ROW.fullmatch(ln):  # cell by cell: other blanks, or the first bad label named
+            bad = next((v for v in (v.strip() for v in ln.split(",")) if not re.fullmatch(r"-?[0-9]+", v)), None)
+            if bad is not None:
+                raise MapError(f"{source}: row {i}: room label {bad!r} is not an integer")
+        rows.append([int(v) for v in ln.split(",")])
     h, w = free.shape
     if len(rows) != h:
         raise MapError(f"{source}: {len(rows)} rows of room labels but the map has {h} rows")
@@ -184,7 +187,7 @@ def parse_rooms_csv(text: str, free: np.ndarray, source: str) -> np.ndarray:
         raise MapError(f"{source}: room label {rooms[y, x]} on wall cell (x={x}, y={y})")
     if rooms.max() == 0:
         raise MapError(f"{source}: room labels name no room")
-    missing = sorted(set(range(1, int(rooms.max()) + 1)) - set(np.unique(rooms).tolist()))
+    missing = sorted(set(range(1, int(rooms.max()) + 1)) - set(rooms.ravel().tolist()))  # np.unique imports numpy.ma
     if missing:
         raise MapError(f"{source}: room labels skip room(s) {missing[:5]} (rooms must be 1..n)")
     return rooms
@@ -202,11 +205,15 @@ def make_map(name: str, free: np.ndarray, rooms: np.ndarray | None = None) -> Gr
     return GridMap(name, free, rooms)
 
 
+# the package's data beside this module (pyproject's package-data); importlib.resources' readers cost ~15 ms
+_ENV_MAPS = Path(__file__).with_name("maps")
+
+
 def load_env(name: str) -> GridMap:
     """One of the paper's environments by name (E1, E2, E3, E1x2, E2x2, E3x2, E4)."""
     if name not in ENVIRONMENTS:
         raise MapError(f"unknown environment {name!r}; choose one of {', '.join(ENVIRONMENTS)}")
-    pkg = resources.files("pherocom.world") / "maps"
+    pkg = _ENV_MAPS
     free = parse_map_text((pkg / f"{name}.txt").read_text(), name)
     rooms = parse_rooms_csv((pkg / f"{name}.rooms.csv").read_text(), free, f"{name}.rooms.csv")
     return make_map(name, free, rooms)

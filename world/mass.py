@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from functools import cached_property
 
 import numpy as np
 
@@ -238,7 +239,11 @@ class MassConfig:
     def params(self) -> ModelParams:
         return self.scenario.params
 
-    @property
+    def __getstate__(self) -> dict:
+        """Pickled without the cached start cells (a Dask task ships the config; the worker spreads its own)."""
+        return {k: v for k, v in self.__dict__.items() if k != "start_cells"}
+
+    @cached_property  # a map's spread of starts (E4's: ~4 ms) is asked for several times per run
     def start_cells(self) -> tuple[tuple[int, int], ...]:
         m = self.gridmap
         starts = self.scenario.starts
