@@ -128,15 +128,15 @@ def in_step_after(base, full, step, echo, served):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def sync_carries(r, e, c, base, full, src, srcval, yy, xx, s, q, second, echo):
-    """Does message ``c`` of base ``base`` carry cell (yy, xx), of stored value ``s``, that rose at
+def sync_carries(r, e, c, base, full, S, src, srcval, yy, xx, q, second, echo):
+    """Does message ``c`` of base ``base`` carry cell (yy, xx) of the stored values ``S``, that rose at
     message ``r`` and has been in every window since message ``e`` (``c``: it enters now)? Not when
     its value came from neighbour ``q`` (``src``, and ``srcval`` is still the value q's merge set)
     whose base ``second`` (sync_excl) is not older than the rise and the stay (no echo; ``echo[0]``
     counts them). The grids are read only when the answer depends on them."""
     new = full or r > base or e > base
     if (new and not full and q >= 0 and r <= second and e <= second and src[yy, xx] == q
-            and srcval[yy, xx] == s):
+            and srcval[yy, xx] == S[yy, xx]):
         new = False
         echo[0] += 1
     return new
@@ -147,10 +147,10 @@ def sync_cell(S, P, rose, inwin, c, base, full, yy, xx, entering, src, srcval, q
     """mark_sync's rule on one cell of the window (``entering``: not in the previous message's
     window): notes a rise and the start of its stay, and says whether message ``c`` of base
     ``base`` carries it (sync_carries)."""
-    s = note_rise(S, P, rose, yy, xx, c)
+    note_rise(S, P, rose, yy, xx, c)
     if entering:
         inwin[yy, xx] = c
-    return sync_carries(rose[yy, xx], inwin[yy, xx], c, base, full, src, srcval, yy, xx, s, q, second, echo)
+    return sync_carries(rose[yy, xx], inwin[yy, xx], c, base, full, S, src, srcval, yy, xx, q, second, echo)
 
 
 @njit(cache=True, nogil=True)

@@ -70,6 +70,12 @@ def sampled(seed, sender, counter, every):
     return every <= 1 or hash4(seed, sender, counter, 0x5A) % np.uint64(every) == 0
 
 
+@njit(cache=True, nogil=True, inline="always")
+def counted(wb, i, c):
+    """Is robot i's message ``c`` one whose bytes are counted (count_bytes)?"""
+    return sampled(wb.opt[W_SEED], i, c, wb.opt[W_EVERY])
+
+
 @njit(cache=True, nogil=True)
 def message_bytes(wb, j, c, S, scale0, free, my, mx, y0, x0, hh, ww, full, stamp, extra):
     """Unsigned bytes of sender j's latest message (counter c, cell (my, mx), window y0, x0, hh, ww):
@@ -117,7 +123,7 @@ def sent(wb, i, full):
 def count_bytes(wb, i, c, S, scale, free, y, x, y0, x0, hh, ww, full, stamp, extra):
     """The bytes of robot i's message ``c`` (just sent), if it is one of the sampled ones
     (``full``, ``stamp``, ``extra``: as message_bytes)."""
-    if sampled(wb.opt[W_SEED], i, c, wb.opt[W_EVERY]):
+    if counted(wb, i, c):
         nb = message_bytes(wb, i, c, S, scale[0], free, y, x, y0, x0, hh, ww, full, stamp, extra)
         wb.nbytes[i] = nb
         wb.tot[i, T_BYTES] += nb

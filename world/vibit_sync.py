@@ -34,7 +34,7 @@ class SyncState(NamedTuple):
     diag: Diagnosis  # opt-in (world/vibit_diagnosis.py)
     P: np.ndarray  # (N, H, W) stored values as last sent
     pscale: np.ndarray  # (N, 1) each grid's scale at its last send
-    stamp: np.ndarray  # (N, H, W) int32 counter of the message that last carried each cell
+    stamp: np.ndarray  # (N, H, W) int32 counter of the message that carried each cell, where a reader needs it (_carry)
     rose: np.ndarray  # (N, H, W) int32 counter of the message that carried each cell's latest rise
     src: np.ndarray  # (N, H, W) int16 the robot whose merge set each cell's stored value (-1 none; agent.vibit_sync.merge_noting)
     srcval: np.ndarray  # (N, H, W) the stored value it set
@@ -180,12 +180,12 @@ def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, q_low, s
     """agent.vibit_sync.sync_cell on one cell of robot i's window that message ``c`` may carry or whose
     state may change (``where``: its stay, from the window history instead of a grid), then the
     log of its rise and the carried list. Returns 1 when carried."""
-    s = note_rise(S, P, rose, yy, xx, c)
+    note_rise(S, P, rose, yy, xx, c)
     if where != ENTERING:
         _log_rise(dx, i, c, yy, xx, rose)
     if full:  # a whole window's list is written after (send)
         return 0
-    if not sync_carries(rose[yy, xx], _stay(dx, c, base, where, yy, xx), c, base, False, src, srcval, yy, xx, s,
+    if not sync_carries(rose[yy, xx], _stay(dx, c, base, where, yy, xx), c, base, False, S, src, srcval, yy, xx,
                         q_low, second, dx.echo1):
         return 0
     _carry(dx, i, c, yy, xx)
@@ -194,11 +194,22 @@ def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, q_low, s
 
 @njit(cache=True, nogil=True, inline="always")
 def _carry(dx, i, c, yy, xx):
-    """Message c of robot i carries cell (yy, xx): its list and its stamp."""
+    """Message c of robot i carries cell (yy, xx): its list, and its stamp if the diagnosis (which
+    reads each cell's last message) is on; else only a byte count reads stamps, of the latest
+    message alone, and stamps it then (_stamp)."""
     k = dx.ncarried[i]
     dx.carried[i, k] = (yy << 16) | xx
     dx.ncarried[i] = k + 1
-    dx.stamp[i, yy, xx] = c
+    if vibit_diagnosis.enabled(dx.diag):
+        dx.stamp[i, yy, xx] = c
+
+
+@njit(cache=True, nogil=True)
+def _stamp(dx, j, c):
+    """The stamps of sender j's latest message c, a delta (vibit_bytes.message_bytes reads the cells
+    whose stamp is c: older stamps are smaller, counters only rise)."""
+    for p in range(dx.ncarried[j]):
+        dx.stamp[j, dx.carried[j, p] >> 16, dx.carried[j, p] & 0xFFFF] = c
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -210,7 +221,7 @@ def _log_cell(dx, i, c, base, yy, xx, S, rose, src, srcval, q_low, second, tok, 
     if not _inside(q, yy, xx) or dx.seen[yy, xx] == tok:
         return 0
     dx.seen[yy, xx] = tok
-    if not sync_carries(rose[yy, xx], base, c, base, False, src, srcval, yy, xx, S[yy, xx], q_low, second, dx.echo1):
+    if not sync_carries(rose[yy, xx], base, c, base, False, S, src, srcval, yy, xx, q_low, second, dx.echo1):
         return 0
     _carry(dx, i, c, yy, xx)
     return 1
@@ -354,10 +365,12 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
     nc = _mark_sync_events(dx, i, c, a, S, scale[0], y, x, r_v, y0, x0, hh, ww, q_low, second)
     full = whole(nc, hh * ww)
     if full:
-        pres = dx.wire.present[:hh, :ww]
-        pres[:, :] = True
         a = 0
-        dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww)
+        dx.ncarried[i] = 0  # a whole window is merged and counted whole: no list (no stamps: _carry)
+        if vibit_diagnosis.enabled(dx.diag):
+            pres = dx.wire.present[:hh, :ww]
+            pres[:, :] = True
+            dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww)
     pw = dx.prevwin[i]
     pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
     dx.base[i] = a
@@ -412,6 +425,8 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
     rule accepted: per-frame loss, the radio model ``rl`` (world/radio_link.py, on the cells the
     frame carries; None: the disc), the merge, noting which cells came from j; i is in step with j
     after it or not; it reads j's ack of i. Returns the cells merged, or -1 when the message was lost."""
+    if vibit_loss.sizes(dx.wire, j) and not dx.full[j]:
+        _stamp(dx, j, c)
     if vibit_loss.frame_lost(dx.wire, i, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww, dx.full[j], dx.stamp,
                              dx.ackbytes[j]):
         return -1
@@ -439,4 +454,6 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
 
 @njit(cache=True, nogil=True)
 def count_bytes(dx, i, c, S, scale, free, y, x, y0, x0, hh, ww):
+    if not dx.full[i] and vibit_bytes.counted(dx.wire, i, c):
+        _stamp(dx, i, c)
     vibit_bytes.count_bytes(dx.wire, i, c, S, scale, free, y, x, y0, x0, hh, ww, dx.full[i], dx.stamp, dx.ackbytes[i])
