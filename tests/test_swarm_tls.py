@@ -244,7 +244,9 @@ def test_tls_across_two_hosts_hides_the_run_on_the_wire(tmp_path, two_hosts):
     assert s["connect"].startswith("tls/10.231.0.1:")
     plain, s0, run0 = _across(tmp_path, two_hosts, 7448, use_tls=False)
     assert s0["connect"].startswith("tcp/10.231.0.1:")
-    assert len(wire) > 100_000 and len(plain) > 100_000, (len(wire), len(plain))
+    for cap, summary in ((wire, s), (plain, s0)):  # the capture saw the run: every byte host B's robots sent
+        sent_b = sum(p["bytes_sent"] for p in summary["per_robot"] if p["remote"])
+        assert 0 < sent_b <= len(cap), (len(cap), sent_b)
     for needle in (run0.encode(), b"pherocom/", f"pherocom/{run0}/vibit/".encode()):
         assert needle in plain, needle
     for needle in (run.encode(), b"pherocom/", b"vibit/", b"robot-2"):
