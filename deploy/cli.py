@@ -11,8 +11,14 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import sys
 from collections.abc import Sequence
+
+# numpy's OpenBLAS starts a thread per core at import, and it spins while numpy loads: ~0.1 s of CPU in
+# every process here (a mass run's start-up 0.30 -> 0.19 s), inherited by the robots, workers and trials
+# it starts. pherocom makes no BLAS call that threads would speed up; a user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 from pherocom.agent.errors import Parser, UsageError

@@ -36,3 +36,19 @@ def test_a_mass_run_without_pictures_imports_no_heavy_library(tmp_path):
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().splitlines()[-1] == "[]"
     assert (tmp_path / "run" / "summary.json").exists() and not list((tmp_path / "run").glob("*.png"))
+
+
+@pytest.mark.parametrize("given", [None, "3"])
+def test_pherocom_runs_openblas_on_one_thread_unless_the_user_says_otherwise(given):
+    """numpy's OpenBLAS threads spin while numpy loads (~0.1 s of CPU a process): the command starts
+    numpy with one, and the processes it starts inherit it; a user's OPENBLAS_NUM_THREADS stays."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"} | (
+        {"OPENBLAS_NUM_THREADS": given} if given else {})
+    code = ("import os, subprocess, sys\nimport pherocom.deploy.cli\nimport numpy\n"
+            "print(os.environ['OPENBLAS_NUM_THREADS'], subprocess.run([sys.executable, '-c', "
+            "'import os; print(os.environ[\"OPENBLAS_NUM_THREADS\"])'], capture_output=True, text=True).stdout.strip())")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == [given or "1"] * 2
