@@ -159,14 +159,14 @@ def test_pareto_front_and_its_files(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 def test_ctrl_c_requeues_the_running_trials_and_the_same_command_resumes(tmp_path, capsys):
     store = tmp_path / "c.sqlite"
-    cmd = [sys.executable, "-m", "pherocom", "tune", "--env", "E1", "--steps", "120000",
+    cmd = [sys.executable, "-m", "pherocom", "tune", "--env", "E1", "--steps", "400000",
            "--param", "robots=2:6", "--param", "beta=1e-3:1e-1:log", "--seeds", "2", "--trials", "5",
            "--holdout-seeds", "1", "--no-progress", "--study", "c", "--storage", str(store), "--out", str(tmp_path / "o")]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 120
-    # a trial done and one started after it running: the signal must catch it mid-run (on a quiet
-    # machine a trial of 2 seeds takes about a second, so one started beside the first could end
-    # before the signal)
+    # a trial done and one started after it running: the signal must catch it mid-run (a trial of
+    # 2 seeds of 400,000 steps takes 0.5-2 s here; at 120,000, in a fresh clone's run, every trial
+    # had ended before the signal arrived)
     while not (store.exists() and _running_after_a_complete_one(store)):
         assert p.poll() is None and time.monotonic() < deadline, p.communicate()
         time.sleep(0.02)
