@@ -24,19 +24,13 @@ def lost(seed, sender, counter, receiver, frames, loss):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def sizes(wb, j):
-    """Does frame_lost size sender j's latest message now (loss on, not counted at its send)?"""
-    return wb.fopt[1] > 0.0 and wb.nbytes[j] < 0
-
-
-@njit(cache=True, nogil=True, inline="always")
 def frame_lost(wb, i, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww, full, stamp, extra):
     """Is sender j's latest message (counter c; ``full``, ``stamp``, ``extra`` as
     vibit_bytes.message_bytes) lost on its way to receiver i? Counts the loss. Inlined: without loss
     it is one test in the rule's receive, as before the rules had modules of their own."""
     if wb.fopt[1] <= 0.0:
         return False
-    if sizes(wb, j):  # not counted at its send: size it now (its grid is as it sent it)
+    if wb.nbytes[j] < 0:  # not counted at its send: size it now (its grid is as it sent it)
         wb.nbytes[j] = message_bytes(wb, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww, full, stamp, extra)
     if lost(wb.opt[W_SEED], j, c, i, frames(wb, wb.nbytes[j]), wb.fopt[1]):
         wb.tot[i, T_LOST] += 1

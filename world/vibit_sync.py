@@ -20,7 +20,7 @@ from pherocom.agent.vibit_sync import SYNC_NEAR, fold_base, in_step_after, serve
 
 from . import radio_link, vibit_bytes, vibit_diagnosis, vibit_loss
 from .vibit_bytes import Wire
-from .vibit_delta import frame_cells, incoming, note_carried
+from .vibit_delta import frame_cells, incoming
 from .vibit_diagnosis import Diagnosis
 
 SYNC_LOG = 64  # the last sends of each robot whose rises the kernel keeps (_mark_sync_events)
@@ -30,7 +30,7 @@ COUNTER_MAX = (1 << 31) - 1  # disseminations of a robot: stamp and rose are int
 
 
 class SyncState(NamedTuple):
-    wire: Wire  # the byte count and frame loss (world/vibit_bytes.py); its ``present`` is the send's scratch
+    wire: Wire  # the byte count and frame loss (world/vibit_bytes.py)
     diag: Diagnosis  # opt-in (world/vibit_diagnosis.py)
     P: np.ndarray  # (N, H, W) stored values as last sent
     pscale: np.ndarray  # (N, 1) each grid's scale at its last send
@@ -194,14 +194,10 @@ def _cell(dx, i, c, base, full, yy, xx, where, S, P, rose, src, srcval, q_low, s
 
 @njit(cache=True, nogil=True, inline="always")
 def _carry(dx, i, c, yy, xx):
-    """Message c of robot i carries cell (yy, xx): its list, and its stamp if the diagnosis (which
-    reads each cell's last message) is on; else only a byte count reads stamps, of the latest
-    message alone, and stamps it then (_stamp)."""
+    """Message c of robot i carries cell (yy, xx): its list (send stamps the list where it is read)."""
     k = dx.ncarried[i]
     dx.carried[i, k] = (yy << 16) | xx
     dx.ncarried[i] = k + 1
-    if vibit_diagnosis.enabled(dx.diag):
-        dx.stamp[i, yy, xx] = c
 
 
 @njit(cache=True, nogil=True)
@@ -312,7 +308,7 @@ def _mark_sync_events(dx, i, c, base, S, scale0, y, x, r_v, y0, x0, hh, ww, q_lo
     change or be carried; every other cell of the window is visited (the entering ones, and those
     that entered after the base). When the logs do not reach back to the base or hold more cells
     than ``q``, every cell of ``q`` is visited. No grid keeps ``inwin``: a cell's stay is where it
-    lies against those rectangles (_stay). Fills the carried list and stamps; returns the number carried (the whole window
+    lies against those rectangles (_stay). Fills the carried list; returns the number carried (the whole window
     when the base or a renormalised grid says so)."""
     P, rose, src, srcval, pw = dx.P[i], dx.rose[i], dx.src[i], dx.srcval[i], dx.prevwin[i]
     full = base <= 0
@@ -364,13 +360,14 @@ def send(dx, i, c, t, S, scale, free, y, x, y0, x0, hh, ww, r_v):
             dx.ack_took[i, k] = 0
     nc = _mark_sync_events(dx, i, c, a, S, scale[0], y, x, r_v, y0, x0, hh, ww, q_low, second)
     full = whole(nc, hh * ww)
+    diag = vibit_diagnosis.enabled(dx.diag)
     if full:
         a = 0
-        dx.ncarried[i] = 0  # a whole window is merged and counted whole: no list (no stamps: _carry)
-        if vibit_diagnosis.enabled(dx.diag):
-            pres = dx.wire.present[:hh, :ww]
-            pres[:, :] = True
-            dx.ncarried[i] = note_carried(dx.stamp[i], dx.carried[i], c, pres, y0, x0, hh, ww)
+        dx.ncarried[i] = 0  # a whole window is merged and counted whole: no list
+        if diag:  # the diagnosis reads each cell's last message
+            dx.stamp[i, y0:y0 + hh, x0:x0 + ww] = c
+    elif diag or vibit_bytes.counted(dx.wire, i, c) or dx.wire.fopt[1] > 0.0:
+        _stamp(dx, i, c)  # read by the diagnosis, or by message_bytes at a byte count or a frame loss draw
     pw = dx.prevwin[i]
     pw[0], pw[1], pw[2], pw[3] = y0, x0, hh, ww
     dx.base[i] = a
@@ -425,8 +422,6 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
     rule accepted: per-frame loss, the radio model ``rl`` (world/radio_link.py, on the cells the
     frame carries; None: the disc), the merge, noting which cells came from j; i is in step with j
     after it or not; it reads j's ack of i. Returns the cells merged, or -1 when the message was lost."""
-    if vibit_loss.sizes(dx.wire, j) and not dx.full[j]:
-        _stamp(dx, j, c)
     if vibit_loss.frame_lost(dx.wire, i, j, c, Sj, scale_j, free, my, mx, y0, x0, hh, ww, dx.full[j], dx.stamp,
                              dx.ackbytes[j]):
         return -1
@@ -454,6 +449,4 @@ def receive(dx, i, j, c, t, S, scale, Sj, scale_j, free, my, mx, y0, x0, hh, ww,
 
 @njit(cache=True, nogil=True)
 def count_bytes(dx, i, c, S, scale, free, y, x, y0, x0, hh, ww):
-    if not dx.full[i] and vibit_bytes.counted(dx.wire, i, c):
-        _stamp(dx, i, c)
     vibit_bytes.count_bytes(dx.wire, i, c, S, scale, free, y, x, y0, x0, hh, ww, dx.full[i], dx.stamp, dx.ackbytes[i])
