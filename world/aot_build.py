@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import shutil
 import sys
@@ -23,6 +22,7 @@ import traceback
 from pathlib import Path
 
 from . import aot_kernels
+from .rundir.atomic import write_json
 
 
 def sample_args() -> tuple:
@@ -98,10 +98,9 @@ def build(where: Path, verbose: bool = False) -> bool:
     tmp = Path(tempfile.mkdtemp(prefix="build-", dir=where))
     try:
         info = compile_module(tmp, verbose)
-        name = aot_kernels.MODULE + aot_kernels.build_key()["suffix"]
-        os.replace(tmp / name, where / name)
-        (tmp / aot_kernels.INFO).write_text(json.dumps(info))
-        os.replace(tmp / aot_kernels.INFO, where / aot_kernels.INFO)
+        built = aot_kernels.module_path(where)
+        os.replace(tmp / built.name, built)
+        write_json(where / aot_kernels.INFO, info)
         (where / aot_kernels.FAILED).unlink(missing_ok=True)
         mod, _, why = aot_kernels.find("auto", where)
         if mod is None:  # e.g. a symbol of numba's runtime the module does not carry

@@ -15,7 +15,7 @@ Nothing here imports numba unless the JIT runs.
 
 from __future__ import annotations
 
-import json
+import functools
 import os
 import sys
 import threading
@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 import pherocom
+
+from .rundir.atomic import read_json
 
 MODULE = "lockstep_aot"  # the extension's name (its init function is PyInit_lockstep_aot)
 INFO = MODULE + ".json"  # what it was built from and for: build_key() and the arguments' spec
@@ -41,6 +43,7 @@ def folder(create: bool = False) -> Path | None:
     return pherocom.cache_folder(f"aot-{h}", create) if h else None
 
 
+@functools.cache  # fixed for the process; asked at every load and build
 def cpu_flags() -> list[str]:
     """The CPU's feature flags (Linux's /proc/cpuinfo), sorted; [] where unknown."""
     try:
@@ -53,6 +56,7 @@ def cpu_flags() -> list[str]:
     return []
 
 
+@functools.cache
 def _dist_version(name: str) -> str:
     """An installed distribution's version from its dist-info metadata, the same whether or not it is
     imported (a build made by a process with numba loaded is then found by one without it);
@@ -72,6 +76,11 @@ def _dist_version(name: str) -> str:
     from importlib.metadata import version
 
     return version(name)
+
+
+def module_path(where: Path) -> Path:
+    """The compiled module's file in the build folder ``where``."""
+    return where / (MODULE + machinery.EXTENSION_SUFFIXES[0])
 
 
 def build_key() -> dict:
@@ -109,17 +118,17 @@ def find(mode: str, where: Path | None) -> tuple[object, list | None, str]:
         return None, None, _NOT_BUILT
     if (where / FAILED).exists():
         return None, None, f"the build failed: {where / FAILED}"
-    try:
-        info = json.loads((where / INFO).read_text())
-    except (OSError, ValueError):
+    info = read_json(where / INFO)
+    if not isinstance(info, dict):
         return None, None, _NOT_BUILT
-    if info.get("key") != build_key():
-        return None, None, f"built for {info.get('key')}, not {build_key()}"
+    key = build_key()
+    if info.get("key") != key:
+        return None, None, f"built for {info.get('key')}, not {key}"
     missing = set(info.get("cpu_flags", ["?"])) - set(cpu_flags())
     if missing:
         return None, None, f"built for a CPU with {' '.join(sorted(missing)[:4])}, which this one lacks"
     try:
-        spec = util.spec_from_file_location(MODULE, where / (MODULE + build_key()["suffix"]))
+        spec = util.spec_from_file_location(MODULE, module_path(where))
         mod = util.module_from_spec(spec)
         spec.loader.exec_module(mod)
     except (ImportError, OSError) as e:

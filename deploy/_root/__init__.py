@@ -52,29 +52,27 @@ PRUNE_AFTER_S = 3 * 86400
 
 def cache_folder(name: str, create: bool = True):
     """A writable folder ``name`` under the user's cache (else the temporary folder), created;
-    None if neither can hold it. ``create=False``: the first such folder that exists, or None.
-    The folder is marked as used now (``prune_folders`` keeps the recently used ones)."""
+    None if neither can hold it; it is marked as used now (``prune_folders`` keeps the recently used
+    ones). ``create=False``: the first such folder that exists, or None, its mark unchanged."""
+    if not create:
+        return next((base / name for base in _cache_bases() if (base / name).is_dir()), None)
     for base in _cache_bases():
-        if not create:
-            if (base / name).is_dir():
-                return base / name
-            continue
         try:
             new = not (base / name).is_dir()
             (base / name).mkdir(parents=True, exist_ok=True)
             if _os.access(base / name, _os.W_OK):
                 _os.utime(base / name)
                 if new:
-                    prune_folders(base, name.split("-", 1)[0] + "-", keep=name)
+                    prune_folders(base, name.split("-", 1)[0] + "-")  # this one, just marked, stays
                 return base / name
         except OSError:
             continue
     return None
 
 
-def prune_folders(base, prefix: str, keep: str = "", now: float | None = None) -> list[str]:
+def prune_folders(base, prefix: str, now: float | None = None) -> list[str]:
     """Remove the folders ``prefix*`` of ``base`` past the KEEP_FOLDERS most recently used
-    (modified) that were not used in the last PRUNE_AFTER_S seconds, never ``keep``; their names.
+    (modified) that were not used in the last PRUNE_AFTER_S seconds; their names.
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -96,7 +94,7 @@ def prune_folders(base, prefix: str, keep: str = "", now: float | None = None) -
         return []
     gone = []
     for mtime, p in sorted(found, key=lambda f: f[0], reverse=True)[KEEP_FOLDERS:]:
-        if p.name != keep and now - mtime > PRUNE_AFTER_S:
+        if now - mtime > PRUNE_AFTER_S:
             shutil.rmtree(p, ignore_errors=True)
             gone.append(p.name)
     return gone
