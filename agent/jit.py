@@ -188,20 +188,18 @@ def materialise() -> None:
                 s._real = None
             _numba = None
             raise
-        real = {id(s): s._real for s in _STAND_INS}
         for mod in list(sys.modules.values()):
-            _replace_in(getattr(mod, "__dict__", None), real)
-        for cls in (Kernel, _Intrinsic, _Attr, _Value):
-            typeof_impl.register(cls)(lambda val, c: typeof_impl(val._get(), c))
+            _replace_in(getattr(mod, "__dict__", None))
+        typeof_impl.register(_StandIn)(lambda val, c: typeof_impl(val._get(), c))  # a singledispatch: every kind
         _READY = True
 
 
-def _replace_in(namespace: dict | None, real: dict[int, Any]) -> None:
+def _replace_in(namespace: dict | None) -> None:
     if not isinstance(namespace, dict):
         return
     for name, value in list(namespace.items()):
-        if isinstance(value, _StandIn) and id(value) in real:
-            namespace[name] = real[id(value)]
+        if isinstance(value, _StandIn) and value._real is not None:
+            namespace[name] = value._real
 
 
 def loaded() -> bool:
