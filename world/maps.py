@@ -156,15 +156,16 @@ def parse_map_text(text: str, source: str) -> np.ndarray:
     return free
 
 
-# a row of integer labels; blanks and tabs around them are what str.strip() and int() both drop
-_ROOMS_ROW = re.compile(r"[ \t]*-?[0-9]+[ \t]*(?:,[ \t]*-?[0-9]+[ \t]*)*")
+_LABEL = r"-?[0-9]+"  # one room label
+# a row of them; blanks and tabs around them are what str.strip() and int() both drop
+_ROOMS_ROW = re.compile(rf"[ \t]*{_LABEL}[ \t]*(?:,[ \t]*{_LABEL}[ \t]*)*")
 
 
 def parse_rooms_csv(text: str, free: np.ndarray, source: str) -> np.ndarray:
     rows = []
     for i, ln in enumerate((ln for ln in text.splitlines() if ln.strip()), 1):
         if not _ROOMS_ROW.fullmatch(ln):  # cell by cell: other blanks, or the first bad label named
-            bad = next((v for v in (v.strip() for v in ln.split(",")) if not re.fullmatch(r"-?[0-9]+", v)), None)
+            bad = next((v for v in (v.strip() for v in ln.split(",")) if not re.fullmatch(_LABEL, v)), None)
             if bad is not None:
                 raise MapError(f"{source}: row {i}: room label {bad!r} is not an integer")
         rows.append([int(v) for v in ln.split(",")])
@@ -213,9 +214,8 @@ def load_env(name: str) -> GridMap:
     """One of the paper's environments by name (E1, E2, E3, E1x2, E2x2, E3x2, E4)."""
     if name not in ENVIRONMENTS:
         raise MapError(f"unknown environment {name!r}; choose one of {', '.join(ENVIRONMENTS)}")
-    pkg = _ENV_MAPS
-    free = parse_map_text((pkg / f"{name}.txt").read_text(), name)
-    rooms = parse_rooms_csv((pkg / f"{name}.rooms.csv").read_text(), free, f"{name}.rooms.csv")
+    free = parse_map_text((_ENV_MAPS / f"{name}.txt").read_text(), name)
+    rooms = parse_rooms_csv((_ENV_MAPS / f"{name}.rooms.csv").read_text(), free, f"{name}.rooms.csv")
     return make_map(name, free, rooms)
 
 
